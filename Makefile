@@ -1,0 +1,27 @@
+# Everything a fresh machine needs: `make demo` and `make test` create .venv,
+# install the pinned stack (requirements.txt) and this package, then run.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test bench clean
+
+$(STAMP): requirements.txt pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $@
+
+demo: $(STAMP)
+	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --summary
+	$(VENV)/bin/snn-pinball demo --speed 500 --plot demo_direction_selectivity.png
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(PY) benchmarks/reference_speed.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache

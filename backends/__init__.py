@@ -1,0 +1,1 @@
+"""Lowerings of snn_graph networks to simulators and hardware."""

@@ -1,0 +1,193 @@
+"""Reference simulator: exactly the discrete-time rules of DESIGN.md.
+
+Every other backend is tested against this file. It follows sPyNNaker's C
+implementation (``neuron_impl_standard.h``, ``neuron_model_lif_impl.h``,
+``synapse_types_semd_impl.h``, ``exp_synapse_utils.h``). At step t:
+
+1. For each population and receptor, the weights of the spikes emitted at
+   step t - delay are summed (projections in declaration order, synapses in
+   expansion order, as the board's ring buffer sums them), then
+   ``I_r += sum * init_r``.
+2. TDE latch, then the LIF membrane update, threshold, reset, refractory.
+3. ``I_r *= decay_r`` and currents below one S16.15 unit flush to exactly 0.
+
+Spikes of SpikeSource populations at step t are their input events of step t.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from snn_graph.graph import Graph
+from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, TDE
+from snn_graph.program import Program, Recording
+
+
+@dataclass
+class _Route:
+    """Synapses of one projection with one delay, in CSR order by pre neuron."""
+
+    pre: str
+    post: str
+    receptor: str
+    delay: int
+    indptr: np.ndarray
+    targets: np.ndarray
+    weights: np.ndarray
+
+    def input_from(self, spiking: np.ndarray, n_post: int) -> np.ndarray:
+        """Summed weight per post neuron from the spiking pre neurons."""
+        starts = self.indptr[spiking]
+        lengths = self.indptr[spiking + 1] - starts
+        total = int(lengths.sum())
+        if total == 0:
+            return np.zeros(n_post)
+        # Positions of all synapses of the spiking rows, rows in spike order.
+        offsets = np.repeat(starts - np.cumsum(lengths) + lengths, lengths) + np.arange(total)
+        return np.bincount(self.targets[offsets], weights=self.weights[offsets], minlength=n_post)
+
+
+def _routes(graph: Graph) -> list[_Route]:
+    routes = []
+    for proj in graph.projections:
+        syn = graph.expand(proj)
+        n_pre = graph.populations[proj.pre].size
+        for d in np.unique(syn.delay):
+            sel = np.flatnonzero(syn.delay == d)
+            order = sel[np.argsort(syn.pre[sel], kind="stable")]
+            indptr = np.zeros(n_pre + 1, dtype=np.int64)
+            np.cumsum(np.bincount(syn.pre[order], minlength=n_pre), out=indptr[1:])
+            routes.append(_Route(proj.pre, proj.post, proj.receptor, int(d), indptr,
+                                 syn.post[order], syn.weight[order]))
+    return routes
+
+
+class _Neurons:
+    """State of one LIF or TDE population."""
+
+    def __init__(self, pop, dt: float):
+        self.name = pop.name
+        self.n = pop.size
+        self.c = pop.constants(dt)
+        self.tde = isinstance(pop.model, TDE)
+        self.receptors = pop.model.receptors
+        self.reset()
+
+    def reset(self):
+        n = self.n
+        self.v = np.full(n, self.c.v_init)
+        self.refract = np.zeros(n, dtype=np.int64)
+        self.I = {r: np.zeros(n) for r in self.receptors}
+        self.m = np.zeros(n)
+        self.trig_old = np.zeros(n)
+
+    def update(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
+        c = self.c
+        # 1. this step's arriving weights
+        for r, w in inputs.items():
+            self.I[r] += w * c.init[r]
+        # 2. drive (the sEMD latch for TDE), membrane, threshold
+        if self.tde:
+            trig = self.I["trigger"]
+            arm = (trig >= LATCH_THRESHOLD) & (self.m == 0.0) & (self.trig_old == 0.0)
+            self.m = np.where(arm, self.I["facilitation"], self.m)
+            self.m = np.where(trig < LATCH_THRESHOLD, 0.0, self.m)
+            self.trig_old = trig.copy()
+            drive = trig * self.m * c.scaling_factor
+        else:
+            drive = self.I["excitatory"]
+        current = drive - self.I["inhibitory"] + c.i_offset
+        alpha = current * c.R + c.v_rest
+        active = self.refract <= 0
+        self.v = np.where(active, alpha - c.exp_tc * (alpha - self.v), self.v)
+        self.refract = np.where(active, self.refract, self.refract - 1)
+        spiked = self.v >= c.v_thresh
+        self.v[spiked] = c.v_reset
+        self.refract[spiked] = c.T_refract
+        # 3. decay, then flush to zero below one S16.15 unit
+        for r in self.receptors:
+            I = self.I[r] * c.decay[r]
+            I[np.abs(I) < FLUSH_THRESHOLD] = 0.0
+            self.I[r] = I
+        return np.flatnonzero(spiked)
+
+
+class ReferenceProgram(Program):
+    """The graph simulated step by step in float64 numpy."""
+
+    target = "reference"
+
+    def __init__(self, graph: Graph, record_v=(), progress: bool | None = None):
+        super().__init__(graph)
+        self.routes = _routes(graph)
+        self.neurons = {n: _Neurons(p, self.dt) for n, p in graph.populations.items() if not p.is_source}
+        self.record_v = tuple(record_v)
+        for name in self.record_v:
+            if name not in self.neurons:
+                raise ValueError(f"cannot record v of {name!r}: not a LIF/TDE population")
+        self.progress = progress
+        self.max_delay = max((r.delay for r in self.routes), default=1)
+        self.reset()
+
+    def reset(self):
+        self.t = 0
+        for pop in self.neurons.values():
+            pop.reset()
+        # Spike history: ring of the last max_delay steps' spiking indices per population.
+        empty = np.zeros(0, dtype=np.int64)
+        self.history = {n: [empty] * (self.max_delay + 1) for n in self.graph.populations}
+
+    def _advance(self, spikes, n_steps):
+        from tqdm import tqdm
+
+        L = self.max_delay + 1
+        # Source spikes grouped by step.
+        src = {}
+        for name, (steps, idx) in spikes.items():
+            bounds = np.searchsorted(steps, np.arange(self.t, self.t + n_steps + 1))
+            src[name] = (bounds, idx)
+        out = {n: ([], []) for n in self.graph.populations}
+        v_trace = {n: np.zeros((n_steps, self.neurons[n].n)) for n in self.record_v}
+        sizes = {n: p.size for n, p in self.graph.populations.items()}
+        empty = np.zeros(0, dtype=np.int64)
+        for k in tqdm(range(n_steps), desc="reference", unit="step", disable=self._no_bar(n_steps), leave=False):
+            t = self.t + k
+            inputs = {n: {} for n in self.neurons}
+            for route in self.routes:
+                if t - route.delay < 0:
+                    continue
+                fired = self.history[route.pre][(t - route.delay) % L]
+                if len(fired) == 0:
+                    continue
+                w = route.input_from(fired, sizes[route.post])
+                acc = inputs[route.post]
+                acc[route.receptor] = acc[route.receptor] + w if route.receptor in acc else w
+            fired_now = {}
+            for name, (bounds, idx) in src.items():
+                fired_now[name] = idx[bounds[k]:bounds[k + 1]]
+            for name, pop in self.neurons.items():
+                fired_now[name] = pop.update(inputs[name])
+                if name in v_trace:
+                    v_trace[name][k] = pop.v
+            for name, fired in fired_now.items():
+                self.history[name][t % L] = fired
+                if len(fired):
+                    out[name][0].append(np.full(len(fired), t, dtype=np.int64))
+                    out[name][1].append(fired.astype(np.int64))
+            for name in self.graph.populations:
+                if name not in fired_now:
+                    self.history[name][t % L] = empty
+        rec = {n: (np.concatenate(ts) if ts else empty.copy(), np.concatenate(ix) if ix else empty.copy())
+               for n, (ts, ix) in out.items()}
+        return Recording(self.dt, self.t, n_steps, rec, v_trace)
+
+    def _no_bar(self, n_steps: int):
+        if self.progress is None:
+            return True if n_steps < 2000 else None  # None: tqdm shows it only on a terminal
+        return not self.progress
+
+
+def compile_reference(graph: Graph, **options) -> ReferenceProgram:
+    return ReferenceProgram(graph, **options)

@@ -1,0 +1,1 @@
+"""Simulation layer: stimuli, PinballSim, camera, event packaging, policy."""

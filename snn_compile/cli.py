@@ -1,0 +1,105 @@
+"""``snn-compile``: inspect a network file or run it on a target."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from snn_graph import GraphError, Recording, load, load_events
+
+from . import TARGETS, compile
+
+
+def summary(graph) -> str:
+    """Populations, projections and totals as plain-text tables."""
+    lines = [f"network {graph.name!r}  dt = {graph.dt:g} ms", "",
+             f"{'population':<16}{'shape':>10}  {'model':<12}{'neurons':>9}"]
+    for name in graph.layer_order():
+        p = graph.populations[name]
+        lines.append(f"{name:<16}{'x'.join(map(str, p.shape)):>10}  {p.model.kind:<12}{p.size:>9,}")
+    lines += ["", f"{'projection':<36}{'connector':<18}{'receptor':<14}{'synapses':>9}{'weight':>8}{'delay':>7}"]
+    n_syn = 0
+    for p in graph.projections:
+        s = graph.expand(p)
+        n_syn += len(s)
+        delay = f"{p.delay:g}" if len(s) == 0 or s.delay.min() == s.delay.max() else \
+            f"{s.delay.min()}-{s.delay.max()}"
+        lines.append(f"{p.label:<36}{p.connector.kind:<18}{p.receptor:<14}{len(s):>9,}{p.weight:>8g}{delay:>7}")
+    lines += ["", f"total: {len(graph.populations)} populations, {graph.n_neurons:,} neurons, "
+                  f"{len(graph.projections)} projections, {n_syn:,} synapses"]
+    return "\n".join(lines)
+
+
+def _targets_help() -> str:
+    return "targets: " + "; ".join(f"{t.name} ({t.description})" for t in TARGETS.values())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="snn-compile",
+        description="Compile a spiking network declared in YAML and run it on a backend.",
+        epilog=_targets_help() + ".  Example: snn-compile pinball_model/pinball.yaml --summary",
+    )
+    ap.add_argument("file", help="network YAML file (e.g. pinball_model/pinball.yaml)")
+    ap.add_argument("--summary", action="store_true", help="print populations, projections and totals")
+    ap.add_argument("--target", help="backend to run on (see the list below)")
+    ap.add_argument("--duration", type=float, metavar="MS", help="simulated time in ms")
+    ap.add_argument("--input", metavar="EVENTS.npy",
+                    help="input events: structured array (x, y, t in µs, p) or an (N, 4) table; "
+                         "without it the network runs with no input")
+    ap.add_argument("--out", metavar="SPIKES.npz",
+                    help="write spikes: arrays P.times (step) and P.indices for every population P")
+    ap.add_argument("--dump", metavar="FILE.yaml", help="write the validated network back as YAML")
+    ap.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return _main(args, ap)
+    except GraphError as e:
+        print(f"snn-compile: error: {e}", file=sys.stderr)
+        return 2
+
+
+def _main(args, ap) -> int:
+    if args.target is not None and args.target not in TARGETS:
+        compile(None, args.target)  # raises the error that lists the known targets
+    graph = load(args.file)
+    if args.dump:
+        from snn_graph import dump
+
+        dump(graph, args.dump)
+        print(f"wrote {args.dump}")
+    if args.summary or not (args.target or args.dump):
+        print(summary(graph))
+    if not args.target:
+        return 0
+    if args.duration is None:
+        ap.error("--target needs --duration MS")
+    events = load_events(args.input) if args.input else None
+    options = {"progress": False} if args.no_progress else {}
+    program = compile(graph, args.target, **options)
+    t0 = time.perf_counter()
+    rec: Recording = program.run(events, args.duration)
+    wall = time.perf_counter() - t0
+    counts = rec.counts()
+    print(f"ran {args.duration:g} ms on {args.target} in {wall:.2f} s "
+          f"({args.duration / 1000 / max(wall, 1e-9):.1f}x real time)")
+    width = max(len(n) for n in counts)
+    for name in graph.layer_order():
+        print(f"  {name:<{width}}  {counts[name]:>8,} spikes")
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        rec.to_npz(out)
+        print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,11 @@
+"""snn_graph: the IR of snn-compile, independent of any simulator."""
+
+from .connectors import (CONNECTORS, AllToAll, Conv2d, Expansion, FromList, GaussianAngular, GaussianKernel,
+                         LateralInhibition, Neighbour, OneToOne, PopulationToOne, SumPool2d, angular_weights)
+from .errors import ConnectorError, GraphError, InputError, Location
+from .graph import Graph, Population, Projection, Synapses
+from .models import FLUSH_THRESHOLD, LATCH_THRESHOLD, LIF, MODELS, TDE, Constants, SpikeSource
+from .program import EVENT_DTYPE, Program, Recording, check_events, load_events, make_events
+from .yaml_io import dump, dumps, load, loads, to_dict
+
+__all__ = [n for n in dir() if not n.startswith("_")]

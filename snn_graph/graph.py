@@ -1,0 +1,218 @@
+"""The IR: what a network is, independent of any simulator."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+
+from .connectors import Connector, ConnectorError, Expansion, LateralInhibition
+from .errors import GraphError, Location, suggest
+from .models import LIF, SpikeSource, TDE, Constants, ALL_RECEPTORS
+
+
+@dataclass(frozen=True)
+class Population:
+    """``shape`` like (128, 128); neuron index is row-major ``y * width + x``."""
+
+    name: str
+    shape: tuple[int, ...]
+    model: object  # SpikeSource | LIF | TDE
+    where: Location | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        if not self.shape or not all(isinstance(s, int) and s > 0 for s in self.shape) or len(self.shape) > 2:
+            raise GraphError(f"population {self.name!r}: shape must be 1 or 2 positive integers, got "
+                             f"{list(self.shape)}", self.where, "write shape: [64, 64] or shape: [8]")
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape))
+
+    @property
+    def params(self) -> dict:
+        return self.model.to_dict()
+
+    @property
+    def is_source(self) -> bool:
+        return isinstance(self.model, SpikeSource)
+
+    def constants(self, dt: float) -> Constants:
+        return self.model.constants(dt)
+
+
+@dataclass(frozen=True)
+class Synapses:
+    """Explicit synapses of one projection: the ground truth backends agree on."""
+
+    pre: np.ndarray
+    post: np.ndarray
+    weight: np.ndarray  # magnitude (nA); the receptor gives the sign
+    delay: np.ndarray  # whole steps >= 1
+
+    def __len__(self) -> int:
+        return len(self.pre)
+
+
+@dataclass(frozen=True)
+class Projection:
+    """``pre`` -> ``post`` through ``connector``; effective weight per synapse
+    is ``weight * connector factor``; ``delay`` in ms (a whole number of steps)."""
+
+    pre: str
+    post: str
+    connector: Connector
+    receptor: str = "excitatory"
+    weight: float = 1.0
+    delay: float = 1.0
+    name: str = ""
+    recurrent: bool = False
+    where: Location | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def label(self) -> str:
+        return self.name or f"{self.pre}->{self.post}"
+
+
+def delay_steps(delay_ms, dt: float, what: str, where: Location | None = None) -> np.ndarray:
+    """Delays in ms -> whole steps >= 1, refusing anything else."""
+    d = np.atleast_1d(np.asarray(delay_ms, dtype=np.float64))
+    steps = np.round(d / dt)
+    if (d <= 0).any():
+        bad = d[d <= 0][0]
+        raise GraphError(f"{what}: delay {bad:g} ms is not positive", where,
+                         f"delays are whole steps >= 1: use delay: {dt:g} or more")
+    off = np.abs(d / dt - steps) > 1e-9
+    if off.any():
+        bad = d[off][0]
+        raise GraphError(f"{what}: delay {bad:g} ms is not a whole number of steps of dt = {dt:g} ms", where,
+                         f"use a multiple of {dt:g}, e.g. {max(1, round(bad / dt)) * dt:g}")
+    return steps.astype(np.int64)
+
+
+def _at(p: Projection, key: str) -> Location | None:
+    """The line of one field of a projection loaded from YAML, else the projection's."""
+    return getattr(p, "_lines", {}).get(key, p.where)
+
+
+@dataclass
+class Graph:
+    """Named populations and projections, plus ``dt`` (ms) and free metadata."""
+
+    populations: dict[str, Population]
+    projections: list[Projection]
+    dt: float = 1.0
+    name: str = "network"
+    metadata: dict = field(default_factory=dict)
+    source_file: str | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        self.validate()
+
+    # ------------------------------------------------------------------ checks
+    def validate(self) -> None:
+        if not (isinstance(self.dt, (int, float)) and self.dt > 0):
+            raise GraphError(f"dt must be a positive number of ms, got {self.dt!r}",
+                             Location(self.source_file), "write dt: 1.0")
+        for p in self.projections:
+            self._check_projection(p)
+        self._check_topology()
+
+    def _check_projection(self, p: Projection) -> None:
+        where = p.where
+        for end in ("pre", "post"):
+            name = getattr(p, end)
+            if name not in self.populations:
+                raise GraphError(f"projection {p.label!r}: unknown {end} population {name!r}", _at(p, end),
+                                 suggest(name, self.populations))
+        post = self.populations[p.post]
+        if post.is_source:
+            raise GraphError(f"projection {p.label!r}: {p.post!r} is a SpikeSource and cannot receive synapses",
+                             where, "project onto a LIF or TDE population")
+        receptors = post.model.receptors
+        if p.receptor not in receptors:
+            raise GraphError(
+                f"projection {p.label!r}: receptor {p.receptor!r} does not exist on {post.model.kind} "
+                f"population {p.post!r}", _at(p, "receptor"),
+                f"{post.model.kind} receptors are: {', '.join(receptors)}",
+            )
+        if isinstance(p.weight, bool) or not isinstance(p.weight, (int, float)) or not math.isfinite(p.weight):
+            raise GraphError(f"projection {p.label!r}: weight must be a number, got {p.weight!r}", _at(p, "weight"),
+                             "write weight: 0.5")
+        if p.weight < 0:
+            raise GraphError(f"projection {p.label!r}: negative weight {p.weight}", _at(p, "weight"),
+                             "weights are magnitudes; the receptor gives the sign: "
+                             "use receptor: inhibitory with a positive weight")
+        delay_steps(p.delay, self.dt, f"projection {p.label!r}", _at(p, "delay"))
+        if isinstance(p.connector, LateralInhibition) and p.pre != p.post:
+            raise GraphError(f"projection {p.label!r}: LateralInhibition must connect a population to itself",
+                             where, f"set post: {p.pre}")
+        try:
+            p.connector.check(self.populations[p.pre].shape, post.shape)
+        except ConnectorError as e:
+            raise ConnectorError(f"projection {p.label!r}: {e.what}", _at(p, "connector"), e.fix) from None
+
+    def topology(self) -> nx.MultiDiGraph:
+        g = nx.MultiDiGraph()
+        g.add_nodes_from(self.populations)
+        for i, p in enumerate(self.projections):
+            g.add_edge(p.pre, p.post, key=i, recurrent=p.recurrent)
+        return g
+
+    def _feedforward(self) -> nx.DiGraph:
+        g = nx.DiGraph()
+        g.add_nodes_from(self.populations)
+        g.add_edges_from((p.pre, p.post) for p in self.projections if not p.recurrent)
+        return g
+
+    def _check_topology(self) -> None:
+        ff = self._feedforward()
+        try:
+            cycle = nx.find_cycle(ff)
+        except nx.NetworkXNoCycle:
+            cycle = None
+        if cycle:
+            names = [u for u, _ in cycle]
+            first = next(p for p in self.projections if not p.recurrent and (p.pre, p.post) == cycle[0][:2])
+            raise GraphError(
+                f"projections form a cycle {' -> '.join(names + [names[0]])} that is not declared recurrent",
+                first.where, "add recurrent: true to the projection that closes the loop",
+            )
+        sources = [n for n, p in self.populations.items() if p.is_source]
+        reach = set(sources)
+        for s in sources:
+            reach |= nx.descendants(self.topology(), s)
+        for name, pop in self.populations.items():
+            if name in reach or pop.is_source:
+                continue
+            if getattr(pop.model, "i_offset", 0.0) != 0.0:
+                continue  # driven by its own bias current
+            raise GraphError(f"population {name!r} is reached by no input and has no i_offset: it can never fire",
+                             pop.where, "connect it from an input population, give it i_offset, or remove it")
+
+    # ------------------------------------------------------------------ views
+    def layer_order(self) -> list[str]:
+        """Populations in feed-forward order (recurrent projections ignored)."""
+        return list(nx.lexicographical_topological_sort(self._feedforward(),
+                                                         key=list(self.populations).index))
+
+    @property
+    def n_neurons(self) -> int:
+        return sum(p.size for p in self.populations.values())
+
+    def sources(self) -> list[Population]:
+        return [p for p in self.populations.values() if p.is_source]
+
+    def expand(self, p: Projection) -> Synapses:
+        """Explicit synapses of ``p``: pre, post, weight magnitude, delay in steps."""
+        ex: Expansion = p.connector.expand(self.populations[p.pre].shape, self.populations[p.post].shape)
+        weight = p.weight * ex.factor
+        delay_ms = ex.delay if ex.delay is not None else np.full(len(ex), float(p.delay))
+        delays = delay_steps(delay_ms, self.dt, f"projection {p.label!r}", p.where) if len(ex) else \
+            np.zeros(0, dtype=np.int64)
+        return Synapses(ex.pre.astype(np.int64), ex.post.astype(np.int64), weight.astype(np.float64), delays)
+
+    def constants(self) -> dict[str, Constants]:
+        return {n: p.constants(self.dt) for n, p in self.populations.items() if not p.is_source}

@@ -1,0 +1,219 @@
+"""Neuron models of the IR.
+
+Each model is a frozen dataclass of its parameters in PyNN units
+(ms, nF, mV, nA). ``constants(dt)`` turns them into the discrete-time
+constants that every backend uses; no backend re-derives them.
+
+Discrete-time update at step t (sPyNNaker ``neuron_impl_standard.h``):
+
+1. ``I_r += (sum of weights arriving at t) * init_r``
+2. drive: LIF ``I_exc``; TDE the sEMD latch (see :class:`TDE`);
+   if ``refract <= 0``: ``I = drive - I_inh + i_offset``,
+   ``alpha = I*R + v_rest``, ``v <- alpha - exp_tc*(alpha - v)``;
+   else ``refract -= 1``.
+   ``v >= v_thresh`` -> spike, ``v = v_reset``, ``refract = T_refract``.
+3. ``I_r <- I_r * decay_r``; ``|I_r| < 2**-15`` becomes exactly 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import ClassVar
+
+from .errors import GraphError, suggest
+
+#: One unit of sPyNNaker's S16.15 ``accum``: currents below it are flushed to 0.
+FLUSH_THRESHOLD = 2.0**-15
+#: The board's value of the literal ``0.001k`` in the sEMD latch (33 * 2**-15).
+LATCH_THRESHOLD = 33 * 2.0**-15
+
+
+@dataclass(frozen=True)
+class Constants:
+    """Discrete-time constants of one population, computed once in float64."""
+
+    dt: float
+    decay: dict  # receptor -> exp(-dt/tau_r)
+    init: dict  # receptor -> (tau_r/dt) * (1 - decay_r)
+    exp_tc: float
+    R: float
+    T_refract: int
+    v_rest: float
+    v_reset: float
+    v_thresh: float
+    v_init: float
+    i_offset: float
+    scaling_factor: float = 0.0
+
+
+def _exp_receptor(tau: float, dt: float) -> tuple[float, float]:
+    decay = math.exp(-dt / tau)
+    return decay, (tau / dt) * (1.0 - decay)
+
+
+@dataclass(frozen=True)
+class SpikeSource:
+    """Fed from outside: one spike per neuron per step at most.
+
+    ``polarity`` selects which event-camera events drive it:
+    ``positive`` (ON), ``negative`` (OFF) or ``both``.
+    """
+
+    polarity: str = "both"
+
+    kind: ClassVar[str] = "SpikeSource"
+    receptors: ClassVar[tuple[str, ...]] = ()
+    POLARITIES: ClassVar[tuple[str, ...]] = ("positive", "negative", "both")
+
+    def __post_init__(self):
+        if self.polarity not in self.POLARITIES:
+            raise GraphError(
+                f"unknown polarity {self.polarity!r}",
+                fix=f"use one of {', '.join(self.POLARITIES)}",
+            )
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class LIF:
+    """PyNN ``IF_curr_exp``: leaky integrate-and-fire, exponential current synapses.
+
+    ``tau_m dv/dt = (v_rest - v) + R (I_exc - I_inh + i_offset)``, ``R = tau_m/cm``,
+    integrated by sPyNNaker's closed form per step:
+    ``alpha = I R + v_rest``, ``v <- alpha - exp(-dt/tau_m) (alpha - v)``.
+    Currents decay as ``I_r <- I_r exp(-dt/tau_syn_r)``.
+    """
+
+    tau_m: float = 20.0
+    cm: float = 1.0
+    v_rest: float = -65.0
+    v_reset: float = -65.0
+    v_thresh: float = -50.0
+    tau_refrac: float = 0.1
+    tau_syn_E: float = 5.0
+    tau_syn_I: float = 5.0
+    i_offset: float = 0.0
+    v_init: float | None = None  # None: start at v_rest
+
+    kind: ClassVar[str] = "LIF"
+    receptors: ClassVar[tuple[str, ...]] = ("excitatory", "inhibitory")
+    RECEPTOR_TAU: ClassVar[dict] = {"excitatory": "tau_syn_E", "inhibitory": "tau_syn_I"}
+    POSITIVE: ClassVar[tuple[str, ...]] = ("tau_m", "cm", "tau_syn_E", "tau_syn_I")
+
+    def __post_init__(self):
+        for name in self.POSITIVE:
+            if not getattr(self, name) > 0:
+                raise GraphError(
+                    f"{self.kind} parameter {name} must be > 0, got {getattr(self, name)}",
+                    fix=f"give {name} a positive value",
+                )
+        if self.tau_refrac < 0:
+            raise GraphError(
+                f"tau_refrac must be >= 0, got {self.tau_refrac}", fix="use tau_refrac >= 0"
+            )
+        if self.v_reset >= self.v_thresh:
+            raise GraphError(
+                f"v_reset ({self.v_reset}) >= v_thresh ({self.v_thresh}): the neuron would fire every step",
+                fix="set v_reset below v_thresh",
+            )
+
+    def tau(self, receptor: str) -> float:
+        return getattr(self, self.RECEPTOR_TAU[receptor])
+
+    def constants(self, dt: float) -> Constants:
+        decay, init = {}, {}
+        for r in self.receptors:
+            decay[r], init[r] = _exp_receptor(self.tau(r), dt)
+        return Constants(
+            dt=dt,
+            decay=decay,
+            init=init,
+            exp_tc=math.exp(-dt / self.tau_m),
+            R=self.tau_m / self.cm,
+            # Guard against 1.0/0.1 style round-off before the ceiling.
+            T_refract=int(math.ceil(round(self.tau_refrac / dt, 9))),
+            v_rest=self.v_rest,
+            v_reset=self.v_reset,
+            v_thresh=self.v_thresh,
+            v_init=self.v_rest if self.v_init is None else self.v_init,
+            i_offset=self.i_offset,
+            scaling_factor=getattr(self, "scaling_factor", 0.0),
+        )
+
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        if d.get("v_init") is None:
+            d.pop("v_init", None)
+        return d
+
+
+@dataclass(frozen=True)
+class TDE(LIF):
+    """sPyNNaker ``IF_curr_exp_sEMD``: a Time-Difference Encoder.
+
+    Receptors: ``facilitation`` (PyNN "excitatory", tau_syn_E),
+    ``trigger`` (PyNN "excitatory2", tau_syn_E2), ``inhibitory``.
+    Each step, before the membrane update (the latch of
+    ``synapse_types_get_excitatory_input``)::
+
+        if I_trig >= 0.001k and m == 0 and trig_old == 0:  m = I_fac
+        elif I_trig < 0.001k:                              m = 0
+        trig_old = I_trig
+        drive = I_trig * m * scaling_factor
+
+    The facilitation current itself injects nothing.
+    """
+
+    tau_syn_E2: float = 5.0
+    scaling_factor: float = 1.0
+
+    kind: ClassVar[str] = "TDE"
+    receptors: ClassVar[tuple[str, ...]] = ("facilitation", "trigger", "inhibitory")
+    RECEPTOR_TAU: ClassVar[dict] = {
+        "facilitation": "tau_syn_E",
+        "trigger": "tau_syn_E2",
+        "inhibitory": "tau_syn_I",
+    }
+    POSITIVE: ClassVar[tuple[str, ...]] = ("tau_m", "cm", "tau_syn_E", "tau_syn_E2", "tau_syn_I")
+
+
+#: Model name in YAML -> class. Backends dispatch on ``kind``.
+MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE)}
+
+
+def make_model(kind: str, params: dict):
+    """Build a model from its YAML name and parameter mapping, with clear errors."""
+    if kind not in MODELS:
+        raise GraphError(f"unknown model {kind!r}", fix=suggest(kind, MODELS))
+    cls = MODELS[kind]
+    known = [f.name for f in fields(cls)]
+    for key in params:
+        if key not in known:
+            raise GraphError(
+                f"unknown {kind} parameter {key!r}", fix=suggest(key, known)
+            )
+    values = {}
+    for f in fields(cls):
+        if f.name not in params:
+            continue
+        v = params[f.name]
+        if f.type in ("float", "float | None"):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise GraphError(
+                    f"{kind} parameter {f.name} must be a number, got {v!r}",
+                    fix=f"write {f.name}: <number>",
+                )
+            v = float(v)
+        values[f.name] = v
+    return cls(**values)
+
+
+def receptor_sign(receptor: str) -> int:
+    """+1 for excitatory-type receptors, -1 for inhibitory."""
+    return -1 if receptor == "inhibitory" else 1
+
+
+ALL_RECEPTORS = ("excitatory", "inhibitory", "facilitation", "trigger")

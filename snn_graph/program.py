@@ -1,0 +1,223 @@
+"""The interface every backend's compiled network offers, and its results.
+
+Events follow tonic's event-camera convention: a structured numpy array with
+fields ``x``, ``y``, ``t`` (microseconds) and ``p`` (polarity, 1 = ON).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, Location
+from .graph import Graph, Population
+
+EVENT_DTYPE = np.dtype([("x", "<i2"), ("y", "<i2"), ("t", "<i8"), ("p", "<i1")])
+
+
+def make_events(x, y, t, p) -> np.ndarray:
+    """A tonic-style structured event array, sorted by time."""
+    ev = np.zeros(len(t), dtype=EVENT_DTYPE)
+    ev["x"], ev["y"], ev["t"], ev["p"] = x, y, t, p
+    return ev[np.argsort(ev["t"], kind="stable")]
+
+
+def check_events(events, where: str = "events") -> np.ndarray:
+    """Refuse anything that is not a tonic-style event array, saying why."""
+    if not isinstance(events, np.ndarray) or events.dtype.names is None:
+        raise InputError(f"{where}: expected a structured numpy array with fields x, y, t, p, got "
+                         f"{type(events).__name__}", fix="build one with snn_graph.make_events(x, y, t, p)")
+    missing = [f for f in ("x", "y", "t", "p") if f not in events.dtype.names]
+    if missing:
+        raise InputError(f"{where}: event array lacks field(s) {', '.join(missing)} "
+                         f"(has {', '.join(events.dtype.names)})", fix="events need x, y, t (µs) and p")
+    if events.ndim != 1:
+        raise InputError(f"{where}: event array must be 1-D, got shape {events.shape}", fix="flatten it")
+    if len(events) and (events["t"] < 0).any():
+        raise InputError(f"{where}: negative timestamps", fix="shift times so the first event is at t >= 0")
+    return events
+
+
+def load_events(path) -> np.ndarray:
+    """Read a ``.npy`` event file: a structured array, or an (N, 4) x, y, t, p table."""
+    path = Path(path)
+    try:
+        a = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as e:
+        raise InputError(f"cannot read event file: {e}", Location(str(path)),
+                         "give a .npy file holding a structured array (x, y, t, p) or an (N, 4) table") from None
+    if a.dtype.names is None:
+        if a.ndim == 2 and a.shape[1] == 4 and np.issubdtype(a.dtype, np.number):
+            return make_events(a[:, 0], a[:, 1], a[:, 2], a[:, 3])
+        raise InputError(f"event file holds an array of shape {a.shape} and dtype {a.dtype}",
+                         Location(str(path)), "store a structured array (x, y, t, p) or an (N, 4) table")
+    return check_events(a, str(path))
+
+
+def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Events -> (step, neuron) spikes of a SpikeSource: step = floor(t / dt),
+    neuron = y * width + x, at most one spike per neuron per step."""
+    events = check_events(events, f"input of {pop.name!r}")
+    pol = pop.model.polarity
+    if pol == "positive":
+        events = events[events["p"] > 0]
+    elif pol == "negative":
+        events = events[events["p"] <= 0]
+    h, w = (1, pop.shape[0]) if len(pop.shape) == 1 else pop.shape
+    x = events["x"].astype(np.int64)
+    y = events["y"].astype(np.int64)
+    bad = (x < 0) | (x >= w) | (y < 0) | (y >= h)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(
+            f"event {k} at (x={x[k]}, y={y[k]}) lies outside population {pop.name!r} of {w}x{h} "
+            f"({int(bad.sum())} such events)",
+            fix=f"crop or rescale the events to x < {w}, y < {h} (e.g. a region of interest)",
+        )
+    dt_us = dt * 1000.0
+    if dt_us == int(dt_us):  # exact integer arithmetic for whole-µs steps
+        steps = events["t"].astype(np.int64) // int(dt_us)
+    else:
+        steps = np.floor(events["t"] / dt_us).astype(np.int64)
+    idx = y * w + x
+    key = np.unique(steps * pop.size + idx)
+    return key // pop.size, key % pop.size
+
+
+@dataclass
+class Recording:
+    """Spikes per population as (integer step, neuron index), sorted by step
+    then index; optional membrane traces (steps x neurons)."""
+
+    dt: float
+    start_step: int
+    n_steps: int
+    spikes: dict[str, tuple[np.ndarray, np.ndarray]]
+    v: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def times(self, pop: str) -> np.ndarray:
+        return self.spikes[pop][0]
+
+    def indices(self, pop: str) -> np.ndarray:
+        return self.spikes[pop][1]
+
+    def counts(self) -> dict[str, int]:
+        return {k: int(len(t)) for k, (t, _) in self.spikes.items()}
+
+    def per_neuron(self, pop: str, size: int) -> np.ndarray:
+        return np.bincount(self.spikes[pop][1], minlength=size)
+
+    def window(self, start_step: int, stop_step: int) -> "Recording":
+        out = {}
+        for k, (t, i) in self.spikes.items():
+            keep = (t >= start_step) & (t < stop_step)
+            out[k] = (t[keep], i[keep])
+        return Recording(self.dt, start_step, stop_step - start_step, out)
+
+    @staticmethod
+    def concatenate(parts: list["Recording"]) -> "Recording":
+        first = parts[0]
+        spikes = {k: (np.concatenate([p.spikes[k][0] for p in parts]),
+                      np.concatenate([p.spikes[k][1] for p in parts])) for k in first.spikes}
+        v = {k: np.concatenate([p.v[k] for p in parts]) for k in first.v}
+        return Recording(first.dt, first.start_step, sum(p.n_steps for p in parts), spikes, v)
+
+    def to_npz(self, path) -> None:
+        arrays = {"dt": np.float64(self.dt), "start_step": np.int64(self.start_step),
+                  "n_steps": np.int64(self.n_steps)}
+        for k, (t, i) in self.spikes.items():
+            arrays[f"{k}.times"] = t
+            arrays[f"{k}.indices"] = i
+        for k, v in self.v.items():
+            arrays[f"{k}.v"] = v
+        np.savez_compressed(path, **arrays)
+
+    @staticmethod
+    def from_npz(path) -> "Recording":
+        with np.load(path) as z:
+            names = sorted({k.rsplit(".", 1)[0] for k in z.files if k.endswith(".times")})
+            spikes = {n: (z[f"{n}.times"], z[f"{n}.indices"]) for n in names}
+            v = {k[:-2]: z[k] for k in z.files if k.endswith(".v")}
+            return Recording(float(z["dt"]), int(z["start_step"]), int(z["n_steps"]), spikes, v)
+
+    def same_spikes(self, other: "Recording") -> bool:
+        return self.spikes.keys() == other.spikes.keys() and all(
+            np.array_equal(self.spikes[k][0], other.spikes[k][0])
+            and np.array_equal(self.spikes[k][1], other.spikes[k][1]) for k in self.spikes)
+
+
+class Program(ABC):
+    """A network compiled for one target.
+
+    ``run(events, duration_ms)`` simulates from a fresh state; ``step(events,
+    duration_ms)`` advances by one package and keeps the state (the closed
+    loop calls it every event package); ``reset()`` returns to t = 0.
+    ``events`` is one event array when the graph has a single SpikeSource,
+    else a mapping ``{source population: events}``. Event times are absolute
+    (µs since reset).
+    """
+
+    target: str = ""
+
+    def __init__(self, graph: Graph):
+        self.graph = graph
+        self.dt = graph.dt
+        self.t = 0  # next step to simulate
+
+    @abstractmethod
+    def reset(self) -> None: ...
+
+    @abstractmethod
+    def _advance(self, spikes: dict[str, tuple[np.ndarray, np.ndarray]], n_steps: int) -> Recording:
+        """Simulate steps self.t .. self.t + n_steps - 1 with these source spikes."""
+
+    def run(self, events, duration_ms: float) -> Recording:
+        self.reset()
+        return self.step(events, duration_ms)
+
+    def step(self, events, duration_ms: float | None = None) -> Recording:
+        spikes = self._source_spikes(events)
+        if duration_ms is None:
+            last = max((int(s[0].max()) for s in spikes.values() if len(s[0])), default=self.t - 1)
+            n_steps = max(last + 1 - self.t, 0)
+        else:
+            n = duration_ms / self.dt
+            n_steps = int(round(n))
+            if n_steps < 0 or abs(n - n_steps) > 1e-9:
+                raise InputError(f"duration {duration_ms} ms is not a whole number of steps of {self.dt:g} ms",
+                                 fix=f"use a multiple of {self.dt:g}")
+        end = self.t + n_steps
+        for name, (steps, _) in spikes.items():
+            if len(steps) and (steps.min() < self.t or steps.max() >= end):
+                bad = steps[(steps < self.t) | (steps >= end)][0]
+                raise InputError(
+                    f"input of {name!r} has an event in step {bad}, outside the package's steps "
+                    f"{self.t}..{end - 1} (t = {self.t * self.dt:g} to {end * self.dt:g} ms)",
+                    fix="pass each package's events with a duration that covers them, in time order",
+                )
+        rec = self._advance(spikes, n_steps)
+        self.t = end
+        return rec
+
+    def _source_spikes(self, events) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        sources = self.graph.sources()
+        if events is None:
+            events = {}
+        if isinstance(events, np.ndarray):
+            if len(sources) != 1:
+                raise InputError(f"the network has {len(sources)} SpikeSource populations; pass a mapping "
+                                 f"{{name: events}}", fix=f"sources: {', '.join(p.name for p in sources)}")
+            events = {sources[0].name: events}
+        elif not isinstance(events, dict):
+            check_events(events)  # says what an event array must be
+        names = {p.name for p in sources}
+        for k in events:
+            if k not in names:
+                raise InputError(f"events given for {k!r}, which is not a SpikeSource population",
+                                 fix=f"sources: {', '.join(sorted(names))}")
+        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        return {p.name: source_spikes(events[p.name], p, self.dt) if p.name in events else empty
+                for p in sources}

@@ -1,0 +1,280 @@
+"""The YAML language: load, validate and dump a graph.
+
+```yaml
+format: snn-graph/1
+name: example
+dt: 1.0                       # ms
+populations:
+  input:  {shape: [8, 8], model: SpikeSource, params: {polarity: positive}}
+  layer:  {shape: [4, 4], model: LIF, params: {tau_m: 10.0, cm: 0.25}}
+projections:
+  - pre: input
+    post: layer
+    receptor: excitatory
+    connector: {type: SumPool2d, size: 2}
+    weight: 0.5               # nA, magnitude
+    delay: 1.0                # ms, whole steps
+```
+
+Every error names the file and line, what is wrong and how to fix it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from .connectors import make_connector
+from .errors import GraphError, Location, suggest
+from .graph import Graph, Population, Projection
+from .models import make_model
+
+FORMAT = "snn-graph/1"
+TOP_KEYS = ("format", "name", "dt", "metadata", "populations", "projections")
+POP_KEYS = ("shape", "model", "params")
+PROJ_KEYS = ("name", "pre", "post", "connector", "receptor", "weight", "delay", "recurrent")
+
+
+class _Map(dict):
+    """A mapping that remembers the line of itself and of each key."""
+
+    line: int = 0
+    key_lines: dict
+
+
+class _List(list):
+    line: int = 0
+    item_lines: list
+
+
+class _Loader(yaml.SafeLoader):
+    pass
+
+
+def _construct_map(loader, node):
+    n_own = len([k for k, _ in node.value if k.tag != "tag:yaml.org,2002:merge"])
+    loader.flatten_mapping(node)  # YAML merge keys (<<: *anchor) come first
+    n_merged = len(node.value) - n_own
+    m = _Map()
+    m.line = node.start_mark.line + 1
+    m.key_lines = {}
+    own = set()
+    for i, (k_node, v_node) in enumerate(node.value):
+        key = loader.construct_object(k_node, deep=True)
+        if i >= n_merged:
+            if key in own:
+                raise GraphError(f"duplicate key {key!r}", Location(loader.name, k_node.start_mark.line + 1),
+                                 "keep one of them")
+            own.add(key)
+        m[key] = loader.construct_object(v_node, deep=True)
+        m.key_lines[key] = k_node.start_mark.line + 1
+    return m
+
+
+def _construct_seq(loader, node):
+    s = _List(loader.construct_object(n, deep=True) for n in node.value)
+    s.line = node.start_mark.line + 1
+    s.item_lines = [n.start_mark.line + 1 for n in node.value]
+    return s
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_map)
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_seq)
+
+
+def _line(m, key=None) -> int | None:
+    if key is not None and hasattr(m, "key_lines") and key in m.key_lines:
+        return m.key_lines[key]
+    return getattr(m, "line", None)
+
+
+def _check_keys(m, allowed, what: str, file: str | None):
+    for key in m:
+        if key not in allowed:
+            raise GraphError(f"unknown {what} key {key!r}", Location(file, _line(m, key)), suggest(key, allowed))
+
+
+def loads(text: str, file: str | None = None) -> Graph:
+    """Parse a graph from YAML text; ``file`` names it in error messages."""
+    try:
+        loader = _Loader(text)
+        loader.name = file or "<string>"
+        try:
+            doc = loader.get_single_data()
+        finally:
+            loader.dispose()
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        line = mark.line + 1 if mark else None
+        raise GraphError(f"YAML syntax error: {e.problem or e.context}", Location(file, line),
+                         "check indentation, colons and brackets on this line or the one before") from None
+    except yaml.YAMLError as e:
+        raise GraphError(f"YAML syntax error: {e}", Location(file), "check the file is valid YAML") from None
+    return from_dict(doc, file)
+
+
+def load(path) -> Graph:
+    """Load a graph from a YAML file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise GraphError(f"cannot read network file: {e.strerror}", Location(str(path)),
+                         "check the path") from None
+    return loads(text, str(path))
+
+
+def from_dict(doc, file: str | None = None) -> Graph:
+    where = Location(file, _line(doc))
+    if not isinstance(doc, dict):
+        raise GraphError("a network file is a mapping with populations and projections", where,
+                         "start the file with 'populations:'")
+    _check_keys(doc, TOP_KEYS, "top-level", file)
+    fmt = doc.get("format", FORMAT)
+    if fmt != FORMAT:
+        raise GraphError(f"unsupported format {fmt!r}", Location(file, _line(doc, "format")),
+                         f"write format: {FORMAT}")
+    for key in ("populations", "projections"):
+        if key not in doc:
+            raise GraphError(f"missing '{key}'", where, f"add a '{key}:' section")
+    pops_doc = doc["populations"]
+    if not isinstance(pops_doc, dict) or not pops_doc:
+        raise GraphError("'populations' must be a non-empty mapping of name -> population",
+                         Location(file, _line(doc, "populations")), "write populations: {input: {...}}")
+    populations = {}
+    for name, spec in pops_doc.items():
+        populations[name] = _population(name, spec, file, Location(file, _line(pops_doc, name)))
+    proj_doc = doc["projections"] or []
+    if not isinstance(proj_doc, list):
+        raise GraphError("'projections' must be a list", Location(file, _line(doc, "projections")),
+                         "write each projection as '- pre: ...'")
+    projections = []
+    for i, spec in enumerate(proj_doc):
+        line = proj_doc.item_lines[i] if hasattr(proj_doc, "item_lines") else None
+        projections.append(_projection(spec, file, Location(file, line)))
+    dt = doc.get("dt", 1.0)
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or dt <= 0:
+        raise GraphError(f"dt must be a positive number of ms, got {dt!r}", Location(file, _line(doc, "dt")),
+                         "write dt: 1.0")
+    metadata = doc.get("metadata") or {}
+    return Graph(populations, projections, float(dt), str(doc.get("name", Path(file).stem if file else "network")),
+                 _plain(metadata), source_file=file)
+
+
+def _population(name, spec, file, where) -> Population:
+    if not isinstance(spec, dict):
+        raise GraphError(f"population {name!r} must be a mapping with shape and model", where,
+                         "write {shape: [64, 64], model: LIF, params: {...}}")
+    _check_keys(spec, POP_KEYS, f"population {name!r}", file)
+    for key in ("shape", "model"):
+        if key not in spec:
+            raise GraphError(f"population {name!r} has no {key}", where, f"add {key}: ...")
+    shape = spec["shape"]
+    if isinstance(shape, int):
+        shape = [shape]
+    if not isinstance(shape, list) or not all(isinstance(s, int) and not isinstance(s, bool) for s in shape):
+        raise GraphError(f"population {name!r}: shape must be a list of integers, got {shape!r}",
+                         Location(file, _line(spec, "shape")), "write shape: [64, 64]")
+    params = spec.get("params") or {}
+    if not isinstance(params, dict):
+        raise GraphError(f"population {name!r}: params must be a mapping", Location(file, _line(spec, "params")),
+                         "write params: {tau_m: 10.0}")
+    try:
+        model = make_model(spec["model"], params)
+    except GraphError as e:
+        key_line = None
+        for key in params:
+            if repr(key) in e.what:
+                key_line = _line(params, key)
+        line = key_line or _line(spec, "model" if "model" in e.what and "parameter" not in e.what else "params")
+        raise GraphError(f"population {name!r}: {e.what}", Location(file, line), e.fix) from None
+    return Population(name, tuple(shape), model, where)
+
+
+def _projection(spec, file, where) -> Projection:
+    if not isinstance(spec, dict):
+        raise GraphError("a projection must be a mapping with pre, post and connector", where,
+                         "write - {pre: a, post: b, connector: {type: OneToOne}}")
+    _check_keys(spec, PROJ_KEYS, "projection", file)
+    for key in ("pre", "post", "connector"):
+        if key not in spec:
+            raise GraphError(f"projection has no {key}", where, f"add {key}: ...")
+    label = spec.get("name") or f"{spec['pre']}->{spec['post']}"
+    try:
+        connector = make_connector(spec["connector"])
+    except GraphError as e:
+        raise type(e)(f"projection {label!r}: {e.what}", Location(file, _line(spec, "connector")), e.fix) from None
+    weight = spec.get("weight", 1.0)
+    delay = spec.get("delay", 1.0)
+    for key, v in (("weight", weight), ("delay", delay)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise GraphError(f"projection {label!r}: {key} must be a number, got {v!r}",
+                             Location(file, _line(spec, key)), f"write {key}: 1.0")
+    receptor = spec.get("receptor", "excitatory")
+    recurrent = spec.get("recurrent", False)
+    if not isinstance(recurrent, bool):
+        raise GraphError(f"projection {label!r}: recurrent must be true or false",
+                         Location(file, _line(spec, "recurrent")), "write recurrent: true")
+    # Errors about one field point at that field's line.
+    line_of = {k: Location(file, _line(spec, k)) for k in PROJ_KEYS if k in spec}
+    proj = Projection(str(spec["pre"]), str(spec["post"]), connector, str(receptor), float(weight), float(delay),
+                      str(spec.get("name", "")), recurrent, where)
+    object.__setattr__(proj, "_lines", line_of)
+    return proj
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_plain(x) for x in v]
+    return v
+
+
+# ------------------------------------------------------------------------ dump
+
+def to_dict(graph: Graph) -> dict:
+    pops = {}
+    for name, p in graph.populations.items():
+        d = {"shape": list(p.shape), "model": p.model.kind}
+        params = p.model.to_dict()
+        if params:
+            d["params"] = params
+        pops[name] = d
+    projs = []
+    for p in graph.projections:
+        d = {}
+        if p.name:
+            d["name"] = p.name
+        d.update(pre=p.pre, post=p.post, receptor=p.receptor, connector=p.connector.to_dict(),
+                 weight=p.weight, delay=p.delay)
+        if p.recurrent:
+            d["recurrent"] = True
+        projs.append(d)
+    out = {"format": FORMAT, "name": graph.name, "dt": graph.dt}
+    if graph.metadata:
+        out["metadata"] = graph.metadata
+    out.update(populations=pops, projections=projs)
+    return out
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+def _short_lists(dumper, data):
+    # Short lists of scalars (shapes, strides, kernel rows) read best inline.
+    flow = len(data) <= 9 and all(isinstance(x, (int, float, str)) for x in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_Dumper.add_representer(list, _short_lists)
+
+
+def dumps(graph: Graph) -> str:
+    return yaml.dump(to_dict(graph), Dumper=_Dumper, sort_keys=False, default_flow_style=False)
+
+
+def dump(graph: Graph, path) -> None:
+    Path(path).write_text(dumps(graph))

@@ -1,0 +1,67 @@
+import subprocess
+import sys
+
+import numpy as np
+
+from pinball_model import PINBALL_YAML
+from sim.synthetic import moving_disc
+from snn_compile.cli import main
+from snn_graph import Recording
+
+
+def test_summary_reports_the_papers_counts(capsys):
+    assert main([str(PINBALL_YAML), "--summary"]) == 0
+    out = capsys.readouterr().out
+    assert "24,620 neurons" in out
+    for line in ("input              128x128  SpikeSource    16,384", "filter_map           64x64  LIF             4,096",
+                 "segment_map          22x22  LIF               484", "ds_0                 22x21  TDE               462",
+                 "ds_45                21x21  TDE               441", "ds_wta                   8  LIF                 8",
+                 "angle_readout           36  LIF                36"):
+        assert line in out
+    assert "Conv2d" in out and "36,481" in out  # 3x3 kernel over 64x64 outputs minus the padded edge
+
+
+def test_run_writes_spikes_per_population(tmp_path, capsys):
+    events, duration = moving_disc(0, 1000)
+    np.save(tmp_path / "ev.npy", events)
+    out = tmp_path / "spikes.npz"
+    assert main([str(PINBALL_YAML), "--target", "reference", "--duration", str(duration),
+                 "--input", str(tmp_path / "ev.npy"), "--out", str(out), "--no-progress"]) == 0
+    with np.load(out) as z:
+        assert {"ds_0.times", "ds_0.indices", "input.times", "angle_readout.indices"} <= set(z.files)
+        assert z["ds_0.times"].dtype.kind == "i" and len(z["ds_0.times"]) > len(z["ds_180.times"])
+    assert Recording.from_npz(out).counts()["ds_0"] > 0
+    assert "ds_0" in capsys.readouterr().out
+
+
+def test_unknown_target_lists_the_known_ones(capsys):
+    assert main([str(PINBALL_YAML), "--target", "loihi", "--duration", "10"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown target 'loihi'" in err and "reference" in err
+
+
+def test_bad_files_give_one_clear_line_not_a_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("populations:\n  a: {shape: [2], model: LIF, params: {tau: 3}}\nprojections: []\n")
+    r = subprocess.run([sys.executable, "-m", "snn_compile.cli", str(bad), "--summary"], capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"{bad}:2: population 'a': unknown LIF parameter 'tau'" in r.stderr
+    corrupt = tmp_path / "ev.npy"
+    corrupt.write_bytes(b"not an npy file")
+    r = subprocess.run([sys.executable, "-m", "snn_compile.cli", str(PINBALL_YAML), "--target", "reference",
+                        "--duration", "5", "--input", str(corrupt)], capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "cannot read event file" in r.stderr
+
+
+def test_event_table_input_is_accepted(tmp_path):
+    table = np.array([[64, 64, 0, 1], [65, 64, 10, 1]], dtype=np.int64)
+    np.save(tmp_path / "t.npy", table)
+    assert main([str(PINBALL_YAML), "--target", "reference", "--duration", "5", "--input",
+                 str(tmp_path / "t.npy"), "--no-progress"]) == 0
+
+
+def test_pinball_demo_runs_one_direction(capsys):
+    from snn_compile.pinball_cli import main as pinball
+
+    assert pinball(["demo", "--direction", "90", "--speed", "1000"]) == 0
+    assert "1/1 directions decoded correctly" in capsys.readouterr().out

@@ -1,0 +1,141 @@
+"""The reference simulator against the discrete-time rules of DESIGN.md."""
+
+import math
+
+import numpy as np
+import pytest
+
+from backends.reference import ReferenceProgram
+from conftest import events_at
+from snn_graph import (FLUSH_THRESHOLD, LATCH_THRESHOLD, LIF, Graph, InputError, OneToOne, Population,
+                       Projection, Recording, SpikeSource, make_events)
+
+
+def test_constants_follow_the_board_formulas():
+    c = LIF(tau_m=10.0, cm=0.25, tau_syn_E=5.0, tau_syn_I=20.0, tau_refrac=1.5).constants(1.0)
+    assert c.decay["excitatory"] == math.exp(-1 / 5)
+    assert c.init["excitatory"] == 5.0 * (1 - math.exp(-1 / 5))
+    assert c.exp_tc == math.exp(-0.1) and c.R == 40.0 and c.T_refract == 2
+    assert LIF(tau_refrac=1.0).constants(1.0).T_refract == 1
+    assert LATCH_THRESHOLD == 0.001007080078125 and FLUSH_THRESHOLD == 2**-15
+
+
+def test_lif_with_constant_current_fires_when_the_closed_form_says():
+    tau, theta, v_rest, v_reset, T = 10.0, -50.0, -60.0, -70.0, 2
+    lif = LIF(tau_m=tau, cm=0.25, v_rest=v_rest, v_reset=v_reset, v_thresh=theta, tau_refrac=2.0, i_offset=0.3)
+    g = Graph({"n": Population("n", (1,), lif)}, [])
+    rec = ReferenceProgram(g).run(None, 200)
+    alpha = 0.3 * (tau / 0.25) + v_rest  # -48 mV
+    # v after k updates from v0: alpha - exp(-k/tau) (alpha - v0); first k with v >= theta
+    k_first = math.ceil(tau * math.log((alpha - v_rest) / (alpha - theta)))  # 18 updates: steps 0..17
+    k_next = math.ceil(tau * math.log((alpha - v_reset) / (alpha - theta)))  # 24 updates after reset
+    period = T + k_next  # T frozen steps, then the climb
+    want = [k_first - 1 + n * period for n in range(10) if k_first - 1 + n * period < 200]
+    assert rec.times("n").tolist() == want == [17, 43, 69, 95, 121, 147, 173, 199]
+
+
+def run_pair(graph, fac_step, trig_step, duration=200):
+    ev = {"fac": events_at([(fac_step, 0)]), "trig": events_at([(trig_step, 0)])}
+    return ReferenceProgram(graph).run(ev, duration)
+
+
+def test_tde_spike_count_falls_with_the_facilitation_trigger_interval(sources_to_tde):
+    g = sources_to_tde()
+    counts = [len(run_pair(g, 10, 10 + dt).times("tde")) for dt in range(0, 60, 2)]
+    assert counts[0] > 0
+    assert all(a >= b for a, b in zip(counts, counts[1:])), counts
+    assert counts[0] > counts[-1]
+    # trigger first: nothing, whatever the interval
+    assert all(len(run_pair(g, 10 + dt, 10).times("tde")) == 0 for dt in (1, 3, 10, 30))
+
+
+def step_states(graph, events, n):
+    """TDE state after each of n one-step packages."""
+    prog = ReferenceProgram(graph)
+    tde = prog.neurons["tde"]
+    m, fac, trig, spikes = [], [], [], []
+    for t in range(n):
+        ev = {k: e[(e["t"] >= t * 1000) & (e["t"] < (t + 1) * 1000)] for k, e in events.items()}
+        rec = prog.step(ev, 1.0)
+        m.append(tde.m[0]), fac.append(tde.I["facilitation"][0]), trig.append(tde.I["trigger"][0])
+        spikes.append(len(rec.times("tde")))
+    return np.array(m), np.array(fac), np.array(trig), np.array(spikes)
+
+
+def test_latch_does_not_recapture_while_the_trigger_current_is_nonzero(sources_to_tde):
+    g = sources_to_tde()
+    # pair 1: fac at 0, trig at 5; pair 2 (a fresh, larger facilitation): fac at 20, trig at 22
+    ev = {"fac": events_at([(0, 0), (20, 0)]), "trig": events_at([(5, 0), (22, 0)])}
+    m, fac, trig, _ = step_states(g, ev, 60)
+    latched = m[6]  # trigger arrives at step 6 (delay 1)
+    assert latched > 0
+    assert fac[23] > latched  # the new facilitation is larger ...
+    assert np.all(m[6:60] == latched)  # ... but the latch keeps the first value
+    assert np.all(trig[6:60] >= LATCH_THRESHOLD)
+
+
+def test_tde_is_deaf_until_the_flush_zeroes_the_trigger_then_rearms(sources_to_tde):
+    g = sources_to_tde()
+    # One trigger of weight 0.2 (tau 20): >= 0.001 for 106 steps, nonzero for 70 more.
+    fac_then_trig = lambda t: ([(t, 0)], [(t + 2, 0)])  # noqa: E731
+    for start, fires in ((150, False), (260, True)):
+        f0, t0 = fac_then_trig(0)
+        f1, t1 = fac_then_trig(start)
+        ev = {"fac": events_at(f0 + f1), "trig": events_at(t0 + t1)}
+        m, _, trig, spikes = step_states(g, ev, start + 60)
+        assert spikes[:100].sum() > 0  # the first pair fires
+        second = spikes[start:].sum()
+        assert (second > 0) == fires, (start, second)
+    # and the phase boundaries are where the flush and the latch threshold put them:
+    # the latch sees the peak at the arrival step plus 105 decayed values >= 0.001,
+    # then 70 nonzero values below it (these traces are taken after each step's decay)
+    ev = {"fac": events_at([(0, 0)]), "trig": events_at([(2, 0)])}
+    _, _, trig, _ = step_states(g, ev, 200)
+    above = np.flatnonzero(trig >= LATCH_THRESHOLD)
+    nonzero = np.flatnonzero(trig != 0)
+    assert above[0] == 3 and 1 + len(above) == 106 and nonzero[-1] - above[-1] == 70
+
+
+@pytest.mark.parametrize("delay", [1, 2, 5])
+def test_delays_shift_spikes_by_exactly_their_steps(delay):
+    pops = {"src": Population("src", (3,), SpikeSource()),
+            "out": Population("out", (3,), LIF(tau_m=10.0, cm=0.25, v_rest=-60.0, v_reset=-70.0,
+                                               v_thresh=-50.0, tau_syn_E=5.0, tau_refrac=1.0))}
+    g = Graph(pops, [Projection("src", "out", OneToOne(), "excitatory", 5.0, float(delay))])
+    ev = events_at([(3, 0), (10, 1), (11, 2), (40, 0)])
+    rec = ReferenceProgram(g).run(ev, 80)
+    base = Graph(pops, [Projection("src", "out", OneToOne(), "excitatory", 5.0, 1.0)])
+    rec1 = ReferenceProgram(base).run(ev, 80)
+    assert len(rec1.times("out")) >= 4
+    assert rec.times("out").tolist() == (rec1.times("out") + delay - 1).tolist()
+    assert rec.indices("out").tolist() == rec1.indices("out").tolist()
+    assert rec1.times("out")[0] >= 3 + 1  # a spike at step t arrives at t + delay
+
+
+def test_input_events_become_at_most_one_spike_per_pixel_and_step():
+    src = Population("input", (2, 4), SpikeSource(polarity="positive"))
+    g = Graph({"input": src}, [])
+    ev = make_events([1, 1, 1, 3, 2], [0, 0, 0, 1, 1], [100, 900, 1500, 200, 300], [1, 1, 1, 1, 0])
+    rec = ReferenceProgram(g).run(ev, 5)
+    # (1,0) twice in step 0 -> one spike; (1,0) in step 1; (3,1) -> index 7; the OFF event is dropped
+    assert list(zip(rec.times("input").tolist(), rec.indices("input").tolist())) == [(0, 1), (0, 7), (1, 1)]
+
+
+def test_bad_input_is_refused_clearly():
+    g = Graph({"input": Population("input", (4, 4), SpikeSource())}, [])
+    prog = ReferenceProgram(g)
+    with pytest.raises(InputError, match=r"outside population 'input' of 4x4"):
+        prog.run(make_events([5], [0], [0], [1]), 10)
+    with pytest.raises(InputError, match="outside the package"):
+        prog.run(make_events([1], [0], [20_000], [1]), 10)
+    with pytest.raises(InputError, match="lacks field"):
+        prog.run(np.zeros(3, dtype=[("x", int), ("y", int)]), 10)
+    with pytest.raises(InputError, match="structured numpy array"):
+        prog.run([1, 2, 3], 10)
+
+
+def test_recording_round_trips_through_npz(tmp_path):
+    rec = Recording(1.0, 0, 10, {"a": (np.array([1, 2]), np.array([0, 3])), "b": (np.zeros(0, int), np.zeros(0, int))})
+    rec.to_npz(tmp_path / "r.npz")
+    back = Recording.from_npz(tmp_path / "r.npz")
+    assert back.same_spikes(rec) and back.n_steps == 10

@@ -1,0 +1,150 @@
+import re
+from pathlib import Path
+
+import pytest
+
+from pinball_model import PINBALL_YAML, build_pinball, load_pinball
+from snn_graph import ConnectorError, GraphError, dumps, load, loads
+
+GOOD = """\
+format: snn-graph/1
+name: small
+dt: 1.0
+populations:
+  input:
+    shape: [8, 8]
+    model: SpikeSource
+  layer:
+    shape: [4, 4]
+    model: LIF
+    params:
+      tau_m: 10.0
+      cm: 0.25
+  tde:
+    shape: [4, 3]
+    model: TDE
+projections:
+  - pre: input
+    post: layer
+    receptor: excitatory
+    connector: {type: SumPool2d, size: 2}
+    weight: 0.5
+    delay: 1.0
+  - pre: layer
+    post: tde
+    receptor: facilitation
+    connector: {type: Neighbour, dx: 0, dy: 0}
+    weight: 0.2
+    delay: 2.0
+"""
+
+
+def line_of(text, needle):
+    return next(i for i, l in enumerate(text.splitlines(), 1) if needle in l)
+
+
+def error_for(tmp_path, text):
+    f = tmp_path / "net.yaml"
+    f.write_text(text)
+    with pytest.raises(GraphError) as e:
+        load(f)
+    return str(e.value), str(f)
+
+
+def test_good_file_loads():
+    g = loads(GOOD, "small.yaml")
+    assert g.n_neurons == 64 + 16 + 12
+    assert g.layer_order() == ["input", "layer", "tde"]
+
+
+def test_pinball_yaml_equals_the_builder_and_round_trips():
+    g = load_pinball()
+    assert g == build_pinball()
+    text = dumps(g)
+    again = loads(text)
+    assert again == g
+    assert dumps(again) == text
+
+
+@pytest.mark.parametrize("change, needle, message", [
+    # unknown top-level key
+    (lambda t: t.replace("dt: 1.0", "dt: 1.0\nneurons: 3"), "neurons: 3", "unknown top-level key 'neurons'"),
+    # unknown model key, pointing at the key's own line
+    (lambda t: t.replace("tau_m: 10.0", "tau_mem: 10.0"), "tau_mem", "unknown LIF parameter 'tau_mem'"),
+    # unknown model
+    (lambda t: t.replace("model: TDE", "model: Izhikevich"), "model: Izhikevich", "unknown model 'Izhikevich'"),
+    # unknown population in a projection
+    (lambda t: t.replace("post: layer", "post: layr"), "post: layr", "unknown post population 'layr'"),
+    # a connector whose shapes do not fit: 2x2 blocks do not tile a 7-wide input
+    (lambda t: t.replace("shape: [8, 8]", "shape: [8, 7]"), "type: SumPool2d", "do not tile"),
+    # negative and zero delays, a delay that is not a whole number of steps
+    (lambda t: t.replace("delay: 2.0", "delay: -1.0"), "delay: -1.0", "not positive"),
+    (lambda t: t.replace("delay: 2.0", "delay: 0"), "delay: 0", "not positive"),
+    (lambda t: t.replace("delay: 2.0", "delay: 1.5"), "delay: 1.5", "not a whole number of steps"),
+    # a receptor the model does not have
+    (lambda t: t.replace("receptor: excitatory", "receptor: trigger"), "receptor: trigger",
+     "receptor 'trigger' does not exist on LIF"),
+    # a negative weight (weights are magnitudes)
+    (lambda t: t.replace("weight: 0.5", "weight: -0.5"), "weight: -0.5", "negative weight"),
+    # unknown connector argument
+    (lambda t: t.replace("size: 2}", "size: 2, stride: 2}"), "type: SumPool2d", "unknown SumPool2d argument"),
+])
+def test_bad_input_names_file_line_what_and_fix(tmp_path, change, needle, message):
+    text = change(GOOD)
+    msg, fname = error_for(tmp_path, text)
+    assert message in msg
+    assert msg.startswith(f"{fname}:{line_of(text, needle)}:"), msg
+    assert "Fix:" in msg
+
+
+def test_yaml_syntax_error_names_the_line(tmp_path):
+    text = GOOD.replace("    model: SpikeSource", "    model: [SpikeSource")
+    msg, fname = error_for(tmp_path, text)
+    assert msg.startswith(fname + ":") and "YAML syntax error" in msg
+    line = int(re.match(rf"{re.escape(fname)}:(\d+):", msg).group(1))
+    assert abs(line - line_of(text, "model: [SpikeSource")) <= 2
+    assert "Fix:" in msg
+
+
+def test_undeclared_cycle_is_refused_and_recurrent_accepted():
+    cyc = GOOD + """\
+  - pre: layer
+    post: layer
+    receptor: inhibitory
+    connector: {type: LateralInhibition}
+    weight: 0.1
+"""
+    with pytest.raises(GraphError, match="not declared recurrent"):
+        loads(cyc, "c.yaml")
+    assert len(loads(cyc + "    recurrent: true\n").projections) == 3
+
+
+def test_population_nothing_reaches_is_refused():
+    text = GOOD.replace("projections:", "  orphan: {shape: [2], model: LIF}\nprojections:")
+    with pytest.raises(GraphError, match="'orphan' is reached by no input"):
+        loads(text)
+    biased = text.replace("orphan: {shape: [2], model: LIF}", "orphan: {shape: [2], model: LIF, params: {i_offset: 1.0}}")
+    assert "orphan" in loads(biased).populations
+
+
+def test_duplicate_keys_and_merge_keys(tmp_path):
+    msg, _ = error_for(tmp_path, GOOD.replace("      cm: 0.25", "      cm: 0.25\n      cm: 0.5"))
+    assert "duplicate key 'cm'" in msg
+    # A merge key may be overridden: that is not a duplicate.
+    g = load_pinball()
+    assert g.populations["segment_map"].model.tau_syn_E == 20.0
+    assert g.populations["filter_map"].model.tau_syn_E == 5.0
+
+
+def test_missing_file_is_a_clear_error(tmp_path):
+    with pytest.raises(GraphError, match="cannot read network file"):
+        load(tmp_path / "nope.yaml")
+
+
+def test_connector_errors_are_connector_errors():
+    with pytest.raises(ConnectorError):
+        loads(GOOD.replace("shape: [4, 3]", "shape: [4, 5]"))
+
+
+def test_pinball_yaml_is_shipped_with_the_package():
+    assert PINBALL_YAML.exists() and Path(PINBALL_YAML).suffix == ".yaml"
