@@ -156,11 +156,13 @@ class Program(ABC):
     duration_ms)`` advances by one package and keeps the state (the closed
     loop calls it every event package); ``reset()`` returns to t = 0.
     ``events`` is one event array when the graph has a single SpikeSource,
-    else a mapping ``{source population: events}``. Event times are absolute
-    (µs since reset).
+    else a mapping ``{source population: events}``; a list of B of those
+    drives B independent streams (``batch = B``) and returns a list of B
+    recordings. Event times are absolute (µs since reset).
     """
 
     target: str = ""
+    batch: int = 1
 
     def __init__(self, graph: Graph):
         self.graph = graph
@@ -171,17 +173,24 @@ class Program(ABC):
     def reset(self) -> None: ...
 
     @abstractmethod
-    def _advance(self, spikes: dict[str, tuple[np.ndarray, np.ndarray]], n_steps: int) -> Recording:
-        """Simulate steps self.t .. self.t + n_steps - 1 with these source spikes."""
+    def _advance(self, spikes: list[dict[str, tuple[np.ndarray, np.ndarray]]], n_steps: int) -> list[Recording]:
+        """Simulate steps self.t .. self.t + n_steps - 1 with these source spikes, one dict per stream."""
 
-    def run(self, events, duration_ms: float) -> Recording:
+    def run(self, events, duration_ms: float):
         self.reset()
         return self.step(events, duration_ms)
 
-    def step(self, events, duration_ms: float | None = None) -> Recording:
-        spikes = self._source_spikes(events)
+    def step(self, events, duration_ms: float | None = None):
+        batched = isinstance(events, (list, tuple))
+        streams = list(events) if batched else [events]
+        if len(streams) != self.batch:
+            raise InputError(
+                f"this program runs {self.batch} stream(s) but got {len(streams)} input(s)",
+                fix=f"pass a list of {self.batch} event arrays" if self.batch > 1 else "pass one event array",
+            )
+        spikes = [self._source_spikes(e) for e in streams]
         if duration_ms is None:
-            last = max((int(s[0].max()) for s in spikes.values() if len(s[0])), default=self.t - 1)
+            last = max((int(s[0].max()) for sp in spikes for s in sp.values() if len(s[0])), default=self.t - 1)
             n_steps = max(last + 1 - self.t, 0)
         else:
             n = duration_ms / self.dt
@@ -190,17 +199,18 @@ class Program(ABC):
                 raise InputError(f"duration {duration_ms} ms is not a whole number of steps of {self.dt:g} ms",
                                  fix=f"use a multiple of {self.dt:g}")
         end = self.t + n_steps
-        for name, (steps, _) in spikes.items():
-            if len(steps) and (steps.min() < self.t or steps.max() >= end):
-                bad = steps[(steps < self.t) | (steps >= end)][0]
-                raise InputError(
-                    f"input of {name!r} has an event in step {bad}, outside the package's steps "
-                    f"{self.t}..{end - 1} (t = {self.t * self.dt:g} to {end * self.dt:g} ms)",
-                    fix="pass each package's events with a duration that covers them, in time order",
-                )
-        rec = self._advance(spikes, n_steps)
+        for sp in spikes:
+            for name, (steps, _) in sp.items():
+                if len(steps) and (steps.min() < self.t or steps.max() >= end):
+                    bad = steps[(steps < self.t) | (steps >= end)][0]
+                    raise InputError(
+                        f"input of {name!r} has an event in step {bad}, outside the package's steps "
+                        f"{self.t}..{end - 1} (t = {self.t * self.dt:g} to {end * self.dt:g} ms)",
+                        fix="pass each package's events with a duration that covers them, in time order",
+                    )
+        recs = self._advance(spikes, n_steps)
         self.t = end
-        return rec
+        return recs if batched else recs[0]
 
     def _source_spikes(self, events) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         sources = self.graph.sources()

@@ -131,7 +131,9 @@ def test_bad_input_is_refused_clearly():
     with pytest.raises(InputError, match="lacks field"):
         prog.run(np.zeros(3, dtype=[("x", int), ("y", int)]), 10)
     with pytest.raises(InputError, match="structured numpy array"):
-        prog.run([1, 2, 3], 10)
+        prog.run("events.npy", 10)
+    with pytest.raises(InputError, match="runs 1 stream"):
+        prog.run([make_events([1], [0], [0], [1])] * 2, 10)
 
 
 def test_recording_round_trips_through_npz(tmp_path):

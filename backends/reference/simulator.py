@@ -142,6 +142,7 @@ class ReferenceProgram(Program):
     def _advance(self, spikes, n_steps):
         from tqdm import tqdm
 
+        (spikes,) = spikes  # one stream
         L = self.max_delay + 1
         # Source spikes grouped by step.
         src = {}
@@ -181,7 +182,7 @@ class ReferenceProgram(Program):
                     self.history[name][t % L] = empty
         rec = {n: (np.concatenate(ts) if ts else empty.copy(), np.concatenate(ix) if ix else empty.copy())
                for n, (ts, ix) in out.items()}
-        return Recording(self.dt, self.t, n_steps, rec, v_trace)
+        return [Recording(self.dt, self.t, n_steps, rec, v_trace)]
 
     def _no_bar(self, n_steps: int):
         if self.progress is None:
