@@ -21,7 +21,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) benchmarks/reference_speed.py
+	$(PY) benchmarks/speed.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache

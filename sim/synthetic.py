@@ -69,3 +69,19 @@ def noise_events(rate_hz_per_px: float, duration_ms: float, size: int = 128, see
     n = rng.poisson(rate_hz_per_px * size * size * duration_ms / 1000.0)
     return make_events(rng.integers(0, size, n), rng.integers(0, size, n),
                        np.sort(rng.integers(0, int(duration_ms * 1000), n)), rng.integers(0, 2, n))
+
+
+def crossings(angle_deg: float, speeds_px_s=(200.0, 500.0, 1000.0, 500.0), radius: float = 15.0,
+              size: int = 128, gap_ms: float = 20.0):
+    """The disc crossing the field of view once per speed, one pass after the
+    other in the same direction (a speed profile, as the paper's minimal
+    simulator). Returns ``(events, duration_ms)``."""
+    parts, t0 = [], 0.0
+    for v in speeds_px_s:
+        ev, dur = moving_disc(angle_deg, v, radius, size)
+        ev = ev.copy()
+        ev["t"] += int(t0 * 1000)
+        parts.append(ev)
+        t0 += dur + gap_ms
+    events = np.concatenate(parts)
+    return events[np.argsort(events["t"], kind="stable")], float(np.ceil(t0))

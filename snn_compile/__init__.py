@@ -20,13 +20,17 @@ class Target:
     module: str
     factory: str
     description: str
+    options: tuple = ()  # option names the factory accepts
 
 
 TARGETS: dict[str, Target] = {
     t.name: t
     for t in (
         Target("reference", "backends.reference", "compile_reference",
-               "executable specification: numpy float64, step by step (CPU)"),
+               "executable specification: numpy float64, step by step (CPU)", ("progress", "record_v")),
+        Target("torch", "backends.torch", "compile_torch",
+               "PyTorch tensors, CPU or CUDA, float64 (exact) or float32, batched",
+               ("dtype", "device", "batch", "connectivity", "progress", "chunk_elements")),
     )
 }
 
@@ -37,6 +41,10 @@ def compile(graph: Graph, target: str = "reference", **options) -> Program:  # n
         known = "\n".join(f"  {t.name:<10} {t.description}" for t in TARGETS.values())
         raise GraphError(f"unknown target {target!r}", fix=f"use one of the known targets:\n{known}")
     t = TARGETS[target]
+    unknown = [k for k in options if k not in t.options]
+    if unknown:
+        raise GraphError(f"target {target!r} has no option {unknown[0]!r}",
+                         fix=f"its options are: {', '.join(t.options) or 'none'}")
     factory = getattr(importlib.import_module(t.module), t.factory)
     return factory(graph, **options)
 

@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", metavar="SPIKES.npz",
                     help="write spikes: arrays P.times (step) and P.indices for every population P")
     ap.add_argument("--dump", metavar="FILE.yaml", help="write the validated network back as YAML")
+    ap.add_argument("--device", help="torch: cpu (default) or cuda")
+    ap.add_argument("--dtype", choices=["float64", "float32"], help="torch: float64 (exact, default) or float32")
     ap.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     return ap
 
@@ -83,6 +85,9 @@ def _main(args, ap) -> int:
         ap.error("--target needs --duration MS")
     events = load_events(args.input) if args.input else None
     options = {"progress": False} if args.no_progress else {}
+    for key in ("device", "dtype"):
+        if getattr(args, key) is not None:
+            options[key] = getattr(args, key)
     program = compile(graph, args.target, **options)
     t0 = time.perf_counter()
     rec: Recording = program.run(events, args.duration)

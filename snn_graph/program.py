@@ -149,6 +149,23 @@ class Recording:
             and np.array_equal(self.spikes[k][1], other.spikes[k][1]) for k in self.spikes)
 
 
+def _crop(events, end_us: float):
+    """Events before ``end_us``, for one array, a mapping of arrays, or a list of either."""
+    if isinstance(events, (list, tuple)):
+        return [_crop(e, end_us) for e in events]
+    if isinstance(events, dict):
+        return {k: _crop(e, end_us) for k, e in events.items()}
+    if isinstance(events, np.ndarray) and events.dtype.names and "t" in events.dtype.names:
+        late = events["t"] >= end_us
+        if late.any():
+            import warnings
+
+            warnings.warn(f"{int(late.sum())} events at or after {end_us / 1000:g} ms are outside the run and "
+                          f"were left out", stacklevel=3)
+            return events[~late]
+    return events
+
+
 class Program(ABC):
     """A network compiled for one target.
 
@@ -177,8 +194,9 @@ class Program(ABC):
         """Simulate steps self.t .. self.t + n_steps - 1 with these source spikes, one dict per stream."""
 
     def run(self, events, duration_ms: float):
+        """Simulate ``duration_ms`` from a fresh state; events at or after the end are left out (with a warning)."""
         self.reset()
-        return self.step(events, duration_ms)
+        return self.step(_crop(events, duration_ms * 1000.0), duration_ms)
 
     def step(self, events, duration_ms: float | None = None):
         batched = isinstance(events, (list, tuple))

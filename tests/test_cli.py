@@ -65,3 +65,34 @@ def test_pinball_demo_runs_one_direction(capsys):
 
     assert pinball(["demo", "--direction", "90", "--speed", "1000"]) == 0
     assert "1/1 directions decoded correctly" in capsys.readouterr().out
+
+
+def test_torch_target_from_the_cli(tmp_path, capsys):
+    events, duration = moving_disc(90, 1000)
+    np.save(tmp_path / "ev.npy", events)
+    outs = {}
+    for dtype in ("float64", "float32"):
+        out = tmp_path / f"{dtype}.npz"
+        assert main([str(PINBALL_YAML), "--target", "torch", "--dtype", dtype, "--duration", str(duration),
+                     "--input", str(tmp_path / "ev.npy"), "--out", str(out), "--no-progress"]) == 0
+        outs[dtype] = Recording.from_npz(out)
+    ref = tmp_path / "ref.npz"
+    assert main([str(PINBALL_YAML), "--target", "reference", "--duration", str(duration),
+                 "--input", str(tmp_path / "ev.npy"), "--out", str(ref), "--no-progress"]) == 0
+    assert Recording.from_npz(ref).same_spikes(outs["float64"])
+    assert outs["float32"].counts()["ds_90"] > 0
+
+
+def test_options_a_target_does_not_take_are_refused(capsys):
+    assert main([str(PINBALL_YAML), "--target", "reference", "--dtype", "float32", "--duration", "5"]) == 2
+    assert "has no option 'dtype'" in capsys.readouterr().err
+
+
+def test_cuda_without_a_gpu_is_a_clear_error(capsys):
+    import pytest
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    assert main([str(PINBALL_YAML), "--target", "torch", "--device", "cuda", "--duration", "5"]) == 2
+    assert "no CUDA GPU" in capsys.readouterr().err

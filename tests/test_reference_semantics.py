@@ -127,7 +127,9 @@ def test_bad_input_is_refused_clearly():
     with pytest.raises(InputError, match=r"outside population 'input' of 4x4"):
         prog.run(make_events([5], [0], [0], [1]), 10)
     with pytest.raises(InputError, match="outside the package"):
-        prog.run(make_events([1], [0], [20_000], [1]), 10)
+        prog.step(make_events([1], [0], [20_000], [1]), 10)
+    with pytest.warns(UserWarning, match="1 events at or after 10 ms"):
+        assert len(prog.run(make_events([1, 2], [0, 0], [500, 20_000], [1, 1]), 10).times("input")) == 1
     with pytest.raises(InputError, match="lacks field"):
         prog.run(np.zeros(3, dtype=[("x", int), ("y", int)]), 10)
     with pytest.raises(InputError, match="structured numpy array"):

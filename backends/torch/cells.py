@@ -1,0 +1,114 @@
+"""Neuron cells as pure step functions, in the style of Norse.
+
+``step(inputs, state, params) -> (spikes, state)`` with ``State`` and
+``Params`` NamedTuples of tensors (params broadcast over the batch). The
+update order is sPyNNaker's (DESIGN.md, and the reference simulator):
+arriving weights, TDE latch, membrane closed form / refractory countdown,
+threshold and reset, then current decay with flush to zero. Every operation
+is the same IEEE operation, in the same order, as the numpy reference, so
+float64 results are bit-identical.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+
+from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD
+
+
+class LIFParams(NamedTuple):
+    init: tuple  # per receptor (excitatory, inhibitory), tensors (n,)
+    decay: tuple
+    R: torch.Tensor
+    v_rest: torch.Tensor
+    exp_tc: torch.Tensor
+    v_thresh: torch.Tensor
+    v_reset: torch.Tensor
+    i_offset: torch.Tensor
+    T_refract: torch.Tensor  # int64
+
+
+class LIFState(NamedTuple):
+    v: torch.Tensor
+    refract: torch.Tensor  # int64
+    I: tuple  # per receptor
+
+
+class TDEParams(NamedTuple):
+    init: tuple  # (facilitation, trigger, inhibitory)
+    decay: tuple
+    R: torch.Tensor
+    v_rest: torch.Tensor
+    exp_tc: torch.Tensor
+    v_thresh: torch.Tensor
+    v_reset: torch.Tensor
+    i_offset: torch.Tensor
+    T_refract: torch.Tensor
+    scaling_factor: torch.Tensor
+
+
+class TDEState(NamedTuple):
+    v: torch.Tensor
+    refract: torch.Tensor
+    I: tuple  # (facilitation, trigger, inhibitory)
+    m: torch.Tensor  # latched facilitation (the "multiplicator")
+    trig_old: torch.Tensor
+
+
+def _arrive(I: tuple, inputs: tuple, init: tuple) -> tuple:
+    return tuple(i if w is None else i + w * k for i, w, k in zip(I, inputs, init))
+
+
+def _membrane(drive, inh, v, refract, p):
+    """Closed-form LIF outside refractoriness, threshold, reset."""
+    current = drive - inh + p.i_offset
+    alpha = current * p.R + p.v_rest
+    active = refract <= 0
+    v = torch.where(active, alpha - p.exp_tc * (alpha - v), v)
+    refract = torch.where(active, refract, refract - 1)
+    spikes = v >= p.v_thresh
+    v = torch.where(spikes, p.v_reset, v)
+    refract = torch.where(spikes, p.T_refract, refract)
+    return spikes, v, refract
+
+
+def _decay(I: tuple, decay: tuple) -> tuple:
+    out = []
+    for i, d in zip(I, decay):
+        i = i * d
+        out.append(torch.where(i.abs() < FLUSH_THRESHOLD, torch.zeros_like(i), i))
+    return tuple(out)
+
+
+def lif_step(inputs: tuple, state: LIFState, p: LIFParams):
+    """PyNN IF_curr_exp; ``inputs`` = summed arriving weights per receptor (or None)."""
+    I = _arrive(state.I, inputs, p.init)
+    spikes, v, refract = _membrane(I[0], I[1], state.v, state.refract, p)
+    return spikes, LIFState(v, refract, _decay(I, p.decay))
+
+
+def tde_step(inputs: tuple, state: TDEState, p: TDEParams):
+    """sPyNNaker IF_curr_exp_sEMD: the latch, then the LIF membrane."""
+    I = _arrive(state.I, inputs, p.init)
+    fac, trig, inh = I
+    arm = (trig >= LATCH_THRESHOLD) & (state.m == 0.0) & (state.trig_old == 0.0)
+    m = torch.where(arm, fac, state.m)
+    m = torch.where(trig < LATCH_THRESHOLD, torch.zeros_like(m), m)
+    drive = trig * m * p.scaling_factor
+    spikes, v, refract = _membrane(drive, inh, state.v, state.refract, p)
+    return spikes, TDEState(v, refract, _decay(I, p.decay), m, trig)
+
+
+def lif_state(v_init, batch: int, n_receptors: int) -> LIFState:
+    # Distinct tensors: the fused CPU kernel updates state in place.
+    v = v_init.expand(batch, -1).clone()
+    return LIFState(v, torch.zeros(v.shape, dtype=torch.int64, device=v.device),
+                    tuple(torch.zeros_like(v) for _ in range(n_receptors)))
+
+
+def tde_state(v_init, batch: int) -> TDEState:
+    v = v_init.expand(batch, -1).clone()
+    return TDEState(v, torch.zeros(v.shape, dtype=torch.int64, device=v.device),
+                    tuple(torch.zeros_like(v) for _ in range(3)), torch.zeros_like(v), torch.zeros_like(v))

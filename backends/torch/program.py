@@ -1,0 +1,408 @@
+"""The graph as PyTorch tensors: batched, streaming, CPU or CUDA.
+
+Lowering. Populations are grouped into *stages* by depth in the graph of
+strongly connected components: a stage's inputs come from earlier stages or,
+through recurrent projections, from itself. Populations of one model in one
+stage form a *block* (the 8 DS populations are one TDE block of 3,612 cells)
+with per-neuron parameter vectors.
+
+Execution. Time is processed in windows of up to ``chunk`` steps. For each
+stage in order, the feed-forward input of the whole window is computed at
+once (one convolution over steps x streams), then the stage's blocks are
+stepped through the window with the cell functions of :mod:`.cells`, adding
+recurrent input step by step. Every delay is >= 1 step, so a stage never needs
+its own spikes of the current step. Each population keeps a spike history of
+``max_delay`` steps across windows (the per-projection ring buffer), so
+windows and streaming packages of any length give identical results.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+import torch
+
+from snn_graph.errors import GraphError
+from snn_graph.graph import Graph
+from snn_graph.models import TDE
+from snn_graph.program import Program, Recording
+
+from . import cells, cpu_kernel
+from .ops import SequentialDenseOp, lower, lower_recurrent
+
+DTYPES = {"float64": torch.float64, "float32": torch.float32}
+
+
+@dataclass
+class _Block:
+    kind: str  # "LIF" or "TDE"
+    pops: list  # population names, in order
+    slices: dict  # name -> slice in the block
+    n: int
+    params: object = None
+    state: object = None
+    receptors: tuple = ()
+
+
+@dataclass
+class _Stage:
+    blocks: list
+    pops: list
+    ff: list = field(default_factory=list)  # (op, pre, post, receptor index, block)
+    rec: list = field(default_factory=list)
+    fused: bool = False  # stepped by the CPU kernel
+
+
+def _stages(graph: Graph) -> list[list[str]]:
+    g = graph.topology()
+    cond = nx.condensation(nx.DiGraph(g))
+    depth = {}
+    for c in nx.topological_sort(cond):
+        preds = list(cond.predecessors(c))
+        depth[c] = 1 + max((depth[p] for p in preds), default=-1)
+    order = list(graph.populations)
+    by_depth: dict[int, list[str]] = {}
+    for c, d in depth.items():
+        by_depth.setdefault(d, []).extend(cond.nodes[c]["members"])
+    return [sorted(by_depth[d], key=order.index) for d in sorted(by_depth)]
+
+
+class TorchProgram(Program):
+    """A graph compiled to PyTorch. ``dtype`` float64 is exact against the
+    reference; float32 is faster and close. ``batch`` independent streams
+    share the network."""
+
+    target = "torch"
+
+    def __init__(self, graph: Graph, dtype: str = "float64", device: str = "cpu", batch: int = 1,
+                 connectivity: str = "auto", kernel: str = "auto", chunk_elements: int = 1 << 24,
+                 progress: bool | None = None):
+        super().__init__(graph)
+        if dtype not in DTYPES:
+            raise GraphError(f"unknown dtype {dtype!r} for the torch target", fix="use float64 or float32")
+        if str(device).startswith("cuda") and not torch.cuda.is_available():
+            raise GraphError(f"device {device!r} asked for, but this torch sees no CUDA GPU",
+                             fix="use --device cpu, or install a CUDA build of torch on a machine with a GPU")
+        if not (isinstance(batch, int) and batch >= 1):
+            raise GraphError(f"batch must be a positive integer, got {batch!r}", fix="use batch=1 or more")
+        if connectivity not in ("auto", "event", "structured"):
+            raise GraphError(f"unknown connectivity {connectivity!r}", fix="use auto, event or structured")
+        self.dtype = DTYPES[dtype]
+        self.device = torch.device(device)
+        self.connectivity = connectivity if connectivity != "auto" else (
+            "structured" if self.device.type == "cuda" else "event")
+        if kernel not in ("auto", "torch", "cpu"):
+            raise GraphError(f"unknown kernel {kernel!r}", fix="use auto, torch or cpu")
+        if kernel == "cpu" and (self.device.type != "cpu" or not cpu_kernel.available()):
+            raise GraphError("kernel 'cpu' needs device cpu and numba", fix="use kernel='torch' or install numba")
+        if kernel == "auto":
+            kernel = "cpu" if self.device.type == "cpu" and cpu_kernel.available() else "torch"
+        self.kernel = kernel
+        if kernel == "cpu":
+            self.connectivity = "event"  # the CPU kernel delivers spikes itself, event by event
+        self.batch = batch
+        self.progress = progress
+        largest = max(p.size for p in graph.populations.values())
+        self.chunk = int(max(1, min(4096, chunk_elements // (batch * largest))))
+        self._build()
+        self.reset()
+
+    # ------------------------------------------------------------------ lowering
+    def _t(self, values, dtype=None):
+        return torch.tensor(np.asarray(values), dtype=dtype or self.dtype, device=self.device)
+
+    def _build(self):
+        g = self.graph
+        self.stage_of = {}
+        self.block_of = {}
+        self.stages = []
+        for k, names in enumerate(_stages(g)):
+            blocks = []
+            for kind in ("LIF", "TDE"):
+                pops = [n for n in names if not g.populations[n].is_source and g.populations[n].model.kind == kind]
+                if not pops:
+                    continue
+                slices, start = {}, 0
+                for n in pops:
+                    slices[n] = slice(start, start + g.populations[n].size)
+                    start += g.populations[n].size
+                block = _Block(kind, pops, slices, start)
+                block.receptors = g.populations[pops[0]].model.receptors
+                block.params = self._params(block)
+                blocks.append(block)
+                for n in pops:
+                    self.block_of[n] = block
+            for n in names:
+                self.stage_of[n] = k
+            self.stages.append(_Stage(blocks, names))
+        self.max_delay = 1
+        for p in g.projections:
+            recurrent = self.stage_of[p.pre] == self.stage_of[p.post]
+            ops = (lower_recurrent if recurrent else lower)(g, p, self.dtype, self.device, self.connectivity)
+            for op in ops:
+                self.max_delay = max(self.max_delay, op.delay)
+                block = self.block_of[p.post]
+                entry = (op, p.pre, p.post, block.receptors.index(p.receptor), block)
+                stage = self.stages[self.stage_of[p.post]]
+                (stage.rec if recurrent else stage.ff).append(entry)
+        for stage in self.stages:
+            stage.fused = self.kernel == "cpu" and bool(stage.blocks) and (
+                not stage.rec or (len(stage.blocks) == 1 and all(isinstance(e[0], SequentialDenseOp)
+                                                                  for e in stage.rec)))
+            for b in stage.blocks:
+                if stage.fused:
+                    self._fuse(b, [e for e in stage.rec if e[4] is b])
+        # Receptors of a population fed by several feed-forward projections: each is summed apart.
+        feeds = {}
+        for stage in self.stages:
+            for op, pre, post, r, block in stage.ff:
+                feeds[(post, r)] = feeds.get((post, r), 0) + 1
+        self.shared = {key for key, count in feeds.items() if count > 1}
+        self._tmp = np.zeros(max(p.size for p in g.populations.values()),
+                             np.float64 if self.dtype == torch.float64 else np.float32)
+
+    def _fuse(self, block: _Block, rec: list):
+        """Numpy views and recurrent tables for the CPU kernel."""
+        np_dtype = np.float64 if self.dtype == torch.float64 else np.float32
+        p = block.params
+        n = block.n
+        init = [t.numpy() for t in p.init] + [np.zeros(n, np_dtype)] * (3 - len(p.init))
+        decay = [t.numpy() for t in p.decay] + [np.ones(n, np_dtype)] * (3 - len(p.decay))
+        scaling = p.scaling_factor.numpy() if block.kind == "TDE" else np.zeros(n, np_dtype)
+        R, v_rest, i_off, thr = p.R.numpy(), p.v_rest.numpy(), p.i_offset.numpy(), p.v_thresh.numpy()
+        zero = np.zeros(n, np_dtype)
+        rest = ((zero - zero) + i_off) * R + v_rest  # alpha with nothing arriving, in the working precision
+        rest = np.where(rest < thr, rest, np.nan).astype(np_dtype)  # a resting point above threshold is none
+        meta, weights, off = [], [], 0
+        for op, pre, post, r, _ in rec:
+            w = op.matrix.numpy()
+            ps, qs = block.slices[pre], block.slices[post]
+            meta.append((ps.start, ps.stop - ps.start, qs.start, qs.stop - qs.start, r, op.delay, off))
+            weights.append(w.ravel())
+            off += w.size
+        block.kernel_args = dict(
+            init=init, decay=decay, scaling=scaling, rest=rest,
+            rec_meta=np.array(meta, dtype=np.int64).reshape(-1, 7),
+            rec_w=np.concatenate(weights).astype(np_dtype) if weights else np.zeros(0, np_dtype),
+            dummy_in=np.zeros((1, 1, 1), np_dtype))
+
+    def _params(self, block: _Block):
+        consts = [self.graph.populations[n].constants(self.dt) for n in block.pops]
+        sizes = [self.graph.populations[n].size for n in block.pops]
+
+        def vec(get, dtype=None):
+            return self._t(np.concatenate([np.full(s, get(c)) for c, s in zip(consts, sizes)]), dtype)
+
+        common = dict(
+            init=tuple(vec(lambda c, r=r: c.init[r]) for r in block.receptors),
+            decay=tuple(vec(lambda c, r=r: c.decay[r]) for r in block.receptors),
+            R=vec(lambda c: c.R), v_rest=vec(lambda c: c.v_rest), exp_tc=vec(lambda c: c.exp_tc),
+            v_thresh=vec(lambda c: c.v_thresh), v_reset=vec(lambda c: c.v_reset),
+            i_offset=vec(lambda c: c.i_offset), T_refract=vec(lambda c: c.T_refract, torch.int64),
+        )
+        block.v_init = vec(lambda c: c.v_init)
+        if block.kind == "TDE":
+            return cells.TDEParams(**common, scaling_factor=vec(lambda c: c.scaling_factor))
+        return cells.LIFParams(**common)
+
+    # ------------------------------------------------------------------ state
+    def reset(self):
+        self.t = 0
+        for stage in self.stages:
+            for b in stage.blocks:
+                b.state = (cells.tde_state(b.v_init, self.batch) if b.kind == "TDE"
+                           else cells.lif_state(b.v_init, self.batch, len(b.receptors)))
+        M = self.max_delay
+        self.tail = {n: torch.zeros(M, self.batch, p.size, dtype=self.dtype, device=self.device)
+                     for n, p in self.graph.populations.items() if not p.is_source}
+        empty = np.zeros(0, np.int64)
+        self.src_recent = {p.name: (empty, empty, empty) for p in self.graph.sources()}
+
+    # ------------------------------------------------------------------ running
+    def _advance(self, spikes, n_steps):
+        from tqdm import tqdm
+
+        parts = [[] for _ in range(self.batch)]
+        starts = range(self.t, self.t + n_steps, self.chunk)
+        bar = tqdm(total=n_steps, desc=f"torch {str(self.device)}", unit="step", leave=False,
+                   disable=True if self.progress is False or (self.progress is None and n_steps < 2000) else None)
+        for start in starts:
+            T = min(self.chunk, self.t + n_steps - start)
+            window = self._window(spikes, start, T)
+            for b in range(self.batch):
+                parts[b].append(self._record(window, b, start, T))
+            bar.update(T)
+        bar.close()
+        if not parts[0]:
+            empty = {n: (np.zeros(0, np.int64), np.zeros(0, np.int64)) for n in self.graph.populations}
+            return [Recording(self.dt, self.t, 0, dict(empty)) for _ in range(self.batch)]
+        return [Recording.concatenate(p) for p in parts]
+
+    def _window(self, spikes, start, T):
+        M, B = self.max_delay, self.batch
+        self._bufs = {}  # fused blocks' spike buffers: name -> (array, column offset)
+        hist = {}  # name -> (M + T, B, n): M steps of history, then this window
+        src = {}  # source name -> (step, stream, neuron) of its spikes in steps start - M .. start + T - 1
+        for p in self.graph.sources():
+            parts = [self.src_recent[p.name]]
+            for b, sp in enumerate(spikes):
+                steps, idx = sp[p.name]
+                lo, hi = np.searchsorted(steps, [start, start + T])
+                parts.append((steps[lo:hi], np.full(hi - lo, b), idx[lo:hi]))
+            src[p.name] = tuple(np.concatenate([q[i] for q in parts]) for i in range(3))
+            keep = src[p.name][0] >= start + T - M
+            self.src_recent[p.name] = tuple(a[keep] for a in src[p.name])
+            if self.connectivity == "structured":
+                x = torch.zeros(M + T, B, p.size, dtype=self.dtype, device=self.device)
+                s, b, i = src[p.name]
+                x[torch.as_tensor(s - start + M), torch.as_tensor(b), torch.as_tensor(i)] = 1.0
+                hist[p.name] = x
+        for stage in self.stages:
+            if not stage.blocks:
+                continue
+            for n in stage.pops:
+                x = torch.empty(M + T, B, self.graph.populations[n].size, dtype=self.dtype, device=self.device)
+                x[:M] = self.tail[n]
+                hist[n] = x
+            # Feed-forward input of the whole window, per block and receptor.
+            inputs = {id(b): [None] * len(b.receptors) for b in stage.blocks}
+            events = {}  # (pre, delay) -> spike list of the window's shifted input, shared by its ops
+            for op, pre, post, r, block in ([] if stage.fused else stage.ff):
+                if op.needs == "events":
+                    key = (pre, op.delay)
+                    if key not in events:
+                        events[key] = self._events(pre, op.delay, hist, src, start, T)
+                    contrib = op(events[key], T * B).reshape(T, B, -1)
+                else:
+                    contrib = op(hist[pre][M - op.delay:M - op.delay + T].reshape(T * B, -1)).reshape(T, B, -1)
+                acc = inputs[id(block)]
+                if acc[r] is None:
+                    acc[r] = torch.zeros(T, B, block.n, dtype=self.dtype, device=self.device)
+                acc[r][:, :, block.slices[post]] += contrib
+            if stage.fused:
+                self._deliver_fused(stage, inputs, hist, src, start, T)
+                self._run_fused(stage, inputs, hist, T)
+                continue
+            for k in range(T):
+                step_in = {}
+                for b in stage.blocks:
+                    step_in[id(b)] = [None if a is None else a[k] for a in inputs[id(b)]]
+                for op, pre, post, r, block in stage.rec:
+                    x = hist[pre][M + k - op.delay]
+                    if op.needs == "events":
+                        nz = torch.nonzero(x)
+                        contrib = op((nz[:, 0], nz[:, 1]), B)
+                    else:
+                        contrib = op(x)
+                    cur = step_in[id(block)]
+                    cur[r] = contrib.new_zeros(B, block.n) if cur[r] is None else cur[r].clone()
+                    cur[r][:, block.slices[post]] += contrib
+                for b in stage.blocks:
+                    step = cells.tde_step if b.kind == "TDE" else cells.lif_step
+                    s, b.state = step(tuple(step_in[id(b)]), b.state, b.params)
+                    s = s.to(self.dtype)
+                    for n in b.pops:
+                        hist[n][M + k] = s[:, b.slices[n]]
+        for n, x in hist.items():
+            if n in self.tail:
+                self.tail[n] = x[-M:].clone()
+        return {n: x[M:] for n, x in hist.items()}, src
+
+    def _deliver_fused(self, stage, inputs, hist, src, start, T):
+        """Feed-forward input of a fused stage, delivered by the CPU kernel."""
+        M, B = self.max_delay, self.batch
+        events = {}  # (pre, delay) -> (row, neuron) spike list, shared by the projections of pre
+        for op, pre, post, r, block in stage.ff:
+            acc = inputs[id(block)]
+            if acc[r] is None:
+                acc[r] = torch.zeros(T, B, block.n, dtype=self.dtype)
+            out = acc[r].numpy().reshape(T * B, block.n)
+            key = (pre, op.delay)
+            if key not in events:
+                if pre in src:
+                    events[key] = self._source_events(pre, op.delay, src, start, T)
+                else:
+                    buf, off = self._buffer_of(pre, hist)
+                    events[key] = cpu_kernel.spike_list(buf, M - op.delay, M - op.delay + T, off,
+                                                        self.graph.populations[pre].size)
+            rows, idx = events[key]
+            cpu_kernel.deliver_list(rows, idx, op.indptr.numpy(), op.post.numpy(), op.weight.numpy(), out,
+                                    block.slices[post].start, self.graph.populations[post].size,
+                                    (post, r) in self.shared, self._tmp)
+
+    def _buffer_of(self, name, hist):
+        """The numpy spike buffer holding population ``name`` and its column offset there."""
+        if name in self._bufs:
+            return self._bufs[name]
+        return hist[name].contiguous().numpy(), 0
+
+    def _source_events(self, pre, delay, src, start, T):
+        s, b, i = src[pre]
+        k = s + delay - start
+        keep = (k >= 0) & (k < T)
+        rows = k[keep] * self.batch + b[keep]
+        order = np.lexsort((i[keep], rows))
+        return rows[order].astype(np.int64), i[keep][order].astype(np.int64)
+
+    def _run_fused(self, stage, inputs, hist, T):
+        M, B = self.max_delay, self.batch
+        for b in stage.blocks:
+            a = b.kernel_args
+            buf = torch.empty(M + T, B, b.n, dtype=self.dtype)
+            for n in b.pops:
+                buf[:M, :, b.slices[n]] = self.tail[n]
+            st, p = b.state, b.params
+            I = [t.numpy() for t in st.I] + [np.zeros((B, b.n), a["rest"].dtype)] * (3 - len(st.I))
+            m = st.m.numpy() if b.kind == "TDE" else np.zeros((B, b.n), a["rest"].dtype)
+            trig_old = st.trig_old.numpy() if b.kind == "TDE" else m
+            ins = [None if x is None else x.numpy() for x in inputs[id(b)]] + [None] * (3 - len(b.receptors))
+            cpu_kernel.window_kernel(
+                buf.numpy(), M, *[a["dummy_in"] if x is None else x for x in ins], *[x is not None for x in ins],
+                b.kind == "TDE", st.v.numpy(), st.refract.numpy(), I[0], I[1], I[2], m, trig_old,
+                *a["init"], *a["decay"], p.R.numpy(), p.v_rest.numpy(), p.exp_tc.numpy(), p.v_thresh.numpy(),
+                p.v_reset.numpy(), p.i_offset.numpy(), p.T_refract.numpy(), a["scaling"], a["rest"],
+                a["rec_meta"], a["rec_w"])
+            for n in b.pops:
+                hist[n] = buf[:, :, b.slices[n]]
+                self._bufs[n] = (buf.numpy(), b.slices[n].start)
+
+    def _events(self, pre, delay, hist, src, start, T):
+        """Spikes of ``pre`` delayed by ``delay`` as (row, neuron), row = window step * batch + stream,
+        sorted by row then neuron (the reference's summation order)."""
+        B = self.batch
+        if pre in src:
+            s, b, i = src[pre]
+            k = s + delay - start
+            keep = (k >= 0) & (k < T)
+            rows = k[keep] * B + b[keep]
+            order = np.lexsort((i[keep], rows))
+            return (torch.as_tensor(rows[order], device=self.device),
+                    torch.as_tensor(i[keep][order], device=self.device))
+        M = self.max_delay
+        nz = torch.nonzero(hist[pre][M - delay:M - delay + T].reshape(T * B, -1))
+        return nz[:, 0], nz[:, 1]
+
+    def _record(self, window, b, start, T):
+        hist, src = window
+        spikes = {}
+        for n in self.graph.populations:
+            if n in src:
+                s, bs, i = src[n]
+                keep = (bs == b) & (s >= start) & (s < start + T)
+                order = np.lexsort((i[keep], s[keep]))
+                spikes[n] = (s[keep][order].astype(np.int64), i[keep][order].astype(np.int64))
+            elif n in self._bufs:
+                buf, off = self._bufs[n]
+                rows, i = cpu_kernel.spike_list(buf[:, b:b + 1], self.max_delay, self.max_delay + T, off,
+                                                self.graph.populations[n].size)
+                spikes[n] = (rows + start, i)
+            else:
+                nz = torch.nonzero(hist[n][:, b, :]).cpu().numpy()
+                spikes[n] = (nz[:, 0].astype(np.int64) + start, nz[:, 1].astype(np.int64))
+        return Recording(self.dt, start, T, spikes)
+
+
+def compile_torch(graph: Graph, **options) -> TorchProgram:
+    return TorchProgram(graph, **options)

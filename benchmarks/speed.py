@@ -1,0 +1,89 @@
+"""Side-by-side speed of every available backend on the full sP network.
+
+One process run, the same input for every backend: a ball (radius 15 px)
+crossing the 128x128 input at 500 px/s, once in each of the 8 directions
+(3.5 s of simulated time). Batched torch runs B streams at once, stream b
+seeing direction b mod 8; their figure is aggregate (B x simulated time per
+wall time). Torch runs on one thread (one core) unless --threads says more.
+
+    .venv/bin/python benchmarks/speed.py [--batches 1 16 64] [--threads 1]
+
+Figures are simulated ms per wall ms (x real time); ratios are against the
+reference. Not a test: these machines are shared and noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+import warnings
+
+import numpy as np
+
+from backends.reference import ReferenceProgram
+from pinball_model import DIRECTIONS, load_pinball
+from sim.synthetic import moving_disc
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64], help="torch batch sizes (default 1 16 64)")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: one core)")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    graph = load_pinball()
+    inputs = [moving_disc(a, 500) for a in DIRECTIONS]
+    sim_ms = sum(d for _, d in inputs)
+    rows = []
+
+    ref = ReferenceProgram(graph, progress=False)
+    _, wall = timed(lambda: [ref.run(e, d) for e, d in inputs])
+    rows.append(("reference (numpy float64)", 1, sim_ms, wall))
+
+    try:
+        import torch
+    except ImportError:  # the torch backend is optional
+        torch = None
+    if torch is not None:
+        from backends.torch import TorchProgram
+
+        torch.set_num_threads(args.threads)
+        devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+        for device in devices:
+            for dtype in ("float64", "float32"):
+                for B in args.batches:
+                    prog = TorchProgram(graph, dtype=dtype, device=device, batch=B, progress=False)
+                    dur = max(d for _, d in inputs)
+                    if B == 1:
+                        run = lambda: [prog.run(e, d) for e, d in inputs]  # noqa: E731
+                        total = sim_ms
+                    else:
+                        streams = [inputs[b % len(inputs)][0] for b in range(B)]
+                        run = lambda: prog.run(streams, dur)  # noqa: E731
+                        total = B * dur
+                    run()  # warm-up (allocations, CUDA context)
+                    if device == "cuda":
+                        torch.cuda.synchronize()
+                    _, wall = timed(run)
+                    label = f"torch {device} {dtype}" + ("" if B == 1 else f", batch {B} (aggregate)")
+                    rows.append((label, B, total, wall))
+
+    print(f"sP network, {graph.n_neurons:,} neurons; ball at 500 px/s in 8 directions; "
+          f"{platform.machine()}, numpy {np.__version__}"
+          + (f", torch {torch.__version__} ({args.threads} thread)" if torch is not None else ""))
+    base = rows[0][2] / rows[0][3]
+    print(f"{'backend':<46}{'sim ms':>9}{'wall s':>9}{'x real time':>13}{'vs reference':>14}")
+    for label, _, total, wall in rows:
+        speed = total / wall
+        print(f"{label:<46}{total:>9.0f}{wall:>9.2f}{speed / 1000:>13.2f}{speed / base:>13.2f}x")
+
+
+if __name__ == "__main__":
+    main()
