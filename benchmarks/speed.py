@@ -6,7 +6,12 @@ crossing the 128x128 input at 500 px/s, once in each of the 8 directions
 seeing direction b mod 8; their figure is aggregate (B x simulated time per
 wall time). Torch runs on one thread (one core) unless --threads says more.
 
-    .venv/bin/python benchmarks/speed.py [--batches 1 16 64] [--threads 1]
+    .venv/bin/python benchmarks/speed.py [--batches 1 16 64] [--threads 1] [--no-brian2] [--cython]
+
+Brian2 runtime (numpy) runs the 8 inputs one after the other; Brian2
+cpp_standalone runs them as one batch of 8 streams in one binary (each
+standalone run compiles, ~2 min here), reported both with and without the
+build and compilation.
 
 Figures are simulated ms per wall ms (x real time); ratios are against the
 reference. Not a test: these machines are shared and noisy.
@@ -36,6 +41,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64], help="torch batch sizes (default 1 16 64)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: one core)")
+    ap.add_argument("--no-brian2", action="store_true", help="leave Brian2 out")
+    ap.add_argument("--cython", action="store_true", help="also Brian2 runtime with cython (compiles for minutes)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     graph = load_pinball()
@@ -74,6 +81,25 @@ def main():
                     _, wall = timed(run)
                     label = f"torch {device} {dtype}" + ("" if B == 1 else f", batch {B} (aggregate)")
                     rows.append((label, B, total, wall))
+
+    if not args.no_brian2:
+        try:
+            from backends.brian2 import Brian2Program
+        except ImportError:
+            Brian2Program = None
+        if Brian2Program is not None:
+            for codegen in ["numpy"] + (["cython"] if args.cython else []):
+                prog = Brian2Program(graph, codegen=codegen)
+                if codegen == "cython":
+                    prog.run(*inputs[0])  # compile outside the timing
+                _, wall = timed(lambda: [prog.run(e, d) for e, d in inputs])
+                rows.append((f"brian2 runtime {codegen}", 1, sim_ms, wall))
+            prog = Brian2Program(graph, device="cpp_standalone", batch=len(inputs))
+            dur = max(d for _, d in inputs)
+            _, wall = timed(lambda: prog.run([e for e, _ in inputs], dur))
+            rows.append((f"brian2 cpp_standalone, batch {len(inputs)}, with build", len(inputs), len(inputs) * dur, wall))
+            rows.append((f"brian2 cpp_standalone, batch {len(inputs)}, binary only", len(inputs), len(inputs) * dur,
+                         prog.last_run_seconds))
 
     print(f"sP network, {graph.n_neurons:,} neurons; ball at 500 px/s in 8 directions; "
           f"{platform.machine()}, numpy {np.__version__}"

@@ -30,7 +30,10 @@ TARGETS: dict[str, Target] = {
                "executable specification: numpy float64, step by step (CPU)", ("progress", "record_v")),
         Target("torch", "backends.torch", "compile_torch",
                "PyTorch tensors, CPU or CUDA, float64 (exact) or float32, batched",
-               ("dtype", "device", "batch", "connectivity", "progress", "chunk_elements")),
+               ("dtype", "device", "batch", "connectivity", "kernel", "progress", "chunk_elements")),
+        Target("brian2", "backends.brian2", "compile_brian2",
+               "Brian2 NeuronGroups/Synapses: device runtime (numpy, cython) or cpp_standalone",
+               ("device", "codegen", "batch", "progress")),
     )
 }
 

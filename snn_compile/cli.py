@@ -52,7 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", metavar="SPIKES.npz",
                     help="write spikes: arrays P.times (step) and P.indices for every population P")
     ap.add_argument("--dump", metavar="FILE.yaml", help="write the validated network back as YAML")
-    ap.add_argument("--device", help="torch: cpu (default) or cuda")
+    ap.add_argument("--device", help="torch: cpu (default) or cuda; brian2: runtime (default) or cpp_standalone")
+    ap.add_argument("--codegen", choices=["numpy", "cython"], help="brian2 runtime: code generation (default numpy)")
+    ap.add_argument("--check", metavar="T1,T2,...",
+                    help="run every named target on the same input and compare them per population "
+                         "(identical spike trains, counts, cosine similarity); exit 1 if exact targets differ")
     ap.add_argument("--dtype", choices=["float64", "float32"], help="torch: float64 (exact, default) or float32")
     ap.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     return ap
@@ -72,6 +76,10 @@ def _main(args, ap) -> int:
     if args.target is not None and args.target not in TARGETS:
         compile(None, args.target)  # raises the error that lists the known targets
     graph = load(args.file)
+    if args.check:
+        from .check import check_targets
+
+        return check_targets(graph, args.check.split(","), args.input, args.duration, progress=not args.no_progress)
     if args.dump:
         from snn_graph import dump
 
@@ -85,7 +93,7 @@ def _main(args, ap) -> int:
         ap.error("--target needs --duration MS")
     events = load_events(args.input) if args.input else None
     options = {"progress": False} if args.no_progress else {}
-    for key in ("device", "dtype"):
+    for key in ("device", "dtype", "codegen"):
         if getattr(args, key) is not None:
             options[key] = getattr(args, key)
     program = compile(graph, args.target, **options)

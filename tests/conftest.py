@@ -25,3 +25,32 @@ def sources_to_tde():
         return Graph(pops, projs)
 
     return make
+
+
+def _equivalence_inputs():
+    from pinball_model import DIRECTIONS
+    from sim.synthetic import crossings, noise_events
+
+    inputs = {f"ball {a}": crossings(a) for a in DIRECTIONS}  # four passes, 200/500/1000/500 px/s: 2.27 s
+    # dense enough (30 Hz per pixel) to drive every layer, DS populations and readouts included
+    inputs["noise"] = (noise_events(30.0, 2000.0, seed=3), 2000.0)
+    return inputs
+
+
+EQUIVALENCE_INPUTS = _equivalence_inputs()
+
+
+@pytest.fixture(scope="session")
+def pinball_graph():
+    from pinball_model import load_pinball
+
+    return load_pinball()
+
+
+@pytest.fixture(scope="session")
+def reference_recordings(pinball_graph):
+    """The reference's spikes on every equivalence input (computed once per test session)."""
+    from backends.reference import ReferenceProgram
+
+    prog = ReferenceProgram(pinball_graph)
+    return {name: prog.run(ev, dur) for name, (ev, dur) in EQUIVALENCE_INPUTS.items()}

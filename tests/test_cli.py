@@ -96,3 +96,35 @@ def test_cuda_without_a_gpu_is_a_clear_error(capsys):
         pytest.skip("this machine has a GPU")
     assert main([str(PINBALL_YAML), "--target", "torch", "--device", "cuda", "--duration", "5"]) == 2
     assert "no CUDA GPU" in capsys.readouterr().err
+
+
+def test_check_compares_targets_per_population(capsys):
+    assert main([str(PINBALL_YAML), "--check", "reference,torch,torch:float32,brian2", "--duration", "150",
+                 "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "all exact targets are spike-identical to reference" in out
+    line = next(l for l in out.splitlines() if l.startswith("ds_45"))
+    assert line.count("=") == 4  # identical on every target
+
+
+def test_check_fails_when_an_exact_target_differs(monkeypatch, capsys):
+    import snn_compile.check as check
+    from backends.reference import ReferenceProgram
+    from pinball_model import build_pinball
+
+    real = check.compile
+
+    def fake(graph, target, **options):
+        if target == "torch":  # a "port" with a wrong trigger weight
+            return ReferenceProgram(build_pinball(trigger_weight=0.19))
+        return real(graph, target, **options)
+
+    monkeypatch.setattr(check, "compile", fake)
+    assert main([str(PINBALL_YAML), "--check", "reference,torch", "--duration", "150", "--no-progress"]) == 1
+    out = capsys.readouterr().out
+    assert "NOT EQUIVALENT" in out and "torch differs on ds_" in out and "cos 0." in out
+
+
+def test_check_with_an_unknown_target_lists_the_known_ones(capsys):
+    assert main([str(PINBALL_YAML), "--check", "reference,loihi"]) == 2
+    assert "unknown target 'loihi'" in capsys.readouterr().err

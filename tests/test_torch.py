@@ -5,26 +5,21 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from backends.reference import ReferenceProgram  # noqa: E402
 from backends.torch import TorchProgram  # noqa: E402
-from pinball_model import DIRECTIONS, ds_name, load_pinball  # noqa: E402
-from sim.synthetic import crossings, moving_disc, noise_events  # noqa: E402
+from conftest import EQUIVALENCE_INPUTS as INPUTS  # noqa: E402
+from pinball_model import DIRECTIONS, ds_name  # noqa: E402
+from sim.synthetic import moving_disc  # noqa: E402
 from snn_graph import GraphError, Recording  # noqa: E402
 
-INPUTS = {f"ball {a}": crossings(a) for a in DIRECTIONS}  # four passes, 200/500/1000/500 px/s: 2.27 s
-# dense enough (30 Hz per pixel) to drive every layer, DS populations and readouts included
-INPUTS["noise"] = (noise_events(30.0, 2000.0, seed=3), 2000.0)
+
+@pytest.fixture(scope="module")
+def graph(pinball_graph):
+    return pinball_graph
 
 
 @pytest.fixture(scope="module")
-def graph():
-    return load_pinball()
-
-
-@pytest.fixture(scope="module")
-def reference(graph):
-    prog = ReferenceProgram(graph)
-    return {name: prog.run(ev, dur) for name, (ev, dur) in INPUTS.items()}
+def reference(reference_recordings):
+    return reference_recordings
 
 
 @pytest.fixture(scope="module")

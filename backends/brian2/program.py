@@ -1,0 +1,297 @@
+"""Lowering to Brian2: runtime (numpy or cython code generation) and C++ standalone.
+
+Mapping of the sPyNNaker update order onto Brian2's schedule. Brian2 runs,
+each step: ``before_thresholds`` -> ``thresholds`` -> ``synapses`` -> ... We
+put the whole neuron update of DESIGN.md (arrival, TDE latch, membrane,
+threshold test, reset, refractory, decay and flush) in one ``run_regularly``
+at ``before_thresholds``; it sets the boolean ``spiked`` that is the group's
+threshold condition, so the spike of step t is registered at step t. Spike
+delivery (``synapses`` slot) comes after, so a spike of step t with a Brian2
+delay of d - 1 steps lands in the accumulators during step t + d - 1 and is
+used by the update at step t + d: the IR's delay d.
+
+Exactness. Arriving weights are summed into one accumulator per route
+(projection and delay) by ``on_pre: acc_k_post += w``; Brian2 applies the
+spiking synapses in order of spiking neuron, then synapse, which we create in
+the reference's CSR order, and the update sums the accumulators in
+declaration order, as the reference does. All variables are dimensionless
+numbers in PyNN units (ms, nF, mV, nA), so no unit conversion rounds them;
+every statement is one binary operation, so Brian2's symbolic rewriting
+cannot reassociate sums or products; branches are written as exact selects
+(``x * s + y * (1 - s)`` with s in {0, 1}); compiled code is built without
+fast-math or FMA contraction. The result is spike-identical to the reference.
+
+Batches: B streams are B copies of every population inside the same groups
+(neuron b * n + i), with block-diagonal synapses.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from snn_graph.errors import GraphError
+from snn_graph.graph import Graph
+from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD
+from snn_graph.program import Program, Recording
+
+#: Declarative translation: Brian2 variable -> (what it holds, from snn_graph Constants). All dimensionless,
+#: in PyNN units, so the values are the reference's float64 numbers.
+NEURON_CONSTANTS = {
+    "R": ("membrane resistance tau_m/cm (MOhm)", lambda c: c.R),
+    "exp_tc": ("exp(-dt/tau_m)", lambda c: c.exp_tc),
+    "v_rest": ("resting potential (mV)", lambda c: c.v_rest),
+    "v_reset": ("reset potential (mV)", lambda c: c.v_reset),
+    "v_thresh": ("threshold (mV)", lambda c: c.v_thresh),
+    "i_offset": ("bias current (nA)", lambda c: c.i_offset),
+    "scaling_factor": ("sEMD output scaling", lambda c: c.scaling_factor),
+}
+INTEGER_CONSTANTS = {"T_refract": ("refractory steps ceil(tau_refrac/dt)", lambda c: c.T_refract)}
+#: our receptor -> Brian2 current variable
+RECEPTOR_VARIABLE = {"excitatory": "I_exc", "inhibitory": "I_inh", "facilitation": "I_fac", "trigger": "I_trig"}
+DEVICES = ("runtime", "cpp_standalone")
+CODEGEN = ("numpy", "cython")
+#: no fast-math, no FMA contraction: the same IEEE operations as numpy
+EXACT_FLAGS = ["-w", "-O2", "-ffp-contract=off", "-fno-fast-math"]
+
+
+def cache_root() -> Path:
+    """Compiled Brian2 code is kept inside the project (``.cache/brian2``) unless SNN_COMPILE_CACHE says where."""
+    root = os.environ.get("SNN_COMPILE_CACHE")
+    if root:
+        return Path(root) / "brian2"
+    return Path(__file__).resolve().parents[2] / ".cache" / "brian2"
+
+
+def _routes(graph: Graph):
+    """(route id, projection, delay, synapses) in declaration order, delays ascending."""
+    out = []
+    for k, proj in enumerate(graph.projections):
+        syn = graph.expand(proj)
+        for d in np.unique(syn.delay):
+            sel = np.flatnonzero(syn.delay == d)
+            order = sel[np.argsort(syn.pre[sel], kind="stable")]  # CSR order: by pre, expansion order within
+            out.append((f"r{len(out)}", proj, int(d), syn.pre[order], syn.post[order], syn.weight[order]))
+    return out
+
+
+def _update_code(kind: str, receptors: tuple, acc: dict) -> str:
+    """The discrete-time update of DESIGN.md as Brian2 abstract code, one binary operation per statement."""
+    lines = []
+    for r in receptors:
+        var = RECEPTOR_VARIABLE[r]
+        names = acc.get(r, [])
+        if not names:
+            continue
+        lines.append(f"w_{var} = {names[0]}")
+        for a in names[1:]:
+            lines.append(f"w_{var} = w_{var} + {a}")
+        for a in names:
+            lines.append(f"{a} = 0")
+        lines += [f"tw_{var} = w_{var} * init_{var}", f"{var} = {var} + tw_{var}"]
+    if kind == "TDE":
+        lines += [
+            f"arm = int(I_trig >= {LATCH_THRESHOLD!r}) * int(m == 0) * int(trig_old == 0)",
+            "m_keep = m * (1 - arm)",
+            "m_new = I_fac * arm",
+            "m = m_keep + m_new",
+            f"m = m * int(I_trig >= {LATCH_THRESHOLD!r})",
+            # a copy, not an alias: numpy code generation reads variables as views, and I_trig is
+            # written back after its decay
+            "trig_old = clip(I_trig, -inf, inf)",
+            "tm = I_trig * m",
+            "drive = tm * scaling_factor",
+        ]
+    else:
+        lines.append("drive = I_exc")
+    lines += [
+        "t_in = drive - I_inh",
+        "current = t_in + i_offset",
+        "t_ir = current * R",
+        "alpha = t_ir + v_rest",
+        "active = int(refract <= 0)",
+        "t_gap = alpha - v",
+        "t_leak = exp_tc * t_gap",
+        "v_new = alpha - t_leak",
+        "t_a = v_new * active",
+        "t_b = v * (1 - active)",
+        "v = t_a + t_b",
+        "refract = refract - (1 - active)",
+        "spiked = v >= v_thresh",
+        "fired = int(spiked)",
+        "t_r = v_reset * fired",
+        "t_k = v * (1 - fired)",
+        "v = t_r + t_k",
+        "refract = T_refract * fired + refract * (1 - fired)",
+    ]
+    for r in receptors:
+        var = RECEPTOR_VARIABLE[r]
+        lines += [f"{var} = {var} * decay_{var}", f"{var} = {var} * int(abs({var}) >= {FLUSH_THRESHOLD!r})"]
+    return "\n".join(lines)
+
+
+class Brian2Program(Program):
+    """The graph as Brian2 NeuronGroups and Synapses."""
+
+    target = "brian2"
+
+    def __init__(self, graph: Graph, device: str = "runtime", codegen: str = "numpy", batch: int = 1,
+                 progress: bool | None = None):
+        super().__init__(graph)
+        if device not in DEVICES:
+            raise GraphError(f"unknown Brian2 device {device!r}", fix=f"use one of {', '.join(DEVICES)}")
+        if codegen not in CODEGEN:
+            raise GraphError(f"unknown Brian2 code generation target {codegen!r}",
+                             fix=f"use one of {', '.join(CODEGEN)}")
+        if not (isinstance(batch, int) and batch >= 1):
+            raise GraphError(f"batch must be a positive integer, got {batch!r}", fix="use batch=1 or more")
+        self.device = device
+        self.codegen = codegen
+        self.batch = batch
+        self.routes = _routes(graph)
+        self.net = None
+        if device == "runtime":
+            self._build_runtime()
+        self.reset()
+
+    # ------------------------------------------------------------------ building
+    def _configure(self):
+        import brian2 as b2
+
+        b2.prefs.codegen.target = self.codegen
+        b2.prefs.codegen.cpp.extra_compile_args_gcc = EXACT_FLAGS
+        b2.prefs.codegen.cpp.extra_compile_args_msvc = []
+        b2.prefs.codegen.runtime.cython.cache_dir = str(cache_root() / "cython")
+        b2.prefs.logging.console_log_level = "WARNING"
+        b2.defaultclock.dt = self.dt * b2.ms
+
+    def _objects(self, source_spikes=None):
+        """Brian2 groups, synapses and monitors of the graph (in the current device)."""
+        import brian2 as b2
+
+        B, g = self.batch, self.graph
+        groups, monitors, objects = {}, {}, []
+        acc = {}  # population -> receptor -> accumulator names, in declaration order
+        for rid, proj, d, pre, post, w in self.routes:
+            acc.setdefault(proj.post, {}).setdefault(proj.receptor, []).append(f"acc_{rid}")
+        for name, pop in g.populations.items():
+            n = pop.size * B
+            if pop.is_source:
+                idx, times = source_spikes(name) if source_spikes else (np.zeros(0, int), np.zeros(0))
+                grp = b2.SpikeGeneratorGroup(n, idx, times * b2.ms, name=name)
+            else:
+                c = pop.constants(self.dt)
+                model = ["v : 1", "refract : integer", "spiked : boolean"]
+                model += [f"{RECEPTOR_VARIABLE[r]} : 1" for r in pop.model.receptors]
+                model += [f"init_{RECEPTOR_VARIABLE[r]} : 1 (constant)" for r in pop.model.receptors]
+                model += [f"decay_{RECEPTOR_VARIABLE[r]} : 1 (constant)" for r in pop.model.receptors]
+                model += [f"{k} : 1 (constant)" for k in NEURON_CONSTANTS]
+                model += [f"{k} : integer (constant)" for k in INTEGER_CONSTANTS]
+                if pop.model.kind == "TDE":
+                    model += ["m : 1", "trig_old : 1"]
+                model += [f"{a} : 1" for names in acc.get(name, {}).values() for a in names]
+                grp = b2.NeuronGroup(n, "\n".join(model), threshold="spiked", reset="", name=name)
+                for r in pop.model.receptors:
+                    setattr(grp, f"init_{RECEPTOR_VARIABLE[r]}", c.init[r])
+                    setattr(grp, f"decay_{RECEPTOR_VARIABLE[r]}", c.decay[r])
+                for k, (_, get) in {**NEURON_CONSTANTS, **INTEGER_CONSTANTS}.items():
+                    setattr(grp, k, get(c))
+                grp.v = c.v_init
+                objects.append(grp.run_regularly(_update_code(pop.model.kind, pop.model.receptors,
+                                                              acc.get(name, {})),
+                                                 when="before_thresholds", name=f"{name}_update"))
+            groups[name] = grp
+            monitors[name] = b2.SpikeMonitor(grp, record=True, name=f"{name}_spikes")
+        for rid, proj, d, pre, post, w in self.routes:
+            n_pre, n_post = g.populations[proj.pre].size, g.populations[proj.post].size
+            S = b2.Synapses(groups[proj.pre], groups[proj.post], "w : 1 (constant)",
+                            on_pre=f"acc_{rid}_post += w", delay=(d - 1) * self.dt * b2.ms, name=f"syn_{rid}")
+            offs = np.arange(B)
+            S.connect(i=(offs[:, None] * n_pre + pre[None, :]).ravel(),
+                      j=(offs[:, None] * n_post + post[None, :]).ravel())
+            S.w = np.tile(w, B)
+            objects.append(S)
+        return groups, monitors, objects
+
+    def _build_runtime(self):
+        import brian2 as b2
+
+        b2.set_device("runtime")
+        self._configure()
+        self.groups, self.monitors, objects = self._objects()
+        self.net = b2.Network(*self.groups.values(), *self.monitors.values(), *objects)
+        self.net.store("initial")
+
+    # ------------------------------------------------------------------ running
+    def reset(self):
+        self.t = 0
+        if self.net is not None:
+            self.net.restore("initial")
+            self._seen = {n: 0 for n in self.monitors}
+
+    def _source_arrays(self, spikes, name):
+        n = self.graph.populations[name].size
+        idx = np.concatenate([sp[name][1] + b * n for b, sp in enumerate(spikes)]).astype(np.int64)
+        steps = np.concatenate([sp[name][0] for sp in spikes]).astype(np.float64)
+        return idx, steps * self.dt
+
+    def _advance(self, spikes, n_steps):
+        import brian2 as b2
+
+        if self.device == "cpp_standalone":
+            return self._standalone(spikes, n_steps)
+        for name in self.groups:
+            if self.graph.populations[name].is_source:
+                idx, times = self._source_arrays(spikes, name)
+                self.groups[name].set_spikes(idx, times * b2.ms)
+        if n_steps:
+            self.net.run(n_steps * self.dt * b2.ms, report=None)
+        recs = self._collect(lambda name: (np.asarray(self.monitors[name].i[self._seen[name]:]),
+                                           np.asarray(self.monitors[name].t[self._seen[name]:] / b2.ms)),
+                             self.t, n_steps)
+        for name, mon in self.monitors.items():
+            self._seen[name] = mon.num_spikes
+        return recs
+
+    def _collect(self, get, start, n_steps):
+        per_stream = [{} for _ in range(self.batch)]
+        for name, pop in self.graph.populations.items():
+            i, t = get(name)
+            steps = np.round(t / self.dt).astype(np.int64)
+            for b in range(self.batch):
+                sel = (i >= b * pop.size) & (i < (b + 1) * pop.size)
+                s, k = steps[sel], i[sel] - b * pop.size
+                order = np.lexsort((k, s))
+                per_stream[b][name] = (s[order], k[order].astype(np.int64))
+        return [Recording(self.dt, start, n_steps, sp) for sp in per_stream]
+
+    def _standalone(self, spikes, n_steps):
+        """Build, compile (cached by content) and run a C++ standalone project over the whole input."""
+        import brian2 as b2
+
+        if self.t != 0:
+            raise GraphError("the Brian2 cpp_standalone device runs a whole recording at once; it cannot "
+                             "continue from an earlier package", fix="use run(), or device='runtime' for step()")
+        directory = cache_root() / "standalone" / f"{self.graph.name}_b{self.batch}"
+        b2.set_device("cpp_standalone", directory=str(directory), build_on_run=False)
+        try:
+            self._configure()
+            b2.prefs.devices.cpp_standalone.openmp_threads = 0
+            groups, monitors, objects = self._objects(lambda name: self._source_arrays(spikes, name))
+            net = b2.Network(*groups.values(), *monitors.values(), *objects)
+            net.run(n_steps * self.dt * b2.ms, report=None)
+            b2.device.build(directory=str(directory), compile=True, run=True, debug=False, clean=False)
+            self.last_run_seconds = float(getattr(b2.device, "_last_run_time", float("nan")))  # binary only
+            recs = self._collect(lambda name: (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.ms)),
+                                 0, n_steps)
+        finally:
+            b2.device.reinit()
+            b2.device.activate()
+            b2.set_device("runtime")
+        return recs
+
+
+def compile_brian2(graph: Graph, **options) -> Brian2Program:
+    return Brian2Program(graph, **options)

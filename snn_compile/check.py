@@ -1,0 +1,100 @@
+"""``snn-compile FILE --check reference,torch,brian2``: the equivalence suite as a user command.
+
+Every named target runs the network on the same input. Per population it
+prints whether each target's spike trains are identical to the first
+target's (same step, same neuron), the spike counts, and the cosine
+similarity of time-averaged activity (spike count per neuron; the measure of
+the NIR paper). Targets that should be exact (float64 torch, brian2) and are
+not make the command exit 1.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from snn_graph import GraphError, load_events
+
+from . import TARGETS, compile
+
+#: targets whose spike trains must equal the reference exactly, with the options that make them so
+EXACT = {"reference", "torch", "brian2", "torch:float64", "brian2:cpp_standalone"}
+
+
+def _parse(spec: str):
+    """'torch', 'torch:float32', 'brian2:cpp_standalone', 'torch:cuda' -> (label, target, options)."""
+    name, _, variant = spec.strip().partition(":")
+    if name not in TARGETS:
+        compile(None, name)  # the error that lists the known targets
+    options = {}
+    if variant:
+        if variant in ("float32", "float64"):
+            options["dtype"] = variant
+        elif variant in ("cpu", "cuda", "runtime", "cpp_standalone"):
+            options["device"] = variant
+        elif variant in ("numpy", "cython"):
+            options["codegen"] = variant
+        else:
+            raise GraphError(f"unknown variant {variant!r} of target {name!r}",
+                             fix="use e.g. torch:float32, torch:cuda, brian2:cpp_standalone, brian2:cython")
+    return spec.strip(), name, options
+
+
+def cosine(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na == 0 and nb == 0:
+        return 1.0
+    if na == 0 or nb == 0:
+        return 0.0
+    return float(a @ b / (na * nb))
+
+
+def check_targets(graph, specs, input_path=None, duration_ms=None, progress=True) -> int:
+    targets = [_parse(s) for s in specs if s.strip()]
+    if len(targets) < 2:
+        raise GraphError("--check needs at least two targets", fix="e.g. --check reference,torch,brian2")
+    if input_path:
+        events = load_events(input_path)
+        if duration_ms is None:
+            duration_ms = float(np.ceil((int(events["t"].max()) + 1) / 1000.0)) if len(events) else 100.0
+        what = f"events from {input_path}"
+    else:
+        from sim.synthetic import moving_disc
+
+        events, d = moving_disc(45, 500)
+        duration_ms = duration_ms or d
+        what = "built-in input: a disc of radius 15 px crossing at 45 deg, 500 px/s"
+    print(f"checking {', '.join(t[0] for t in targets)} on {graph.name!r}: {what}, {duration_ms:g} ms")
+    recs = {}
+    for label, name, options in targets:
+        t0 = time.perf_counter()
+        opts = dict(options)
+        if "progress" in TARGETS[name].options:
+            opts["progress"] = progress
+        recs[label] = compile(graph, name, **opts).run(events, duration_ms)
+        print(f"  ran {label:<24} {time.perf_counter() - t0:7.2f} s")
+    base_label = targets[0][0]
+    base = recs[base_label]
+    print()
+    header = f"{'population':<16}" + "".join(f"{t[0]:>24}" for t in targets)
+    print(header + "   (spike count; = identical to " + base_label + ", cos: cosine similarity of rates)")
+    failed = []
+    for pop in graph.layer_order():
+        size = graph.populations[pop].size
+        cells = []
+        for label, _, _ in targets:
+            r = recs[label]
+            same = np.array_equal(r.times(pop), base.times(pop)) and np.array_equal(r.indices(pop), base.indices(pop))
+            cos = cosine(r.per_neuron(pop, size).astype(float), base.per_neuron(pop, size).astype(float))
+            mark = "=" if same else f"cos {cos:.4f}"
+            cells.append(f"{len(r.times(pop)):>10,} {mark:>12}")
+            if not same and label in EXACT and base_label in EXACT:
+                failed.append((label, pop))
+        print(f"{pop:<16}" + "".join(f"{c:>24}" for c in cells))
+    print()
+    if failed:
+        print("NOT EQUIVALENT: " + ", ".join(f"{label} differs on {pop}" for label, pop in failed))
+        return 1
+    print("all exact targets are spike-identical to " + base_label)
+    return 0

@@ -1,0 +1,66 @@
+"""The Brian2 backend against the reference: spike-identical, runtime and C++ standalone."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("brian2")
+
+from backends.brian2 import Brian2Program  # noqa: E402
+from conftest import EQUIVALENCE_INPUTS as INPUTS  # noqa: E402
+from sim.synthetic import moving_disc  # noqa: E402
+from snn_graph import GraphError, Recording  # noqa: E402
+
+NAMES = list(INPUTS)
+DURATION = max(d for _, d in INPUTS.values())
+
+
+def streams():
+    """All equivalence inputs as one batch (one network build and, standalone, one compilation)."""
+    return [INPUTS[n][0] for n in NAMES]
+
+
+def assert_identical(got, reference_recordings):
+    for name, rec in zip(NAMES, got):
+        want = reference_recordings[name].window(0, int(INPUTS[name][1]))
+        mine = rec.window(0, int(INPUTS[name][1]))
+        for pop in want.spikes:
+            assert np.array_equal(want.times(pop), mine.times(pop)), (name, pop)
+            assert np.array_equal(want.indices(pop), mine.indices(pop)), (name, pop)
+        assert sum(want.counts().values()) > 10_000
+
+
+def test_runtime_numpy_is_spike_identical(pinball_graph, reference_recordings):
+    got = Brian2Program(pinball_graph, device="runtime", codegen="numpy", batch=len(NAMES)).run(streams(), DURATION)
+    assert_identical(got, reference_recordings)
+
+
+def test_cpp_standalone_is_spike_identical(pinball_graph, reference_recordings):
+    got = Brian2Program(pinball_graph, device="cpp_standalone", batch=len(NAMES)).run(streams(), DURATION)
+    assert_identical(got, reference_recordings)
+
+
+def test_runtime_streaming_equals_one_run(pinball_graph):
+    events, duration = moving_disc(270, 1000)
+    prog = Brian2Program(pinball_graph)
+    whole = prog.run(events, duration)
+    prog.reset()
+    rng = np.random.default_rng(11)
+    parts, t = [], 0
+    while t < duration:
+        n = int(min(rng.integers(1, 18), duration - t))
+        sel = (events["t"] >= t * 1000) & (events["t"] < (t + n) * 1000)
+        parts.append(prog.step(events[sel], float(n)))
+        t += n
+    assert sum(whole.counts().values()) > 5000
+    assert Recording.concatenate(parts).same_spikes(whole)
+
+
+def test_standalone_refuses_streaming_and_bad_options_are_clear(pinball_graph):
+    prog = Brian2Program(pinball_graph, device="cpp_standalone")
+    prog.t = 5  # as after a first package
+    with pytest.raises(GraphError, match="whole recording at once"):
+        prog.step(None, 1.0)
+    with pytest.raises(GraphError, match="unknown Brian2 device"):
+        Brian2Program(pinball_graph, device="genn")
+    with pytest.raises(GraphError, match="unknown Brian2 code generation"):
+        Brian2Program(pinball_graph, codegen="fortran")
