@@ -9,9 +9,10 @@ wall time). Torch runs on one thread (one core) unless --threads says more.
     .venv/bin/python benchmarks/speed.py [--batches 1 16 64] [--threads 1] [--no-brian2] [--cython]
 
 Brian2 runtime (numpy) runs the 8 inputs one after the other; Brian2
-cpp_standalone runs them as one batch of 8 streams in one binary (each
-standalone run compiles, ~2 min here), reported both with and without the
-build and compilation.
+cpp_standalone runs them as one batch of 8 streams in one binary: timed as a
+whole call with the compiled project cached (code generation, make, binary,
+reading results back) and as the binary alone; the first build, which
+compiles (~2 min here), is printed apart.
 
 Figures are simulated ms per wall ms (x real time); ratios are against the
 reference. Not a test: these machines are shared and noisy.
@@ -96,8 +97,10 @@ def main():
                 rows.append((f"brian2 runtime {codegen}", 1, sim_ms, wall))
             prog = Brian2Program(graph, device="cpp_standalone", batch=len(inputs))
             dur = max(d for _, d in inputs)
+            _, cold = timed(lambda: prog.run([e for e, _ in inputs], dur))  # compiles unless cached
             _, wall = timed(lambda: prog.run([e for e, _ in inputs], dur))
-            rows.append((f"brian2 cpp_standalone, batch {len(inputs)}, with build", len(inputs), len(inputs) * dur, wall))
+            print(f"(brian2 cpp_standalone first build: {cold:.1f} s)")
+            rows.append((f"brian2 cpp_standalone, batch {len(inputs)}, whole call", len(inputs), len(inputs) * dur, wall))
             rows.append((f"brian2 cpp_standalone, batch {len(inputs)}, binary only", len(inputs), len(inputs) * dur,
                          prog.last_run_seconds))
 

@@ -64,3 +64,17 @@ def test_standalone_refuses_streaming_and_bad_options_are_clear(pinball_graph):
         Brian2Program(pinball_graph, device="genn")
     with pytest.raises(GraphError, match="unknown Brian2 code generation"):
         Brian2Program(pinball_graph, codegen="fortran")
+
+
+def test_standalone_reuses_the_compiled_project(pinball_graph):
+    """A new input of the same network rebuilds main.cpp at most (the duration lives there)."""
+    from backends.brian2.program import cache_root
+
+    prog = Brian2Program(pinball_graph, device="cpp_standalone", batch=len(NAMES))
+    prog.run(streams(), 50.0)  # compiles if the cache is cold
+    objects = sorted((cache_root() / "standalone" / f"{pinball_graph.name}_b{len(NAMES)}" / "code_objects").glob("*.o"))
+    before = {p: p.stat().st_mtime_ns for p in objects}
+    got = prog.run(streams()[::-1], 60.0)  # other input, other duration
+    assert len(objects) > 50
+    assert {p: p.stat().st_mtime_ns for p in objects} == before
+    assert sum(got[0].counts().values()) > 0  # the noise stream, first now

@@ -268,29 +268,68 @@ class Brian2Program(Program):
         return [Recording(self.dt, start, n_steps, sp) for sp in per_stream]
 
     def _standalone(self, spikes, n_steps):
-        """Build, compile (cached by content) and run a C++ standalone project over the whole input."""
-        import brian2 as b2
+        """Run a C++ standalone project over the whole input, in a fresh Python process.
+
+        A fresh process per build keeps Brian2's generated names (hence file names) stable, so
+        the compiled project in the cache is reused and only main.cpp (the duration) is rebuilt;
+        it also keeps Brian2's global device state out of this process."""
+        import subprocess
+        import sys
+        import tempfile
+
+        from snn_graph.yaml_io import dumps
 
         if self.t != 0:
             raise GraphError("the Brian2 cpp_standalone device runs a whole recording at once; it cannot "
                              "continue from an earlier package", fix="use run(), or device='runtime' for step()")
+        with tempfile.TemporaryDirectory() as tmp:
+            job = Path(tmp) / "job.npz"
+            arrays = {"graph": np.array(dumps(self.graph)), "batch": np.int64(self.batch),
+                      "n_steps": np.int64(n_steps)}
+            for p in self.graph.sources():
+                idx, times = self._source_arrays(spikes, p.name)
+                arrays[f"{p.name}.idx"], arrays[f"{p.name}.times"] = idx, times
+            np.savez(job, **arrays)
+            out = Path(tmp) / "out.npz"
+            r = subprocess.run([sys.executable, "-m", "backends.brian2.standalone", str(job), str(out)],
+                               capture_output=True, text=True)
+            if r.returncode != 0 or not out.exists():
+                tail = "\n".join((r.stderr or r.stdout).strip().splitlines()[-15:])
+                raise GraphError(f"the Brian2 cpp_standalone build or run failed:\n{tail}",
+                                 fix="check that g++ and make are installed; the project is in "
+                                     f"{cache_root() / 'standalone'}")
+            with np.load(out) as z:
+                self.last_run_seconds = float(z["run_seconds"])
+                data = {n: (z[f"{n}.i"], z[f"{n}.t"]) for n in self.graph.populations}
+        return self._collect(lambda name: data[name], 0, n_steps)
+
+    def _standalone_build(self, source_arrays, n_steps):
+        """Inside the worker process: build, compile (cached by content) and run."""
+        import brian2 as b2
+
         directory = cache_root() / "standalone" / f"{self.graph.name}_b{self.batch}"
         b2.set_device("cpp_standalone", directory=str(directory), build_on_run=False)
-        try:
-            self._configure()
-            b2.prefs.devices.cpp_standalone.openmp_threads = 0
-            groups, monitors, objects = self._objects(lambda name: self._source_arrays(spikes, name))
-            net = b2.Network(*groups.values(), *monitors.values(), *objects)
-            net.run(n_steps * self.dt * b2.ms, report=None)
-            b2.device.build(directory=str(directory), compile=True, run=True, debug=False, clean=False)
-            self.last_run_seconds = float(getattr(b2.device, "_last_run_time", float("nan")))  # binary only
-            recs = self._collect(lambda name: (np.asarray(monitors[name].i[:]), np.asarray(monitors[name].t[:] / b2.ms)),
-                                 0, n_steps)
-        finally:
-            b2.device.reinit()
-            b2.device.activate()
-            b2.set_device("runtime")
-        return recs
+        self._configure()
+        b2.prefs.devices.cpp_standalone.openmp_threads = 0
+        groups, monitors, objects = self._objects(lambda name: _padded(*source_arrays[name], n_steps * self.dt))
+        net = b2.Network(*groups.values(), *monitors.values(), *objects)
+        net.run(n_steps * self.dt * b2.ms, report=None)
+        b2.device.build(directory=str(directory), compile=True, run=True, debug=False, clean=False)
+        result = {"run_seconds": np.float64(getattr(b2.device, "_last_run_time", np.nan))}
+        for name, mon in monitors.items():
+            result[f"{name}.i"] = np.asarray(mon.i[:])
+            result[f"{name}.t"] = np.asarray(mon.t[:] / b2.ms)
+        return result
+
+
+def _padded(idx, times, end_ms):
+    """Input spikes padded to a power-of-two count with spikes after the end of the run (never
+    emitted): the generated C++ declares array sizes, so equal sizes let a new input reuse the
+    compiled project (only main.cpp, which holds the duration, is rebuilt)."""
+    capacity = max(1024, 1 << int(np.ceil(np.log2(max(len(idx), 1)))))
+    pad = capacity - len(idx)
+    return (np.concatenate([idx, np.zeros(pad, np.int64)]),
+            np.concatenate([times, end_ms + 10.0 + np.arange(pad, dtype=np.float64)]))
 
 
 def compile_brian2(graph: Graph, **options) -> Brian2Program:
