@@ -149,6 +149,7 @@ class Brian2Program(Program):
             raise GraphError(f"batch must be a positive integer, got {batch!r}", fix="use batch=1 or more")
         self.device = device
         self.codegen = codegen
+        self.progress = progress
         self.batch = batch
         self.routes = _routes(graph)
         self.net = None
@@ -247,13 +248,29 @@ class Brian2Program(Program):
                 idx, times = self._source_arrays(spikes, name)
                 self.groups[name].set_spikes(idx, times * b2.ms)
         if n_steps:
-            self.net.run(n_steps * self.dt * b2.ms, report=None)
+            self.net.run(n_steps * self.dt * b2.ms, report=self._report(n_steps), report_period=1 * b2.second)
         recs = self._collect(lambda name: (np.asarray(self.monitors[name].i[self._seen[name]:]),
                                            np.asarray(self.monitors[name].t[self._seen[name]:] / b2.ms)),
                              self.t, n_steps)
         for name, mon in self.monitors.items():
             self._seen[name] = mon.num_spikes
         return recs
+
+    def _report(self, n_steps):
+        """A tqdm progress bar for long runtime runs (on a terminal), as Brian2's report callback."""
+        if self.progress is False or (self.progress is None and n_steps < 2000):
+            return None
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_steps, desc="brian2", unit="step", leave=False, disable=None if self.progress is None else False)
+
+        def report(elapsed, completed, start, duration):
+            bar.n = int(round(float(completed) * n_steps))
+            bar.refresh()
+            if completed >= 1.0:
+                bar.close()
+
+        return report
 
     def _collect(self, get, start, n_steps):
         per_stream = [{} for _ in range(self.batch)]

@@ -257,7 +257,9 @@ class TorchProgram(Program):
             if self.connectivity == "structured":
                 x = torch.zeros(M + T, B, p.size, dtype=self.dtype, device=self.device)
                 s, b, i = src[p.name]
-                x[torch.as_tensor(s - start + M), torch.as_tensor(b), torch.as_tensor(i)] = 1.0
+                dev = self.device
+                x[torch.as_tensor(s - start + M, device=dev), torch.as_tensor(b, device=dev),
+                  torch.as_tensor(i, device=dev)] = 1.0
                 hist[p.name] = x
         for stage in self.stages:
             if not stage.blocks:
