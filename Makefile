@@ -16,6 +16,7 @@ $(STAMP): requirements.txt pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --summary
 	$(VENV)/bin/snn-pinball demo --speed 500 --plot demo_direction_selectivity.png
+	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --check reference,torch,torch:float32,brian2 --duration 300
 
 test: $(STAMP)
 	$(PY) -m pytest -q

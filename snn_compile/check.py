@@ -64,6 +64,7 @@ def check_targets(graph, specs, input_path=None, duration_ms=None, progress=True
 
         events, d = moving_disc(45, 500)
         duration_ms = duration_ms or d
+        events = events[events["t"] < duration_ms * 1000]
         what = "built-in input: a disc of radius 15 px crossing at 45 deg, 500 px/s"
     print(f"checking {', '.join(t[0] for t in targets)} on {graph.name!r}: {what}, {duration_ms:g} ms")
     recs = {}

@@ -128,3 +128,15 @@ def test_check_fails_when_an_exact_target_differs(monkeypatch, capsys):
 def test_check_with_an_unknown_target_lists_the_known_ones(capsys):
     assert main([str(PINBALL_YAML), "--check", "reference,loihi"]) == 2
     assert "unknown target 'loihi'" in capsys.readouterr().err
+
+
+def test_brian2_target_from_the_cli(tmp_path):
+    events, duration = moving_disc(180, 1000)
+    np.save(tmp_path / "ev.npy", events)
+    outs = []
+    for target in ("reference", "brian2"):
+        out = tmp_path / f"{target}.npz"
+        assert main([str(PINBALL_YAML), "--target", target, "--duration", str(duration), "--input",
+                     str(tmp_path / "ev.npy"), "--out", str(out), "--no-progress"]) == 0
+        outs.append(Recording.from_npz(out))
+    assert outs[0].same_spikes(outs[1]) and outs[1].counts()["ds_180"] > 0

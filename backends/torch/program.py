@@ -341,6 +341,8 @@ class TorchProgram(Program):
         return hist[name].contiguous().numpy(), 0
 
     def _source_events(self, pre, delay, src, start, T):
+        """Spikes of source ``pre`` delayed by ``delay`` as (row, neuron), row = window step * batch +
+        stream, sorted by row then neuron (the reference's summation order)."""
         s, b, i = src[pre]
         k = s + delay - start
         keep = (k >= 0) & (k < T)
@@ -371,19 +373,12 @@ class TorchProgram(Program):
                 self._bufs[n] = (buf.numpy(), b.slices[n].start)
 
     def _events(self, pre, delay, hist, src, start, T):
-        """Spikes of ``pre`` delayed by ``delay`` as (row, neuron), row = window step * batch + stream,
-        sorted by row then neuron (the reference's summation order)."""
-        B = self.batch
+        """As :meth:`_source_events`, as tensors, for any population (the torch path)."""
         if pre in src:
-            s, b, i = src[pre]
-            k = s + delay - start
-            keep = (k >= 0) & (k < T)
-            rows = k[keep] * B + b[keep]
-            order = np.lexsort((i[keep], rows))
-            return (torch.as_tensor(rows[order], device=self.device),
-                    torch.as_tensor(i[keep][order], device=self.device))
+            rows, idx = self._source_events(pre, delay, src, start, T)
+            return torch.as_tensor(rows, device=self.device), torch.as_tensor(idx, device=self.device)
         M = self.max_delay
-        nz = torch.nonzero(hist[pre][M - delay:M - delay + T].reshape(T * B, -1))
+        nz = torch.nonzero(hist[pre][M - delay:M - delay + T].reshape(T * self.batch, -1))
         return nz[:, 0], nz[:, 1]
 
     def _record(self, window, b, start, T):
