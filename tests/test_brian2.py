@@ -66,6 +66,7 @@ def test_standalone_refuses_streaming_and_bad_options_are_clear(pinball_graph):
         Brian2Program(pinball_graph, codegen="fortran")
 
 
+@pytest.mark.filterwarnings("ignore:.*outside the run:UserWarning")
 def test_standalone_reuses_the_compiled_project(pinball_graph):
     """A new input of the same network rebuilds main.cpp at most (the duration lives there)."""
     from backends.brian2.program import cache_root
