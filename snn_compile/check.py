@@ -50,7 +50,7 @@ def cosine(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b / (na * nb))
 
 
-def check_targets(graph, specs, input_path=None, duration_ms=None, progress=True) -> int:
+def check_targets(graph, specs, input_path=None, duration_ms=None, progress=None) -> int:
     targets = [_parse(s) for s in specs if s.strip()]
     if len(targets) < 2:
         raise GraphError("--check needs at least two targets", fix="e.g. --check reference,torch,brian2")

@@ -79,7 +79,8 @@ def _main(args, ap) -> int:
     if args.check:
         from .check import check_targets
 
-        return check_targets(graph, args.check.split(","), args.input, args.duration, progress=not args.no_progress)
+        return check_targets(graph, args.check.split(","), args.input, args.duration,
+                             progress=False if args.no_progress else None)
     if args.dump:
         from snn_graph import dump
 

@@ -256,7 +256,22 @@ def to_dict(graph: Graph) -> dict:
     if graph.metadata:
         out["metadata"] = graph.metadata
     out.update(populations=pops, projections=projs)
-    return out
+    return _python(out)
+
+
+def _python(v):
+    """Plain Python values for YAML: graphs built in Python may hold numpy scalars and tuples."""
+    import numpy as np
+
+    if isinstance(v, dict):
+        return {k: _python(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_python(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _python(v.tolist())
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
 
 
 class _Dumper(yaml.SafeDumper):

@@ -265,6 +265,8 @@ class TorchProgram(Program):
             if not stage.blocks:
                 continue
             for n in stage.pops:
+                if self.graph.populations[n].is_source:
+                    continue  # a source can share a stage with bias-driven populations
                 x = torch.empty(M + T, B, self.graph.populations[n].size, dtype=self.dtype, device=self.device)
                 x[:M] = self.tail[n]
                 hist[n] = x
