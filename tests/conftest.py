@@ -27,6 +27,21 @@ def sources_to_tde():
     return make
 
 
+def run_in_packages(program, events, duration, seed):
+    """Reset, then feed ``events`` in packages of 1-17 ms through ``step()``; the joined recording."""
+    from snn_graph import Recording
+
+    program.reset()
+    rng = np.random.default_rng(seed)
+    parts, t = [], 0
+    while t < duration:
+        n = int(min(rng.integers(1, 18), duration - t))
+        sel = (events["t"] >= t * 1000) & (events["t"] < (t + n) * 1000)
+        parts.append(program.step(events[sel], float(n)))
+        t += n
+    return Recording.concatenate(parts)
+
+
 def _equivalence_inputs():
     from pinball_model import DIRECTIONS
     from sim.synthetic import crossings, noise_events

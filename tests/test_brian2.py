@@ -7,8 +7,9 @@ pytest.importorskip("brian2")
 
 from backends.brian2 import Brian2Program  # noqa: E402
 from conftest import EQUIVALENCE_INPUTS as INPUTS  # noqa: E402
+from conftest import run_in_packages  # noqa: E402
 from sim.synthetic import moving_disc  # noqa: E402
-from snn_graph import GraphError, Recording  # noqa: E402
+from snn_graph import GraphError  # noqa: E402
 
 NAMES = list(INPUTS)
 DURATION = max(d for _, d in INPUTS.values())
@@ -43,16 +44,8 @@ def test_runtime_streaming_equals_one_run(pinball_graph):
     events, duration = moving_disc(270, 1000)
     prog = Brian2Program(pinball_graph)
     whole = prog.run(events, duration)
-    prog.reset()
-    rng = np.random.default_rng(11)
-    parts, t = [], 0
-    while t < duration:
-        n = int(min(rng.integers(1, 18), duration - t))
-        sel = (events["t"] >= t * 1000) & (events["t"] < (t + n) * 1000)
-        parts.append(prog.step(events[sel], float(n)))
-        t += n
     assert sum(whole.counts().values()) > 5000
-    assert Recording.concatenate(parts).same_spikes(whole)
+    assert run_in_packages(prog, events, duration, seed=11).same_spikes(whole)
 
 
 def test_standalone_refuses_streaming_and_bad_options_are_clear(pinball_graph):

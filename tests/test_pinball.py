@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from backends.reference import ReferenceProgram
+from conftest import run_in_packages
 from pinball_model import DIRECTIONS, DS_POPULATIONS, build_pinball, load_pinball
 from pinball_model.builder import segment_geometry
 from pinball_model.decode import angle_error, ds_counts, readout_angle, readout_peaks, winning_direction
@@ -81,16 +82,6 @@ def test_no_input_no_spikes(program):
 def test_streaming_in_packages_equals_one_run(program):
     events, duration = moving_disc(45, 1000)
     whole = program.run(events, duration)
-    rng = np.random.default_rng(0)
-    program.reset()
-    parts, t = [], 0
-    while t < duration:
-        n = int(min(rng.integers(1, 18), duration - t))
-        sel = (events["t"] >= t * 1000) & (events["t"] < (t + n) * 1000)
-        parts.append(program.step(events[sel], float(n)))
-        t += n
-    from snn_graph import Recording
-
-    joined = Recording.concatenate(parts)
+    joined = run_in_packages(program, events, duration, seed=0)
     assert sum(whole.counts().values()) > 1000
     assert joined.same_spikes(whole)

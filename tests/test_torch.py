@@ -7,9 +7,10 @@ torch = pytest.importorskip("torch")
 
 from backends.torch import TorchProgram  # noqa: E402
 from conftest import EQUIVALENCE_INPUTS as INPUTS  # noqa: E402
+from conftest import run_in_packages  # noqa: E402
 from pinball_model import DIRECTIONS, ds_name  # noqa: E402
 from sim.synthetic import moving_disc  # noqa: E402
-from snn_graph import GraphError, Recording  # noqa: E402
+from snn_graph import GraphError  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -90,15 +91,7 @@ def test_streaming_packages_equal_one_run(graph):
     events, duration = moving_disc(225, 500)
     prog = TorchProgram(graph)
     whole = prog.run(events, duration)
-    prog.reset()
-    rng = np.random.default_rng(7)
-    parts, t = [], 0
-    while t < duration:
-        n = int(min(rng.integers(1, 18), duration - t))
-        sel = (events["t"] >= t * 1000) & (events["t"] < (t + n) * 1000)
-        parts.append(prog.step(events[sel], float(n)))
-        t += n
-    assert Recording.concatenate(parts).same_spikes(whole)
+    assert run_in_packages(prog, events, duration, seed=7).same_spikes(whole)
 
 
 def test_window_length_does_not_change_the_result(graph, reference):
