@@ -55,6 +55,14 @@ class Synapses:
     def __len__(self) -> int:
         return len(self.pre)
 
+    def by_delay(self):
+        """(delay, pre, post, weight) per distinct delay, ascending, synapses in CSR order (by pre
+        neuron, expansion order within one): the summation order every exact backend follows."""
+        for d in np.unique(self.delay):
+            sel = np.flatnonzero(self.delay == d)
+            order = sel[np.argsort(self.pre[sel], kind="stable")]
+            yield int(d), self.pre[order], self.post[order], self.weight[order]
+
 
 @dataclass(frozen=True)
 class Projection:

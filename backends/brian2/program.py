@@ -68,12 +68,9 @@ def cache_root() -> Path:
 def _routes(graph: Graph):
     """(route id, projection, delay, synapses) in declaration order, delays ascending."""
     out = []
-    for k, proj in enumerate(graph.projections):
-        syn = graph.expand(proj)
-        for d in np.unique(syn.delay):
-            sel = np.flatnonzero(syn.delay == d)
-            order = sel[np.argsort(syn.pre[sel], kind="stable")]  # CSR order: by pre, expansion order within
-            out.append((f"r{len(out)}", proj, int(d), syn.pre[order], syn.post[order], syn.weight[order]))
+    for proj in graph.projections:
+        for d, pre, post, weight in graph.expand(proj).by_delay():
+            out.append((f"r{len(out)}", proj, d, pre, post, weight))
     return out
 
 

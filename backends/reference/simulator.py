@@ -54,13 +54,10 @@ def _routes(graph: Graph) -> list[_Route]:
     for proj in graph.projections:
         syn = graph.expand(proj)
         n_pre = graph.populations[proj.pre].size
-        for d in np.unique(syn.delay):
-            sel = np.flatnonzero(syn.delay == d)
-            order = sel[np.argsort(syn.pre[sel], kind="stable")]
+        for d, pre, post, weight in syn.by_delay():
             indptr = np.zeros(n_pre + 1, dtype=np.int64)
-            np.cumsum(np.bincount(syn.pre[order], minlength=n_pre), out=indptr[1:])
-            routes.append(_Route(proj.pre, proj.post, proj.receptor, int(d), indptr,
-                                 syn.post[order], syn.weight[order]))
+            np.cumsum(np.bincount(pre, minlength=n_pre), out=indptr[1:])
+            routes.append(_Route(proj.pre, proj.post, proj.receptor, d, indptr, post, weight))
     return routes
 
 

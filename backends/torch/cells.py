@@ -18,8 +18,10 @@ import torch
 from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD
 
 
-class LIFParams(NamedTuple):
-    init: tuple  # per receptor (excitatory, inhibitory), tensors (n,)
+class Params(NamedTuple):
+    """Per-neuron constants of a block (tensors of shape (n,)), from snn_graph's Constants."""
+
+    init: tuple  # per receptor, in the model's receptor order
     decay: tuple
     R: torch.Tensor
     v_rest: torch.Tensor
@@ -28,25 +30,13 @@ class LIFParams(NamedTuple):
     v_reset: torch.Tensor
     i_offset: torch.Tensor
     T_refract: torch.Tensor  # int64
+    scaling_factor: torch.Tensor | None = None  # TDE only
 
 
 class LIFState(NamedTuple):
     v: torch.Tensor
     refract: torch.Tensor  # int64
-    I: tuple  # per receptor
-
-
-class TDEParams(NamedTuple):
-    init: tuple  # (facilitation, trigger, inhibitory)
-    decay: tuple
-    R: torch.Tensor
-    v_rest: torch.Tensor
-    exp_tc: torch.Tensor
-    v_thresh: torch.Tensor
-    v_reset: torch.Tensor
-    i_offset: torch.Tensor
-    T_refract: torch.Tensor
-    scaling_factor: torch.Tensor
+    I: tuple  # per receptor (excitatory, inhibitory)
 
 
 class TDEState(NamedTuple):
@@ -82,14 +72,14 @@ def _decay(I: tuple, decay: tuple) -> tuple:
     return tuple(out)
 
 
-def lif_step(inputs: tuple, state: LIFState, p: LIFParams):
+def lif_step(inputs: tuple, state: LIFState, p: Params):
     """PyNN IF_curr_exp; ``inputs`` = summed arriving weights per receptor (or None)."""
     I = _arrive(state.I, inputs, p.init)
     spikes, v, refract = _membrane(I[0], I[1], state.v, state.refract, p)
     return spikes, LIFState(v, refract, _decay(I, p.decay))
 
 
-def tde_step(inputs: tuple, state: TDEState, p: TDEParams):
+def tde_step(inputs: tuple, state: TDEState, p: Params):
     """sPyNNaker IF_curr_exp_sEMD: the latch, then the LIF membrane."""
     I = _arrive(state.I, inputs, p.init)
     fac, trig, inh = I

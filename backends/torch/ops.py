@@ -51,12 +51,12 @@ class EventOp:
     needs = "events"
 
     def __init__(self, pre, post, weight, n_pre, n_post, delay, dtype, device):
-        order = np.argsort(pre, kind="stable")  # CSR by pre, expansion order within a row
+        # pre, post, weight come in CSR order (Synapses.by_delay)
         indptr = np.zeros(n_pre + 1, dtype=np.int64)
         np.cumsum(np.bincount(pre, minlength=n_pre), out=indptr[1:])
         self.indptr = torch.tensor(indptr, device=device)
-        self.post = torch.tensor(post[order], dtype=torch.int64, device=device)
-        self.weight = torch.tensor(weight[order], dtype=dtype, device=device)
+        self.post = torch.tensor(post, dtype=torch.int64, device=device)
+        self.weight = torch.tensor(weight, dtype=dtype, device=device)
         self.n_post = n_post
         self.delay = delay
 
@@ -96,32 +96,18 @@ class SequentialDenseOp:
 SEQUENTIAL_LIMIT = 4096  # pre x post entries of a small recurrent projection
 
 
-def lower_recurrent(graph: Graph, proj: Projection, dtype, device, mode: str) -> list:
-    """Recurrent projections run every step: small ones as a sequential dense sum."""
+def lower(graph: Graph, proj: Projection, dtype, device, mode: str = "structured", recurrent: bool = False) -> list:
+    """Ops of one projection, one per distinct delay. Recurrent projections run every step:
+    small ones become a sequential dense sum; ``mode`` picks event or structured ops for the rest."""
     syn = graph.expand(proj)
     n_pre, n_post = graph.populations[proj.pre].size, graph.populations[proj.post].size
-    unique_pairs = len(np.unique(syn.pre * n_post + syn.post)) == len(syn)
-    if n_pre * n_post <= SEQUENTIAL_LIMIT and unique_pairs:
-        return [SequentialDenseOp(syn.pre[syn.delay == d], syn.post[syn.delay == d], syn.weight[syn.delay == d],
-                                  n_pre, n_post, int(d), dtype, device) for d in np.unique(syn.delay)]
-    return lower(graph, proj, dtype, device, mode)
-
-
-def lower_events(graph: Graph, proj: Projection, dtype, device) -> list[EventOp]:
-    syn = graph.expand(proj)
-    n_pre, n_post = graph.populations[proj.pre].size, graph.populations[proj.post].size
-    return [EventOp(syn.pre[syn.delay == d], syn.post[syn.delay == d], syn.weight[syn.delay == d],
-                    n_pre, n_post, int(d), dtype, device) for d in np.unique(syn.delay)]
-
-
-def lower(graph: Graph, proj: Projection, dtype, device, mode: str = "structured") -> list:
-    """Ops of one projection, one per distinct delay."""
+    if recurrent and n_pre * n_post <= SEQUENTIAL_LIMIT and len(np.unique(syn.pre * n_post + syn.post)) == len(syn):
+        return [SequentialDenseOp(pre, post, w, n_pre, n_post, d, dtype, device)
+                for d, pre, post, w in syn.by_delay()]
     if mode == "event":
-        return lower_events(graph, proj, dtype, device)
-    """Ops of one projection, one per distinct delay."""
+        return [EventOp(pre, post, w, n_pre, n_post, d, dtype, device) for d, pre, post, w in syn.by_delay()]
     pre, post = graph.populations[proj.pre], graph.populations[proj.post]
     c = proj.connector
-    syn = graph.expand(proj)
     delays = np.unique(syn.delay)
     H, W = _grid(pre.shape)
     Ho, Wo = _grid(post.shape)
@@ -157,12 +143,8 @@ def lower(graph: Graph, proj: Projection, dtype, device, mode: str = "structured
             return out
 
         return [Op(to_one, int(delays[0]))]
-    ops = []
-    for d in delays:
-        sel = syn.delay == d
-        ops.append(Op(_matrix(syn.pre[sel], syn.post[sel], syn.weight[sel], pre.size, post.size, dtype, device),
-                      int(d)))
-    return ops
+    return [Op(_matrix(pre_i, post_i, w, n_pre, n_post, dtype, device), d)
+            for d, pre_i, post_i, w in syn.by_delay()]
 
 
 def _matrix(pre, post, weight, n_pre, n_post, dtype, device):

@@ -30,7 +30,7 @@ from snn_graph.models import TDE
 from snn_graph.program import Program, Recording
 
 from . import cells, cpu_kernel
-from .ops import SequentialDenseOp, lower, lower_recurrent
+from .ops import SequentialDenseOp, lower
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
@@ -140,7 +140,7 @@ class TorchProgram(Program):
         self.max_delay = 1
         for p in g.projections:
             recurrent = self.stage_of[p.pre] == self.stage_of[p.post]
-            ops = (lower_recurrent if recurrent else lower)(g, p, self.dtype, self.device, self.connectivity)
+            ops = lower(g, p, self.dtype, self.device, self.connectivity, recurrent)
             for op in ops:
                 self.max_delay = max(self.max_delay, op.delay)
                 block = self.block_of[p.post]
@@ -204,8 +204,8 @@ class TorchProgram(Program):
         )
         block.v_init = vec(lambda c: c.v_init)
         if block.kind == "TDE":
-            return cells.TDEParams(**common, scaling_factor=vec(lambda c: c.scaling_factor))
-        return cells.LIFParams(**common)
+            return cells.Params(**common, scaling_factor=vec(lambda c: c.scaling_factor))
+        return cells.Params(**common)
 
     # ------------------------------------------------------------------ state
     def reset(self):
