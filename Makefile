@@ -16,7 +16,8 @@ $(STAMP): requirements.txt pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --summary
 	$(VENV)/bin/snn-pinball demo --speed 500 --plot demo_direction_selectivity.png
-	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --check reference,torch,torch:float32,brian2 --duration 300
+	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --check reference,torch,torch:float32,brian2,reference:fixed --duration 300
+	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --target spinnaker -o deploy/pinball_spinnaker --map
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -25,4 +26,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/speed.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache deploy

@@ -54,6 +54,9 @@ def main():
     ref = ReferenceProgram(graph, progress=False)
     _, wall = timed(lambda: [ref.run(e, d) for e, d in inputs])
     rows.append(("reference (numpy float64)", 1, sim_ms, wall))
+    fixed = ReferenceProgram(graph, progress=False, precision="fixed")
+    _, wall = timed(lambda: [fixed.run(e, d) for e, d in inputs])
+    rows.append(("reference, fixed point (sPyNNaker S16.15)", 1, sim_ms, wall))
 
     try:
         import torch

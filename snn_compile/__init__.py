@@ -27,13 +27,17 @@ TARGETS: dict[str, Target] = {
     t.name: t
     for t in (
         Target("reference", "backends.reference", "compile_reference",
-               "executable specification: numpy float64, step by step (CPU)", ("progress", "record_v")),
+               "executable specification: numpy float64, step by step (CPU); precision=fixed follows "
+               "sPyNNaker's S16.15 arithmetic", ("progress", "record_v", "precision", "ring_buffer_shifts")),
         Target("torch", "backends.torch", "compile_torch",
                "PyTorch tensors, CPU or CUDA, float64 (exact) or float32, batched",
                ("dtype", "device", "batch", "connectivity", "kernel", "progress", "chunk_elements")),
         Target("brian2", "backends.brian2", "compile_brian2",
                "Brian2 NeuronGroups/Synapses: device runtime (numpy, cython) or cpp_standalone",
                ("device", "codegen", "batch", "progress")),
+        Target("spinnaker", "backends.spinnaker", "compile_spinnaker",
+               "PyNN script for sPyNNaker: -o DIR writes a deployment, --map maps it on a virtual SpiNN-5 "
+               "board; executing needs a configured board", ("source_file",)),
     )
 }
 

@@ -35,9 +35,11 @@ def _parse(spec: str):
             options["device"] = variant
         elif variant in ("numpy", "cython"):
             options["codegen"] = variant
+        elif variant == "fixed":
+            options["precision"] = variant
         else:
             raise GraphError(f"unknown variant {variant!r} of target {name!r}",
-                             fix="use e.g. torch:float32, torch:cuda, brian2:cpp_standalone, brian2:cython")
+                             fix="use e.g. torch:float32, torch:cuda, brian2:cpp_standalone, brian2:cython, reference:fixed")
     return spec.strip(), name, options
 
 

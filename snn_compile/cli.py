@@ -58,6 +58,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run every named target on the same input and compare them per population "
                          "(identical spike trains, counts, cosine similarity); exit 1 if exact targets differ")
     ap.add_argument("--dtype", choices=["float64", "float32"], help="torch: float64 (exact, default) or float32")
+    ap.add_argument("--precision", choices=["float64", "fixed"],
+                    help="reference: float64 (the specification, default) or fixed (sPyNNaker's S16.15 "
+                         "arithmetic and 16-bit weights: predicts a SpiNNaker board run)")
+    ap.add_argument("-o", "--output-dir", metavar="DIR",
+                    help="spinnaker: write the deployment (PyNN script, connection lists, config template, "
+                         "README) into DIR")
+    ap.add_argument("--map", action="store_true",
+                    help="spinnaker: map the network on a virtual SpiNN-5 board and print cores, chips, "
+                         "routing entries and SDRAM (also written to DIR/mapping_report.txt with -o)")
     ap.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     return ap
 
@@ -90,11 +99,19 @@ def _main(args, ap) -> int:
         print(summary(graph))
     if not args.target:
         return 0
+    if args.target == "spinnaker" and (args.output_dir or args.map):
+        return _spinnaker(graph, args)
+    if args.output_dir or args.map:
+        ap.error("-o DIR and --map belong to --target spinnaker")
     if args.duration is None:
-        ap.error("--target needs --duration MS")
+        ap.error("--target needs --duration MS" + (" (or -o DIR / --map for a deployment without a board)"
+                                                   if args.target == "spinnaker" else ""))
     events = load_events(args.input) if args.input else None
     options = {"progress": False} if args.no_progress else {}
-    for key in ("device", "dtype", "codegen"):
+    if args.target == "spinnaker":
+        options["source_file"] = args.file
+        options.pop("progress", None)
+    for key in ("device", "dtype", "codegen", "precision"):
         if getattr(args, key) is not None:
             options[key] = getattr(args, key)
     program = compile(graph, args.target, **options)
@@ -112,6 +129,33 @@ def _main(args, ap) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         rec.to_npz(out)
         print(f"wrote {out}")
+    return 0
+
+
+def _spinnaker(graph, args) -> int:
+    import json
+
+    program = compile(graph, "spinnaker", source_file=args.file)
+    if args.output_dir:
+        script = program.write(args.output_dir)
+        print(f"wrote the SpiNNaker deployment of {graph.name!r} to {args.output_dir}/ "
+              f"(run {script.name} on a board; see README.md there)")
+    if args.map:
+        from backends.spinnaker.virtual import format_report
+
+        t0 = time.perf_counter()
+        print("mapping on a virtual SpiNN-5 board (sPyNNaker; nothing executes) ...", flush=True)
+        report = program.map()
+        text = format_report(report)
+        print(text)
+        print(f"(mapped in {time.perf_counter() - t0:.1f} s)")
+        if args.output_dir:
+            out = Path(args.output_dir)
+            (out / "mapping_report.txt").write_text(text + "\n")
+            slim = {k: v for k, v in report.items() if k != "projections"}
+            (out / "mapping_report.json").write_text(json.dumps(slim, indent=1) + "\n")
+        if not report["fits"]:
+            return 1
     return 0
 
 

@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--network", help="network YAML (default: pinball_model/pinball.yaml)")
     d.add_argument("--plot", metavar="FILE.png", help="save a figure of DS and readout activity")
     d.set_defaults(func=demo)
+    from sim.cli import add_subcommands as add_sim_subcommands
+
+    add_sim_subcommands(sub)  # record, play, frames
     return ap
 
 

@@ -12,6 +12,9 @@ implementation (``neuron_impl_standard.h``, ``neuron_model_lif_impl.h``,
 3. ``I_r *= decay_r`` and currents below one S16.15 unit flush to exactly 0.
 
 Spikes of SpikeSource populations at step t are their input events of step t.
+
+``precision="fixed"`` swaps in sPyNNaker's S16.15 / U0.32 arithmetic and
+16-bit weights (:mod:`backends.reference.fixed_point`) to predict a board run.
 """
 
 from __future__ import annotations
@@ -116,10 +119,28 @@ class ReferenceProgram(Program):
 
     target = "reference"
 
-    def __init__(self, graph: Graph, record_v=(), progress: bool | None = None):
+    PRECISIONS = ("float64", "fixed")
+
+    def __init__(self, graph: Graph, record_v=(), progress: bool | None = None, precision: str = "float64",
+                 ring_buffer_shifts: dict | None = None):
         super().__init__(graph)
+        if precision not in self.PRECISIONS:
+            from snn_graph.errors import GraphError
+
+            raise GraphError(f"unknown precision {precision!r} of the reference",
+                             fix="use float64 (the specification) or fixed (sPyNNaker's S16.15 arithmetic)")
+        self.precision = precision
         self.routes = _routes(graph)
-        self.neurons = {n: _Neurons(p, self.dt) for n, p in graph.populations.items() if not p.is_source}
+        if precision == "fixed":
+            from .fixed_point import FixedNeurons, quantise_weights, ring_buffer_shifts as shifts_of
+
+            self.shifts = ring_buffer_shifts or shifts_of(graph)
+            for r in self.routes:  # the 16-bit words the board sums (as float64 integers)
+                r.weights = quantise_weights(r.weights, self.shifts[r.post][r.receptor]).astype(np.float64)
+            self.neurons = {n: FixedNeurons(p, self.dt, self.shifts[n])
+                            for n, p in graph.populations.items() if not p.is_source}
+        else:
+            self.neurons = {n: _Neurons(p, self.dt) for n, p in graph.populations.items() if not p.is_source}
         self.record_v = tuple(record_v)
         for name in self.record_v:
             if name not in self.neurons:

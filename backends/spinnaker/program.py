@@ -1,0 +1,116 @@
+"""``compile(graph, "spinnaker")``: a Program that runs the generated network on a board.
+
+Execution needs a SpiNNaker machine; without one configured, ``run``/``step``
+fail with a message saying what to configure. Writing the deployment
+(``write(dir)``) and mapping it on a virtual board (``map()``) work anywhere.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from snn_graph.errors import GraphError
+from snn_graph.graph import Graph
+from snn_graph.program import Program
+
+from .generate import write_deployment
+
+
+def _board_configured() -> bool:
+    import configparser
+    import os
+
+    for place in (os.environ.get("XDG_CONFIG_HOME"), str(Path.home() / ".config"), str(Path.home()), "."):
+        cfg = Path(place) / ".spynnaker.cfg" if place else None
+        if cfg is None or not cfg.is_file():
+            continue
+        c = configparser.ConfigParser()
+        c.read(cfg)
+        if not c.has_section("Machine"):
+            continue
+        m = c["Machine"]
+        if m.get("virtual_board", "False").strip().lower() == "true":
+            return False
+        if any(m.get(k, "None").strip() not in ("", "None") for k in ("machine_name", "spalloc_server",
+                                                                       "remote_spinnaker_url")):
+            return True
+    return False
+
+
+NO_BOARD = GraphError(
+    "no SpiNNaker board is configured, so the network cannot execute on target 'spinnaker'",
+    fix="create ~/.spynnaker.cfg with [Machine] machine_name = <board IP> and version = 5 (or spalloc_server = "
+        "<URL>); the template is written by 'snn-compile FILE --target spinnaker -o DIR'. Without a board, use "
+        "--map (virtual SpiNN-5 mapping) or run --target reference --precision fixed to predict a board run",
+)
+
+
+class SpiNNakerProgram(Program):
+    target = "spinnaker"
+
+    def __init__(self, graph: Graph, source_file: str | None = None):
+        super().__init__(graph)
+        self.source_file = source_file
+        self._dir = None
+
+    def write(self, out_dir) -> Path:
+        """Write the deployment; returns the script's path."""
+        self._dir = Path(out_dir)
+        return write_deployment(self.graph, out_dir, self.source_file)
+
+    def map(self) -> dict:
+        """Map on a virtual SpiNN-5 board (see backends.spinnaker.virtual)."""
+        from .virtual import map_deployment
+
+        if self._dir is None:
+            self.write(tempfile.mkdtemp(prefix="snn_spinnaker_"))
+        return map_deployment(self._dir)
+
+    def reset(self):
+        self.t = 0
+
+    def _advance(self, spikes, n_steps):
+        if not _board_configured():
+            raise NO_BOARD
+        if self.t != 0 or self.batch != 1:  # pragma: no cover - needs a board
+            raise GraphError("a board run simulates from t = 0, one stream; the closed loop uses the live mode",
+                             fix="use run(events, duration) here, or the generated script's --live mode")
+        return [self._run_on_board(spikes[0], n_steps)]  # pragma: no cover - needs a board
+
+    def _run_on_board(self, spikes, n_steps):  # pragma: no cover - needs a board
+        """Run the generated script offline on the configured board and read its spikes back."""
+        import subprocess
+        import sys
+
+        import numpy as np
+
+        from snn_graph.program import EVENT_DTYPE, Recording
+
+        work = Path(tempfile.mkdtemp(prefix="snn_spinnaker_run_"))
+        script = self.write(self._dir or work / "deployment")
+        (name, (steps, idx)), = spikes.items() if len(spikes) == 1 else (_one_source_only(),)
+        pop = self.graph.populations[name]
+        width = pop.shape[-1]
+        ev = np.zeros(len(steps), EVENT_DTYPE)
+        ev["x"], ev["y"] = idx % width, idx // width
+        ev["t"] = np.rint(steps * self.dt * 1000).astype(np.int64)
+        ev["p"] = 0 if pop.model.polarity == "negative" else 1
+        np.save(work / "events.npy", ev)
+        out = work / "spikes.npz"
+        proc = subprocess.run([sys.executable, str(script), "--input", str(work / "events.npy"),
+                               "--duration", str(n_steps * self.dt), "--out", str(out)],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise GraphError("the board run failed:\n" + "\n".join(proc.stderr.strip().splitlines()[-15:]),
+                             fix="check the board configuration in ~/.spynnaker.cfg and that the board is reachable")
+        return Recording.from_npz(out)
+
+
+def _one_source_only():  # pragma: no cover - needs a board
+    raise GraphError("running on a board from snn-compile supports one SpikeSource population",
+                     fix="use the generated script, which takes one events file per source")
+
+
+def compile_spinnaker(graph: Graph, source_file: str | None = None) -> SpiNNakerProgram:
+    return SpiNNakerProgram(graph, source_file)

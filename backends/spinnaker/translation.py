@@ -1,0 +1,102 @@
+"""The declarative translation from the IR's names and units to sPyNNaker's.
+
+One table says, per IR model, which PyNN cell type it becomes, how each
+parameter is called there and in which unit, and which PyNN receptor each IR
+receptor is. The generator reads only this table; nothing else in the
+backend knows a PyNN name.
+
+Units: the IR already uses PyNN's (ms, nF, mV, nA), so every unit factor is 1;
+the column is kept so that a model in other units would change one line.
+Weights: sPyNNaker wants positive magnitudes, the receptor gives the sign
+(pyNN.nest would want negative inhibitory weights: ``WEIGHT_SIGN`` = -1 there).
+Delays: IR delays are whole steps; PyNN delays are ms (``steps * dt``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: its PyNN name, the factor from IR unit to PyNN unit, and the unit."""
+
+    pynn: str
+    factor: float = 1.0
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class CellType:
+    """An IR model as a PyNN cell type of ``pyNN.spiNNaker``."""
+
+    pynn: str  # attribute path under the ``sim`` module, e.g. "extra_models.IF_curr_exp_sEMD"
+    params: dict = field(default_factory=dict)  # IR name -> Param
+    initial: dict = field(default_factory=dict)  # IR name -> PyNN state variable (initial value)
+    receptors: dict = field(default_factory=dict)  # IR receptor -> PyNN receptor_type
+    # receptor order of sPyNNaker's synapse type (ring buffer index)
+    synapse_order: tuple = ()
+
+
+_LIF_PARAMS = {
+    "tau_m": Param("tau_m", 1.0, "ms"),
+    "cm": Param("cm", 1.0, "nF"),
+    "v_rest": Param("v_rest", 1.0, "mV"),
+    "v_reset": Param("v_reset", 1.0, "mV"),
+    "v_thresh": Param("v_thresh", 1.0, "mV"),
+    "tau_refrac": Param("tau_refrac", 1.0, "ms"),
+    "tau_syn_E": Param("tau_syn_E", 1.0, "ms"),
+    "tau_syn_I": Param("tau_syn_I", 1.0, "ms"),
+    "i_offset": Param("i_offset", 1.0, "nA"),
+}
+
+CELL_TYPES: dict[str, CellType] = {
+    "SpikeSource": CellType("SpikeSourceArray"),
+    "LIF": CellType(
+        "IF_curr_exp", _LIF_PARAMS, {"v_init": "v"},
+        {"excitatory": "excitatory", "inhibitory": "inhibitory"},
+        ("excitatory", "inhibitory"),
+    ),
+    "TDE": CellType(
+        "extra_models.IF_curr_exp_sEMD",
+        {**_LIF_PARAMS, "tau_syn_E2": Param("tau_syn_E2", 1.0, "ms"),
+         "scaling_factor": Param("scaling_factor", 1.0, "")},
+        {"v_init": "v"},
+        {"facilitation": "excitatory", "trigger": "excitatory2", "inhibitory": "inhibitory"},
+        ("excitatory", "excitatory2", "inhibitory"),
+    ),
+}
+
+#: sPyNNaker takes weight magnitudes for every receptor of current-based cells.
+WEIGHT_SIGN: dict[str, int] = {"excitatory": 1, "inhibitory": 1, "facilitation": 1, "trigger": 1}
+
+#: The live injection population replaces a SpikeSource in live mode.
+LIVE_SOURCE = "external_devices.SpikeInjector"
+
+
+def cell_type(kind: str) -> CellType:
+    if kind not in CELL_TYPES:
+        from snn_graph.errors import GraphError
+
+        raise GraphError(f"model {kind!r} has no SpiNNaker translation",
+                         fix=f"add it to backends/spinnaker/translation.py (known: {', '.join(CELL_TYPES)})")
+    return CELL_TYPES[kind]
+
+
+def pynn_parameters(pop) -> tuple[dict, dict]:
+    """(cell parameters, initial values) of an IR population in PyNN names and units."""
+    ct = cell_type(pop.model.kind)
+    params, initial = {}, {}
+    values = pop.model.to_dict()
+    for name, p in ct.params.items():
+        params[p.pynn] = float(values[name]) * p.factor
+    for name, state in ct.initial.items():
+        v = values.get(name)
+        if v is None and name == "v_init":
+            v = values["v_rest"]  # IR: None means start at rest
+        initial[state] = float(v)
+    return params, initial
+
+
+def pynn_receptor(pop, receptor: str) -> str:
+    return cell_type(pop.model.kind).receptors[receptor]
