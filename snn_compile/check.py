@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from snn_graph import GraphError, load_events
+from snn_graph import GraphError
 
 from . import TARGETS, compile
 
@@ -57,7 +57,9 @@ def check_targets(graph, specs, input_path=None, duration_ms=None, progress=None
     if len(targets) < 2:
         raise GraphError("--check needs at least two targets", fix="e.g. --check reference,torch,brian2")
     if input_path:
-        events = load_events(input_path)
+        from sim.event_files import read_events
+
+        events = read_events(input_path)
         if duration_ms is None:
             duration_ms = float(np.ceil((int(events["t"].max()) + 1) / 1000.0)) if len(events) else 100.0
         what = f"events from {input_path}"

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from snn_graph import GraphError, Recording, load, load_events
+from snn_graph import GraphError, Recording, load
 
 from . import TARGETS, compile
 
@@ -47,8 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--target", help="backend to run on (see the list below)")
     ap.add_argument("--duration", type=float, metavar="MS", help="simulated time in ms")
     ap.add_argument("--input", metavar="EVENTS.npy",
-                    help="input events: structured array (x, y, t in µs, p) or an (N, 4) table; "
-                         "without it the network runs with no input")
+                    help="input events: .npy (structured x, y, t in µs, p, or an (N, 4) table), .npz, .h5 "
+                         "(DSEC), Prophesee .raw (EVT 2/2.1/3) and .dat, .aedat4; they must fit the input "
+                         "population (see docs/event_files.md to crop a real recording); without it the "
+                         "network runs with no input")
     ap.add_argument("--out", metavar="SPIKES.npz",
                     help="write spikes: arrays P.times (step) and P.indices for every population P")
     ap.add_argument("--dump", metavar="FILE.yaml", help="write the validated network back as YAML")
@@ -106,7 +108,11 @@ def _main(args, ap) -> int:
     if args.duration is None:
         ap.error("--target needs --duration MS" + (" (or -o DIR / --map for a deployment without a board)"
                                                    if args.target == "spinnaker" else ""))
-    events = load_events(args.input) if args.input else None
+    events = None
+    if args.input:
+        from sim.event_files import read_events
+
+        events = read_events(args.input)
     options = {"progress": False} if args.no_progress else {}
     if args.target == "spinnaker":
         options["source_file"] = args.file

@@ -101,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     from sim.cli import add_subcommands as add_sim_subcommands
 
     add_sim_subcommands(sub)  # record, play, frames
+    from sim.experiments.cli import add_subcommand as add_reproduce
+
+    add_reproduce(sub)
     return ap
 
 

@@ -50,7 +50,7 @@ def test_bad_files_give_one_clear_line_not_a_traceback(tmp_path):
     corrupt.write_bytes(b"not an npy file")
     r = subprocess.run([sys.executable, "-m", "snn_compile.cli", str(PINBALL_YAML), "--target", "reference",
                         "--duration", "5", "--input", str(corrupt)], capture_output=True, text=True)
-    assert r.returncode == 2 and "Traceback" not in r.stderr and "cannot read event file" in r.stderr
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "cannot read" in r.stderr
 
 
 def test_event_table_input_is_accepted(tmp_path):

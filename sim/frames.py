@@ -1,0 +1,190 @@
+"""Pseudo-frames of event packages and measures of how compact they are.
+
+A pseudo-frame is the image of a package's events (a count per pixel). The
+measures make the paper's CTI-vs-AECP figure checkable:
+
+- ``display_clusters``: the number of bursts of events in a package. A 60 Hz
+  display shows the ball in jumps, and each jump starts a burst of events at
+  a new ball position, so a package spanning two refreshes holds two
+  clusters; a continuous display gives one uninterrupted streak.
+- ``extent_px``: the spread of the events along the direction of motion
+  (5th to 95th percentile), i.e. the motion blur of a package.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def pseudo_frame(events: np.ndarray, shape=(128, 128), n_show: int | None = None) -> np.ndarray:
+    """Count image of ``events``; ``n_show`` keeps that many, evenly spread over the package."""
+    if n_show is not None and len(events) > n_show:
+        events = events[np.linspace(0, len(events) - 1, n_show).round().astype(np.int64)]
+    img = np.zeros(shape, dtype=np.int32)
+    np.add.at(img, (events["y"].astype(np.int64), events["x"].astype(np.int64)), 1)
+    return img
+
+
+def bursts(events: np.ndarray, bin_ms: float = 1.0, min_frac: float = 0.2, merge_ms: float = 3.0) -> list[np.ndarray]:
+    """Split a package into bursts: runs of ``bin_ms`` bins holding at least
+    ``min_frac`` of the busiest bin (so sparse noise between bursts does not
+    join them); runs less than ``merge_ms`` apart are one burst (the pixels'
+    refractory period spreads one refresh's events over a few ms)."""
+    if len(events) == 0:
+        return []
+    t = events["t"].astype(np.float64) / 1000.0
+    b = np.floor((t - t.min()) / bin_ms).astype(np.int64)
+    counts = np.bincount(b)
+    busy = np.flatnonzero(counts >= max(min_frac * counts.max(), 1))
+    cuts = np.flatnonzero(np.diff(busy) * bin_ms > merge_ms)
+    starts = np.r_[busy[0], busy[cuts + 1]]
+    ends = np.r_[busy[cuts], busy[-1]]
+    return [events[(b >= s) & (b <= e)] for s, e in zip(starts, ends)]
+
+
+def display_clusters(events: np.ndarray, **kw) -> int:
+    """Number of event bursts (ball positions shown by the display) in a package."""
+    return len(bursts(events, **kw))
+
+
+def extent_px(events: np.ndarray, direction_deg: float, min_count: int = 3) -> float:
+    """Spread (5th-95th percentile, px) along ``direction_deg`` of the events on
+    pixels that fired at least ``min_count`` times in the package (the ball's
+    pixels fire several events per jump; leak and shot noise mostly one)."""
+    if len(events) < 2:
+        return 0.0
+    key = events["y"].astype(np.int64) * 4096 + events["x"].astype(np.int64)
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    ev = events[cnt[inv] >= min_count]
+    if len(ev) < 2:
+        return 0.0
+    a = math.radians(direction_deg)
+    s = ev["x"] * math.cos(a) - ev["y"] * math.sin(a)
+    lo, hi = np.percentile(s, [5, 95])
+    return float(hi - lo)
+
+
+def connected_clusters(img: np.ndarray, min_size: int = 3) -> int:
+    """Number of 8-connected groups of non-zero pixels with at least ``min_size`` pixels."""
+    mask = img > 0
+    h, w = mask.shape
+    lab = np.where(mask, np.arange(h * w).reshape(h, w) + 1, 0)
+    big = h * w + 1
+    while True:  # propagate the smallest label through each group
+        padded = np.pad(np.where(mask, lab, big), 1, constant_values=big)
+        nb = np.min([padded[1 + dy:h + 1 + dy, 1 + dx:w + 1 + dx]
+                     for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=0)
+        new = np.where(mask, np.minimum(lab, nb), 0)
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    _, sizes = np.unique(lab[mask], return_counts=True)
+    return int((sizes >= min_size).sum())
+
+
+def _ball_packages(events, packer, t_mid_us):
+    """The package of ``events`` (positive-only as ``packer`` says) covering ``t_mid_us``."""
+    from .packaging import package
+
+    for pk in package(events, packer):
+        if pk.t_start_us <= t_mid_us < pk.t_end_us:
+            return pk
+    return None
+
+
+def cti_vs_aecp_figure(path, speeds=(100.0, 200.0, 400.0, 1000.0), dt_ms: float = 20.0, n_evt: int = 500,
+                       dt_max_ms: float = 16.7, n_show: int = 200, refresh_hz: float | None = 60.0,
+                       camera: str = "evk4", seed: int = 0, crop: int = 48, frames_dir=None) -> dict:
+    """The paper's CTI-vs-AECP figure: one column per ball speed, CTI (top) and
+    AECP (bottom) pseudo-frames of ``n_show`` positive events around the ball
+    as it crosses the centre. Returns the measures of each panel."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .camera import EventCamera
+    from .display import Display
+    from .minimal import MinimalSim
+    from .packaging import AECP, CTI
+    from .pipeline import record
+
+    fig, axes = plt.subplots(2, len(speeds), figsize=(2.3 * len(speeds), 4.9), squeeze=False)
+    measures = {}
+    for j, v in enumerate(speeds):
+        sim = MinimalSim("line", 0.0, speed=v, duration_s=10.0)
+        t_mid_s = -sim.start / v  # the ball's centre crosses the field's centre
+        ev, gt = record(sim, t_mid_s + 0.05, Display(refresh_hz), EventCamera(camera, seed=seed))
+        t_mid = int(t_mid_s * 1e6)
+        for i, (name, packer) in enumerate((("CTI", CTI(dt_ms, True)), ("AECP", AECP(n_evt, dt_max_ms, True)))):
+            pk = _ball_packages(ev, packer, t_mid)
+            img = pseudo_frame(pk.events, n_show=n_show)
+            c = 64
+            sub = img[c - crop // 2:c + crop // 2, c - crop // 2:c + crop // 2]
+            ax = axes[i, j]
+            ys, xs = np.nonzero(sub)
+            ax.set_facecolor("black")
+            ax.scatter(xs, ys, s=4, c="limegreen", marker="s", linewidths=0)
+            ax.set_xlim(-0.5, crop - 0.5)
+            ax.set_ylim(crop - 0.5, -0.5)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            m = dict(duration_ms=pk.duration_ms, events=len(pk), clusters=display_clusters(pk.events),
+                     extent_px=extent_px(pk.events, 0.0))
+            measures[(name, v)] = m
+            ax.set_title(f"{name} {v:g} px/s\ndT={m['duration_ms']:.1f} ms, {m['clusters']} cl.", fontsize=8)
+            if frames_dir is not None:
+                import os
+
+                os.makedirs(frames_dir, exist_ok=True)
+                plt.imsave(os.path.join(frames_dir, f"{name.lower()}_{int(v)}.png"), img > 0, cmap="Greens_r")
+    fig.suptitle(f"{n_show} positive events per pseudo-frame, {Display(refresh_hz).label} display: "
+                 f"CTI dT={dt_ms:g} ms (top) vs AECP N={n_evt}, dTmax={dt_max_ms:g} ms (bottom)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return measures
+
+
+def playfield_figure(path, regime: str = "solid", seed: int = 3, frames: int = 150) -> None:
+    """Snapshot: the whole table with the camera's field of view, the 128 x 128
+    image the camera sees, and the positive/negative events of the last 20 ms."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .pinball import PinballSim
+    from .pipeline import EventPipeline
+    from .render import View
+
+    sim = PinballSim(regime, seed=seed)
+    pipe = EventPipeline(sim, seed=seed)
+    evs = []
+    for k in range(frames):
+        _, ev = pipe.step(k % 40 == 30, k % 40 == 34)
+        evs.append(ev)
+    ev = np.concatenate(evs)
+    ev = ev[ev["t"] >= ev["t"].max() - 20000]
+    table = sim.render(View(0, 0, sim.table.width, 256, height=sim.table.height))
+    fig, axes = plt.subplots(1, 3, figsize=(9.6, 4.4), gridspec_kw=dict(width_ratios=[1, 2, 2]))
+    axes[0].imshow(table, cmap="gray", vmin=0, vmax=1)
+    x0, y0, s = sim.table.fov
+    axes[0].add_patch(plt.Rectangle((x0, y0), s - 1, s - 1, fill=False, ec="w", lw=1))
+    axes[0].set_title("playfield + camera FOV", fontsize=8)
+    axes[1].imshow(sim.render(), cmap="gray", vmin=0, vmax=1)
+    axes[1].set_title("display seen by the camera (128x128 ROI)", fontsize=8)
+    rgb = np.zeros((128, 128, 3))
+    on, off = ev[ev["p"] == 1], ev[ev["p"] == 0]
+    rgb[on["y"], on["x"], 1] = 1.0
+    rgb[off["y"], off["x"], 0] = 1.0
+    axes[2].imshow(rgb)
+    axes[2].set_title(f"events, last 20 ms (green ON {len(on)}, red OFF {len(off)})", fontsize=8)
+    for ax in axes:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
