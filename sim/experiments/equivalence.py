@@ -1,0 +1,83 @@
+"""Backend equivalence as an experiment of the report: every backend against the reference.
+
+Each cell runs the sP network on one input with one target (and variant) and
+with the reference, and records whether the spike trains are identical, the
+spike count per population and the cosine similarity of time-averaged
+activity — DESIGN.md's "exact" and "close" equivalence, in the report beside
+the paper's figures so that a reader sees which backend produced them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .base import Experiment, register, write_table
+
+VARIANTS = {  # label -> (target, options); exact ones must be spike-identical
+    "torch": ("torch", {}),
+    "torch:float32": ("torch", {"dtype": "float32"}),
+    "brian2": ("brian2", {}),
+    "reference:fixed": ("reference", {"precision": "fixed"}),
+}
+EXACT = {"torch", "brian2"}
+_CACHE: dict = {}
+
+
+def _inputs(quick: bool):
+    return [(45, 500)] if quick else [(0, 200), (45, 500), (135, 1000), (270, 500)]
+
+
+def cells(quick: bool, backend: str) -> list[dict]:
+    labels = ["torch", "reference:fixed"] if quick else list(VARIANTS)
+    return [{"variant": v, "angle": a, "speed": s} for v in labels for a, s in _inputs(quick)]
+
+
+def _program(target, options):
+    from pinball_model import load_pinball
+    from snn_compile import compile
+
+    key = (target, tuple(sorted(options.items())))
+    if key not in _CACHE:
+        _CACHE[key] = compile(load_pinball(), target, **options)
+    return _CACHE[key]
+
+
+def run_cell(cell: dict) -> dict:
+    from sim.synthetic import moving_disc
+
+    events, duration = moving_disc(cell["angle"], cell["speed"])
+    target, options = VARIANTS[cell["variant"]]
+    ref = _program("reference", {}).run(events, duration)
+    rec = _program(target, options).run(events, duration)
+    out = {"identical": bool(ref.same_spikes(rec)), "duration_ms": duration}
+    graph = _program("reference", {}).graph
+    cos, err = [], []
+    for pop, p in graph.populations.items():
+        a = ref.per_neuron(pop, p.size).astype(float)
+        b = rec.per_neuron(pop, p.size).astype(float)
+        na, nb = np.linalg.norm(a), np.linalg.norm(b)
+        cos.append(1.0 if na == nb == 0 else float(a @ b / (na * nb)) if na and nb else 0.0)
+        err.append(abs(b.sum() - a.sum()) / max(a.sum(), 1.0))
+    out["min_cosine"] = min(cos)
+    out["max_count_error"] = max(err)
+    out["spikes_reference"] = int(sum(ref.counts().values()))
+    out["spikes_target"] = int(sum(rec.counts().values()))
+    return out
+
+
+def report(rows: list[dict], out_dir: Path) -> str:
+    rows = sorted(rows, key=lambda r: (r["variant"], r["angle"], r["speed"]))
+    table = write_table(rows, Path(out_dir) / "equivalence",
+                        ["variant", "angle", "speed", "identical", "spikes_reference", "spikes_target",
+                         "max_count_error", "min_cosine"])
+    bad = [r for r in rows if r["variant"] in EXACT and not r["identical"]]
+    verdict = ("Every exact backend produced the reference's spike trains on every input."
+               if not bad else f"NOT EQUIVALENT: {len(bad)} exact runs differ from the reference.")
+    return (f"{verdict} `max_count_error` is the largest relative spike-count difference of a "
+            f"population, `min_cosine` the smallest cosine similarity of per-neuron counts "
+            f"(DESIGN.md, equivalence).\n\n{table}\n")
+
+
+EXPERIMENT = register(Experiment("equivalence", "Backend equivalence", cells, run_cell, report, order=5))
