@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from snn_graph import Recording
@@ -48,3 +50,158 @@ def readout_angle(rec: Recording) -> float | None:
 def angle_error(a: float, b: float) -> float:
     """Unsigned angular distance in degrees."""
     return float(abs(wrap_deg(a - b)))
+
+
+# --------------------------------------------------------------------------
+# Ball state (x, y, v, phi) for the closed loop and the characterisation.
+#
+# Conventions: positions are in *input-pixel* indices of the 128 x 128 input
+# (column x, row y; filter-map cell o is centred on input pixel 2 o), angles
+# in degrees with 0 = +x and 90 = up (-y), speeds in input px/s unless a
+# speed model says otherwise. ``ds_wta`` neuron k stands for the k-th entry
+# of ``DIRECTIONS`` (0, 45, ..., 315 deg), as the builder connects them.
+
+WTA_DIRECTIONS: list[int] = list(DIRECTIONS)
+FILTER_STRIDE = 2  # filter-map cell o is centred on input pixel FILTER_STRIDE * o
+
+
+def _restrict(rec: Recording, window: tuple[int, int] | None) -> Recording:
+    return rec if window is None else rec.window(int(window[0]), int(window[1]))
+
+
+def ball_position(rec: Recording, window: tuple[int, int] | None = None, width: int = 64,
+                  min_spikes: int = 1) -> tuple[float, float] | None:
+    """Ball centre (x, y) in input-pixel indices: the spike-weighted centroid
+    of the filter-map cells that fired (in ``window`` = (start_step,
+    stop_step) if given), cell (ox, oy) mapped to input pixel (2 ox, 2 oy).
+    None when fewer than ``min_spikes`` filter-map spikes."""
+    r = _restrict(rec, window)
+    idx = r.indices("filter_map")
+    if len(idx) < max(min_spikes, 1):
+        return None
+    ox = (idx % width).astype(np.float64)
+    oy = (idx // width).astype(np.float64)
+    return float(FILTER_STRIDE * ox.mean()), float(FILTER_STRIDE * oy.mean())
+
+
+def wta_counts(rec: Recording) -> np.ndarray:
+    """Spike count of each ``ds_wta`` neuron (ordered as ``WTA_DIRECTIONS``)."""
+    return rec.per_neuron("ds_wta", len(WTA_DIRECTIONS))
+
+
+def coarse_direction(rec: Recording, fallback_ds: bool = True) -> int | None:
+    """Coarse direction (one of the 8, deg): the most active ``ds_wta`` neuron
+    (ties: the first in ``WTA_DIRECTIONS`` order); when the WTA is silent and
+    ``fallback_ds``, the most active DS population; None when all are silent."""
+    c = wta_counts(rec)
+    if c.max() > 0:
+        return WTA_DIRECTIONS[int(np.argmax(c))]
+    return winning_direction(rec) if fallback_ds else None
+
+
+def fine_angle(rec: Recording) -> float | None:
+    """Fine direction phi (deg, 0..360) from the angle readout (population vector)."""
+    return readout_angle(rec)
+
+
+def ds_sizes_for(rf_size: int, input_size: int = 128) -> dict[int, int]:
+    """Neurons in each DS population of the network built with ``rf_size``."""
+    from .builder import segment_geometry
+
+    n, _ = segment_geometry(input_size // 2, rf_size)
+    return {a: (n - abs(dy)) * (n - abs(dx)) for a, (dx, dy) in DIRECTIONS.items()}
+
+
+def ds_mfr(rec: Recording, ds_sizes: dict[int, int], duration_ms: float | None = None) -> dict[int, float]:
+    """Mean firing rate (spikes per neuron per second) of each DS population
+    over the recording (or ``duration_ms``, default ``rec.n_steps * rec.dt``)."""
+    dur = (rec.n_steps * rec.dt) if duration_ms is None else float(duration_ms)
+    if dur <= 0:
+        return {a: 0.0 for a in DIRECTIONS}
+    counts = ds_counts(rec)
+    return {a: counts[a] / ds_sizes[a] / (dur / 1000.0) for a in DIRECTIONS}
+
+
+def winning_mfr(rec: Recording, ds_sizes: dict[int, int], duration_ms: float | None = None,
+                direction: int | None = None) -> float:
+    """MFR of the winning DS population (the one ``coarse_direction`` names,
+    or ``direction``); 0.0 when the network is silent."""
+    d = coarse_direction(rec) if direction is None else direction
+    if d is None:
+        return 0.0
+    return ds_mfr(rec, ds_sizes, duration_ms)[d]
+
+
+def window_steps(package_window, dt: float = 1.0) -> tuple[int, int] | None:
+    """(start_step, stop_step) from a ``(t_start_us, t_end_us)`` pair or any
+    object with ``t_start_us``/``t_end_us`` (a ``sim.packaging.Package``)."""
+    if package_window is None:
+        return None
+    if hasattr(package_window, "t_start_us"):
+        a, b = package_window.t_start_us, package_window.t_end_us
+    else:
+        a, b = package_window
+    dt_us = dt * 1000.0
+    return int(np.floor(a / dt_us)), max(int(np.ceil(b / dt_us)), int(np.floor(a / dt_us)) + 1)
+
+
+@dataclass
+class BallState:
+    """The decoded state of one package. ``x``, ``y``: input px (None: no
+    filter-map spike); ``v``: speed in input px/s (None without a speed
+    model or when the DS layer is silent); ``phi``: readout angle (deg, None
+    when silent); ``coarse_dir``: one of the 8 directions (None when silent);
+    ``mfr``: MFR of the winning DS population (spikes/neuron/s);
+    ``t_ms``: end of the decoded window."""
+
+    x: float | None
+    y: float | None
+    v: float | None
+    phi: float | None
+    coarse_dir: int | None
+    mfr: float
+    t_ms: float
+
+    def as_tuple(self):
+        return self.x, self.y, self.v, self.phi, self.coarse_dir
+
+    def velocity(self) -> tuple[float, float] | None:
+        """(vx, vy) in input px/s, image convention (vy > 0 is down), from v and
+        phi (the readout) or, when the readout is silent, the coarse direction."""
+        ang = self.phi if self.phi is not None else self.coarse_dir
+        if self.v is None or ang is None:
+            return None
+        a = np.deg2rad(ang)
+        return float(self.v * np.cos(a)), float(-self.v * np.sin(a))
+
+
+def decode_state(rec: Recording, package_window=None, speed_model=None, rf_size: int | None = None,
+                 ds_sizes: dict[int, int] | None = None) -> BallState:
+    """Decode (x, y, v, phi, coarse_dir) from the recording of one package.
+
+    ``rec``: what ``program.step()`` returned for the package (all its steps
+    are used unless ``package_window`` — ``(t_start_us, t_end_us)`` or a
+    ``Package`` — narrows them). ``speed_model``: a ``pinball_model.speed.
+    SpeedModel`` (or a path to its JSON); its ``rf_size`` fixes the DS
+    population sizes unless ``rf_size``/``ds_sizes`` are given (default RF 3).
+    The MFR is normalised by the length of the decoded window, as the
+    calibration does.
+    """
+    if speed_model is not None and not hasattr(speed_model, "predict"):
+        from .speed import SpeedModel
+
+        speed_model = SpeedModel.load(speed_model)
+    w = window_steps(package_window, rec.dt)
+    r = _restrict(rec, w)
+    if ds_sizes is None:
+        rf = rf_size or (speed_model.rf_size if speed_model is not None else 3)
+        ds_sizes = ds_sizes_for(rf)
+    pos = ball_position(r)
+    d = coarse_direction(r)
+    mfr = winning_mfr(r, ds_sizes, direction=d) if d is not None else 0.0
+    v = None
+    if speed_model is not None and d is not None:
+        v = float(speed_model.predict(mfr))
+    x, y = pos if pos is not None else (None, None)
+    end_ms = (r.start_step + r.n_steps) * r.dt
+    return BallState(x, y, v, fine_angle(r), d, float(mfr), float(end_ms))

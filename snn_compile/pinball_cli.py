@@ -104,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     from sim.experiments.cli import add_subcommand as add_reproduce
 
     add_reproduce(sub)
+    from pinball_model.speed import add_subcommand as add_calibrate_speed
+
+    add_calibrate_speed(sub)  # calibrate-speed
     return ap
 
 

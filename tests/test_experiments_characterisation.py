@@ -1,0 +1,144 @@
+"""The characterisation experiments: registration, one tiny cell each, reports."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import sim.experiments.characterisation as C
+from sim.experiments import EXPERIMENTS
+
+TINY = {"step": 500.0, "top": 1000.0, "hold_s": 0.4, "cycles": 1}  # 0, 500, 1000, 500 px/s: 1.6 s
+NAMES = ("direction_accuracy", "speed_estimation", "angle_readout", "network_tables")
+
+
+@pytest.fixture(autouse=True)
+def _no_disk_cache(monkeypatch):
+    monkeypatch.setenv("SNN_PINBALL_CACHE", "off")
+
+
+def line_cell(direction=0, rf=3):
+    return {"direction": direction, "rf": rf, "dt_ms": 16.7, "profile": TINY, "backend": "torch", "seed": 0}
+
+
+@pytest.fixture(scope="module")
+def rows():
+    import os
+
+    os.environ["SNN_PINBALL_CACHE"] = "off"
+    out = {
+        "direction_accuracy": [C.run_direction_cell(line_cell(0)), C.run_direction_cell(line_cell(90))],
+        "speed_estimation": [C.run_speed_cell(line_cell(0)), C.run_speed_cell(line_cell(90))],
+        "angle_readout": [C.run_angle_cell({"rf": 3, "sigma": 30.0, "rotation": r, "speed": 1000.0,
+                                            "duration_s": 0.8, "dt_ms": 16.7, "backend": "torch", "seed": 0})
+                          for r in ("cw", "ccw")],
+        "network_tables": [C.run_network_cell({"rf": 3, "direction": 90, "dt_ms": 16.7, "profile": TINY,
+                                               "backend": "torch", "seed": 0})],
+    }
+    os.environ.pop("SNN_PINBALL_CACHE", None)
+    return out
+
+
+def test_registered_with_json_cells():
+    for name in NAMES:
+        exp = EXPERIMENTS[name]
+        quick, full = exp.cells(True, "torch"), exp.cells(False, "torch")
+        assert quick and len(quick) < len(full)
+        json.dumps(quick), json.dumps(full)
+        assert all(c["backend"] == "torch" for c in quick)
+        assert exp.cells(True, "reference")[0]["backend"] == "reference"
+    full = EXPERIMENTS["direction_accuracy"].cells(False, "torch")
+    assert len(full) == 8 * 5 * 3 and {c["dt_ms"] for c in full} == {16.7, 40.0, 100.0}
+    assert {c["rf"] for c in full} == {3, 5, 7, 9, 11} and all(c["profile"] is None for c in full)
+    ang = EXPERIMENTS["angle_readout"].cells(False, "torch")
+    assert {(c["sigma"], c["rf"], c["rotation"]) for c in ang} == {
+        (s, rf, r) for s in (10.0, 30.0, 50.0, 150.0) for rf in (3, 5) for r in ("cw", "ccw")}
+
+
+def test_direction_cell(rows):
+    for r, d in zip(rows["direction_accuracy"], (0, 90)):
+        json.dumps(r)
+        for k in ("accuracy", "accuracy_decided", "accuracy_ds", "silent", "n_scored", "per_speed", "confusion",
+                  "position_error_px", "window_ms", "events_per_package"):
+            assert k in r
+        assert r["direction"] == d and r["n_scored"] > 50
+        assert 0 <= r["silent"] <= 100
+        # the network sees these directions well: a wrong decoder (or ground truth) would fail this
+        assert r["accuracy"] > 60
+        assert sum(n for n, _ in r["per_speed"].values()) == r["n_scored"]
+        assert sum(r["confusion"].values()) == r["n_scored"]
+        assert r["confusion"][str(d)] == sum(c for _, c in r["per_speed"].values())
+        assert set(r["per_speed"]) <= {"0", "500", "1000"}  # binned to the profile's levels
+        assert r["per_speed"].get("0", [0])[0] < 5  # speed-0 windows are not scored (only ramps)
+        assert r["position_error_px"] < 8
+        assert 0 < r["window_ms"] <= 16.7 + 1
+
+
+def test_speed_cell(rows):
+    for r in rows["speed_estimation"]:
+        json.dumps(r)
+        assert r["n"] == len(r["speed"]) == len(r["mfr"]) > 50
+        assert r["r"] > 0.5  # MFR grows with speed
+        assert r["r2"] == pytest.approx(r["r"] ** 2, abs=1e-3)
+        assert r["rmse"] == pytest.approx(np.sqrt(1 - r["r2"]), abs=1e-3)
+        means = [r["per_speed"][s][2] for s in ("0", "500", "1000")]
+        assert means[0] < means[1] < means[2]
+    up = rows["speed_estimation"][1]
+    assert len(up["mfr_series"]) == 8 and len(up["mfr_series"][0]) == len(up["series_speed"])
+    assert "mfr_series" not in rows["speed_estimation"][0]
+
+
+def test_angle_cell(rows):
+    for r in rows["angle_readout"]:
+        json.dumps(r)
+        for k in ("mae_deg", "median_deg", "silent", "coarse_mae_deg", "lag_ms", "mae_at_lag_deg",
+                  "active_neurons", "raster", "gt_dir"):
+            assert k in r
+        assert 0 <= r["mae_deg"] <= 180 and r["mae_at_lag_deg"] <= r["mae_deg"]
+        assert r["mae_at_lag_deg"] < 30  # the readout tracks the turning direction (with a lag)
+        assert 0 <= r["lag_ms"] <= 200 and 1 <= r["active_neurons"] <= 36
+        assert len(r["raster"]) > 10 and all(0 <= i < 36 for _, i in r["raster"])
+
+
+def test_network_cell(rows):
+    r = rows["network_tables"][0]
+    json.dumps(r)
+    assert r["total_neurons"] == 24620 and r["neurons"]["segment_map"] == 484
+    assert r["latency_ms"] == 5.0 and r["reaction_ms"] == pytest.approx(21.7)
+    assert r["latency_path"][0] == "input" and r["latency_path"][-1] in ("ds_wta", "angle_readout")
+    d = {x["connection"]: x["delay_ms"] for x in r["delays"]}
+    assert d["segment_map->ds:facilitation"] == "2" and d["segment_map->ds:trigger"] == "1"
+    # synaptic events = spikes x out-degree: every segment cell feeds at most 8 x 2 TDE synapses
+    s, e = r["spikes"]["segment_map"], r["syn_events"]["segment_map"]
+    assert 0 < s and s * 8 <= e <= s * 16
+    assert r["syn_events"]["filter_map"] == r["spikes"]["filter_map"]  # one segment cell each
+    assert r["syn_events"]["angle_readout"] == r["spikes"]["angle_readout"] * 35  # lateral inhibition
+
+
+def test_out_degrees_match_expansion():
+    from pinball_model import build_pinball
+
+    g = build_pinball()
+    deg = C.out_degrees(g)
+    total = sum(len(g.expand(p)) for p in g.projections)
+    assert sum(int(v.sum()) for v in deg.values()) == total
+    assert int(deg["ds_90"].max()) == 1 + 36  # its WTA unit and the 36 readout neurons
+
+
+def test_reports_write_files(rows, tmp_path):
+    for name in NAMES:
+        exp = EXPERIMENTS[name]
+        out = tmp_path / name
+        md = exp.report(rows[name], out)
+        assert md.startswith("###") and len(md) > 200
+        pngs, csvs, mds = list(out.glob("*.png")), list(out.glob("*.csv")), list(out.glob("*.md"))
+        assert csvs and mds and all(f.stat().st_size > 0 for f in csvs + mds)
+        if name != "network_tables":
+            assert pngs and all(f.stat().st_size > 1000 for f in pngs)
+    text = (tmp_path / "direction_accuracy" / "direction_accuracy.md").read_text()
+    assert "68.5" in text  # the paper's number beside ours
+    assert "0.873" in (tmp_path / "speed_estimation" / "speed_estimation.md").read_text()
+    assert "148" in (tmp_path / "network_tables" / "dynamic_power.md").read_text()
+    assert "24620" in (tmp_path / "network_tables" / "neuron_count.md").read_text()
