@@ -107,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     from pinball_model.speed import add_subcommand as add_calibrate_speed
 
     add_calibrate_speed(sub)  # calibrate-speed
+    from sim.loop_cli import add_subcommands as add_loop
+
+    add_loop(sub)  # loop: the closed loop on any backend
     return ap
 
 

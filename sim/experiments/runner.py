@@ -65,10 +65,20 @@ def _run_one(name: str, cell: dict) -> tuple[dict, float]:
     return result, time.perf_counter() - t0
 
 
+def _one_thread_per_worker():
+    """Cells run side by side, one per core: keep each to one thread (numba, torch, BLAS)."""
+    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
+    import sys
+
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
 class _Local:
     def __init__(self, workers: int):
         self.workers = workers
-        self.pool = ProcessPoolExecutor(workers) if workers > 1 else None
+        self.pool = ProcessPoolExecutor(workers, initializer=_one_thread_per_worker) if workers > 1 else None
 
     def submit(self, name, cell):
         if self.pool is None:
