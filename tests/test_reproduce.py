@@ -57,3 +57,28 @@ def test_a_sweep_runs_on_a_local_dask_cluster(tmp_path):
 def test_unknown_experiment_is_a_clear_error(tmp_path, capsys):
     assert pinball(["reproduce", "--only", "nonsense", "--out", str(tmp_path)]) == 2
     assert "unknown experiment 'nonsense'" in capsys.readouterr().err
+
+
+def test_reproduce_quick_writes_every_section_with_non_empty_figures(tmp_path, monkeypatch):
+    """`snn-pinball reproduce --quick` end to end: every experiment's section, its tables
+    (CSV + Markdown) and every figure the report links, non-empty."""
+    import re
+
+    from sim.experiments.runner import available
+
+    monkeypatch.setenv("SNN_PINBALL_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "quick"
+    assert pinball(["reproduce", "--quick", "--out", str(out), "--no-progress"]) == 0
+    text = (out / "report.md").read_text()
+    for name, exp in available().items():
+        assert f"## {exp.title}" in text, name
+        assert list((out / name).glob("*.csv")) and list((out / name).glob("*.md")), name
+        recs = _lines(out / name / "cells.jsonl")
+        assert len(recs) == len(exp.cells(True, "torch")), name
+    figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert len(figures) >= 6
+    for f in figures:
+        png = out / f
+        assert png.is_file() and png.stat().st_size > 5000, f  # a real picture, not an empty canvas
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "56.1" in text and "68.5" in text  # the paper's figures stand beside ours
