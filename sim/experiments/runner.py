@@ -239,6 +239,8 @@ def write_report(names, out: Path, quick: bool, backend: str) -> Path:
         wall += sum(r["seconds"] for r in recs if r["key"] in keys)
         body = exp.report(rows, out / n)
         body = _relink(body, out, n)
+        # an experiment's own headings sit below the section's
+        body = "\n".join("#" + line if line.startswith("#") else line for line in body.splitlines())
         sections.append(f"## {exp.title}\n\n{body.strip()}\n")
     head = (f"# Reproduction of \"Can Spiking Neural Networks play pinball?\"\n\n"
             f"Backend `{backend}`, {'quick grid' if quick else 'full grid'}; "
