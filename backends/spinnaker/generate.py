@@ -21,6 +21,7 @@ Names, parameters, receptors, weight signs and units come from
 
 from __future__ import annotations
 
+import inspect
 import json
 import re
 import textwrap
@@ -30,6 +31,7 @@ import numpy as np
 
 from snn_graph.graph import Graph
 
+from .board import board_configured
 from .translation import CELL_TYPES, LIVE_SOURCE, WEIGHT_SIGN, cell_type, pynn_parameters, pynn_receptor
 
 SPYNNAKER_VERSION = "1!7.4.1"
@@ -157,6 +159,7 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
         dt=_fmt(dt), sources=json.dumps(sources), record=neurons, live_out=live_out,
         ports=json.dumps(LIVE_PORTS), live_source=LIVE_SOURCE,
         populations="".join(pop_code), projections="\n".join(proj_code),
+        board_configured=inspect.getsource(board_configured).rstrip(),
     ))
     (out / "spynnaker.cfg.template").write_text(_CFG)
     (out / "README.md").write_text(_README.format(name=graph.name, script=script.name, **LIVE_PORTS,
@@ -315,26 +318,7 @@ def build(sim, spike_times=None, live=False):
     return pops, projs
 
 
-def board_configured():
-    """True if a .spynnaker.cfg names a real machine (machine_name or spalloc_server)."""
-    import configparser
-    import os
-
-    places = [os.environ.get("XDG_CONFIG_HOME"), str(Path.home() / ".config"), str(Path.home()), "."]
-    for place in places:
-        if not place:
-            continue
-        cfg = Path(place) / ".spynnaker.cfg"
-        if cfg.is_file():
-            c = configparser.ConfigParser()
-            c.read(cfg)
-            m = c["Machine"] if c.has_section("Machine") else {{}}
-            if str(m.get("virtual_board", "False")).strip().lower() == "true":
-                return False
-            for key in ("machine_name", "spalloc_server", "remote_spinnaker_url"):
-                if str(m.get(key, "None")).strip() not in ("", "None"):
-                    return True
-    return False
+{board_configured}
 
 
 def write_spikes(pops, duration_ms, out):

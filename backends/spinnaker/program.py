@@ -14,28 +14,8 @@ from snn_graph.errors import GraphError
 from snn_graph.graph import Graph
 from snn_graph.program import Program
 
+from .board import board_configured
 from .generate import write_deployment
-
-
-def _board_configured() -> bool:
-    import configparser
-    import os
-
-    for place in (os.environ.get("XDG_CONFIG_HOME"), str(Path.home() / ".config"), str(Path.home()), "."):
-        cfg = Path(place) / ".spynnaker.cfg" if place else None
-        if cfg is None or not cfg.is_file():
-            continue
-        c = configparser.ConfigParser()
-        c.read(cfg)
-        if not c.has_section("Machine"):
-            continue
-        m = c["Machine"]
-        if m.get("virtual_board", "False").strip().lower() == "true":
-            return False
-        if any(m.get(k, "None").strip() not in ("", "None") for k in ("machine_name", "spalloc_server",
-                                                                       "remote_spinnaker_url")):
-            return True
-    return False
 
 
 NO_BOARD = GraphError(
@@ -71,7 +51,7 @@ class SpiNNakerProgram(Program):
         self.t = 0
 
     def _advance(self, spikes, n_steps):
-        if not _board_configured():
+        if not board_configured():
             raise NO_BOARD
         if self.t != 0 or self.batch != 1:  # pragma: no cover - needs a board
             raise GraphError("a board run simulates from t = 0, one stream; the closed loop uses the live mode",

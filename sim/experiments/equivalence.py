@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from .base import Experiment, register, write_table
 
 VARIANTS = {  # label -> (target, options); exact ones must be spike-identical
@@ -53,12 +51,13 @@ def run_cell(cell: dict) -> dict:
     rec = _program(target, options).run(events, duration)
     out = {"identical": bool(ref.same_spikes(rec)), "duration_ms": duration}
     graph = _program("reference", {}).graph
+    from snn_compile.check import cosine
+
     cos, err = [], []
     for pop, p in graph.populations.items():
         a = ref.per_neuron(pop, p.size).astype(float)
         b = rec.per_neuron(pop, p.size).astype(float)
-        na, nb = np.linalg.norm(a), np.linalg.norm(b)
-        cos.append(1.0 if na == nb == 0 else float(a @ b / (na * nb)) if na and nb else 0.0)
+        cos.append(cosine(a, b))
         err.append(abs(b.sum() - a.sum()) / max(a.sum(), 1.0))
     out["min_cosine"] = min(cos)
     out["max_count_error"] = max(err)
