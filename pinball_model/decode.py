@@ -69,18 +69,38 @@ def _restrict(rec: Recording, window: tuple[int, int] | None) -> Recording:
     return rec if window is None else rec.window(int(window[0]), int(window[1]))
 
 
-def ball_position(rec: Recording, window: tuple[int, int] | None = None, width: int = 64,
-                  min_spikes: int = 1) -> tuple[float, float] | None:
-    """Ball centre (x, y) in input-pixel indices: the spike-weighted centroid
-    of the filter-map cells that fired (in ``window`` = (start_step,
-    stop_step) if given), cell (ox, oy) mapped to input pixel (2 ox, 2 oy).
-    None when fewer than ``min_spikes`` filter-map spikes."""
-    r = _restrict(rec, window)
-    idx = r.indices("filter_map")
+def ball_cells(rec: Recording, width: int = 64, min_spikes: int = 1,
+               cluster_radius_cells: float | None = None):
+    """The filter-map spikes that make the ball: ``(ox, oy, steps)`` of the cells
+    that fired, or None when fewer than ``min_spikes``. With
+    ``cluster_radius_cells`` only the densest cluster is kept (the spikes within
+    that radius of the spike with the most neighbours): blinking LEDs and moving
+    flippers in view would otherwise pull the centroid."""
+    steps, idx = rec.times("filter_map"), rec.indices("filter_map")
     if len(idx) < max(min_spikes, 1):
         return None
     ox = (idx % width).astype(np.float64)
     oy = (idx // width).astype(np.float64)
+    if cluster_radius_cells is not None and len(idx) > 1:
+        near = (ox[:, None] - ox[None, :]) ** 2 + (oy[:, None] - oy[None, :]) ** 2 <= cluster_radius_cells ** 2
+        keep = near[int(np.argmax(near.sum(axis=1)))]
+        if keep.sum() < max(min_spikes, 1):
+            return None
+        ox, oy, steps = ox[keep], oy[keep], steps[keep]
+    return ox, oy, steps
+
+
+def ball_position(rec: Recording, window: tuple[int, int] | None = None, width: int = 64,
+                  min_spikes: int = 1, cluster_radius_cells: float | None = None) -> tuple[float, float] | None:
+    """Ball centre (x, y) in input-pixel indices: the spike-weighted centroid
+    of the filter-map cells that fired (in ``window`` = (start_step,
+    stop_step) if given; of the densest cluster with ``cluster_radius_cells``),
+    cell (ox, oy) mapped to input pixel (2 ox, 2 oy).
+    None when fewer than ``min_spikes`` filter-map spikes."""
+    cells = ball_cells(_restrict(rec, window), width, min_spikes, cluster_radius_cells)
+    if cells is None:
+        return None
+    ox, oy, _ = cells
     return float(FILTER_STRIDE * ox.mean()), float(FILTER_STRIDE * oy.mean())
 
 

@@ -70,19 +70,13 @@ class LoopDecoder:
         return self.view.x0 + (px + 0.5) / s, self.view.y0 + (py + 0.5) / s
 
     def _position(self, rec, n_steps):
-        steps, idx = rec.times("filter_map"), rec.indices("filter_map")
-        if len(idx) < self.min_spikes:
+        from pinball_model.decode import ball_cells
+
+        cells = ball_cells(rec, self.width, self.min_spikes,
+                           self.r_cells if self.position == "cluster" else None)
+        if cells is None:
             return None
-        ox = (idx % self.width).astype(np.float64)
-        oy = (idx // self.width).astype(np.float64)
-        if self.position == "cluster" and len(idx) > 1:
-            d2 = (ox[:, None] - ox[None, :]) ** 2 + (oy[:, None] - oy[None, :]) ** 2
-            near = d2 <= self.r_cells ** 2
-            best = int(np.argmax(near.sum(axis=1)))
-            keep = near[best]
-            if keep.sum() < self.min_spikes:
-                return None
-            ox, oy, steps = ox[keep], oy[keep], steps[keep]
+        ox, oy, steps = cells
         frac = float(np.mean(steps - rec.start_step) + 0.5) / max(n_steps, 1)
         return self.stride * ox.mean(), self.stride * oy.mean(), min(max(frac, 0.0), 1.0)
 
