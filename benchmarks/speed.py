@@ -29,7 +29,7 @@ import numpy as np
 
 from backends.reference import ReferenceProgram
 from pinball_model import DIRECTIONS, load_pinball
-from sim.synthetic import moving_disc
+from events.synthetic import moving_disc
 
 
 def timed(fn):

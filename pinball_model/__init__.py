@@ -1,4 +1,9 @@
-"""The sP network of the paper: its YAML, builder and decoding."""
+"""The sP network of the paper: ``pinball.yaml``, its builder and variants, spikes -> ball
+state (``decode``, ``state``), and the speed model (``speed``).
+
+May import: ``snn_graph`` only; it runs no simulation (the speed calibration does, in
+``experiments.speed_calibration``).
+"""
 
 from pathlib import Path
 

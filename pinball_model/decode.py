@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from snn_graph import Recording
 from snn_graph.connectors import wrap_deg
 
 from .builder import DIRECTIONS, ds_name
+from .state import DecodedState
 
 N_READOUT = 36
 
@@ -154,7 +153,7 @@ def winning_mfr(rec: Recording, ds_sizes: dict[int, int], duration_ms: float | N
 
 def window_steps(package_window, dt: float = 1.0) -> tuple[int, int] | None:
     """(start_step, stop_step) from a ``(t_start_us, t_end_us)`` pair or any
-    object with ``t_start_us``/``t_end_us`` (a ``sim.packaging.Package``)."""
+    object with ``t_start_us``/``t_end_us`` (a ``events.packaging.Package``)."""
     if package_window is None:
         return None
     if hasattr(package_window, "t_start_us"):
@@ -165,38 +164,8 @@ def window_steps(package_window, dt: float = 1.0) -> tuple[int, int] | None:
     return int(np.floor(a / dt_us)), max(int(np.ceil(b / dt_us)), int(np.floor(a / dt_us)) + 1)
 
 
-@dataclass
-class BallState:
-    """The decoded state of one package. ``x``, ``y``: input px (None: no
-    filter-map spike); ``v``: speed in input px/s (None without a speed
-    model or when the DS layer is silent); ``phi``: readout angle (deg, None
-    when silent); ``coarse_dir``: one of the 8 directions (None when silent);
-    ``mfr``: MFR of the winning DS population (spikes/neuron/s);
-    ``t_ms``: end of the decoded window."""
-
-    x: float | None
-    y: float | None
-    v: float | None
-    phi: float | None
-    coarse_dir: int | None
-    mfr: float
-    t_ms: float
-
-    def as_tuple(self):
-        return self.x, self.y, self.v, self.phi, self.coarse_dir
-
-    def velocity(self) -> tuple[float, float] | None:
-        """(vx, vy) in input px/s, image convention (vy > 0 is down), from v and
-        phi (the readout) or, when the readout is silent, the coarse direction."""
-        ang = self.phi if self.phi is not None else self.coarse_dir
-        if self.v is None or ang is None:
-            return None
-        a = np.deg2rad(ang)
-        return float(self.v * np.cos(a)), float(-self.v * np.sin(a))
-
-
 def decode_state(rec: Recording, package_window=None, speed_model=None, rf_size: int | None = None,
-                 ds_sizes: dict[int, int] | None = None) -> BallState:
+                 ds_sizes: dict[int, int] | None = None) -> DecodedState:
     """Decode (x, y, v, phi, coarse_dir) from the recording of one package.
 
     ``rec``: what ``program.step()`` returned for the package (all its steps
@@ -224,4 +193,4 @@ def decode_state(rec: Recording, package_window=None, speed_model=None, rf_size:
         v = float(speed_model.predict(mfr))
     x, y = pos if pos is not None else (None, None)
     end_ms = (r.start_step + r.n_steps) * r.dt
-    return BallState(x, y, v, fine_angle(r), d, float(mfr), float(end_ms))
+    return DecodedState(x, y, v, fine_angle(r), d, float(mfr), float(end_ms))

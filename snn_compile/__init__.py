@@ -1,59 +1,14 @@
 """snn-compile: declare a spiking network once in YAML, run it on any backend.
 
-``compile(graph, target, **options) -> Program``. Each target is declared in
-:data:`TARGETS` by what it is (a module that offers a factory); the registry
-imports a backend only when it is asked for, so ``snn_graph`` never imports
-a simulator.
+The top floor: the ``snn-compile`` and ``snn-pinball`` command lines (thin:
+they parse flags and call the floors below) and the public API
+``load(path) -> Graph`` and ``compile(graph, target, **options) -> Program``
+(re-exported from ``snn_graph`` and ``backends``). May import every package.
 """
 
 from __future__ import annotations
 
-import importlib
-from dataclasses import dataclass
-
-from snn_graph import Graph, GraphError, Program, load
-
-
-@dataclass(frozen=True)
-class Target:
-    name: str
-    module: str
-    factory: str
-    description: str
-    options: tuple = ()  # option names the factory accepts
-
-
-TARGETS: dict[str, Target] = {
-    t.name: t
-    for t in (
-        Target("reference", "backends.reference", "compile_reference",
-               "executable specification: numpy float64, step by step (CPU); precision=fixed follows "
-               "sPyNNaker's S16.15 arithmetic", ("progress", "record_v", "precision", "ring_buffer_shifts")),
-        Target("torch", "backends.torch", "compile_torch",
-               "PyTorch tensors, CPU or CUDA, float64 (exact) or float32, batched",
-               ("dtype", "device", "batch", "connectivity", "kernel", "progress", "chunk_elements")),
-        Target("brian2", "backends.brian2", "compile_brian2",
-               "Brian2 NeuronGroups/Synapses: device runtime (numpy, cython) or cpp_standalone",
-               ("device", "codegen", "batch", "progress")),
-        Target("spinnaker", "backends.spinnaker", "compile_spinnaker",
-               "PyNN script for sPyNNaker: -o DIR writes a deployment, --map maps it on a virtual SpiNN-5 "
-               "board; executing needs a configured board", ("source_file",)),
-    )
-}
-
-
-def compile(graph: Graph, target: str = "reference", **options) -> Program:  # noqa: A001 - the verb is the API
-    """Lower ``graph`` to ``target`` and return a runnable :class:`Program`."""
-    if target not in TARGETS:
-        known = "\n".join(f"  {t.name:<10} {t.description}" for t in TARGETS.values())
-        raise GraphError(f"unknown target {target!r}", fix=f"use one of the known targets:\n{known}")
-    t = TARGETS[target]
-    unknown = [k for k in options if k not in t.options]
-    if unknown:
-        raise GraphError(f"target {target!r} has no option {unknown[0]!r}",
-                         fix=f"its options are: {', '.join(t.options) or 'none'}")
-    factory = getattr(importlib.import_module(t.module), t.factory)
-    return factory(graph, **options)
-
+from backends import TARGETS, Target, compile
+from snn_graph import load
 
 __all__ = ["TARGETS", "Target", "compile", "load"]

@@ -88,10 +88,7 @@ def _main(args, ap) -> int:
         compile(None, args.target)  # raises the error that lists the known targets
     graph = load(args.file)
     if args.check:
-        from .check import check_targets
-
-        return check_targets(graph, args.check.split(","), args.input, args.duration,
-                             progress=False if args.no_progress else None)
+        return _check(graph, args)
     if args.dump:
         from snn_graph import dump
 
@@ -110,7 +107,7 @@ def _main(args, ap) -> int:
                                                    if args.target == "spinnaker" else ""))
     events = None
     if args.input:
-        from sim.event_files import read_events
+        from events.files import read_events
 
         events = read_events(args.input)
     options = {"progress": False} if args.no_progress else {}
@@ -136,6 +133,32 @@ def _main(args, ap) -> int:
         rec.to_npz(out)
         print(f"wrote {out}")
     return 0
+
+
+def _check(graph, args) -> int:
+    """--check: the events of --input (or a built-in moving ball) on every named target."""
+    import numpy as np
+
+    from backends.equivalence import check_targets, parse_specs
+
+    parse_specs(args.check.split(","))  # bad target names fail before any input is read
+    duration_ms = args.duration
+    if args.input:
+        from events.files import read_events
+
+        events = read_events(args.input)
+        if duration_ms is None:
+            duration_ms = float(np.ceil((int(events["t"].max()) + 1) / 1000.0)) if len(events) else 100.0
+        what = f"events from {args.input}"
+    else:
+        from events.synthetic import moving_disc
+
+        events, d = moving_disc(45, 500)
+        duration_ms = duration_ms or d
+        events = events[events["t"] < duration_ms * 1000]
+        what = "built-in input: a disc of radius 15 px crossing at 45 deg, 500 px/s"
+    return check_targets(graph, args.check.split(","), events, duration_ms, what,
+                         progress=False if args.no_progress else None)
 
 
 def _spinnaker(graph, args) -> int:

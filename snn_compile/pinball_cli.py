@@ -19,7 +19,7 @@ from . import TARGETS, compile
 def demo(args) -> int:
     from pinball_model import DIRECTIONS, PINBALL_YAML
     from pinball_model.decode import angle_error, ds_counts, readout_angle, readout_peaks, winning_direction
-    from sim.synthetic import moving_disc
+    from events.synthetic import moving_disc
 
     graph = load(args.network or PINBALL_YAML)
     program = compile(graph, args.target)
@@ -98,16 +98,16 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--network", help="network YAML (default: pinball_model/pinball.yaml)")
     d.add_argument("--plot", metavar="FILE.png", help="save a figure of DS and readout activity")
     d.set_defaults(func=demo)
-    from sim.cli import add_subcommands as add_sim_subcommands
+    from .sim_commands import add_subcommands as add_sim_subcommands
 
     add_sim_subcommands(sub)  # record, play, frames
-    from sim.experiments.cli import add_subcommand as add_reproduce
+    from .reproduce_command import add_subcommand as add_reproduce
 
     add_reproduce(sub)
-    from pinball_model.speed import add_subcommand as add_calibrate_speed
+    from .calibrate_command import add_subcommand as add_calibrate_speed
 
     add_calibrate_speed(sub)  # calibrate-speed
-    from sim.loop_cli import add_subcommands as add_loop
+    from .loop_command import add_subcommands as add_loop
 
     add_loop(sub)  # loop: the closed loop on any backend
     return ap

@@ -1,4 +1,9 @@
-"""snn_graph: the IR of snn-compile, independent of any simulator."""
+"""snn_graph: the IR of snn-compile, independent of any simulator.
+
+What a network is (populations, projections, connectors, models and their constants),
+its YAML language, and the ``Program`` / ``Recording`` interface every backend implements
+(with the event array it takes). The bottom floor: imports nothing of ours.
+"""
 
 from .connectors import (CONNECTORS, AllToAll, Conv2d, Expansion, FromList, GaussianAngular, GaussianKernel,
                          LateralInhibition, Neighbour, OneToOne, PopulationToOne, SumPool2d, angular_weights)

@@ -44,7 +44,7 @@ def run_in_packages(program, events, duration, seed):
 
 def _equivalence_inputs():
     from pinball_model import DIRECTIONS
-    from sim.synthetic import crossings, noise_events
+    from events.synthetic import crossings, noise_events
 
     inputs = {f"ball {a}": crossings(a) for a in DIRECTIONS}  # four passes, 200/500/1000/500 px/s: 2.27 s
     # dense enough (30 Hz per pixel) to drive every layer, DS populations and readouts included

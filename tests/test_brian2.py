@@ -8,7 +8,7 @@ pytest.importorskip("brian2")
 from backends.brian2 import Brian2Program  # noqa: E402
 from conftest import EQUIVALENCE_INPUTS as INPUTS  # noqa: E402
 from conftest import run_in_packages  # noqa: E402
-from sim.synthetic import moving_disc  # noqa: E402
+from events.synthetic import moving_disc  # noqa: E402
 from snn_graph import GraphError  # noqa: E402
 
 NAMES = list(INPUTS)

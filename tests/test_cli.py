@@ -4,7 +4,7 @@ import sys
 import numpy as np
 
 from pinball_model import PINBALL_YAML
-from sim.synthetic import moving_disc
+from events.synthetic import moving_disc
 from snn_compile.cli import main
 from snn_graph import Recording
 
@@ -108,7 +108,7 @@ def test_check_compares_targets_per_population(capsys):
 
 
 def test_check_fails_when_an_exact_target_differs(monkeypatch, capsys):
-    import snn_compile.check as check
+    import backends.equivalence as check
     from backends.reference import ReferenceProgram
     from pinball_model import build_pinball
 

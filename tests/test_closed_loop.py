@@ -1,4 +1,4 @@
-"""Closed nPA loop (sim.loop), its experiments and its CLI."""
+"""Closed nPA loop (closed_loop.loop), its experiments and its CLI."""
 
 import argparse
 import json
@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from sim.loop import ClosedLoop, network_latency_ms, retime
+from closed_loop.loop import ClosedLoop, network_latency_ms, retime
 from snn_graph.program import make_events
 
 CONSISTENT = ("hits", "misses", "actions", "bounces", "episodes")
@@ -59,7 +59,10 @@ def test_solid_regime_counts_bounces():
 
 def test_network_loop_on_torch_plays_and_is_deterministic():
     pytest.importorskip("numba")
-    loop = ClosedLoop(backend="torch", regime="binary", seed=0, n_episodes=1, max_episode_s=4.0)
+    from backends import compile
+    from pinball_model import load_pinball
+
+    loop = ClosedLoop(compile(load_pinball(), "torch"), regime="binary", seed=0, n_episodes=1, max_episode_s=4.0)
     a = loop.run()
     _check_consistent(a, 1)
     assert a["decoder"] == "network" and a["latency_net_ms"] == 5.0
@@ -71,9 +74,9 @@ def test_network_loop_on_torch_plays_and_is_deterministic():
 
 
 def test_experiments_registered_cells_run_and_report(tmp_path):
-    from sim.experiments import EXPERIMENTS
-    from sim.experiments import closed_loop as cl
-    from sim.experiments.base import cell_key
+    from experiments import EXPERIMENTS
+    from experiments import closed_loop as cl
+    from experiments.base import cell_key
 
     assert {"binary_gate", "solid_sweep"} <= set(EXPERIMENTS)
     full = cl.binary_cells(False, "torch")
@@ -101,7 +104,7 @@ def test_experiments_registered_cells_run_and_report(tmp_path):
 
 
 def test_paper_reference_table():
-    from sim.experiments.closed_loop import paper_reference
+    from experiments.closed_loop import paper_reference
 
     ref = paper_reference()["binary_gate"]
     assert "tab:human_test" in ref["source"]
@@ -113,7 +116,7 @@ def test_paper_reference_table():
 
 
 def test_cli_loop_writes_metrics_and_picture(tmp_path, capsys):
-    from sim.loop_cli import add_subcommands
+    from snn_compile.loop_command import add_subcommands
 
     ap = argparse.ArgumentParser()
     add_subcommands(ap.add_subparsers(dest="cmd"))

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 from pinball_model import build_pinball
-from pinball_model.decode import (BallState, ball_position, coarse_direction, decode_state, ds_mfr, ds_sizes_for,
-                                  fine_angle, window_steps, winning_mfr, wta_counts)
-from pinball_model.speed import DEFAULT_PATH, SpeedModel, calibrate, fit
+from experiments.speed_calibration import calibrate
+from pinball_model.decode import (ball_position, coarse_direction, decode_state, ds_mfr, ds_sizes_for, fine_angle,
+                                  window_steps, winning_mfr, wta_counts)
+from pinball_model.speed import DEFAULT_PATH, SpeedModel, fit
+from pinball_model.state import BallState, DecodedState, input_to_game
 from snn_graph import Recording
 
 POPS = ["input", "filter_map", "segment_map", "ds_0", "ds_45", "ds_90", "ds_135", "ds_180", "ds_225", "ds_270",
@@ -126,8 +128,8 @@ def test_decode_state_on_network_output(program):
     """A disc of radius 7.5 input px (the 15 px ball as the 128 px ROI of the
     256 px field sees it) moving up at 250 input px/s, packaged by AECP, one
     step per package: the decoded state follows the ball."""
-    from sim.packaging import AECP, package
-    from sim.synthetic import moving_disc, unit_vector
+    from events.packaging import AECP, package
+    from events.synthetic import moving_disc, unit_vector
 
     v_true, ang = 250.0, 90
     ev, dur = moving_disc(ang, v_true, radius=7.5)
@@ -142,7 +144,7 @@ def test_decode_state_on_network_output(program):
         stop = int(np.ceil((p.t_end_us + 1) / 1000.0))
         rec = program.step(e, stop - program.t)
         st = decode_state(rec, speed_model=model)
-        assert isinstance(st, BallState) and len(st.as_tuple()) == 5
+        assert isinstance(st, DecodedState) and len(st.as_tuple()) == 5
         assert st.t_ms == pytest.approx(rec.start_step + rec.n_steps)
         # true centre at the middle of the package's events (lead-in 5 ms)
         t_mid = (0.5 * (p.t_start_us + p.t_end_us) - 5000.0) / 1e6
@@ -166,3 +168,19 @@ def test_decode_state_on_network_output(program):
     # without a speed model: no speed, the rest decoded
     st = decode_state(rec)
     assert st.v is None and st.mfr >= 0.0
+
+
+def test_decoded_state_converts_to_the_game_frame():
+    from types import SimpleNamespace
+
+    view = SimpleNamespace(x0=0.0, y0=69.0, scale=0.5)  # 256 game px seen on 128 input px
+    assert input_to_game(view, 0, 0) == (1.0, 70.0) and input_to_game(view, 127, 127) == (255.0, 324.0)
+    moving = DecodedState(10.0, 20.0, 100.0, 90.0, 45, 3.0, 50.0).in_game(view)
+    assert isinstance(moving, BallState)
+    assert (moving.x, moving.y, moving.v, moving.phi_deg, moving.t_s) == (21.0, 110.0, 200.0, 90.0, 0.05)
+    assert moving.vx == pytest.approx(0.0, abs=1e-9) and moving.vy == pytest.approx(-200.0)  # up: -y
+    coarse = DecodedState(10.0, 20.0, 100.0, None, 45, 3.0, 50.0).in_game(view, t_s=1.5)
+    assert coarse.phi_deg == 45.0 and coarse.t_s == 1.5  # the readout is silent: the WTA direction
+    still = DecodedState(10.0, 20.0, None, 90.0, 90, 0.0, 50.0).in_game(view)
+    assert still.v == 0.0 and still.predict(0.1) == (21.0, 110.0)  # no speed: predict no motion
+    assert DecodedState(None, None, None, None, None, 0.0, 50.0).in_game(view) is None

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from backends.reference import ReferenceProgram
-from sim.synthetic import noise_events
+from events.synthetic import noise_events
 from snn_graph import (LIF, TDE, AllToAll, Conv2d, FromList, GaussianAngular, Graph, LateralInhibition, Neighbour,
                        OneToOne, Population, PopulationToOne, Projection, SpikeSource, SumPool2d)
 

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-import sim.experiments.characterisation as C
-from sim.experiments import EXPERIMENTS
+import experiments.characterisation as C
+from experiments import EXPERIMENTS
 
 TINY = {"step": 500.0, "top": 1000.0, "hold_s": 0.4, "cycles": 1}  # 0, 500, 1000, 500 px/s: 1.6 s
 NAMES = ("direction_accuracy", "speed_estimation", "angle_readout", "network_tables")

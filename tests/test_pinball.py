@@ -8,7 +8,7 @@ from conftest import run_in_packages
 from pinball_model import DIRECTIONS, DS_POPULATIONS, build_pinball, load_pinball
 from pinball_model.builder import segment_geometry
 from pinball_model.decode import angle_error, ds_counts, readout_angle, readout_peaks, winning_direction
-from sim.synthetic import moving_disc
+from events.synthetic import moving_disc
 
 PAPER_COUNTS = {"input": 16384, "filter_map": 4096, "segment_map": 484, "ds_wta": 8, "angle_readout": 36}
 

@@ -1,10 +1,10 @@
-"""Strike policy geometry (sim.policy): prediction, regions, size scaling, triggering."""
+"""Strike policy geometry (closed_loop.policy): prediction, regions, size scaling, triggering."""
 
 import math
 
 import pytest
 
-from sim.policy import (BallState, Capsule, StrikePolicy, Triangle, parse_size, size_factor, strike_region,
+from closed_loop.policy import (BallState, Capsule, StrikePolicy, Triangle, parse_size, size_factor, strike_region,
                         swept_triangle)
 from sim.table import upstream_table
 

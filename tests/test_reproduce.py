@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from sim.experiments.runner import run
+from experiments.runner import run
 from snn_compile.pinball_cli import main as pinball
 
 
@@ -64,7 +64,7 @@ def test_reproduce_quick_writes_every_section_with_non_empty_figures(tmp_path, m
     (CSV + Markdown) and every figure the report links, non-empty."""
     import re
 
-    from sim.experiments.runner import available
+    from experiments.runner import available
 
     monkeypatch.setenv("SNN_PINBALL_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "quick"

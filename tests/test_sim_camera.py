@@ -6,9 +6,9 @@ import pytest
 
 from sim.camera import EventCamera, lin_log
 from sim.display import Display
-from sim.frames import bursts, connected_clusters, display_clusters, pseudo_frame
+from experiments.frames import bursts, connected_clusters, display_clusters, pseudo_frame
 from sim.minimal import MinimalSim
-from sim.packaging import AECP, CTI, delivered, package
+from events.packaging import AECP, CTI, delivered, package
 from sim.pipeline import record
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.event_files import (FORMATS, blob_trajectory, describe, detect_format, fit_to_input, read_event_arrays,
+from events.files import (FORMATS, blob_trajectory, describe, detect_format, fit_to_input, read_event_arrays,
                              read_events, spinning_dot_input, write_events)
 from snn_graph import make_events
 from snn_graph.errors import InputError

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from snn_graph.program import make_events
-from sim.packaging import AECP, CTI, ConstantCount, StreamPackager, delivered, package
+from events.packaging import AECP, CTI, ConstantCount, StreamPackager, delivered, package
 
 
 def stream(seed=0):

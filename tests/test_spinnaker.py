@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from backends.reference.fixed_point import (ONE, U032, fixed_constants, quantise_weights, ring_buffer_shifts,
-                                            shifts_from_report, stored_weights, weight_scale)
+                                            stored_weights, weight_scale)
 from backends.spinnaker import write_deployment
 from backends.spinnaker.generate import projection_labels
 from backends.spinnaker.translation import CELL_TYPES, cell_type, pynn_parameters
-from backends.spinnaker.virtual import format_report, map_deployment
+from backends.spinnaker.virtual import format_report, map_deployment, shifts_from_report
 from snn_compile import compile
 from snn_compile.cli import main as cli
 from snn_graph import GraphError
@@ -161,7 +161,7 @@ def test_script_turns_events_into_spike_source_arrays_like_the_ir(pinball_map, p
     spec = importlib.util.spec_from_file_location("deploy", out / "run_pinball.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    from sim.synthetic import noise_events
+    from events.synthetic import noise_events
     from snn_graph.program import source_spikes
 
     ev = noise_events(20.0, 50.0, seed=1)
@@ -268,7 +268,7 @@ def test_fixed_point_decodes_the_same_direction_per_window(pinball_graph):
     ties as the ball enters or leaves; measured: 703 / 707 agree)."""
     from pinball_model import DIRECTIONS
     from pinball_model.decode import winning_direction
-    from sim.synthetic import moving_disc
+    from events.synthetic import moving_disc
 
     ref = compile(pinball_graph, "reference")
     fix = compile(pinball_graph, "reference", precision="fixed")

@@ -9,7 +9,7 @@ from backends.torch import TorchProgram  # noqa: E402
 from conftest import EQUIVALENCE_INPUTS as INPUTS  # noqa: E402
 from conftest import run_in_packages  # noqa: E402
 from pinball_model import DIRECTIONS, ds_name  # noqa: E402
-from sim.synthetic import moving_disc  # noqa: E402
+from events.synthetic import moving_disc  # noqa: E402
 from snn_graph import GraphError  # noqa: E402
 
 

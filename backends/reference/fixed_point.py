@@ -212,17 +212,3 @@ class FixedNeurons:
             self.I[r] = (self.I[r] * c.decay[r]) >> 32
         return np.flatnonzero(spiked)
 
-
-def shifts_from_report(report: dict, graph: Graph) -> dict[str, dict[str, int]]:
-    """Ring-buffer shifts read back from sPyNNaker (``snn-compile --map``), keyed by IR receptor."""
-    from backends.spinnaker.translation import cell_type
-
-    out = {}
-    for p in report["populations"]:
-        if "ring_buffer_shifts" not in p:
-            continue
-        pop = graph.populations[p["label"]]
-        order = cell_type(pop.model.kind).synapse_order
-        back = {pynn: ir for ir, pynn in cell_type(pop.model.kind).receptors.items()}
-        out[p["label"]] = {back[pynn]: int(s) for pynn, s in zip(order, p["ring_buffer_shifts"])}
-    return out

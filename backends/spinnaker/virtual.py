@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .translation import cell_type
+
 PROJECT = Path(__file__).resolve().parents[2]
 
 
@@ -53,6 +55,19 @@ def virtual_config() -> Path:
         f"[Reports]\ndefault_report_file_path = {reports}\nmax_reports_kept = 2\n"
     )
     return cfg_dir
+
+
+def shifts_from_report(report: dict, graph) -> dict[str, dict[str, int]]:
+    """Ring-buffer shifts read back from sPyNNaker (``snn-compile --map``), keyed by IR receptor."""
+    out = {}
+    for p in report["populations"]:
+        if "ring_buffer_shifts" not in p:
+            continue
+        pop = graph.populations[p["label"]]
+        order = cell_type(pop.model.kind).synapse_order
+        back = {pynn: ir for ir, pynn in cell_type(pop.model.kind).receptors.items()}
+        out[p["label"]] = {back[pynn]: int(s) for pynn, s in zip(order, p["ring_buffer_shifts"])}
+    return out
 
 
 def map_deployment(deploy_dir, timeout: float = 1800.0) -> dict:

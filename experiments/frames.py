@@ -86,7 +86,7 @@ def connected_clusters(img: np.ndarray, min_size: int = 3) -> int:
 
 def _ball_packages(events, packer, t_mid_us):
     """The package of ``events`` (positive-only as ``packer`` says) covering ``t_mid_us``."""
-    from .packaging import package
+    from events.packaging import package
 
     for pk in package(events, packer):
         if pk.t_start_us <= t_mid_us < pk.t_end_us:
@@ -105,11 +105,11 @@ def cti_vs_aecp_figure(path, speeds=(100.0, 200.0, 400.0, 1000.0), dt_ms: float 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .camera import EventCamera
-    from .display import Display
-    from .minimal import MinimalSim
-    from .packaging import AECP, CTI
-    from .pipeline import record
+    from sim.camera import EventCamera
+    from sim.display import Display
+    from sim.minimal import MinimalSim
+    from events.packaging import AECP, CTI
+    from sim.pipeline import record
 
     fig, axes = plt.subplots(2, len(speeds), figsize=(2.3 * len(speeds), 4.9), squeeze=False)
     measures = {}
@@ -156,9 +156,9 @@ def playfield_figure(path, regime: str = "solid", seed: int = 3, frames: int = 1
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .pinball import PinballSim
-    from .pipeline import EventPipeline
-    from .render import View
+    from sim.pinball import PinballSim
+    from sim.pipeline import EventPipeline
+    from sim.render import View
 
     sim = PinballSim(regime, seed=seed)
     pipe = EventPipeline(sim, seed=seed)

@@ -10,10 +10,10 @@ format    files                                        decoded by
 npy       ``.npy``: structured, or (N, 4) x, y, t, p   numpy
 npz       ``.npz``: key ``events`` + extra arrays      numpy
 h5        ``.h5``/``.hdf5`` in the DSEC layout         h5py (+ hdf5plugin)
-evt2      Prophesee RAW EVT 2.0 (``.raw``)             ``sim.formats.prophesee``
-evt21     Prophesee RAW EVT 2.1 (``.raw``)             ``sim.formats.prophesee``
-evt3      Prophesee RAW EVT 3.0 (``.raw``)             ``sim.formats.prophesee``
-dat       Prophesee DAT CD events (``.dat``)           ``sim.formats.prophesee``
+evt2      Prophesee RAW EVT 2.0 (``.raw``)             ``events.formats.prophesee``
+evt21     Prophesee RAW EVT 2.1 (``.raw``)             ``events.formats.prophesee``
+evt3      Prophesee RAW EVT 3.0 (``.raw``)             ``events.formats.prophesee``
+dat       Prophesee DAT CD events (``.dat``)           ``events.formats.prophesee``
 aedat4    iniVation AEDAT 4 (``.aedat4``)              ``aedat`` package
 ========  ===========================================  ====================
 

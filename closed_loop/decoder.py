@@ -5,8 +5,8 @@ position (input px), the readout angle phi, the coarse WTA direction and,
 when a calibrated speed model is given, the speed v from the winning DS
 population's MFR (the paper's regression). This adapter
 
-- maps input px to game px through the camera ``View`` (input pixel i covers
-  game coordinates ``x0 + (i + 1/2) / scale``);
+- maps input px to game px through the camera ``View``
+  (``pinball_model.state.input_to_game``);
 - optionally replaces the all-spike centroid by the centroid of the densest
   cluster (``position="cluster"``): the centroid of every filter-map spike is
   pulled towards blinking LEDs and moving flippers that are also in view;
@@ -29,7 +29,9 @@ import math
 
 import numpy as np
 
-from .policy import BallState
+from pinball_model.decode import ball_cells, coarse_direction, ds_sizes_for, fine_angle, winning_mfr
+from pinball_model.speed import SpeedModel
+from pinball_model.state import BallState, input_to_game
 
 
 class LoopDecoder:
@@ -53,8 +55,6 @@ class LoopDecoder:
         self.view, self.position, self.phi_source = view, position, phi_source
         self.speed_model = speed_model
         if speed_model is not None and not hasattr(speed_model, "predict"):
-            from pinball_model.speed import SpeedModel
-
             self.speed_model = SpeedModel.load(speed_model)
         self.r_cells, self.min_spikes, self.max_gap_s = cluster_radius_cells, min_spikes, max_gap_s
         self.width, self.stride = width, stride
@@ -64,14 +64,7 @@ class LoopDecoder:
         self._prev = None  # (x, y, t_s) of the last position
         self.last: dict = {}
 
-    # -- geometry --------------------------------------------------------
-    def to_game(self, px: float, py: float) -> tuple[float, float]:
-        s = self.view.scale
-        return self.view.x0 + (px + 0.5) / s, self.view.y0 + (py + 0.5) / s
-
     def _position(self, rec, n_steps):
-        from pinball_model.decode import ball_cells
-
         cells = ball_cells(rec, self.width, self.min_spikes,
                            self.r_cells if self.position == "cluster" else None)
         if cells is None:
@@ -82,14 +75,12 @@ class LoopDecoder:
 
     # -- one package -----------------------------------------------------
     def decode(self, rec, t_start_s: float, t_end_s: float) -> BallState | None:
-        from pinball_model.decode import coarse_direction, fine_angle, winning_mfr, ds_sizes_for
-
         pos = self._position(rec, rec.n_steps)
         if pos is None:
             self.last = {"seen": False}
             return None
         px, py, frac = pos
-        x, y = self.to_game(px, py)
+        x, y = input_to_game(self.view, px, py)
         t = t_start_s + frac * (t_end_s - t_start_s)
         coarse = coarse_direction(rec)
         readout = fine_angle(rec)

@@ -6,9 +6,9 @@
        |                                   | package [t_start, t_end)
        |                        program.step(events re-timed, d ms)  (any backend)
        |                                   | Recording
-       |                         LoopDecoder -> (x, y, v, phi)        (sim.loop_decode)
+       |                         LoopDecoder -> (x, y, v, phi)        (closed_loop.decoder)
        |                                   |
-       +---- flipper commands <---- StrikePolicy                     (sim.policy)
+       +---- flipper commands <---- StrikePolicy                     (closed_loop.policy)
 
 Simulated time and latency (all in game time):
 
@@ -48,11 +48,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .display import Display
-from .packaging import AECP, StreamPackager
-from .pinball import PinballSim
-from .pipeline import EventPipeline
-from .policy import NOMINAL_SIZE, BallState, StrikePolicy, parse_size
+from sim.display import Display
+from events.packaging import AECP, StreamPackager
+from sim.pinball import PinballSim
+from sim.pipeline import EventPipeline
+from pinball_model.state import BallState
+
+from .decoder import LoopDecoder
+from .policy import NOMINAL_SIZE, StrikePolicy, parse_size
 
 DECODERS = ("network", "oracle")
 HORIZONS = ("paper", "apply")
@@ -109,8 +112,9 @@ class Trace:
 class ClosedLoop:
     """The nPA loop on one backend. ``run() -> dict`` of metrics (JSON-able).
 
-    ``backend``: any ``snn_compile`` target with ``step()`` (reference,
-    torch, brian2), or pass a compiled ``program``; ``regime``: binary/solid;
+    ``program``: the sP network compiled for any target with ``step()``
+    (reference, torch, brian2; ``backends.compile``): the loop never compiles
+    one itself, and needs none with the oracle decoder; ``regime``: binary/solid;
     ``seed``: game and camera seed; ``size``: strike region s1..s9;
     ``n_episodes``: balls to play; ``decoder``: "network" (spikes) or
     "oracle" (the simulator's true state: the policy's ceiling);
@@ -119,12 +123,12 @@ class ClosedLoop:
     ``max_episode_s`` ends a ball that never drains (the sim's timeout).
     """
 
-    def __init__(self, backend: str = "torch", regime: str = "binary", seed: int = 0, size=NOMINAL_SIZE,
+    def __init__(self, program=None, regime: str = "binary", seed: int = 0, size=NOMINAL_SIZE,
                  n_episodes: int = 10, decoder: str = "network", latency_ms: float | None = None,
                  horizon: str = "paper", trigger: str = "enter", position: str = "cluster",
                  phi_source: str = "readout", speed_model=None, refresh_hz: float | None = 60.0,
                  camera: str = "evk4", n_evt: int = 500, dt_max_ms: float = 16.7, fps: float = 60.0,
-                 graph=None, program=None, backend_options: dict | None = None, progress: bool = False,
+                 progress: bool = False,
                  trace: bool = False, max_sim_s: float | None = None, max_episode_s: float = 60.0):
         if decoder not in DECODERS:
             raise ValueError(f"decoder must be one of {DECODERS}, got {decoder!r}")
@@ -132,22 +136,18 @@ class ClosedLoop:
             raise ValueError(f"horizon must be one of {HORIZONS}, got {horizon!r}")
         if n_episodes < 1:
             raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
-        self.backend, self.regime, self.seed = backend, regime, int(seed)
+        if decoder == "network" and program is None:
+            raise ValueError("the network decoder needs a compiled program: "
+                             "ClosedLoop(backends.compile(load_pinball(), 'torch'), ...)")
+        self.backend = program.target if program is not None else "oracle"
+        self.regime, self.seed = regime, int(seed)
         self.size, self.n_episodes, self.decoder_kind = parse_size(size), int(n_episodes), decoder
         self.horizon, self.fps, self.progress = horizon, float(fps), progress
         self.refresh_hz, self.camera_preset = refresh_hz, camera
         self.packer = AECP(n_evt, dt_max_ms, positive_only=True)
         self.max_sim_s = max_sim_s if max_sim_s is not None else (max_episode_s + 5.0) * self.n_episodes
         self.program = program
-        self.graph = graph if graph is not None else (program.graph if program is not None else None)
-        if self.graph is None and decoder == "network":
-            from pinball_model import load_pinball
-
-            self.graph = load_pinball()
-        if self.program is None and decoder == "network":
-            import snn_compile
-
-            self.program = snn_compile.compile(self.graph, backend, **(backend_options or {}))
+        self.graph = program.graph if program is not None else None
         if latency_ms is None:
             latency_ms = network_latency_ms(self.graph) if self.graph is not None else 5.0
         self.latency_s = float(latency_ms) / 1000.0
@@ -155,8 +155,6 @@ class ClosedLoop:
                               max_episode_s=max_episode_s)
         self.policy = StrikePolicy(regime, self.size, self.sim.table, latency_s=self.latency_s, trigger=trigger)
         self.view = self.sim.view(128)
-        from .loop_decode import LoopDecoder
-
         self.decoder = LoopDecoder(self.view, speed_model=speed_model, position=position, phi_source=phi_source)
         self.trace = Trace() if trace else None
 
@@ -170,7 +168,7 @@ class ClosedLoop:
             self.program.reset()
         camera = None
         if self.camera_preset != "evk4":
-            from .camera import EventCamera
+            from sim.camera import EventCamera
 
             camera = EventCamera(self.camera_preset, self.view.shape, seed=self.seed)
         pipe = EventPipeline(sim, Display(self.refresh_hz), camera, seed=self.seed)

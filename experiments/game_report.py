@@ -1,12 +1,10 @@
-"""``snn-pinball loop``: the closed nPA loop from the command line.
+"""What one closed-loop game leaves behind (``snn-pinball loop --out DIR``).
 
-    snn-pinball loop --backend torch --regime binary --episodes 100 [--size s5] [--out DIR]
-
-writes ``DIR/loop_metrics.{csv,md}`` (one row of totals), ``DIR/loop_episodes.csv``
-(one row per episode), ``DIR/loop_metrics.json`` and ``DIR/loop_game.png`` (the
-camera's view at a strike with both strike regions, the ball's true path, the
-decoded positions and the predictions), and prints the hit rate beside the
-paper's 56.1 % (binary gate).
+``write_game(loop, metrics, out)`` writes ``loop_metrics.{csv,md,json}`` (one
+row of totals), ``loop_episodes.csv`` (one row per episode), ``loop_game.png``
+(the camera's view at a strike with both strike regions, the ball's true
+path, the decoded positions and the predictions) and ``report.md`` (the
+picture and the hit rate beside the paper's).
 """
 
 from __future__ import annotations
@@ -15,8 +13,11 @@ import csv
 import json
 from pathlib import Path
 
-from .loop import DECODERS, HORIZONS, ClosedLoop
-from .policy import REGIMES, parse_size
+from closed_loop.loop import ClosedLoop
+from closed_loop.policy import Capsule, Triangle
+from sim.render import FLIPPER, Renderer, Scene, View
+
+from .base import write_table
 
 ROW = ["backend", "regime", "size", "episodes", "hits", "misses", "actions", "bounces", "hit_rate", "miss_rate",
        "hits_per_episode", "actions_per_episode", "conversion_rate", "sim_s", "wall_s", "packages",
@@ -32,9 +33,6 @@ def game_picture(loop: ClosedLoop, path, window_s: float = 0.5) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
 
-    from .policy import Capsule, Triangle
-    from .render import View
-
     tr, sim = loop.trace, loop.sim
     x0, y0, size = sim.table.fov
     if tr.hits:
@@ -44,8 +42,6 @@ def game_picture(loop: ClosedLoop, path, window_s: float = 0.5) -> None:
     else:
         ep, t0 = (tr.frames[-1][0], tr.frames[-1][1]) if tr.frames else (0, sim.t)
     fig, ax = plt.subplots(figsize=(6, 6))
-    from .render import Renderer, Scene, FLIPPER
-
     # draw the table with resting flippers (the sim's scene history is short)
     r = Renderer(View(x0, y0, size, int(size)), sim.table)
     caps = []
@@ -91,17 +87,12 @@ def game_picture(loop: ClosedLoop, path, window_s: float = 0.5) -> None:
     plt.close(fig)
 
 
-def cmd_loop(args) -> int:
-    from sim.experiments.base import write_table
-
-    out = Path(args.out)
+def write_game(loop: ClosedLoop, m: dict, out) -> None:
+    """Write the tables, the picture and the one-page report of a finished ``loop.run()`` (``m``)."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    loop = ClosedLoop(backend=args.backend, regime=args.regime, seed=args.seed, size=args.size,
-                      n_episodes=args.episodes, decoder=args.decoder, horizon=args.horizon,
-                      phi_source=args.phi, speed_model=args.speed_model, progress=not args.quiet, trace=True,
-                      max_sim_s=args.max_sim_s, max_episode_s=args.max_episode_s)
-    m = loop.run()
-    episodes = m.pop("episode_table")
+    m = dict(m)
+    episodes = m.pop("episode_table", [])
     table = write_table([m], out / "loop_metrics", ROW)
     (out / "loop_metrics.json").write_text(json.dumps(m, indent=1))
     if episodes:
@@ -110,65 +101,20 @@ def cmd_loop(args) -> int:
             w.writeheader()
             w.writerows(episodes)
     game_picture(loop, out / "loop_game.png")
-    paper = "  (paper: 56.1 %, 0.64 hits and 1.14 actions per episode)" if args.regime == "binary" else ""
-    print(f"{m['episodes']} episodes on {m['backend']}, {args.regime} s{loop.size}: hit rate "
-          f"{100 * m['hit_rate']:.1f} % ({m['hits']}/{m['actions']}), {m['hits_per_episode']:.2f} hits and "
-          f"{m['actions_per_episode']:.2f} actions per episode{paper}")
-    if args.regime == "solid":
-        print(f"bounces {m['bounces']}, conversion rate {100 * m['conversion_rate']:.1f} %")
-    print(f"wall time per package: program.step {m['step_ms_mean']:.1f} ms (p95 {m['step_ms_p95']:.1f}), "
-          f"whole loop {m['loop_ms_per_package']:.1f} ms; simulated reaction {m['reaction_ms_mean']:.1f} ms")
-    _small_report(out, m, loop, args, table)
-    print(f"wrote {out}/report.md, loop_metrics.csv, loop_episodes.csv, loop_game.png")
-    return 0
+    _small_report(out, m, loop, table)
 
 
-def _small_report(out: Path, m: dict, loop, args, table: str) -> None:
+def _small_report(out: Path, m: dict, loop: ClosedLoop, table: str) -> None:
     """A one-page look at the game: the picture, the hit rate, the paper's figures beside ours."""
-    lines = [f"# sP network playing pinball: {args.regime} flippers, {m['episodes']} balls on `{m['backend']}`", "",
+    lines = [f"# sP network playing pinball: {loop.regime} flippers, {m['episodes']} balls on `{m['backend']}`", "",
              "![the game](loop_game.png)", "",
              f"Hit rate **{100 * m['hit_rate']:.1f} %** ({m['hits']} hits of {m['actions']} flipper actions); "
              f"{m['hits_per_episode']:.2f} hits and {m['actions_per_episode']:.2f} actions per ball.",
              ""]
-    if args.regime == "binary":
+    if loop.regime == "binary":
         lines += ["The paper's closed loop on SpiNNaker (Table tab:human_test, 10 runs x 100 balls): hit rate "
                   "56.1 %, 0.64 hits and 1.14 actions per ball.", ""]
     lines += [f"Reaction (package + network delays, simulated): {m['reaction_ms_mean']:.1f} ms on average "
               "(paper: 21.7 ms); wall time per package: "
               f"{m['loop_ms_per_package']:.1f} ms for the whole loop.", "", table, ""]
     (out / "report.md").write_text("\n".join(lines))
-
-
-def add_subcommands(sub) -> None:
-    """Register ``loop`` on an argparse subparsers object."""
-    p = sub.add_parser("loop", help="closed nPA loop: PinballSim -> camera -> AECP -> network -> policy -> flippers")
-    p.add_argument("--backend", default="torch", help="reference, torch or brian2 (default torch)")
-    p.add_argument("--regime", choices=REGIMES, default="binary")
-    p.add_argument("--episodes", type=int, default=100, help="balls to play (default 100)")
-    p.add_argument("--size", type=parse_size, default=5, help="strike-region size s1..s9 (default s5)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--decoder", choices=DECODERS, default="network",
-                   help="network (spikes) or oracle (true ball state: the policy's ceiling)")
-    p.add_argument("--horizon", choices=HORIZONS, default="paper",
-                   help="prediction horizon: paper = package + latency, apply = until the command acts")
-    p.add_argument("--phi", choices=["readout", "displacement"], default="readout",
-                   help="direction from the angle readout (paper) or from successive positions")
-    p.add_argument("--speed-model", help="speed regression JSON (pinball_model.speed); default: displacement")
-    p.add_argument("--max-sim-s", type=float, help="stop after this much game time")
-    p.add_argument("--max-episode-s", type=float, default=60.0, help="end a ball after this long (default 60)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--out", default="loop_out", help="output folder (default loop_out)")
-    p.set_defaults(func=cmd_loop)
-
-
-def main(argv=None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="python -m sim.loop_cli")
-    add_subcommands(ap.add_subparsers(dest="cmd", required=True))
-    args = ap.parse_args(argv)
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

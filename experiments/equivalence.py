@@ -34,7 +34,7 @@ def cells(quick: bool, backend: str) -> list[dict]:
 
 def _program(target, options):
     from pinball_model import load_pinball
-    from snn_compile import compile
+    from backends import compile
 
     key = (target, tuple(sorted(options.items())))
     if key not in _CACHE:
@@ -43,7 +43,7 @@ def _program(target, options):
 
 
 def run_cell(cell: dict) -> dict:
-    from sim.synthetic import moving_disc
+    from events.synthetic import moving_disc
 
     events, duration = moving_disc(cell["angle"], cell["speed"])
     target, options = VARIANTS[cell["variant"]]
@@ -51,7 +51,7 @@ def run_cell(cell: dict) -> dict:
     rec = _program(target, options).run(events, duration)
     out = {"identical": bool(ref.same_spikes(rec)), "duration_ms": duration}
     graph = _program("reference", {}).graph
-    from snn_compile.check import cosine
+    from backends.equivalence import cosine
 
     cos, err = [], []
     for pop, p in graph.populations.items():

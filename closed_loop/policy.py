@@ -40,6 +40,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pinball_model.state import BallState
+
 REGIMES = ("binary", "solid")
 SIZES = tuple(range(1, 10))
 NOMINAL_SIZE = 5
@@ -63,35 +65,6 @@ def parse_size(size) -> int:
 def size_factor(size) -> float:
     """Linear scale of strike region ``s_k``: 2^((k - 5) / 4) (s5 = 1, nominal)."""
     return 2.0 ** ((parse_size(size) - NOMINAL_SIZE) / 4.0)
-
-
-@dataclass(frozen=True)
-class BallState:
-    """Decoded ball state in game coordinates: position (px), speed (px/s),
-    direction ``phi_deg`` (0 = +x, 90 = up, i.e. -y). ``t_s``: the time the
-    state refers to (informative)."""
-
-    x: float
-    y: float
-    v: float
-    phi_deg: float
-    t_s: float = 0.0
-
-    @property
-    def vx(self) -> float:
-        return self.v * math.cos(math.radians(self.phi_deg))
-
-    @property
-    def vy(self) -> float:  # image rows grow downwards: up (90 deg) is -y
-        return -self.v * math.sin(math.radians(self.phi_deg))
-
-    @staticmethod
-    def from_velocity(x: float, y: float, vx: float, vy: float, t_s: float = 0.0) -> "BallState":
-        return BallState(x, y, math.hypot(vx, vy), math.degrees(math.atan2(-vy, vx)) % 360.0, t_s)
-
-    def predict(self, dt_s: float) -> tuple[float, float]:
-        """Constant-velocity position ``dt_s`` ahead."""
-        return self.x + self.vx * dt_s, self.y + self.vy * dt_s
 
 
 @dataclass(frozen=True)
@@ -217,7 +190,7 @@ class StrikePolicy:
         if latency_s < 0:
             raise ValueError(f"latency_s must be >= 0, got {latency_s}")
         if table is None:
-            from .table import upstream_table
+            from sim.table import upstream_table
 
             table = upstream_table()
         self.regime, self.size, self.trigger = regime, parse_size(size), trigger

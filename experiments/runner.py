@@ -31,9 +31,9 @@ def _load_all():
 
     for mod in ("characterisation", "closed_loop", "equivalence"):
         try:
-            importlib.import_module(f"sim.experiments.{mod}")
+            importlib.import_module(f"experiments.{mod}")
         except ModuleNotFoundError as e:  # a module not written yet must not hide the others
-            if e.name != f"sim.experiments.{mod}":
+            if e.name != f"experiments.{mod}":
                 raise
 
 

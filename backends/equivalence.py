@@ -1,4 +1,4 @@
-"""``snn-compile FILE --check reference,torch,brian2``: the equivalence suite as a user command.
+"""Equivalence of targets: the suite behind ``snn-compile FILE --check reference,torch,brian2``.
 
 Every named target runs the network on the same input. Per population it
 prints whether each target's spike trains are identical to the first
@@ -52,24 +52,18 @@ def cosine(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b / (na * nb))
 
 
-def check_targets(graph, specs, input_path=None, duration_ms=None, progress=None) -> int:
+def parse_specs(specs) -> list[tuple[str, str, dict]]:
+    """(label, target, options) of each spec; at least two, every target known."""
     targets = [_parse(s) for s in specs if s.strip()]
     if len(targets) < 2:
         raise GraphError("--check needs at least two targets", fix="e.g. --check reference,torch,brian2")
-    if input_path:
-        from sim.event_files import read_events
+    return targets
 
-        events = read_events(input_path)
-        if duration_ms is None:
-            duration_ms = float(np.ceil((int(events["t"].max()) + 1) / 1000.0)) if len(events) else 100.0
-        what = f"events from {input_path}"
-    else:
-        from sim.synthetic import moving_disc
 
-        events, d = moving_disc(45, 500)
-        duration_ms = duration_ms or d
-        events = events[events["t"] < duration_ms * 1000]
-        what = "built-in input: a disc of radius 15 px crossing at 45 deg, 500 px/s"
+def check_targets(graph, specs, events, duration_ms: float, what: str = "the given events", progress=None) -> int:
+    """Run every target of ``specs`` on ``events`` for ``duration_ms``, print the
+    per-population comparison with the first, return 1 if exact targets differ."""
+    targets = parse_specs(specs)
     print(f"checking {', '.join(t[0] for t in targets)} on {graph.name!r}: {what}, {duration_ms:g} ms")
     recs = {}
     for label, name, options in targets:

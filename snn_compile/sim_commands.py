@@ -6,8 +6,8 @@ import os
 
 from snn_graph.errors import InputError
 
-from .camera import PRESETS
-from .display import Display, parse_refresh
+from sim.camera import PRESETS
+from sim.display import Display, parse_refresh
 
 
 def _refresh(text):
@@ -29,10 +29,10 @@ def _out_dir_ok(path, flag):
 def cmd_record(args) -> int:
     import numpy as np
 
-    from .camera import EventCamera
-    from .minimal import MinimalSim
-    from .pinball import PinballSim
-    from .pipeline import record, save_recording
+    from sim.camera import EventCamera
+    from sim.minimal import MinimalSim
+    from sim.pinball import PinballSim
+    from sim.pipeline import record, save_recording
 
     display = _refresh(args.refresh)
     if args.duration is not None and args.duration <= 0:
@@ -79,7 +79,7 @@ def _speed(text):
 
 
 def cmd_play(args) -> int:
-    from .human import play
+    from sim.human import play
 
     if not args.human:
         raise InputError("play needs a player", fix="use --human (the closed-loop player comes later)")
@@ -102,7 +102,7 @@ def cmd_play(args) -> int:
 
 
 def cmd_frames(args) -> int:
-    from .frames import cti_vs_aecp_figure
+    from experiments.frames import cti_vs_aecp_figure
 
     speeds = []
     for s in args.speeds.split(","):

@@ -6,7 +6,7 @@ import time
 
 
 def reproduce(args) -> int:
-    from .runner import available, run
+    from experiments.runner import available, run
 
     if args.list:
         for name, exp in available().items():

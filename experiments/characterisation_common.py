@@ -40,7 +40,7 @@ def program_for(rf_size: int, sigma_deg: float = 30.0, backend: str = "torch"):
     """Compiled sP network for (RF, sigma, backend), cached per process."""
     key = (int(rf_size), float(sigma_deg), backend)
     if key not in _PROGRAMS:
-        from snn_compile import compile
+        from backends import compile
 
         _PROGRAMS[key] = compile(build_pinball(rf_size=int(rf_size), sigma_deg=float(sigma_deg)), backend)
     return _PROGRAMS[key]
@@ -121,7 +121,7 @@ def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "tor
     angle-readout spikes (``raster_t``, ``raster_i``) and the ground-truth
     direction every ms (``gt_dir_ms``).
     """
-    from sim.packaging import AECP, delivered, package
+    from events.packaging import AECP, delivered, package
 
     ev, gt, dur_s = record_events(traj, seed)
     dur_us = int(round(dur_s * 1e6))

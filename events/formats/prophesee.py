@@ -8,7 +8,7 @@ Why our own decoders and not ``expelliarmus``: expelliarmus 1.1.12 decodes
 EVT 2.0 and DAT correctly (the tests use it as an independent oracle), but it
 has no EVT 2.1, reports corrupt input only as text on stderr, and gets EVT 3.0
 time wrong (see ``decode_evt3``). The decoders here raise ``FormatError``
-with the byte offset of the first bad word; ``sim.event_files`` turns that
+with the byte offset of the first bad word; ``events.files`` turns that
 into an ``InputError`` naming the file and the fix.
 
 All decoders return ``(x, y, t, p)`` as int64 arrays in file order, ``t`` in

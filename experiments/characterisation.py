@@ -1,6 +1,6 @@
 """System characterisation of the sP network (paper, Section "sP system
 characterisation" and "System efficiency"), as experiments of
-:mod:`sim.experiments.base`:
+:mod:`experiments.base`:
 
 - ``direction_accuracy``: 8 directions x RF 3/5/7/9/11 x ΔT 16.7/40/100 ms
   over the 0-1000 px/s profile; per package window, the winning ``ds_wta``
@@ -15,7 +15,7 @@ characterisation" and "System efficiency"), as experiments of
   synaptic events, energy at 8 nJ per event and dynamic power.
 
 How ΔT enters, and the decision windows: see
-:mod:`sim.experiments.characterisation_common` (AECP with N_evt = 500 and
+:mod:`experiments.characterisation_common` (AECP with N_evt = 500 and
 ΔT_max = ΔT; one decision window per package, from its release to the
 next). Cells run the given backend (``cell["backend"]``, default torch).
 """

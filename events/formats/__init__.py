@@ -1,0 +1,1 @@
+"""Decoders of event-camera file formats used by ``events.files``."""

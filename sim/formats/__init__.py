@@ -1,1 +1,0 @@
-"""Decoders of event-camera file formats used by ``sim.event_files``."""
