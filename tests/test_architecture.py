@@ -101,6 +101,15 @@ def test_every_package_has_a_floor_and_a_docstring():
     assert top <= set(FLOORS), f"packages without a floor: {top - set(FLOORS)}"
 
 
+def test_every_package_is_installed():
+    """pyproject.toml lists every package, so the console scripts find them outside the source tree."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {module_name(p.parent) for pkg in FLOORS for p in (ROOT / pkg).rglob("__init__.py")}
+    assert listed == found
+
+
 def test_packages_import_only_floors_below():
     assert floor_violations(import_graph()) == []
 
