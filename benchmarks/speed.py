@@ -6,7 +6,11 @@ crossing the 128x128 input at 500 px/s, once in each of the 8 directions
 seeing direction b mod 8; their figure is aggregate (B x simulated time per
 wall time). Torch runs on one thread (one core) unless --threads says more.
 
-    .venv/bin/python benchmarks/speed.py [--batches 1 16 64] [--threads 1] [--no-brian2] [--cython]
+    .venv/bin/python benchmarks/speed.py [--batches 1 2 16] [--threads 1] [--no-brian2] [--cython] [--json OUT.json]
+
+On the CPU the torch target runs its exact event-driven engine (``kernel="engine"``,
+the default) and, for comparison in the same run, the fused window kernel it
+replaced (``kernel="cpu"``). Batched engine streams run on threads (all cores).
 
 Brian2 runtime (numpy) runs the 8 inputs one after the other; Brian2
 cpp_standalone runs them as one batch of 8 streams in one binary: timed as a
@@ -40,10 +44,11 @@ def timed(fn):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64], help="torch batch sizes (default 1 16 64)")
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 2, 16], help="torch batch sizes (default 1 2 16)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: one core)")
     ap.add_argument("--no-brian2", action="store_true", help="leave Brian2 out")
     ap.add_argument("--cython", action="store_true", help="also Brian2 runtime with cython (compiles for minutes)")
+    ap.add_argument("--json", metavar="OUT.json", help="also write the rows as JSON, to compare across commits")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     graph = load_pinball()
@@ -66,11 +71,11 @@ def main():
         from backends.torch import TorchProgram
 
         torch.set_num_threads(args.threads)
-        devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-        for device in devices:
+        devices = [("cpu", "engine"), ("cpu", "cpu")] + ([("cuda", "torch")] if torch.cuda.is_available() else [])
+        for device, kernel in devices:
             for dtype in ("float64", "float32"):
                 for B in args.batches:
-                    prog = TorchProgram(graph, dtype=dtype, device=device, batch=B, progress=False)
+                    prog = TorchProgram(graph, dtype=dtype, device=device, batch=B, progress=False, kernel=kernel)
                     dur = max(d for _, d in inputs)
                     if B == 1:
                         run = lambda: [prog.run(e, d) for e, d in inputs]  # noqa: E731
@@ -83,7 +88,8 @@ def main():
                     if device == "cuda":
                         torch.cuda.synchronize()
                     _, wall = timed(run)
-                    label = f"torch {device} {dtype}" + ("" if B == 1 else f", batch {B} (aggregate)")
+                    name = {"engine": " engine", "cpu": " window kernel (before)", "torch": ""}[kernel]
+                    label = f"torch {device}{name} {dtype}" + ("" if B == 1 else f", batch {B} (aggregate)")
                     rows.append((label, B, total, wall))
 
     if not args.no_brian2:
@@ -111,10 +117,20 @@ def main():
           f"{platform.machine()}, numpy {np.__version__}"
           + (f", torch {torch.__version__} ({args.threads} thread)" if torch is not None else ""))
     base = rows[0][2] / rows[0][3]
-    print(f"{'backend':<46}{'sim ms':>9}{'wall s':>9}{'x real time':>13}{'vs reference':>14}")
+    print(f"{'backend':<56}{'sim ms':>9}{'wall s':>9}{'x real time':>13}{'vs reference':>14}")
     for label, _, total, wall in rows:
         speed = total / wall
-        print(f"{label:<46}{total:>9.0f}{wall:>9.2f}{speed / 1000:>13.2f}{speed / base:>13.2f}x")
+        print(f"{label:<56}{total:>9.0f}{wall:>9.2f}{speed / 1000:>13.2f}{speed / base:>13.2f}x")
+    if args.json:
+        import json
+
+        out = {"machine": platform.machine(), "numpy": np.__version__, "threads": args.threads,
+               "rows": [{"backend": label, "streams": B, "sim_ms": total, "wall_s": wall,
+                         "x_real_time": total / wall / 1000, "vs_reference": total / wall / base}
+                        for label, B, total, wall in rows]}
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+        print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

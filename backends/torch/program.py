@@ -1,5 +1,10 @@
 """The graph as PyTorch tensors: batched, streaming, CPU or CUDA.
 
+On a CPU with numba the default ``kernel="engine"`` hands the whole run to
+the exact event-driven engine of :mod:`.engine` (no tensors at all); what
+follows describes the tensor path (``kernel="torch"``, CUDA's) and the fused
+window kernel (``kernel="cpu"``).
+
 Lowering. Populations are grouped into *stages* by depth in the graph of
 strongly connected components: a stage's inputs come from earlier stages or,
 through recurrent projections, from itself. Populations of one model in one
@@ -29,10 +34,13 @@ from snn_graph.graph import Graph
 from snn_graph.models import TDE
 from snn_graph.program import Program, Recording
 
-from . import cells, cpu_kernel
+from . import cells, cpu_kernel, engine
 from .ops import SequentialDenseOp, lower
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
+#: auto: the engine on a CPU with numba, else the cells; engine: exact event-driven engine
+#: (:mod:`.engine`); cpu: the fused window kernel (:mod:`.cpu_kernel`); torch: the Norse-style cells
+KERNELS = ("auto", "engine", "cpu", "torch")
 
 
 @dataclass
@@ -93,12 +101,13 @@ class TorchProgram(Program):
         self.device = torch.device(device)
         self.connectivity = connectivity if connectivity != "auto" else (
             "structured" if self.device.type == "cuda" else "event")
-        if kernel not in ("auto", "torch", "cpu"):
-            raise GraphError(f"unknown kernel {kernel!r}", fix="use auto, torch or cpu")
-        if kernel == "cpu" and (self.device.type != "cpu" or not cpu_kernel.available()):
-            raise GraphError("kernel 'cpu' needs device cpu and numba", fix="use kernel='torch' or install numba")
+        if kernel not in KERNELS:
+            raise GraphError(f"unknown kernel {kernel!r}", fix=f"use one of {', '.join(KERNELS)}")
+        if kernel in ("engine", "cpu") and (self.device.type != "cpu" or not cpu_kernel.available()):
+            raise GraphError(f"kernel {kernel!r} needs device cpu and numba",
+                             fix="use kernel='torch' or install numba")
         if kernel == "auto":
-            kernel = "cpu" if self.device.type == "cpu" and cpu_kernel.available() else "torch"
+            kernel = "engine" if self.device.type == "cpu" and engine.available() else "torch"
         self.kernel = kernel
         if kernel == "cpu":
             self.connectivity = "event"  # the CPU kernel delivers spikes itself, event by event
@@ -106,7 +115,12 @@ class TorchProgram(Program):
         self.progress = progress
         largest = max(p.size for p in graph.populations.values())
         self.chunk = int(max(1, min(4096, chunk_elements // (batch * largest))))
-        self._build()
+        if kernel == "engine":
+            self.net = engine.Network(graph, np.float64 if self.dtype == torch.float64 else np.float32)
+            self.streams = [engine.Stream(self.net) for _ in range(batch)]
+            self.stages, self.max_delay = [], self.net.max_delay
+        else:
+            self._build()
         self.reset()
 
     # ------------------------------------------------------------------ lowering
@@ -210,6 +224,10 @@ class TorchProgram(Program):
     # ------------------------------------------------------------------ state
     def reset(self):
         self.t = 0
+        if self.kernel == "engine":
+            for st in self.streams:
+                st.reset()
+            return
         for stage in self.stages:
             for b in stage.blocks:
                 b.state = (cells.tde_state(b.v_init, self.batch) if b.kind == "TDE"
@@ -222,6 +240,8 @@ class TorchProgram(Program):
 
     # ------------------------------------------------------------------ running
     def _advance(self, spikes, n_steps):
+        if self.kernel == "engine":
+            return self._advance_engine(spikes, n_steps)
         from tqdm import tqdm
 
         parts = [[] for _ in range(self.batch)]
@@ -239,6 +259,57 @@ class TorchProgram(Program):
             empty = {n: (np.zeros(0, np.int64), np.zeros(0, np.int64)) for n in self.graph.populations}
             return [Recording(self.dt, self.t, 0, dict(empty)) for _ in range(self.batch)]
         return [Recording.concatenate(p) for p in parts]
+
+    def _advance_engine(self, spikes, n_steps):
+        """One compiled call per stream and piece of up to ENGINE_PIECE steps (the progress bar's
+        granularity); streams run on threads (the engine releases the GIL)."""
+        from tqdm import tqdm
+
+        net = self.net
+        offsets = {n: int(net.pop_off[k]) for k, n in enumerate(net.names)}
+        src = []
+        for sp in spikes:  # source spikes in the global index space, sorted by step then index
+            if len(sp) == 1:  # one source: already sorted so
+                (name, (steps, idx)), = sp.items()
+                src.append((steps.astype(np.int64, copy=False), (idx + offsets[name]).astype(np.int64)))
+                continue
+            steps = np.concatenate([s for s, _ in sp.values()] + [np.zeros(0, np.int64)]).astype(np.int64)
+            idx = np.concatenate([i + offsets[n] for n, (_, i) in sp.items()] + [np.zeros(0, np.int64)])
+            order = np.lexsort((idx, steps))
+            src.append((steps[order], idx[order].astype(np.int64)))
+        bar = tqdm(total=n_steps, desc="torch engine", unit="step", leave=False,
+                   disable=True if self.progress is False or (self.progress is None and n_steps < 2000) else None)
+        outs = [([], []) for _ in range(self.batch)]
+
+        def piece(b, t0, n):
+            s, i = src[b]
+            lo, hi = np.searchsorted(s, [t0, t0 + n])
+            ot, oi = self.streams[b].advance(t0, n, s[lo:hi], i[lo:hi])
+            outs[b][0].append(ot)
+            outs[b][1].append(oi)
+
+        pool = _pool(self.batch)
+        for t0 in range(self.t, self.t + n_steps, ENGINE_PIECE):
+            n = min(ENGINE_PIECE, self.t + n_steps - t0)
+            if pool is None:
+                piece(0, t0, n)
+            else:
+                list(pool.map(lambda b: piece(b, t0, n), range(self.batch)))
+            bar.update(n)
+        bar.close()
+        return [self._engine_recording(np.concatenate(ts or [np.zeros(0, np.int64)]),
+                                       np.concatenate(ix or [np.zeros(0, np.int64)]), n_steps) for ts, ix in outs]
+
+    def _engine_recording(self, times, gidx, n_steps):
+        net = self.net
+        pop = (np.searchsorted(net.pop_off, gidx, side="right") - 1).astype(np.uint16)
+        order = np.argsort(pop, kind="stable")  # a radix sort; per population still sorted by (step, index)
+        cuts = np.searchsorted(pop[order], np.arange(len(net.names) + 1))
+        spikes = {}
+        for k, n in enumerate(net.names):
+            sel = order[cuts[k]:cuts[k + 1]]
+            spikes[n] = (times[sel], gidx[sel] - net.pop_off[k])
+        return Recording(self.dt, self.t, n_steps, spikes)
 
     def _window(self, spikes, start, T):
         M, B = self.max_delay, self.batch
@@ -401,6 +472,25 @@ class TorchProgram(Program):
                 nz = torch.nonzero(hist[n][:, b, :]).cpu().numpy()
                 spikes[n] = (nz[:, 0].astype(np.int64) + start, nz[:, 1].astype(np.int64))
         return Recording(self.dt, start, T, spikes)
+
+
+ENGINE_PIECE = 2048  # steps per compiled engine call
+
+
+def _pool(batch: int):
+    """Threads for the engine's streams (None for one stream): one per core, shared by the programs."""
+    global _POOL
+    if batch == 1:
+        return None
+    if _POOL is None:
+        import os
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="snn-engine")
+    return _POOL
+
+
+_POOL = None
 
 
 def compile_torch(graph: Graph, **options) -> TorchProgram:

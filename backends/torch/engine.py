@@ -1,0 +1,457 @@
+"""The exact event-driven CPU engine: the reference's arithmetic, only the necessary work.
+
+One compiled call (numba, no fast-math, cached in ``__pycache__``) advances
+one stream by a whole package or run. Per step it
+
+1. delivers the spikes of step t - d along every route (projection x delay)
+   in the reference's order — routes in declaration order, spiking pre
+   neurons ascending, synapses in expansion (CSR) order — straight into the
+   post neurons' receptor inputs: no dense per-window input arrays. A
+   receptor fed by several routes sums each route apart first, as the
+   reference does;
+2. updates only the *active* neurons. A neuron becomes active when input
+   reaches it and leaves the set once a step without input left its whole
+   state (v, refractory timer, currents, TDE latch) unchanged: the no-input
+   update is then a fixed point, and skipping it is exact. Exact rest is one
+   such point; a membrane stuck a few ulps from rest (where
+   ``alpha - exp_tc * (alpha - v)`` rounds back to v) is another;
+3. sorts the step's spikes (few, so an insertion sort) so that the next
+   delivery visits them in ascending order, and keeps the last ``max_delay``
+   steps' spikes in a ring.
+
+State lives in flat per-neuron arrays over all populations (sources
+included, so one index space serves delivery and recording). Float32 runs
+the same code on float32 arrays (close, not exact).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from snn_graph.graph import Graph
+from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, TDE
+
+try:
+    from numba import njit
+except ImportError:  # optional: the torch cells are the fallback
+    njit = None
+
+
+def available() -> bool:
+    return njit is not None
+
+
+class Network:
+    """The graph as flat arrays: per-population constants and the routes in the reference's order.
+
+    Neurons are indexed over all populations in declaration order (sources
+    included), ``pop_off[k]`` being population k's first index."""
+
+    CONSTANTS = ("init0", "init1", "init2", "dec0", "dec1", "dec2", "R", "v_rest", "exp_tc", "v_thresh",
+                 "v_reset", "i_offset", "scaling")
+
+    def __init__(self, graph: Graph, np_dtype):
+        self.graph = graph
+        self.dtype = np.dtype(np_dtype)
+        names = list(graph.populations)
+        self.names = names
+        P = len(names)
+        sizes = np.array([graph.populations[n].size for n in names], np.int64)
+        self.pop_off = np.zeros(P + 1, np.int64)
+        np.cumsum(sizes, out=self.pop_off[1:])
+        N = int(self.pop_off[-1])
+        self.n = N
+        self.pop_of = np.repeat(np.arange(P, dtype=np.int64), sizes)
+        self.kind = np.zeros(P, np.int64)  # 0 source, 1 LIF, 2 TDE
+        self.const = np.zeros((len(self.CONSTANTS), P), self.dtype)  # rows: CONSTANTS
+        self.const[3:6] = 1.0  # unused receptors keep a zero current
+        self.T_refract = np.zeros(P, np.int64)
+        self.v_init = np.zeros(N, self.dtype)
+        for k, name in enumerate(names):
+            pop = graph.populations[name]
+            if pop.is_source:
+                continue
+            c = pop.constants(graph.dt)
+            self.kind[k] = 2 if isinstance(pop.model, TDE) else 1
+            for r, rec in enumerate(pop.model.receptors):
+                self.const[r, k] = c.init[rec]
+                self.const[3 + r, k] = c.decay[rec]
+            for row, attr in enumerate(("R", "v_rest", "exp_tc", "v_thresh", "v_reset", "i_offset"), start=6):
+                self.const[row, k] = getattr(c, attr)
+            if isinstance(pop.model, TDE):
+                self.const[12, k] = c.scaling_factor
+            self.T_refract[k] = c.T_refract
+            self.v_init[self.pop_off[k]:self.pop_off[k + 1]] = c.v_init
+        self.stateful = np.flatnonzero(self.kind[self.pop_of] > 0).astype(np.int64)
+        self._routes(graph)
+
+    def _routes(self, graph: Graph):
+        index = {n: k for k, n in enumerate(self.names)}
+        pre_pop, post_off, rec, delay, indptr_off, syn_off = [], [], [], [], [], []
+        indptrs, posts, weights = [], [], []
+        n_ind = n_syn = 0
+        feeds: dict = {}
+        keys = []
+        for proj in graph.projections:
+            syn = graph.expand(proj)
+            n_pre = graph.populations[proj.pre].size
+            r = graph.populations[proj.post].model.receptors.index(proj.receptor)
+            for d, pre, post, w in syn.by_delay():
+                ip = np.zeros(n_pre + 1, np.int64)
+                np.cumsum(np.bincount(pre, minlength=n_pre), out=ip[1:])
+                pre_pop.append(index[proj.pre])
+                post_off.append(self.pop_off[index[proj.post]])
+                rec.append(r)
+                delay.append(int(d))
+                indptr_off.append(n_ind)
+                syn_off.append(n_syn)
+                indptrs.append(ip)
+                posts.append(np.asarray(post, np.int64))
+                weights.append(np.asarray(w, np.float64))
+                n_ind += len(ip)
+                n_syn += len(post)
+                feeds[(proj.post, r)] = feeds.get((proj.post, r), 0) + 1
+                keys.append((proj.post, r))
+        shared = [feeds[key] > 1 for key in keys]  # a receptor fed by several routes sums each apart
+        i64 = lambda a: np.asarray(a, np.int64)  # noqa: E731
+        self.r_pre_pop, self.r_post_off, self.r_rec, self.r_delay = i64(pre_pop), i64(post_off), i64(rec), i64(delay)
+        self.r_indptr_off, self.r_syn_off = i64(indptr_off), i64(syn_off)
+        self.r_shared = np.asarray(shared, np.bool_)
+        self.indptr = np.concatenate(indptrs) if indptrs else np.zeros(1, np.int64)
+        self.syn_post = np.concatenate(posts) if posts else np.zeros(0, np.int64)
+        self.syn_w = (np.concatenate(weights) if weights else np.zeros(0)).astype(self.dtype)
+        self.max_delay = max(delay, default=1)
+
+
+class Stream:
+    """The state of one stream. Each population's active neurons live in *slots* of its own index
+    range, contiguous, so its update is one branch-free pass over a few arrays with the
+    population's constants as scalars, which the compiler vectorises. A neuron at a fixed point
+    is parked in the per-neuron store until input reaches it again."""
+
+    def __init__(self, net: Network):
+        self.net = net
+        self.reset()
+
+    def reset(self):
+        net, f, N = self.net, self.net.dtype, self.net.n
+        if not hasattr(self, "store"):
+            self.store = np.empty((6, N), f)  # parked v, I0, I1, I2, m, trig_old
+            self.store_refract = np.empty(N, np.int64)
+            self.slot = np.empty((9, N), f)  # per slot: v, I0, I1, I2, m, trig_old, input 0, 1, 2
+            self.slot_refract = np.empty(N, np.int64)
+            self.slot_flags = np.zeros(N, np.int64)  # 1: fired this step, 2: at a fixed point
+            self.slot_neuron = np.empty(N, np.int64)
+            self.slot_of = np.empty(N, np.int64)
+            self.n_act = np.empty(len(net.names), np.int64)
+            self.tmp = np.zeros(N, f)  # zero between routes
+            self.touched = np.zeros(N, np.bool_)
+            self.touch = np.empty(N, np.int64)
+            L = net.max_delay + 1
+            self.ring = np.empty((L, N), np.int64)  # read only within bounds
+            self.bounds = np.empty((L, len(net.names) + 1), np.int64)
+            self.spk = np.empty(N, np.int64)
+            self.work = np.empty(2, np.int64)  # neuron updates, synaptic events (for profiles)
+        _reset(net.v_init, self.bounds, self.work, net.stateful, net.pop_of, net.pop_off, *self._state())
+
+    def _state(self):
+        return (self.store, self.store_refract, self.slot, self.slot_refract, self.slot_neuron, self.slot_of,
+                self.n_act)
+
+    def advance(self, t0: int, n_steps: int, src_steps: np.ndarray, src_idx: np.ndarray):
+        """Steps t0 .. t0 + n_steps - 1; source spikes as (step, global index) sorted by step then index.
+        Returns the spikes of every population as (step, global index), sorted the same way."""
+        n = self.net
+        return _advance(t0, n_steps, src_steps, src_idx, n.pop_off, n.pop_of, n.kind, n.const, n.T_refract,
+                        n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay, n.r_indptr_off, n.r_syn_off, n.r_shared,
+                        n.indptr, n.syn_post, n.syn_w, self.tmp, self.touched, self.touch, self.ring, self.bounds,
+                        self.spk, self.work, self.slot_flags, *self._state())
+
+    @property
+    def active(self) -> int:
+        return int(self.n_act.sum())
+
+
+def _activate(j, pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron, slot_of, n_act):
+    """Give neuron j the next slot of its population, with its parked state (a free slot's inputs are 0)."""
+    p = pop_of[j]
+    s = pop_off[p] + n_act[p]
+    n_act[p] += 1
+    slot_of[j] = s
+    for r in range(6):
+        slot[r, s] = store[r, j]
+    slot_refract[s] = store_refract[j]
+    slot_neuron[s] = j
+    return s
+
+
+def _reset(v_init, bounds, work, stateful, pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron,
+           slot_of, n_act):
+    """Every neuron at v_init with zero currents; every stateful one active for its first update
+    (it leaves at once if that is a fixed point). One compiled call, so streams reset in parallel."""
+    store[0, :] = v_init
+    store[1:, :] = 0.0
+    store_refract[:] = 0
+    slot[6:, :] = 0.0  # a free slot's inputs are 0
+    slot_of[:] = -1
+    n_act[:] = 0
+    bounds[:, :] = 0
+    work[:] = 0
+    for u in range(stateful.shape[0]):
+        _activate(stateful[u], pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron, slot_of, n_act)
+
+
+def _update_tde(n, v, I0, I1, I2, m, to, w0a, w1a, w2a, rf, flags, c, T_refract):
+    """One step of n TDE slots (sEMD latch, membrane, threshold, decay and flush). The arrays are the
+    population's slots, sliced, and the loop runs from 0: an index that cannot be negative lets the
+    compiler drop numba's wraparound test and vectorise."""
+    init0, init1, init2, dec0, dec1, dec2 = c[0], c[1], c[2], c[3], c[4], c[5]
+    R, v_rest, exp_tc, v_thresh, v_reset, i_offset, scaling = c[6], c[7], c[8], c[9], c[10], c[11], c[12]
+    for s in range(n):
+        w0 = w0a[s]
+        w1 = w1a[s]
+        w2 = w2a[s]
+        o0 = I0[s]
+        o1 = I1[s]
+        o2 = I2[s]
+        om = m[s]
+        ot = to[s]
+        ov = v[s]
+        orf = rf[s]
+        i0 = o0 + w0 * init0
+        i1 = o1 + w1 * init1
+        i2 = o2 + w2 * init2
+        arm = (i1 >= LATCH_THRESHOLD) & (om == 0.0) & (ot == 0.0)
+        ml = i0 if arm else om
+        mn = 0.0 if i1 < LATCH_THRESHOLD else ml
+        drive = i1 * mn * scaling
+        current = drive - i2 + i_offset
+        alpha = current * R + v_rest
+        vn = alpha - exp_tc * (alpha - ov)
+        free = orf <= 0
+        v1 = vn if free else ov
+        rf1 = orf if free else orf - 1
+        fired = v1 >= v_thresh
+        v2 = v_reset if fired else v1
+        rf2 = T_refract if fired else rf1
+        d0 = i0 * dec0
+        d1 = i1 * dec1
+        d2 = i2 * dec2
+        d0 = 0.0 if abs(d0) < FLUSH_THRESHOLD else d0
+        d1 = 0.0 if abs(d1) < FLUSH_THRESHOLD else d1
+        d2 = 0.0 if abs(d2) < FLUSH_THRESHOLD else d2
+        quiet = (w0 == 0.0) & (w1 == 0.0) & (w2 == 0.0)
+        same = (v2 == ov) & (rf2 == orf) & (d0 == o0) & (d1 == o1) & (d2 == o2) & (mn == om) & (i1 == ot)
+        v[s] = v2
+        rf[s] = rf2
+        I0[s] = d0
+        I1[s] = d1
+        I2[s] = d2
+        m[s] = mn
+        to[s] = i1
+        w0a[s] = 0.0
+        w1a[s] = 0.0
+        w2a[s] = 0.0
+        flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
+
+
+def _update_lif(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract):
+    """One step of n LIF slots (receptors: excitatory I0, inhibitory I1); sliced as in _update_tde."""
+    init0, init1, dec0, dec1 = c[0], c[1], c[3], c[4]
+    R, v_rest, exp_tc, v_thresh, v_reset, i_offset = c[6], c[7], c[8], c[9], c[10], c[11]
+    for s in range(n):
+        w0 = w0a[s]
+        w1 = w1a[s]
+        o0 = I0[s]
+        o1 = I1[s]
+        ov = v[s]
+        orf = rf[s]
+        i0 = o0 + w0 * init0
+        i1 = o1 + w1 * init1
+        current = i0 - i1 + i_offset
+        alpha = current * R + v_rest
+        vn = alpha - exp_tc * (alpha - ov)
+        free = orf <= 0
+        v1 = vn if free else ov
+        rf1 = orf if free else orf - 1
+        fired = v1 >= v_thresh
+        v2 = v_reset if fired else v1
+        rf2 = T_refract if fired else rf1
+        d0 = i0 * dec0
+        d1 = i1 * dec1
+        d0 = 0.0 if abs(d0) < FLUSH_THRESHOLD else d0
+        d1 = 0.0 if abs(d1) < FLUSH_THRESHOLD else d1
+        quiet = (w0 == 0.0) & (w1 == 0.0)
+        same = (v2 == ov) & (rf2 == orf) & (d0 == o0) & (d1 == o1)
+        v[s] = v2
+        rf[s] = rf2
+        I0[s] = d0
+        I1[s] = d1
+        w0a[s] = 0.0
+        w1a[s] = 0.0
+        flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
+
+
+def _insertion_sort(a, n):
+    for i in range(1, n):
+        x = a[i]
+        j = i - 1
+        while j >= 0 and a[j] > x:
+            a[j + 1] = a[j]
+            j -= 1
+        a[j + 1] = x
+
+
+def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_refract,
+             r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared, indptr, syn_post, syn_w,
+             tmp, touched, touch, ring, bounds, spk, work, flags,
+             store, store_refract, slot, slot_refract, slot_neuron, slot_of, n_act):
+    L = ring.shape[0]
+    P = pop_off.shape[0] - 1
+    n_routes = r_pre_pop.shape[0]
+    cap = 1024 + 4 * src_idx.shape[0]
+    out_t = np.empty(cap, np.int64)
+    out_i = np.empty(cap, np.int64)
+    n_out = 0
+    q_src = 0
+    for k in range(n_steps):
+        t = t0 + k
+        # 1. deliver the spikes of step t - d of every route, in the reference's order
+        for q in range(n_routes):
+            d = r_delay[q]
+            if t - d < 0:
+                continue
+            rs = (t - d) % L
+            p = r_pre_pop[q]
+            a = bounds[rs, p]
+            b = bounds[rs, p + 1]
+            if a == b:
+                continue
+            inp = slot[6 + r_rec[q]]
+            post0 = r_post_off[q]
+            io = r_indptr_off[q]
+            so = r_syn_off[q]
+            pre0 = pop_off[p]
+            shared = r_shared[q]
+            n_touch = 0
+            for u in range(a, b):
+                i = ring[rs, u] - pre0
+                s0 = so + indptr[io + i]
+                s1 = so + indptr[io + i + 1]
+                work[1] += s1 - s0
+                if shared:
+                    for s in range(s0, s1):
+                        j = post0 + syn_post[s]
+                        if not touched[j]:
+                            touched[j] = True
+                            touch[n_touch] = j
+                            n_touch += 1
+                        tmp[j] += syn_w[s]
+                else:
+                    for s in range(s0, s1):
+                        j = post0 + syn_post[s]
+                        x = slot_of[j]
+                        if x < 0:
+                            x = _activate(j, pop_of, pop_off, store, store_refract, slot, slot_refract,
+                                          slot_neuron, slot_of, n_act)
+                        inp[np.uint64(x)] += syn_w[s]
+            if shared:  # this route summed apart, then added, as the reference adds route by route
+                for u in range(n_touch):
+                    j = touch[u]
+                    x = slot_of[j]
+                    if x < 0:
+                        x = _activate(j, pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron,
+                                      slot_of, n_act)
+                    inp[np.uint64(x)] += tmp[j]
+                    tmp[j] = 0.0
+                    touched[j] = False
+        # 2. update each population's active slots; collect spikes; park neurons at a fixed point
+        n_spk = 0
+        for p in range(P):
+            if kind[p] == 0 or n_act[p] == 0:
+                continue
+            lo = pop_off[p]
+            hi = lo + n_act[p]
+            work[0] += hi - lo
+            if kind[p] == 2:
+                _update_tde(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[3, lo:hi],
+                            slot[4, lo:hi], slot[5, lo:hi], slot[6, lo:hi], slot[7, lo:hi], slot[8, lo:hi],
+                            slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
+            else:
+                _update_lif(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[6, lo:hi],
+                            slot[7, lo:hi], slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
+            s = lo
+            while s < hi:
+                fl = flags[s]
+                if fl == 0:
+                    s += 1
+                    continue
+                if fl & 1:
+                    spk[n_spk] = slot_neuron[s]
+                    n_spk += 1
+                    s += 1
+                    continue
+                j = slot_neuron[s]  # at a fixed point: park it, move the last slot here
+                for r in range(6):
+                    store[r, j] = slot[r, s]
+                store_refract[j] = slot_refract[s]
+                slot_of[j] = -1
+                hi -= 1
+                if s < hi:
+                    for r in range(6):
+                        slot[r, s] = slot[r, hi]
+                    slot_refract[s] = slot_refract[hi]
+                    flags[s] = flags[hi]
+                    slot_neuron[s] = slot_neuron[hi]
+                    slot_of[slot_neuron[s]] = s
+            n_act[p] = hi - lo
+        # 3. this step's spikes, ascending, merged with the sources', into the ring
+        if n_spk < 48:
+            _insertion_sort(spk, n_spk)
+        else:
+            spk[:n_spk] = np.sort(spk[:n_spk])
+        q_end = q_src
+        while q_end < src_steps.shape[0] and src_steps[q_end] == t:
+            q_end += 1
+        rs = t % L
+        a = q_src
+        b = 0
+        c = 0
+        while a < q_end or b < n_spk:
+            if b >= n_spk or (a < q_end and src_idx[a] < spk[b]):
+                ring[rs, c] = src_idx[a]
+                a += 1
+            else:
+                ring[rs, c] = spk[b]
+                b += 1
+            c += 1
+        q_src = q_end
+        u = 0
+        for p in range(P + 1):
+            while u < c and ring[rs, u] < pop_off[p]:
+                u += 1
+            bounds[rs, p] = u
+        bounds[rs, P] = c
+        if n_out + c > out_t.shape[0]:
+            grow = max(2 * out_t.shape[0], n_out + c)
+            nt = np.empty(grow, np.int64)
+            ni = np.empty(grow, np.int64)
+            nt[:n_out] = out_t[:n_out]
+            ni[:n_out] = out_i[:n_out]
+            out_t = nt
+            out_i = ni
+        for u in range(c):
+            out_t[n_out] = t
+            out_i[n_out] = ring[rs, u]
+            n_out += 1
+    return out_t[:n_out], out_i[:n_out]
+
+
+if njit is not None:
+    _insertion_sort = njit(cache=True, nogil=True)(_insertion_sort)
+    # inlined: a call would pass (and reference-count) every array on each activation and update
+    _activate = njit(cache=True, nogil=True, inline="always")(_activate)
+    _reset = njit(cache=True, nogil=True)(_reset)
+    _update_tde = njit(cache=True, nogil=True, inline="always")(_update_tde)
+    _update_lif = njit(cache=True, nogil=True, inline="always")(_update_lif)
+    _advance = njit(cache=True, nogil=True)(_advance)

@@ -1,0 +1,139 @@
+"""The active-set engine (backends/torch/engine.py) through the cases that break naive skipping.
+
+Each case sweeps the timing of a second input across the moment where skipping
+could go wrong and requires the engine's spikes, and its membrane state, to
+equal the reference's exactly. Each also checks that the engine really parked
+and woke neurons on the way, so that the comparison tests the active set.
+"""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from backends.reference import ReferenceProgram  # noqa: E402
+from backends.torch import TorchProgram  # noqa: E402
+from conftest import events_at  # noqa: E402
+from snn_graph import LIF, Graph, OneToOne, Population, Projection, SpikeSource  # noqa: E402
+
+LIF_PARAMS = dict(cm=0.25, tau_m=10.0, v_rest=-60.0, v_reset=-85.0, v_thresh=-50.0, tau_syn_E=5.0,
+                  tau_syn_I=5.0)
+
+
+def one_lif(weight=1.0, **params):
+    lif = LIF(**{**LIF_PARAMS, **params})
+    pops = {"src": Population("src", (1,), SpikeSource()), "n": Population("n", (1,), lif)}
+    return Graph(pops, [Projection("src", "n", OneToOne(), "excitatory", weight, 1.0)])
+
+
+def engine(graph):
+    prog = TorchProgram(graph)
+    assert prog.kernel == "engine"
+    return prog
+
+
+def active_over_time(prog, events, duration):
+    """Active neurons after each step (one-step packages), and the joined spikes."""
+    from snn_graph import Recording
+
+    prog.reset()
+    counts, parts = [], []
+    for t in range(duration):
+        ev = {k: e[(e["t"] >= t * 1000) & (e["t"] < (t + 1) * 1000)] for k, e in events.items()}
+        parts.append(prog.step(ev, 1.0))
+        counts.append(prog.streams[0].active)
+    return np.array(counts), Recording.concatenate(parts)
+
+
+def same_as_reference(graph, events, duration):
+    ref = ReferenceProgram(graph, record_v=[p for p in graph.populations if not graph.populations[p].is_source])
+    want = ref.run(events, duration)
+    got = engine(graph).run(events, duration)
+    assert got.same_spikes(want)
+    return want, got
+
+
+def test_a_neuron_parks_at_a_fixed_point_a_few_ulps_from_rest():
+    """After a spike and reset to -85 mV, v creeps back to rest; where the rounding of
+    alpha - exp_tc * (alpha - v) returns v itself the neuron leaves the active set, though v
+    need not equal v_rest exactly. Parked at any step, it wakes on the next input."""
+    g = one_lif(weight=2.0)
+    counts, rec = active_over_time(engine(g), {"src": events_at([(5, 0)])}, 800)
+    assert len(rec.times("n")) == 1  # one spike, then the long way back to rest
+    assert counts[0] == 0 and counts[6] == 1 and counts[-1] == 0  # at rest, woken by the input, parked again
+    park = 6 + int(np.argmax(counts[6:] == 0))
+    assert 300 < park < 700  # ~35 membrane time constants from -85 mV to the last ulps
+    ref = ReferenceProgram(g, record_v=["n"]).run({"src": events_at([(5, 0)])}, 800)
+    v = ref.v["n"][:, 0]
+    assert v[park] == v[park - 1]  # the parked state is a fixed point of the quiet update
+    # a second input around the parking step: arriving before, at, and after it
+    for second in range(park - 3, park + 4):
+        same_as_reference(g, {"src": events_at([(5, 0), (second - 1, 0)])}, park + 60)
+
+
+def test_input_arriving_in_the_step_a_neuron_would_park():
+    """A weak input that does not fire: the neuron's state settles and parks; a second input
+    timed at every step across that parking (and one arriving just as the currents flush)."""
+    g = one_lif(weight=0.05)
+    counts, _ = active_over_time(engine(g), {"src": events_at([(2, 0)])}, 600)
+    park = int(np.argmax((counts == 0) & (np.arange(len(counts)) > 3)))
+    assert park > 3 and counts[park] == 0
+    for second in list(range(park - 2, park + 3)) + [40, 45, 50]:
+        same_as_reference(g, {"src": events_at([(2, 0), (second, 0)])}, park + 40)
+
+
+@pytest.mark.parametrize("tau_refrac", [1.0, 3.0, 5.0])
+def test_refractory_period_expiring_with_input(tau_refrac):
+    """A strong spike fires the neuron; further inputs land in each step of the refractory
+    period, on its last step, and just after it."""
+    g = one_lif(weight=3.0, tau_refrac=tau_refrac)
+    for gap in range(1, 9):
+        want, _ = same_as_reference(g, {"src": events_at([(3, 0), (3 + gap, 0)])}, 120)
+        assert len(want.times("n")) >= 1
+
+
+def test_bursts_at_threshold_never_park():
+    """i_offset puts the resting point exactly at threshold (v = alpha = v_thresh fires), and just
+    above and below it: the neuron must keep firing, or settle, exactly as the reference does."""
+    R = 10.0 / 0.25
+    for alpha in (-50.0, -50.0 + 1e-9, -50.0 - 1e-9, -49.0):
+        i_offset = (alpha + 60.0) / R
+        g = one_lif(weight=0.5, i_offset=i_offset)
+        want, got = same_as_reference(g, {"src": events_at([(50, 0), (51, 0), (120, 0)])}, 400)
+        if alpha > -50.0 + 1e-6:
+            assert len(want.times("n")) > 5  # a regular burst, never a fixed point
+
+
+def test_tde_latch_rearms_as_the_reference_does(sources_to_tde):
+    """Facilitation then trigger; a second pair swept across the end of the latched phase, the
+    deaf phase (trig_old != 0) and the re-armed phase: the latch decides on exact zeros."""
+    g = sources_to_tde(tau_trig=5.0)
+    prog = engine(g)
+    counts, rec = active_over_time(prog, {"fac": events_at([(5, 0)]), "trig": events_at([(8, 0)])}, 400)
+    assert len(rec.times("tde")) > 0 and counts[-1] == 0  # fired, then parked
+    rearmed = []
+    for gap in range(10, 140, 3):
+        ev = {"fac": events_at([(5, 0), (5 + gap, 0)]), "trig": events_at([(8, 0), (8 + gap, 0)])}
+        want, _ = same_as_reference(g, ev, 8 + gap + 120)
+        rearmed.append(len(want.times("tde")))
+    assert len(set(rearmed)) > 1  # the sweep crosses phases in which the second pair does and does not fire
+
+
+def test_a_recurrent_wta_and_batched_streams_equal_the_reference():
+    """Lateral inhibition among 4 cells (a recurrent projection) on 3 threaded streams."""
+    from snn_graph import LateralInhibition
+
+    lif = LIF(**{**LIF_PARAMS, "tau_syn_E": 20.0, "tau_syn_I": 20.0, "v_reset": -60.0})
+    pops = {"src": Population("src", (4,), SpikeSource()), "wta": Population("wta", (4,), lif)}
+    projs = [Projection("src", "wta", OneToOne(), "excitatory", 0.6, 1.0),
+             Projection("wta", "wta", LateralInhibition(), "inhibitory", 0.5, 1.0, recurrent=True)]
+    g = Graph(pops, projs)
+    rng = np.random.default_rng(1)
+    streams = []
+    for _ in range(3):
+        steps = np.sort(rng.integers(0, 300, 120))
+        streams.append(events_at([(int(s), int(x)) for s, x in zip(steps, rng.integers(0, 4, 120))], width=4))
+    batched = TorchProgram(g, batch=3).run(streams, 300.0)
+    for ev, got in zip(streams, batched):
+        want = ReferenceProgram(g).run(ev, 300.0)
+        assert got.same_spikes(want) and len(want.times("wta")) > 10
