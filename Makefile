@@ -24,7 +24,8 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) benchmarks/speed.py
+	$(PY) benchmarks/speed.py --json benchmarks/results/speed.json
+	$(PY) benchmarks/scaling.py --out benchmarks/results/scaling
 
 clean:
 	rm -rf $(VENV) .pytest_cache deploy demo_game reproduction

@@ -201,6 +201,24 @@ def _reset(v_init, bounds, work, stateful, pop_of, pop_off, store, store_refract
         _activate(stateful[u], pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron, slot_of, n_act)
 
 
+def _membrane(current, v, refract, R, v_rest, exp_tc, v_thresh, v_reset, T_refract):
+    """(v, refractory timer, fired) after one step: the closed-form update outside the refractory
+    period, threshold, reset (the reference's operations, as selects)."""
+    alpha = current * R + v_rest
+    vn = alpha - exp_tc * (alpha - v)
+    free = refract <= 0
+    v1 = vn if free else v
+    rf1 = refract if free else refract - 1
+    fired = v1 >= v_thresh
+    return (v_reset if fired else v1), (T_refract if fired else rf1), fired
+
+
+def _decayed(i, decay):
+    """A current after its decay, flushed to exactly 0 below one S16.15 unit."""
+    d = i * decay
+    return 0.0 if abs(d) < FLUSH_THRESHOLD else d
+
+
 def _update_tde(n, v, I0, I1, I2, m, to, w0a, w1a, w2a, rf, flags, c, T_refract):
     """One step of n TDE slots (sEMD latch, membrane, threshold, decay and flush). The arrays are the
     population's slots, sliced, and the loop runs from 0: an index that cannot be negative lets the
@@ -225,21 +243,10 @@ def _update_tde(n, v, I0, I1, I2, m, to, w0a, w1a, w2a, rf, flags, c, T_refract)
         ml = i0 if arm else om
         mn = 0.0 if i1 < LATCH_THRESHOLD else ml
         drive = i1 * mn * scaling
-        current = drive - i2 + i_offset
-        alpha = current * R + v_rest
-        vn = alpha - exp_tc * (alpha - ov)
-        free = orf <= 0
-        v1 = vn if free else ov
-        rf1 = orf if free else orf - 1
-        fired = v1 >= v_thresh
-        v2 = v_reset if fired else v1
-        rf2 = T_refract if fired else rf1
-        d0 = i0 * dec0
-        d1 = i1 * dec1
-        d2 = i2 * dec2
-        d0 = 0.0 if abs(d0) < FLUSH_THRESHOLD else d0
-        d1 = 0.0 if abs(d1) < FLUSH_THRESHOLD else d1
-        d2 = 0.0 if abs(d2) < FLUSH_THRESHOLD else d2
+        v2, rf2, fired = _membrane(drive - i2 + i_offset, ov, orf, R, v_rest, exp_tc, v_thresh, v_reset, T_refract)
+        d0 = _decayed(i0, dec0)
+        d1 = _decayed(i1, dec1)
+        d2 = _decayed(i2, dec2)
         quiet = (w0 == 0.0) & (w1 == 0.0) & (w2 == 0.0)
         same = (v2 == ov) & (rf2 == orf) & (d0 == o0) & (d1 == o1) & (d2 == o2) & (mn == om) & (i1 == ot)
         v[s] = v2
@@ -268,19 +275,9 @@ def _update_lif(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract):
         orf = rf[s]
         i0 = o0 + w0 * init0
         i1 = o1 + w1 * init1
-        current = i0 - i1 + i_offset
-        alpha = current * R + v_rest
-        vn = alpha - exp_tc * (alpha - ov)
-        free = orf <= 0
-        v1 = vn if free else ov
-        rf1 = orf if free else orf - 1
-        fired = v1 >= v_thresh
-        v2 = v_reset if fired else v1
-        rf2 = T_refract if fired else rf1
-        d0 = i0 * dec0
-        d1 = i1 * dec1
-        d0 = 0.0 if abs(d0) < FLUSH_THRESHOLD else d0
-        d1 = 0.0 if abs(d1) < FLUSH_THRESHOLD else d1
+        v2, rf2, fired = _membrane(i0 - i1 + i_offset, ov, orf, R, v_rest, exp_tc, v_thresh, v_reset, T_refract)
+        d0 = _decayed(i0, dec0)
+        d1 = _decayed(i1, dec1)
         quiet = (w0 == 0.0) & (w1 == 0.0)
         same = (v2 == ov) & (rf2 == orf) & (d0 == o0) & (d1 == o1)
         v[s] = v2
@@ -452,6 +449,8 @@ if njit is not None:
     # inlined: a call would pass (and reference-count) every array on each activation and update
     _activate = njit(cache=True, nogil=True, inline="always")(_activate)
     _reset = njit(cache=True, nogil=True)(_reset)
+    _membrane = njit(cache=True, nogil=True, inline="always")(_membrane)
+    _decayed = njit(cache=True, nogil=True, inline="always")(_decayed)
     _update_tde = njit(cache=True, nogil=True, inline="always")(_update_tde)
     _update_lif = njit(cache=True, nogil=True, inline="always")(_update_lif)
     _advance = njit(cache=True, nogil=True)(_advance)
