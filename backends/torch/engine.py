@@ -61,6 +61,7 @@ class Network:
         np.cumsum(sizes, out=self.pop_off[1:])
         N = int(self.pop_off[-1])
         self.n = N
+        self.offsets = {n: int(self.pop_off[k]) for k, n in enumerate(names)}
         self.pop_of = np.repeat(np.arange(P, dtype=np.int64), sizes)
         self.kind = np.zeros(P, np.int64)  # 0 source, 1 LIF, 2 TDE
         self.const = np.zeros((len(self.CONSTANTS), P), self.dtype)  # rows: CONSTANTS

@@ -266,7 +266,7 @@ class TorchProgram(Program):
         from tqdm import tqdm
 
         net = self.net
-        offsets = {n: int(net.pop_off[k]) for k, n in enumerate(net.names)}
+        offsets = net.offsets
         src = []
         for sp in spikes:  # source spikes in the global index space, sorted by step then index
             if len(sp) == 1:  # one source: already sorted so
@@ -277,8 +277,9 @@ class TorchProgram(Program):
             idx = np.concatenate([i + offsets[n] for n, (_, i) in sp.items()] + [np.zeros(0, np.int64)])
             order = np.lexsort((idx, steps))
             src.append((steps[order], idx[order].astype(np.int64)))
-        bar = tqdm(total=n_steps, desc="torch engine", unit="step", leave=False,
-                   disable=True if self.progress is False or (self.progress is None and n_steps < 2000) else None)
+        # a short package (the closed loop's) makes no bar at all: building one costs as much as the package
+        quiet = self.progress is False or (self.progress is None and n_steps < 2000)
+        bar = None if quiet else tqdm(total=n_steps, desc="torch engine", unit="step", leave=False, disable=None)
         outs = [([], []) for _ in range(self.batch)]
 
         def piece(b, t0, n):
@@ -295,10 +296,17 @@ class TorchProgram(Program):
                 piece(0, t0, n)
             else:
                 list(pool.map(lambda b: piece(b, t0, n), range(self.batch)))
-            bar.update(n)
-        bar.close()
-        return [self._engine_recording(np.concatenate(ts or [np.zeros(0, np.int64)]),
-                                       np.concatenate(ix or [np.zeros(0, np.int64)]), n_steps) for ts, ix in outs]
+            if bar is not None:
+                bar.update(n)
+        if bar is not None:
+            bar.close()
+
+        def recording(b):
+            ts, ix = outs[b]
+            return self._engine_recording(np.concatenate(ts or [np.zeros(0, np.int64)]),
+                                          np.concatenate(ix or [np.zeros(0, np.int64)]), n_steps)
+
+        return [recording(0)] if pool is None else list(pool.map(recording, range(self.batch)))
 
     def _engine_recording(self, times, gidx, n_steps):
         net = self.net
