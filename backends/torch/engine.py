@@ -19,9 +19,12 @@ one stream by a whole package or run. Per step it
    delivery visits them in ascending order, and keeps the last ``max_delay``
    steps' spikes in a ring.
 
-State lives in flat per-neuron arrays over all populations (sources
-included, so one index space serves delivery and recording). Float32 runs
-the same code on float32 arrays (close, not exact).
+Neurons are indexed over all populations (sources included, so one index
+space serves delivery and recording). Each population's active neurons sit
+in contiguous *slots* within its own index range, updated in one branch-free
+pass with the population's constants as scalars, which the compiler
+vectorises; parked neurons keep their state in a per-neuron store. Float32
+runs the same code on float32 arrays (close, not exact).
 """
 
 from __future__ import annotations
