@@ -62,14 +62,14 @@ def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.nd
     neuron = y * width + x, at most one spike per neuron per step."""
     events = check_events(events, f"input of {pop.name!r}")
     pol = pop.model.polarity
-    if pol == "positive":
-        events = events[events["p"] > 0]
-    elif pol == "negative":
-        events = events[events["p"] <= 0]
+    x, y, t = events["x"], events["y"], events["t"]
+    if pol in ("positive", "negative"):  # filter the fields, not the records (cheaper per package)
+        keep = events["p"] > 0 if pol == "positive" else events["p"] <= 0
+        x, y, t = x[keep], y[keep], t[keep]
     h, w = (1, pop.shape[0]) if len(pop.shape) == 1 else pop.shape
-    x = events["x"].astype(np.int64)
-    y = events["y"].astype(np.int64)
-    bad = (x < 0) | (x >= w) | (y < 0) | (y >= h)
+    x = x.astype(np.int64)
+    y = y.astype(np.int64)
+    bad = (x.view(np.uint64) >= w) | (y.view(np.uint64) >= h)  # a negative coordinate is huge unsigned
     if bad.any():
         k = int(np.argmax(bad))
         raise InputError(
@@ -79,11 +79,13 @@ def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.nd
         )
     dt_us = dt * 1000.0
     if dt_us == int(dt_us):  # exact integer arithmetic for whole-µs steps
-        steps = events["t"].astype(np.int64) // int(dt_us)
+        steps = t.astype(np.int64) // int(dt_us)
     else:
-        steps = np.floor(events["t"] / dt_us).astype(np.int64)
+        steps = np.floor(t / dt_us).astype(np.int64)
     idx = y * w + x
-    key = np.unique(steps * pop.size + idx)
+    key = np.sort(steps * pop.size + idx)  # sorted unique (step, neuron): a sort beats np.unique on packages
+    if len(key) > 1:
+        key = key[np.concatenate(([True], key[1:] != key[:-1]))]
     return key // pop.size, key % pop.size
 
 
