@@ -263,8 +263,3 @@ class ClosedLoop:
             episode_table=[e.to_dict() for e in sim.episodes],
         )
         return m
-
-
-def run_loop(**kwargs) -> dict:
-    """``ClosedLoop(**kwargs).run()``."""
-    return ClosedLoop(**kwargs).run()

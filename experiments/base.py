@@ -19,6 +19,21 @@ from pathlib import Path
 from typing import Callable
 
 EXPERIMENTS: dict[str, "Experiment"] = {}
+_PROGRAMS: dict = {}
+
+
+def compiled(network: tuple, target: str, **options):
+    """The network compiled for ``target``, once per worker process. ``network``:
+    ``("pinball",)`` (pinball.yaml) or ``("rf", rf_size, sigma_deg)`` (a builder variant)."""
+    key = (network, target, tuple(sorted(options.items())))
+    if key not in _PROGRAMS:
+        from backends import compile
+        from pinball_model import build_pinball, load_pinball
+
+        graph = load_pinball() if network == ("pinball",) else build_pinball(rf_size=int(network[1]),
+                                                                             sigma_deg=float(network[2]))
+        _PROGRAMS[key] = compile(graph, target, **options)
+    return _PROGRAMS[key]
 
 
 @dataclass(frozen=True)

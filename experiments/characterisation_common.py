@@ -24,26 +24,23 @@ from pathlib import Path
 
 import numpy as np
 
-from pinball_model import DIRECTIONS, build_pinball, ds_name
+from pinball_model import DIRECTIONS, ds_name
 from pinball_model.decode import N_READOUT, WTA_DIRECTIONS, ds_sizes_for
+from snn_graph.cache import cache_dir as cache_dir_of
+
+from .base import compiled
 
 CACHE_VERSION = "char-v1"
 ROI = 128
 FIELD = 256.0
 SCALE = ROI / FIELD  # input px per simulator px (the camera ROI sees the 256 px field on 128 px)
 
-_PROGRAMS: dict = {}
 _EVENTS: dict = {}
 
 
 def program_for(rf_size: int, sigma_deg: float = 30.0, backend: str = "torch"):
     """Compiled sP network for (RF, sigma, backend), cached per process."""
-    key = (int(rf_size), float(sigma_deg), backend)
-    if key not in _PROGRAMS:
-        from backends import compile
-
-        _PROGRAMS[key] = compile(build_pinball(rf_size=int(rf_size), sigma_deg=float(sigma_deg)), backend)
-    return _PROGRAMS[key]
+    return compiled(("rf", int(rf_size), float(sigma_deg)), backend)
 
 
 def profile_from(spec: dict | None):
@@ -260,9 +257,7 @@ def cache_dir() -> Path | None:
     d = os.environ.get("SNN_PINBALL_CACHE", "")
     if d.lower() in ("off", "0", "none", "no"):
         return None
-    # inside the project (SNN_COMPILE_CACHE moves every cache of the project), never in $HOME
-    root = Path(os.environ.get("SNN_COMPILE_CACHE", Path(__file__).resolve().parents[2] / ".cache"))
-    p = Path(d) if d else root / "characterisation"
+    p = Path(d) if d else cache_dir_of("characterisation")
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .base import Experiment, register, write_table
+from .base import Experiment, compiled, register, write_table
 
 REFERENCE = Path(__file__).with_name("paper_reference.json")
 METRICS = ["hits", "misses", "actions", "bounces", "episodes", "hit_rate", "miss_rate", "hits_per_episode",
@@ -27,26 +27,13 @@ def paper_reference() -> dict:
     return json.loads(REFERENCE.read_text())
 
 
-_PROGRAMS: dict = {}
-
-
-def _program(backend: str):
-    """The sP network compiled for ``backend``, once per worker process."""
-    if backend not in _PROGRAMS:
-        from backends import compile
-        from pinball_model import load_pinball
-
-        _PROGRAMS[backend] = compile(load_pinball(), backend)
-    return _PROGRAMS[backend]
-
-
 def run_cell(cell: dict) -> dict:
     """One closed-loop run; keys of ``cell`` are ``ClosedLoop`` arguments
     (``episodes`` -> ``n_episodes``; ``run`` is a label)."""
     from closed_loop.loop import ClosedLoop
 
     kw = {k: v for k, v in cell.items() if k not in ("run", "episodes", "backend")}
-    program = _program(cell["backend"]) if kw.get("decoder", "network") == "network" else None
+    program = compiled(("pinball",), cell["backend"]) if kw.get("decoder", "network") == "network" else None
     m = ClosedLoop(program, n_episodes=int(cell["episodes"]), **kw).run()
     m.pop("episode_table", None)
     return {**cell, **m}

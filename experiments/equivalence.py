@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .base import Experiment, register, write_table
+from .base import Experiment, compiled, register, write_table
 
 VARIANTS = {  # label -> (target, options); exact ones must be spike-identical
     "torch": ("torch", {}),
@@ -20,7 +20,6 @@ VARIANTS = {  # label -> (target, options); exact ones must be spike-identical
     "reference:fixed": ("reference", {"precision": "fixed"}),
 }
 EXACT = {"torch", "brian2"}
-_CACHE: dict = {}
 
 
 def _inputs(quick: bool):
@@ -33,13 +32,7 @@ def cells(quick: bool, backend: str) -> list[dict]:
 
 
 def _program(target, options):
-    from pinball_model import load_pinball
-    from backends import compile
-
-    key = (target, tuple(sorted(options.items())))
-    if key not in _CACHE:
-        _CACHE[key] = compile(load_pinball(), target, **options)
-    return _CACHE[key]
+    return compiled(("pinball",), target, **options)
 
 
 def run_cell(cell: dict) -> dict:

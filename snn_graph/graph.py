@@ -64,6 +64,14 @@ class Synapses:
             yield int(d), self.pre[order], self.post[order], self.weight[order]
 
 
+def csr_indptr(pre: np.ndarray, n_pre: int) -> np.ndarray:
+    """Row pointers of synapses sorted by pre neuron (``by_delay``'s order): neuron i's synapses
+    are ``indptr[i]:indptr[i + 1]``."""
+    indptr = np.zeros(n_pre + 1, dtype=np.int64)
+    np.cumsum(np.bincount(pre, minlength=n_pre), out=indptr[1:])
+    return indptr
+
+
 @dataclass(frozen=True)
 class Projection:
     """``pre`` -> ``post`` through ``connector``; effective weight per synapse

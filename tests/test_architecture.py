@@ -141,3 +141,18 @@ def test_the_checks_catch_what_they_guard(tmp_path, code, fails):
     g = import_graph(tmp_path)
     assert bool(floor_violations(g)) == (fails == "floor")
     assert bool(list(nx.simple_cycles(g))) == (fails == "cycle")
+
+
+def test_every_cache_lives_in_the_project(monkeypatch):
+    """A moved module must not move its cache out of the project (the characterisation cache once did)."""
+    from backends.brian2.program import cache_root
+    from backends.spinnaker.virtual import cache_dir as spinnaker_cache
+    from experiments.characterisation_common import cache_dir as characterisation_cache
+
+    monkeypatch.delenv("SNN_COMPILE_CACHE", raising=False)
+    monkeypatch.delenv("SNN_PINBALL_CACHE", raising=False)
+    assert cache_root() == ROOT / ".cache" / "brian2"
+    assert spinnaker_cache() == ROOT / ".cache" / "spinnaker"
+    assert characterisation_cache() == ROOT / ".cache" / "characterisation"
+    monkeypatch.setenv("SNN_COMPILE_CACHE", "/tmp/elsewhere")
+    assert cache_root() == Path("/tmp/elsewhere/brian2")

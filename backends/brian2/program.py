@@ -27,11 +27,11 @@ Batches: B streams are B copies of every population inside the same groups
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
+from snn_graph.cache import cache_dir
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph
 from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD
@@ -59,10 +59,7 @@ EXACT_FLAGS = ["-w", "-O2", "-ffp-contract=off", "-fno-fast-math"]
 
 def cache_root() -> Path:
     """Compiled Brian2 code is kept inside the project (``.cache/brian2``) unless SNN_COMPILE_CACHE says where."""
-    root = os.environ.get("SNN_COMPILE_CACHE")
-    if root:
-        return Path(root) / "brian2"
-    return Path(__file__).resolve().parents[2] / ".cache" / "brian2"
+    return cache_dir("brian2")
 
 
 def _routes(graph: Graph):

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snn_graph.graph import Graph
+from snn_graph.graph import Graph, csr_indptr
 from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, TDE
 from snn_graph.program import Program, Recording
 
@@ -58,8 +58,7 @@ def _routes(graph: Graph) -> list[_Route]:
         syn = graph.expand(proj)
         n_pre = graph.populations[proj.pre].size
         for d, pre, post, weight in syn.by_delay():
-            indptr = np.zeros(n_pre + 1, dtype=np.int64)
-            np.cumsum(np.bincount(pre, minlength=n_pre), out=indptr[1:])
+            indptr = csr_indptr(pre, n_pre)
             routes.append(_Route(proj.pre, proj.post, proj.receptor, d, indptr, post, weight))
     return routes
 

@@ -34,14 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
+from snn_graph.cache import PROJECT
+from snn_graph.cache import cache_dir as project_cache
+
 from .translation import cell_type
 
-PROJECT = Path(__file__).resolve().parents[2]
-
-
 def cache_dir() -> Path:
-    root = Path(os.environ.get("SNN_COMPILE_CACHE", PROJECT / ".cache"))
-    return root / "spinnaker"
+    return project_cache("spinnaker")
 
 
 def virtual_config() -> Path:

@@ -31,17 +31,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from snn_graph.graph import Graph
+from snn_graph.graph import Graph, csr_indptr
 from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, TDE
 
 try:
     from numba import njit
-except ImportError:  # optional: the torch cells are the fallback
+except ImportError:  # optional (cpu_kernel.available() says so): the torch cells are the fallback
     njit = None
-
-
-def available() -> bool:
-    return njit is not None
 
 
 class Network:
@@ -101,8 +97,7 @@ class Network:
             n_pre = graph.populations[proj.pre].size
             r = graph.populations[proj.post].model.receptors.index(proj.receptor)
             for d, pre, post, w in syn.by_delay():
-                ip = np.zeros(n_pre + 1, np.int64)
-                np.cumsum(np.bincount(pre, minlength=n_pre), out=ip[1:])
+                ip = csr_indptr(pre, n_pre)
                 pre_pop.append(index[proj.pre])
                 post_off.append(self.pop_off[index[proj.post]])
                 rec.append(r)
@@ -135,27 +130,26 @@ class Stream:
 
     def __init__(self, net: Network):
         self.net = net
+        f, N, L = net.dtype, net.n, net.max_delay + 1
+        self.store = np.empty((6, N), f)  # parked v, I0, I1, I2, m, trig_old
+        self.store_refract = np.empty(N, np.int64)
+        self.slot = np.empty((9, N), f)  # per slot: v, I0, I1, I2, m, trig_old, input 0, 1, 2
+        self.slot_refract = np.empty(N, np.int64)
+        self.slot_flags = np.zeros(N, np.int64)  # 1: fired this step, 2: at a fixed point
+        self.slot_neuron = np.empty(N, np.int64)
+        self.slot_of = np.empty(N, np.int64)
+        self.n_act = np.empty(len(net.names), np.int64)
+        self.tmp = np.zeros(N, f)  # zero between routes
+        self.touched = np.zeros(N, np.bool_)
+        self.touch = np.empty(N, np.int64)
+        self.ring = np.empty((L, N), np.int64)  # read only within bounds
+        self.bounds = np.empty((L, len(net.names) + 1), np.int64)
+        self.spk = np.empty(N, np.int64)
+        self.work = np.empty(2, np.int64)  # neuron updates, synaptic events (for profiles)
         self.reset()
 
     def reset(self):
-        net, f, N = self.net, self.net.dtype, self.net.n
-        if not hasattr(self, "store"):
-            self.store = np.empty((6, N), f)  # parked v, I0, I1, I2, m, trig_old
-            self.store_refract = np.empty(N, np.int64)
-            self.slot = np.empty((9, N), f)  # per slot: v, I0, I1, I2, m, trig_old, input 0, 1, 2
-            self.slot_refract = np.empty(N, np.int64)
-            self.slot_flags = np.zeros(N, np.int64)  # 1: fired this step, 2: at a fixed point
-            self.slot_neuron = np.empty(N, np.int64)
-            self.slot_of = np.empty(N, np.int64)
-            self.n_act = np.empty(len(net.names), np.int64)
-            self.tmp = np.zeros(N, f)  # zero between routes
-            self.touched = np.zeros(N, np.bool_)
-            self.touch = np.empty(N, np.int64)
-            L = net.max_delay + 1
-            self.ring = np.empty((L, N), np.int64)  # read only within bounds
-            self.bounds = np.empty((L, len(net.names) + 1), np.int64)
-            self.spk = np.empty(N, np.int64)
-            self.work = np.empty(2, np.int64)  # neuron updates, synaptic events (for profiles)
+        net = self.net
         _reset(net.v_init, self.bounds, self.work, net.stateful, net.pop_of, net.pop_off, *self._state())
 
     def _state(self):

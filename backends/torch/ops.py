@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from snn_graph.connectors import Conv2d, Neighbour, PopulationToOne, SumPool2d, kernel_array
-from snn_graph.graph import Graph, Projection
+from snn_graph.graph import Graph, Projection, csr_indptr
 
 DENSE_LIMIT = 1 << 22  # pre x post entries below which a dense matrix beats sparse
 
@@ -52,8 +52,7 @@ class EventOp:
 
     def __init__(self, pre, post, weight, n_pre, n_post, delay, dtype, device):
         # pre, post, weight come in CSR order (Synapses.by_delay)
-        indptr = np.zeros(n_pre + 1, dtype=np.int64)
-        np.cumsum(np.bincount(pre, minlength=n_pre), out=indptr[1:])
+        indptr = csr_indptr(pre, n_pre)
         self.indptr = torch.tensor(indptr, device=device)
         self.post = torch.tensor(post, dtype=torch.int64, device=device)
         self.weight = torch.tensor(weight, dtype=dtype, device=device)

@@ -107,7 +107,7 @@ class TorchProgram(Program):
             raise GraphError(f"kernel {kernel!r} needs device cpu and numba",
                              fix="use kernel='torch' or install numba")
         if kernel == "auto":
-            kernel = "engine" if self.device.type == "cpu" and engine.available() else "torch"
+            kernel = "engine" if self.device.type == "cpu" and cpu_kernel.available() else "torch"
         self.kernel = kernel
         if kernel == "cpu":
             self.connectivity = "event"  # the CPU kernel delivers spikes itself, event by event
