@@ -6,10 +6,10 @@ its YAML language, and the ``Program`` / ``Recording`` interface every backend i
 """
 
 from .connectors import (CONNECTORS, AllToAll, Conv2d, Expansion, FromList, GaussianAngular, GaussianKernel,
-                         LateralInhibition, Neighbour, OneToOne, PopulationToOne, SumPool2d, angular_weights)
+                         LateralInhibition, Neighbour, OneToOne, PopulationToOne, Sparse, SumPool2d, angular_weights)
 from .errors import ConnectorError, GraphError, InputError, Location
 from .graph import Graph, Population, Projection, Synapses
-from .models import FLUSH_THRESHOLD, LATCH_THRESHOLD, LIF, MODELS, TDE, Constants, SpikeSource
+from .models import FLUSH_THRESHOLD, LATCH_THRESHOLD, LIF, MODELS, TDE, Constants, DeltaLIF, SpikeSource
 from .program import EVENT_DTYPE, Program, Recording, check_events, load_events, make_events
 from .yaml_io import dump, dumps, load, loads, to_dict
 

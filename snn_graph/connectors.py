@@ -472,15 +472,102 @@ class FromList(Connector):
         return Expansion(a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), factor.copy(), delay)
 
 
+@dataclass(frozen=True, eq=False)
+class Sparse(Connector):
+    """Explicit synapses held as arrays: ``pre``, ``post`` flat indices and a non-negative
+    ``factor`` per synapse, optional per-synapse ``delay`` in ms. Imported weight matrices
+    (NIR's Affine, Conv2d, pooling chains) become this. In YAML the arrays are inline lists
+    or ``file: NAME.npz`` with ``key: K`` (arrays ``K.pre``, ``K.post``, ``K.factor``,
+    ``K.delay``) beside the YAML file; ``dump`` writes the file form."""
+
+    pre: np.ndarray
+    post: np.ndarray
+    factor: np.ndarray
+    delay: np.ndarray | None = None
+
+    kind: ClassVar[str] = "Sparse"
+
+    def __post_init__(self):
+        pre = np.asarray(self.pre)
+        n = len(pre)
+        for name in ("post", "factor") + (("delay",) if self.delay is not None else ()):
+            if len(np.asarray(getattr(self, name))) != n:
+                raise ConnectorError(f"Sparse: {name} has {len(np.asarray(getattr(self, name)))} entries, "
+                                     f"pre has {n}", fix="give pre, post, factor (and delay) one entry per synapse")
+        for name in ("pre", "post"):
+            a = np.asarray(getattr(self, name))
+            if n and (a.dtype.kind not in "iu" and not np.all(a == np.round(a))):
+                raise ConnectorError(f"Sparse: {name} indices must be whole numbers", fix="use integer indices")
+        f = np.asarray(self.factor, dtype=np.float64)
+        if n and (not np.all(np.isfinite(f)) or (f < 0).any()):
+            raise ConnectorError("Sparse: factors must be finite and >= 0 (the receptor gives the sign)",
+                                 fix="split signed weights into an excitatory and an inhibitory projection")
+        object.__setattr__(self, "pre", pre.astype(np.int64))
+        object.__setattr__(self, "post", np.asarray(self.post).astype(np.int64))
+        object.__setattr__(self, "factor", f)
+        if self.delay is not None:
+            object.__setattr__(self, "delay", np.asarray(self.delay, dtype=np.float64))
+
+    def check(self, pre_shape, post_shape):
+        for a, n, what in ((self.pre, _size(pre_shape), "pre"), (self.post, _size(post_shape), "post")):
+            if len(a) and (a.min() < 0 or a.max() >= n):
+                k = int(np.argmax((a < 0) | (a >= n)))
+                raise ConnectorError(f"Sparse synapse {k}: {what} index {a[k]} is not in 0..{n - 1}",
+                                     fix=f"the {what} population has {n} neurons")
+
+    def expand(self, pre_shape, post_shape):
+        self.check(pre_shape, post_shape)
+        return Expansion(self.pre.copy(), self.post.copy(), self.factor.copy(),
+                         None if self.delay is None else self.delay.copy())
+
+    def to_dict(self) -> dict:
+        d = {"type": self.kind, "pre": self.pre.tolist(), "post": self.post.tolist(),
+             "factor": self.factor.tolist()}
+        if self.delay is not None:
+            d["delay"] = self.delay.tolist()
+        return d
+
+
+def _sparse_from_spec(args: dict, base) -> Sparse:
+    from pathlib import Path
+
+    if "file" in args:
+        extra = set(args) - {"file", "key"}
+        if extra:
+            raise ConnectorError(f"Sparse with a file takes file and key only, not {sorted(extra)[0]!r}",
+                                 fix="write connector: {type: Sparse, file: net.weights.npz, key: p0}")
+        path = Path(args["file"])
+        if not path.is_absolute() and base is not None:
+            path = Path(base) / path
+        key = str(args.get("key", ""))
+        try:
+            with np.load(path) as z:
+                if f"{key}.pre" not in z:
+                    raise ConnectorError(f"Sparse: {path} holds no arrays for key {key!r}",
+                                         fix=f"keys there: {sorted({k.rsplit('.', 1)[0] for k in z.files})}")
+                return Sparse(z[f"{key}.pre"], z[f"{key}.post"], z[f"{key}.factor"],
+                              z[f"{key}.delay"] if f"{key}.delay" in z else None)
+        except (OSError, ValueError) as e:
+            raise ConnectorError(f"Sparse: cannot read weights file {path}: {e}",
+                                 fix="dump the network again, or keep the .npz beside its YAML") from None
+    for key in ("pre", "post", "factor"):
+        if key not in args:
+            raise ConnectorError(f"Sparse needs {key} (or file and key)",
+                                 fix="write connector: {type: Sparse, pre: [...], post: [...], factor: [...]}")
+    return Sparse(np.asarray(args["pre"]), np.asarray(args["post"]), np.asarray(args["factor"], dtype=float),
+                  None if args.get("delay") is None else np.asarray(args["delay"], dtype=float))
+
+
 CONNECTORS: dict[str, type] = {
     c.kind: c
     for c in (Conv2d, SumPool2d, Neighbour, PopulationToOne, AllToAll,
-              GaussianAngular, LateralInhibition, OneToOne, FromList)
+              GaussianAngular, LateralInhibition, OneToOne, FromList, Sparse)
 }
 
 
-def make_connector(spec: dict) -> Connector:
-    """Build a connector from its YAML mapping ``{type: ..., **args}``."""
+def make_connector(spec: dict, base=None) -> Connector:
+    """Build a connector from its YAML mapping ``{type: ..., **args}``; ``base`` is the folder
+    relative file names (a Sparse connector's weights) are read from."""
     if not isinstance(spec, dict) or "type" not in spec:
         raise ConnectorError("a connector is a mapping with a 'type'",
                              fix="write connector: {type: OneToOne}")
@@ -488,6 +575,8 @@ def make_connector(spec: dict) -> Connector:
     if kind not in CONNECTORS:
         raise ConnectorError(f"unknown connector type {kind!r}", fix=suggest(kind, CONNECTORS))
     cls = CONNECTORS[kind]
+    if cls is Sparse:
+        return _sparse_from_spec({k: v for k, v in spec.items() if k != "type"}, base)
     names = [f.name for f in fields(cls)]
     args = {}
     for key, value in spec.items():

@@ -15,7 +15,8 @@ from .models import LIF, SpikeSource, TDE, Constants, ALL_RECEPTORS
 
 @dataclass(frozen=True)
 class Population:
-    """``shape`` like (128, 128); neuron index is row-major ``y * width + x``."""
+    """``shape`` like (128, 128) or (channels, height, width); neuron index is row-major
+    (``y * width + x``, then ``c * height * width``)."""
 
     name: str
     shape: tuple[int, ...]
@@ -23,9 +24,14 @@ class Population:
     where: Location | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
-        if not self.shape or not all(isinstance(s, int) and s > 0 for s in self.shape) or len(self.shape) > 2:
-            raise GraphError(f"population {self.name!r}: shape must be 1 or 2 positive integers, got "
-                             f"{list(self.shape)}", self.where, "write shape: [64, 64] or shape: [8]")
+        if not self.shape or not all(isinstance(s, int) and s > 0 for s in self.shape) or len(self.shape) > 3:
+            raise GraphError(f"population {self.name!r}: shape must be 1 to 3 positive integers, got "
+                             f"{list(self.shape)}", self.where,
+                             "write shape: [64, 64], shape: [8] or shape: [channels, height, width]")
+        if getattr(self.model, "polarity", None) == "channels" and (len(self.shape) != 3 or self.shape[0] != 2):
+            raise GraphError(f"population {self.name!r}: a polarity-channels source has shape [2, height, width], "
+                             f"got {list(self.shape)}", self.where,
+                             "write shape: [2, H, W], or use polarity: both for a single-channel grid")
 
     @property
     def size(self) -> int:

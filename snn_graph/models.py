@@ -7,7 +7,7 @@ constants that every backend uses; no backend re-derives them.
 Discrete-time update at step t (sPyNNaker ``neuron_impl_standard.h``):
 
 1. ``I_r += (sum of weights arriving at t) * init_r``
-2. drive: LIF ``I_exc``; TDE the sEMD latch (see :class:`TDE`);
+2. drive: LIF and DeltaLIF ``I_exc``; TDE the sEMD latch (see :class:`TDE`);
    if ``refract <= 0``: ``I = drive - I_inh + i_offset``,
    ``alpha = I*R + v_rest``, ``v <- alpha - exp_tc*(alpha - v)``;
    else ``refract -= 1``.
@@ -64,7 +64,7 @@ class SpikeSource:
 
     kind: ClassVar[str] = "SpikeSource"
     receptors: ClassVar[tuple[str, ...]] = ()
-    POLARITIES: ClassVar[tuple[str, ...]] = ("positive", "negative", "both")
+    POLARITIES: ClassVar[tuple[str, ...]] = ("positive", "negative", "both", "channels")
 
     def __post_init__(self):
         if self.polarity not in self.POLARITIES:
@@ -180,8 +180,57 @@ class TDE(LIF):
     POSITIVE: ClassVar[tuple[str, ...]] = ("tau_m", "cm", "tau_syn_E", "tau_syn_E2", "tau_syn_I")
 
 
+@dataclass(frozen=True)
+class DeltaLIF:
+    """PyNN ``IF_curr_delta``: leaky integrate-and-fire with instantaneous synapses.
+
+    A spike of weight ``w`` (mV) moves v by ``w`` in the step it arrives; between
+    spikes v relaxes to ``v_rest + R i_offset`` with ``tau_m``. It is the LIF update
+    above with currents that last one step: ``decay_r = 0`` and
+    ``init_r = 1 / ((1 - exp_tc) R)``, so that the closed form's step
+    ``(1 - exp_tc) R I`` is ``w``. sPyNNaker's ``IF_curr_delta`` divides the summed
+    weight by dt before the same closed form, so the SpiNNaker translation writes
+    ``w * init * dt`` (nA ms) as the PyNN weight and the board steps v by ``w`` too.
+    NIR's ``LIF`` and ``IF`` import as this model.
+    """
+
+    tau_m: float = 20.0
+    cm: float = 1.0
+    v_rest: float = -65.0
+    v_reset: float = -65.0
+    v_thresh: float = -50.0
+    tau_refrac: float = 0.1
+    i_offset: float = 0.0
+    v_init: float | None = None
+
+    kind: ClassVar[str] = "DeltaLIF"
+    receptors: ClassVar[tuple[str, ...]] = ("excitatory", "inhibitory")
+    POSITIVE: ClassVar[tuple[str, ...]] = ("tau_m", "cm")
+
+    __post_init__ = LIF.__post_init__
+    to_dict = LIF.to_dict
+
+    def constants(self, dt: float) -> Constants:
+        exp_tc = math.exp(-dt / self.tau_m)
+        R = self.tau_m / self.cm
+        init = 1.0 / ((1.0 - exp_tc) * R)
+        return Constants(
+            dt=dt,
+            decay={r: 0.0 for r in self.receptors},
+            init={r: init for r in self.receptors},
+            exp_tc=exp_tc,
+            R=R,
+            T_refract=int(math.ceil(round(self.tau_refrac / dt, 9))),
+            v_rest=self.v_rest,
+            v_reset=self.v_reset,
+            v_thresh=self.v_thresh,
+            v_init=self.v_rest if self.v_init is None else self.v_init,
+            i_offset=self.i_offset,
+        )
+
+
 #: Model name in YAML -> class. Backends dispatch on ``kind``.
-MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE)}
+MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE, DeltaLIF)}
 
 
 def make_model(kind: str, params: dict):

@@ -59,14 +59,15 @@ def load_events(path) -> np.ndarray:
 
 def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Events -> (step, neuron) spikes of a SpikeSource: step = floor(t / dt),
-    neuron = y * width + x, at most one spike per neuron per step."""
+    neuron = y * width + x (plus height * width for ON events of a ``channels``
+    source), at most one spike per neuron per step."""
     events = check_events(events, f"input of {pop.name!r}")
     pol = pop.model.polarity
     x, y, t = events["x"], events["y"], events["t"]
     if pol in ("positive", "negative"):  # filter the fields, not the records (cheaper per package)
         keep = events["p"] > 0 if pol == "positive" else events["p"] <= 0
         x, y, t = x[keep], y[keep], t[keep]
-    h, w = (1, pop.shape[0]) if len(pop.shape) == 1 else pop.shape
+    h, w = (1, pop.shape[0]) if len(pop.shape) == 1 else pop.shape[-2:]
     x = x.astype(np.int64)
     y = y.astype(np.int64)
     bad = (x.view(np.uint64) >= w) | (y.view(np.uint64) >= h)  # a negative coordinate is huge unsigned
@@ -83,6 +84,8 @@ def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.nd
     else:
         steps = np.floor(t / dt_us).astype(np.int64)
     idx = y * w + x
+    if pol == "channels":  # channel 0 OFF, channel 1 ON
+        idx = idx + (events["p"] > 0).astype(np.int64) * (h * w)
     key = np.sort(steps * pop.size + idx)  # sorted unique (step, neuron): a sort beats np.unique on packages
     if len(key) > 1:
         key = key[np.concatenate(([True], key[1:] != key[:-1]))]

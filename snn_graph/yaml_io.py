@@ -23,9 +23,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import yaml
 
-from .connectors import make_connector
+from .connectors import Sparse, make_connector
 from .errors import GraphError, Location, suggest
 from .graph import Graph, Population, Projection
 from .models import make_model
@@ -202,7 +203,7 @@ def _projection(spec, file, where) -> Projection:
             raise GraphError(f"projection has no {key}", where, f"add {key}: ...")
     label = spec.get("name") or f"{spec['pre']}->{spec['post']}"
     try:
-        connector = make_connector(spec["connector"])
+        connector = make_connector(spec["connector"], Path(file).parent if file else None)
     except GraphError as e:
         raise type(e)(f"projection {label!r}: {e.what}", Location(file, _line(spec, "connector")), e.fix) from None
     weight = spec.get("weight", 1.0)
@@ -292,4 +293,19 @@ def dumps(graph: Graph) -> str:
 
 
 def dump(graph: Graph, path) -> None:
-    Path(path).write_text(dumps(graph))
+    """Write ``graph`` as YAML; the arrays of Sparse connectors go to ``<stem>.weights.npz`` beside it."""
+    path = Path(path)
+    doc = to_dict(graph)
+    arrays = {}
+    weights = path.with_name(path.stem + ".weights.npz")
+    for k, (proj, d) in enumerate(zip(graph.projections, doc["projections"])):
+        if isinstance(proj.connector, Sparse):
+            key = f"p{k}"
+            c = proj.connector
+            arrays.update({f"{key}.pre": c.pre, f"{key}.post": c.post, f"{key}.factor": c.factor})
+            if c.delay is not None:
+                arrays[f"{key}.delay"] = c.delay
+            d["connector"] = {"type": "Sparse", "file": weights.name, "key": key}
+    if arrays:
+        np.savez_compressed(weights, **arrays)
+    path.write_text(yaml.dump(doc, Dumper=_Dumper, sort_keys=False, default_flow_style=False))

@@ -131,6 +131,13 @@ class ReferenceProgram(Program):
         self.precision = precision
         self.routes = _routes(graph)
         if precision == "fixed":
+            delta = [n for n, p in graph.populations.items() if p.model.kind == "DeltaLIF"]
+            if delta:
+                from snn_graph.errors import GraphError
+
+                raise GraphError(f"precision 'fixed' follows IF_curr_exp and IF_curr_exp_sEMD only; "
+                                 f"{', '.join(delta)} {'is' if len(delta) == 1 else 'are'} DeltaLIF",
+                                 fix="use precision float64 for networks with DeltaLIF populations")
             from .fixed_point import FixedNeurons, quantise_weights, ring_buffer_shifts as shifts_of
 
             self.shifts = ring_buffer_shifts or shifts_of(graph)

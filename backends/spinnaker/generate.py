@@ -32,7 +32,8 @@ import numpy as np
 from snn_graph.graph import Graph
 
 from .board import board_configured
-from .translation import CELL_TYPES, LIVE_SOURCE, WEIGHT_SIGN, cell_type, pynn_parameters, pynn_receptor
+from .translation import (CELL_TYPES, LIVE_SOURCE, WEIGHT_SIGN, cell_type, pynn_parameters, pynn_receptor,
+                          weight_factor)
 
 SPYNNAKER_VERSION = "1!7.4.1"
 PYNN_VERSION = "0.13.0"
@@ -85,7 +86,8 @@ def _population_code(graph: Graph, name: str) -> str:
     shape = "x".join(map(str, pop.shape))
     if pop.is_source:
         return (f"    # {name}: {shape} = {pop.size:,} spike sources "
-                f"({pop.model.polarity} events; neuron = y * {pop.shape[-1]} + x)\n"
+                f"({pop.model.polarity} events; neuron = y * {pop.shape[-1]} + x"
+                f"{' + H * W for ON' if pop.model.polarity == 'channels' else ''})\n"
                 f"    pops[{name!r}] = sim.Population(\n"
                 f"        {pop.size}, source_cell(sim, {name!r}, spike_times, live), label={name!r})\n")
     params, initial = pynn_parameters(pop)
@@ -125,7 +127,7 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
     for proj, label in zip(graph.projections, projection_labels(graph)):
         syn = graph.expand(proj)
         post = graph.populations[proj.post]
-        sign = WEIGHT_SIGN[proj.receptor]
+        sign = WEIGHT_SIGN[proj.receptor] * weight_factor(post, dt)
         delay_ms = syn.delay.astype(np.float64) * dt
         np.savez_compressed(out / "connections" / f"{file_stem(label)}.npz",
                             pre=syn.pre.astype(np.uint32), post=syn.post.astype(np.uint32),
@@ -137,7 +139,7 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
                             "receptor": proj.receptor, "pynn_receptor": pynn_receptor(post, proj.receptor),
                             "connector": proj.connector.kind, "synapses": int(len(syn)),
                             "file": f"connections/{file_stem(label)}.npz"})
-    sources = {p.name: {"width": int(p.shape[-1]), "height": int(p.shape[0]) if len(p.shape) == 2 else 1,
+    sources = {p.name: {"width": int(p.shape[-1]), "height": int(p.shape[-2]) if len(p.shape) >= 2 else 1,
                         "polarity": p.model.polarity, "size": p.size} for p in graph.sources()}
     neurons = [n for n in graph.layer_order() if not graph.populations[n].is_source]
     readouts = [n for n in neurons if not any(p.pre == n and p.post != n for p in graph.projections)]
@@ -296,7 +298,10 @@ def spike_times_from_events(ev, source, duration_ms):
         sys.exit(f"{{int(bad.sum())}} events lie outside {{source}} ({{s['width']}}x{{s['height']}}): crop them first")
     steps = np.floor(t / (DT * 1000.0)).astype(np.int64)
     inside = steps < int(round(duration_ms / DT))
-    key = np.unique(steps[inside] * s["size"] + (y * s["width"] + x)[inside])
+    idx = y * s["width"] + x
+    if s["polarity"] == "channels":  # channel 0 OFF, channel 1 ON
+        idx = idx + (ev["p"][keep] > 0).astype(np.int64) * (s["width"] * s["height"])
+    key = np.unique(steps[inside] * s["size"] + idx[inside])
     step, neuron = key // s["size"], key % s["size"]
     times = [[] for _ in range(s["size"])]
     for n, st in zip(neuron.tolist(), step.tolist()):

@@ -7,7 +7,8 @@ backend knows a PyNN name.
 
 Units: the IR already uses PyNN's (ms, nF, mV, nA), so every unit factor is 1;
 the column is kept so that a model in other units would change one line.
-Weights: sPyNNaker wants positive magnitudes, the receptor gives the sign
+Weights: nA for current synapses; for ``IF_curr_delta`` see :func:`weight_factor`.
+sPyNNaker wants positive magnitudes, the receptor gives the sign
 (pyNN.nest would want negative inhibitory weights: ``WEIGHT_SIGN`` = -1 there).
 Delays: IR delays are whole steps; PyNN delays are ms (``steps * dt``).
 """
@@ -57,6 +58,11 @@ CELL_TYPES: dict[str, CellType] = {
         {"excitatory": "excitatory", "inhibitory": "inhibitory"},
         ("excitatory", "inhibitory"),
     ),
+    "DeltaLIF": CellType(
+        "IF_curr_delta", {k: v for k, v in _LIF_PARAMS.items() if not k.startswith("tau_syn")}, {"v_init": "v"},
+        {"excitatory": "excitatory", "inhibitory": "inhibitory"},
+        ("excitatory", "inhibitory"),
+    ),
     "TDE": CellType(
         "extra_models.IF_curr_exp_sEMD",
         {**_LIF_PARAMS, "tau_syn_E2": Param("tau_syn_E2", 1.0, "ms"),
@@ -96,6 +102,16 @@ def pynn_parameters(pop) -> tuple[dict, dict]:
             v = values["v_rest"]  # IR: None means start at rest
         initial[state] = float(v)
     return params, initial
+
+
+def weight_factor(pop, dt: float) -> float:
+    """IR weight -> PyNN weight of a projection onto ``pop``. 1 for current synapses (nA both sides).
+    ``IF_curr_delta`` on sPyNNaker adds ``weight / dt`` to the closed-form membrane step, so an IR
+    delta weight ``w`` (mV moved) is written as ``w * init * dt`` with the model's own ``init``."""
+    if pop.model.kind != "DeltaLIF":
+        return 1.0
+    c = pop.constants(dt)
+    return c.init["excitatory"] * dt
 
 
 def pynn_receptor(pop, receptor: str) -> str:

@@ -135,7 +135,8 @@ class TorchProgram(Program):
         for k, names in enumerate(_stages(g)):
             blocks = []
             for kind in ("LIF", "TDE"):
-                pops = [n for n in names if not g.populations[n].is_source and g.populations[n].model.kind == kind]
+                pops = [n for n in names if not g.populations[n].is_source
+                        and ("TDE" if isinstance(g.populations[n].model, TDE) else "LIF") == kind]
                 if not pops:
                     continue
                 slices, start = {}, 0
