@@ -63,11 +63,14 @@ def moving_disc(angle_deg: float, speed_px_s: float, radius: float = 15.0, size:
     return events, float(np.ceil((duration_us / 1000.0) + 2 * lead_in_ms))
 
 
-def noise_events(rate_hz_per_px: float, duration_ms: float, size: int = 128, seed: int = 0) -> np.ndarray:
-    """Uniform background-activity noise, ON and OFF alike."""
+def noise_events(rate_hz_per_px: float, duration_ms: float, size: int = 128, seed: int = 0,
+                 height: int | None = None) -> np.ndarray:
+    """Uniform background-activity noise, ON and OFF alike, on ``size`` x ``height`` pixels
+    (square when ``height`` is None)."""
     rng = np.random.default_rng(seed)
-    n = rng.poisson(rate_hz_per_px * size * size * duration_ms / 1000.0)
-    return make_events(rng.integers(0, size, n), rng.integers(0, size, n),
+    h = size if height is None else height
+    n = rng.poisson(rate_hz_per_px * size * h * duration_ms / 1000.0)
+    return make_events(rng.integers(0, size, n), rng.integers(0, h, n),
                        np.sort(rng.integers(0, int(duration_ms * 1000), n)), rng.integers(0, 2, n))
 
 

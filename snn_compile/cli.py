@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Compile a spiking network declared in YAML and run it on a backend.",
         epilog=_targets_help() + ".  Example: snn-compile pinball_model/pinball.yaml --summary",
     )
-    ap.add_argument("file", help="network YAML file (e.g. pinball_model/pinball.yaml)")
+    ap.add_argument("file", help="network YAML file (e.g. pinball_model/pinball.yaml) or a NIR file (.nir) "
+                                 "written by snnTorch, Norse, Sinabs, Rockpool, Lava-DL or snn-compile")
     ap.add_argument("--summary", action="store_true", help="print populations, projections and totals")
     ap.add_argument("--target", help="backend to run on (see the list below)")
     ap.add_argument("--duration", type=float, metavar="MS", help="simulated time in ms")
@@ -70,7 +71,42 @@ def build_parser() -> argparse.ArgumentParser:
                     help="spinnaker: map the network on a virtual SpiNN-5 board and print cores, chips, "
                          "routing entries and SDRAM (also written to DIR/mapping_report.txt with -o)")
     ap.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    nir = ap.add_argument_group("NIR (docs/nir.md)")
+    nir.add_argument("--to-nir", metavar="OUT.nir", help="write the network as a NIR graph (read back as a check)")
+    nir.add_argument("--nir-profile", choices=["exact", "snntorch"], default="exact",
+                     help="export: exact (Dirac spikes, our time constants; default) or snntorch (the per-step "
+                          "coefficients snnTorch's importer takes: one IR step = one snnTorch step of 1e-4 s)")
+    nir.add_argument("--nir-extensions", action="store_true",
+                     help="export: write TDE populations as subgraphs with their model in metadata "
+                          "(stock nir.read loads them; only snn-compile runs them as TDEs)")
+    nir.add_argument("--nir-dt", type=float, metavar="SECONDS",
+                     help="import: the step in seconds (default: the file's own, else 1e-3); delays must be "
+                          "whole steps")
+    nir.add_argument("--nir-spike", choices=["dirac", "per-step"], default="dirac",
+                     help="import: what one spike is: dirac (a unit impulse; NIR, Sinabs; default) or per-step "
+                          "(a pulse of one step with forward-Euler dynamics; snnTorch, Norse)")
+    nir.add_argument("--nir-reset", choices=["zero", "subtract"],
+                     help="import: how neurons reset when the file does not say (files before NIR 1.0); "
+                          "subtract is refused, the IR resets to v_reset")
+    nir.add_argument("--nir-if-tau", type=float, metavar="MS", default=None,
+                     help="import: membrane time constant given to leak-free IF neurons (default 10000 ms: "
+                          "SpiNNaker-1 has no leak-free neuron)")
     return ap
+
+
+def load_network(args):
+    """The graph of ``args.file``: YAML, or a NIR file imported with the --nir-* options."""
+    if Path(args.file).suffix.lower() != ".nir":
+        return load(args.file)
+    from nir_io import read_nir
+    from nir_io.conventions import IF_TAU_MS
+
+    notes = []
+    graph = read_nir(args.file, dt=args.nir_dt, spike=args.nir_spike, reset=args.nir_reset,
+                     if_tau_ms=IF_TAU_MS if args.nir_if_tau is None else args.nir_if_tau, notes=notes)
+    for n in notes:
+        print(f"snn-compile: note: {n}", file=sys.stderr)
+    return graph
 
 
 def main(argv=None) -> int:
@@ -86,7 +122,13 @@ def main(argv=None) -> int:
 def _main(args, ap) -> int:
     if args.target is not None and args.target not in TARGETS:
         compile(None, args.target)  # raises the error that lists the known targets
-    graph = load(args.file)
+    graph = load_network(args)
+    if args.to_nir:
+        from nir_io import write_nir
+
+        ng = write_nir(graph, args.to_nir, profile=args.nir_profile, extensions=args.nir_extensions)
+        print(f"wrote {args.to_nir} ({len(ng.nodes)} NIR nodes, {len(ng.edges)} edges, profile "
+              f"{args.nir_profile}; read back with nir.read)")
     if args.check:
         return _check(graph, args)
     if args.dump:
@@ -94,7 +136,7 @@ def _main(args, ap) -> int:
 
         dump(graph, args.dump)
         print(f"wrote {args.dump}")
-    if args.summary or not (args.target or args.dump):
+    if args.summary or not (args.target or args.dump or args.to_nir):
         print(summary(graph))
     if not args.target:
         return 0
@@ -150,13 +192,21 @@ def _check(graph, args) -> int:
         if duration_ms is None:
             duration_ms = float(np.ceil((int(events["t"].max()) + 1) / 1000.0)) if len(events) else 100.0
         what = f"events from {args.input}"
-    else:
+    elif all(tuple(p.shape[-2:]) == (128, 128) for p in graph.sources()):
         from events.synthetic import moving_disc
 
         events, d = moving_disc(45, 500)
         duration_ms = duration_ms or d
         events = events[events["t"] < duration_ms * 1000]
         what = "built-in input: a disc of radius 15 px crossing at 45 deg, 500 px/s"
+    else:
+        from events.synthetic import noise_events
+
+        src = graph.sources()[0]
+        h, w = (1, src.shape[0]) if len(src.shape) == 1 else src.shape[-2:]
+        duration_ms = duration_ms or 200.0
+        events = noise_events(200.0, duration_ms, size=w, height=h, seed=1)
+        what = f"built-in input: 200 Hz random events per pixel on the {w}x{h} input {src.name!r}"
     return check_targets(graph, args.check.split(","), events, duration_ms, what,
                          progress=False if args.no_progress else None)
 

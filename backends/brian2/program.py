@@ -27,6 +27,8 @@ Batches: B streams are B copies of every population inside the same groups
 
 from __future__ import annotations
 
+import re
+
 from pathlib import Path
 
 import numpy as np
@@ -171,11 +173,12 @@ class Brian2Program(Program):
         acc = {}  # population -> receptor -> accumulator names, in declaration order
         for rid, proj, d, pre, post, w in self.routes:
             acc.setdefault(proj.post, {}).setdefault(proj.receptor, []).append(f"acc_{rid}")
-        for name, pop in g.populations.items():
+        for k, (name, pop) in enumerate(g.populations.items()):
             n = pop.size * B
+            ident = f"p{k}_{re.sub(r'[^A-Za-z0-9_]', '_', name)}"  # Brian2 names are identifiers
             if pop.is_source:
                 idx, times = source_spikes(name) if source_spikes else (np.zeros(0, int), np.zeros(0))
-                grp = b2.SpikeGeneratorGroup(n, idx, times * b2.ms, name=name)
+                grp = b2.SpikeGeneratorGroup(n, idx, times * b2.ms, name=ident)
             else:
                 c = pop.constants(self.dt)
                 model = ["v : 1", "refract : integer", "spiked : boolean"]
@@ -187,7 +190,7 @@ class Brian2Program(Program):
                 if pop.model.kind == "TDE":
                     model += ["m : 1", "trig_old : 1"]
                 model += [f"{a} : 1" for names in acc.get(name, {}).values() for a in names]
-                grp = b2.NeuronGroup(n, "\n".join(model), threshold="spiked", reset="", name=name)
+                grp = b2.NeuronGroup(n, "\n".join(model), threshold="spiked", reset="", name=ident)
                 for r in pop.model.receptors:
                     setattr(grp, f"init_{RECEPTOR_VARIABLE[r]}", c.init[r])
                     setattr(grp, f"decay_{RECEPTOR_VARIABLE[r]}", c.decay[r])
@@ -196,9 +199,9 @@ class Brian2Program(Program):
                 grp.v = c.v_init
                 objects.append(grp.run_regularly(_update_code(pop.model.kind, pop.model.receptors,
                                                               acc.get(name, {})),
-                                                 when="before_thresholds", name=f"{name}_update"))
+                                                 when="before_thresholds", name=f"{ident}_update"))
             groups[name] = grp
-            monitors[name] = b2.SpikeMonitor(grp, record=True, name=f"{name}_spikes")
+            monitors[name] = b2.SpikeMonitor(grp, record=True, name=f"{ident}_spikes")
         for rid, proj, d, pre, post, w in self.routes:
             n_pre, n_post = g.populations[proj.pre].size, g.populations[proj.post].size
             S = b2.Synapses(groups[proj.pre], groups[proj.post], "w : 1 (constant)",
