@@ -47,7 +47,16 @@ def _plain(v):
 
 
 def _spatial_kernel(proj, graph: Graph):
-    """The (kh, kw) kernel, stride and (ph, pw) padding of a connector NIR's Conv2d expresses, else None."""
+    """The (k, k) kernel, stride and (ph, pw) padding of a connector NIR's Conv2d expresses, else None.
+    Square kernels only: nir 1.0.8 infers a Conv2d's output from the kernel height alone, so a
+    non-square kernel (a horizontal or vertical Neighbour pair) would not read back."""
+    k = _kernel(proj, graph)
+    if k is None or k[0].shape[0] != k[0].shape[1]:
+        return None
+    return k
+
+
+def _kernel(proj, graph: Graph):
     c = proj.connector
     pre = graph.populations[proj.pre].shape
     post = graph.populations[proj.post].shape

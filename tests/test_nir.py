@@ -1,0 +1,373 @@
+"""NIR in and out: exact round trips, stock NIR without our metadata, snnTorch reading our exports
+and writing graphs we import, the ecosystem's real files, and clear errors for bad ones."""
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import h5py
+import nir
+import numpy as np
+import pytest
+
+import snn_graph
+from backends import compile
+from events.synthetic import moving_disc, noise_events
+from nir_io import read_nir, write_nir
+from nir_io.conventions import NIRError
+from snn_compile.cli import main as cli
+from snn_graph import (LIF, AllToAll, Conv2d, DeltaLIF, Graph, OneToOne, Population, Projection, SpikeSource,
+                       SumPool2d, make_events)
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_equivalence_small import small_graph  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data" / "nir"
+
+
+def real(name: str) -> Path:
+    path = DATA / name
+    if not path.exists():
+        pytest.skip(f"real NIR file {name} not found in {DATA} (the shared test-data folder is absent)")
+    return path
+
+
+def assert_same_spikes(a, b, names=None):
+    for n in names or a.spikes:
+        assert np.array_equal(a.spikes[n][0], b.spikes[n][0]), n
+        assert np.array_equal(a.spikes[n][1], b.spikes[n][1]), n
+
+
+def assert_same_network(g, h):
+    assert list(g.populations) == list(h.populations)
+    for n in g.populations:
+        assert h.populations[n].model == g.populations[n].model, n
+        assert h.populations[n].shape == g.populations[n].shape, n
+    assert [(p.pre, p.post, p.receptor, p.label) for p in g.projections] == \
+        [(p.pre, p.post, p.receptor, p.label) for p in h.projections]
+    for p, q in zip(g.projections, h.projections):
+        a, b = g.expand(p), h.expand(q)
+        for f in ("pre", "post", "weight", "delay"):
+            assert np.array_equal(getattr(a, f), getattr(b, f)), (p.label, f)
+
+
+# --------------------------------------------------------------------------- round trips
+
+def test_round_trip_of_the_every_connector_graph_is_exact(tmp_path):
+    g = small_graph()
+    write_nir(g, tmp_path / "small.nir", extensions=True)
+    h = read_nir(tmp_path / "small.nir")
+    assert_same_network(g, h)
+    ev = noise_events(150.0, 300.0, size=8, seed=2)
+    assert_same_spikes(compile(g, "reference").run(ev, 300.0), compile(h, "reference").run(ev, 300.0))
+
+
+def test_round_trip_of_the_pinball_network_is_exact(tmp_path):
+    g = snn_graph.load(ROOT / "pinball_model" / "pinball.yaml")
+    ng = write_nir(g, tmp_path / "pinball.nir", extensions=True)
+    # square-kernel projections stay convolutions (filter, segments, the diagonal pairs), the TDEs
+    # are extension subgraphs stock nir reads
+    assert sum(isinstance(n, nir.Conv2d) for n in ng.nodes.values()) == 10
+    assert sum(isinstance(n, nir.NIRGraph) for n in ng.nodes.values()) == 8
+    h = read_nir(tmp_path / "pinball.nir")
+    assert_same_network(g, h)
+    ev, _ = moving_disc(45, 500)
+    ev = ev[ev["t"] < 150_000]
+    a, b = compile(g, "reference").run(ev, 150.0), compile(h, "reference").run(ev, 150.0)
+    assert a.counts()["ds_45"] > 100
+    assert_same_spikes(a, b)
+
+
+def lif_graph():
+    """LIF and DeltaLIF layers, a symmetric convolution, pooling, a dense layer with per-synapse delays."""
+    rng = np.random.default_rng(4)
+    base = dict(cm=0.25, tau_m=10.0, tau_refrac=0.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-50.0)
+    pops = {"input": Population("input", (8, 8), SpikeSource()),
+            "conv": Population("conv", (8, 8), LIF(**base, tau_syn_E=4.0, tau_syn_I=4.0)),
+            "pool": Population("pool", (4, 4), DeltaLIF(**base)),
+            "out": Population("out", (5,), LIF(**base, tau_syn_E=6.0, tau_syn_I=6.0))}
+    kernel = tuple(tuple(r) for r in rng.random((3, 3)).round(3))
+    rows = tuple((int(i), int(j), float(w), float(d)) for i, j, w, d in
+                 zip(rng.integers(0, 16, 40), rng.integers(0, 5, 40), rng.random(40).round(3), rng.integers(1, 4, 40)))
+    projs = [Projection("input", "conv", Conv2d(kernel, (1, 1), (1, 1, 1, 1)), "excitatory", 2.0, 1.0),
+             Projection("conv", "pool", SumPool2d((2, 2)), "excitatory", 4.0, 2.0),
+             Projection("pool", "out", snn_graph.FromList(rows), "excitatory", 1.5, 1.0),
+             Projection("out", "out", AllToAll(allow_self=False), "inhibitory", 0.5, 1.0, recurrent=True)]
+    return Graph(pops, projs, 1.0, "lifnet")
+
+
+def strip_metadata(src: Path, dst: Path):
+    g = nir.read(src)
+    for node in g.nodes.values():
+        node.metadata = {}
+    g.metadata = {}
+    nir.write(dst, g)
+
+
+def test_stock_nir_without_our_metadata_imports_from_weights_and_parameters(tmp_path):
+    g = lif_graph()
+    write_nir(g, tmp_path / "net.nir")
+    strip_metadata(tmp_path / "net.nir", tmp_path / "plain.nir")
+    h = read_nir(tmp_path / "plain.nir")
+    for n, p in g.populations.items():
+        q = h.populations[n]
+        assert q.model.kind == p.model.kind, n
+        for k, v in p.model.to_dict().items():
+            w = q.model.to_dict()[k]
+            assert w == pytest.approx(v, rel=1e-12), (n, k)
+    # the same synapses (a dense sum per (pre, post, delay)), recovered from the NIR weights
+    def table(graph):
+        t = {}
+        for p in graph.projections:
+            s = graph.expand(p)
+            sign = -1 if p.receptor == "inhibitory" else 1
+            for i, j, w, d in zip(s.pre, s.post, s.weight, s.delay):
+                t[(p.pre, p.post, int(i), int(j), int(d))] = t.get((p.pre, p.post, int(i), int(j), int(d)), 0) + sign * w
+        return t
+    a, b = table(g), table(h)
+    assert set(a) == set(b)
+    assert np.allclose([a[k] for k in a], [b[k] for k in a], rtol=1e-12)
+    ev = noise_events(300.0, 200.0, size=8, seed=5)
+    ra, rb = compile(g, "reference").run(ev, 200.0), compile(h, "reference").run(ev, 200.0)
+    assert ra.counts()["out"] > 10
+    assert ra.counts() == rb.counts()
+
+
+def test_tde_needs_the_extension_flag_and_names_the_populations(tmp_path):
+    g = snn_graph.load(ROOT / "pinball_model" / "pinball.yaml")
+    with pytest.raises(NIRError, match=r"(?s)ds_0, ds_45, .*ds_315.*--nir-extensions"):
+        write_nir(g, tmp_path / "p.nir")
+
+
+def test_the_snntorch_profile_says_what_snntorch_cannot_hold(tmp_path):
+    g = small_graph()
+    bad = Graph({n: p for n, p in g.populations.items() if n in ("input", "conv")},
+                [g.projections[0]], 1.0, "x")
+    with pytest.raises(NIRError, match=r"'conv' cannot be written for snnTorch: v_reset .*tau_refrac 2 ms is 2 step"):
+        write_nir(bad, tmp_path / "x.nir", profile="snntorch")
+
+
+def test_stock_nir_reads_our_extension_file(tmp_path):
+    write_nir(small_graph(), tmp_path / "small.nir", extensions=True)
+    g = nir.read(tmp_path / "small.nir")  # with nir's own type check
+    assert isinstance(g.nodes["tde"], nir.NIRGraph)
+    assert isinstance(g.nodes["tde"].nodes["placeholder"], nir.CubaLIF)
+
+
+# --------------------------------------------------------------------------- snnTorch, both ways
+
+def _maps_graph():
+    """The sP network's filter and segment maps, with the refractory period snnTorch does not have."""
+    g0 = snn_graph.load(ROOT / "pinball_model" / "pinball.yaml")
+    keep = ("input", "filter_map", "segment_map")
+    pops = {}
+    for n in keep:
+        p = g0.populations[n]
+        m = p.model if p.is_source else dataclasses.replace(p.model, tau_refrac=0.0, v_reset=p.model.v_rest,
+                                                             tau_syn_I=p.model.tau_syn_E)
+        pops[n] = Population(n, p.shape, m)
+    return Graph(pops, [p for p in g0.projections if p.pre in keep and p.post in keep], 1.0, "maps")
+
+
+def _record(modules):
+    """Hooks that keep the spikes of the named snnTorch modules, one flat tensor per step."""
+    out = {n: [] for n in modules}
+    for name, mod in modules.items():
+        mod.register_forward_hook(lambda m, i, o, name=name: out[name].append(
+            (o[0] if isinstance(o, tuple) else o).detach().reshape(-1).clone()))
+    return out
+
+
+def _float64(net, torch):
+    """snnTorch's spikes are float32: cast them where they meet the float64 weights."""
+    for m in net.modules():
+        if isinstance(m, (torch.nn.Conv2d, torch.nn.Linear)):
+            m.register_forward_pre_hook(lambda mod, args: tuple(a.double() for a in args))
+    return net
+
+
+def _events_of(rec, depth):
+    t, i = rec
+    return {(int(a) - depth, int(b)) for a, b in zip(t, i)}
+
+
+def test_snntorch_reads_our_export_and_spikes_like_our_reference(tmp_path):
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("snntorch")
+    from snntorch.import_nir import import_from_nir
+
+    g = _maps_graph()
+    write_nir(g, tmp_path / "maps.nir", profile="snntorch")
+    net = _float64(import_from_nir(nir.read(tmp_path / "maps.nir")).double(), torch)
+    T = 150
+    ev, _ = moving_disc(45, 500)
+    ev = ev[ev["t"] < T * 1000]
+    ref = compile(g, "reference").run(ev, float(T))
+    steps, idx = ref.spikes["input"]
+    x = torch.zeros(T, 1, 1, 128, 128, dtype=torch.float64)
+    x[steps, 0, 0, idx // 128, idx % 128] = 1.0
+    spikes = _record({"filter_map": net.filter_map, "segment_map": net.segment_map})
+    state = None
+    with torch.no_grad():
+        for t in range(T):
+            _, state = net(x[t], state)
+    for name, depth in (("filter_map", 1), ("segment_map", 2)):
+        s = torch.stack(spikes[name]).numpy()
+        theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(s)) if a < T - depth}
+        ours = {(a, b) for a, b in _events_of(ref.spikes[name], depth) if a < T - depth}
+        assert len(ours) > 100, name
+        assert ours == theirs, name  # our layer k at step t + k is snnTorch's at step t
+
+
+def test_a_network_snntorch_built_imports_and_spikes_like_snntorch(tmp_path):
+    torch = pytest.importorskip("torch")
+    snn = pytest.importorskip("snntorch")
+    from snntorch.export_nir import export_to_nir
+
+    torch.manual_seed(0)
+    H, T = 16, 200
+    conv = torch.nn.Conv2d(2, 4, 3, stride=2, padding=1)
+    lin = torch.nn.Linear(4 * 8 * 8, 10)
+    with torch.no_grad():
+        conv.weight.mul_(3.0)
+        lin.weight.mul_(2.0)
+    l1 = snn.Leaky(beta=torch.full((4, 8, 8), 0.9), threshold=torch.full((4, 8, 8), 1.0), init_hidden=True,
+                   reset_mechanism="zero", reset_delay=False)
+    l2 = snn.Leaky(beta=torch.full((10,), 0.8), threshold=torch.full((10,), 1.0), init_hidden=True,
+                   reset_mechanism="zero", reset_delay=False, output=True)
+    net = torch.nn.Sequential(conv, l1, torch.nn.Flatten(), lin, l2)
+    nir.write(tmp_path / "snntorch.nir", export_to_nir(net, torch.zeros(1, 2, H, H), ignore_dims=[0]))
+    g = read_nir(tmp_path / "snntorch.nir", dt=1e-4, spike="per-step")
+    assert g.populations["input"].model.polarity == "channels"
+    assert "bias" in g.populations  # the conv and linear biases
+    frames = np.random.default_rng(0).random((T, 2, H, H)) < 0.05
+    t, c, y, x = np.nonzero(frames)
+    ref = compile(g, "reference").run(make_events(x, y, t * 100, c), T * 0.1)
+    spikes = _record({"1": l1, "4": l2})
+    l1.reset_hidden()
+    l2.reset_hidden()
+    with torch.no_grad():
+        for k in range(T):
+            net(torch.from_numpy(frames[k][None].astype(np.float32)))  # snnTorch's own float32 run
+    for name, depth in (("1", 1), ("4", 2)):
+        s = torch.stack(spikes[name]).numpy()
+        theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(s)) if a < T - depth}
+        ours = {(a, b) for a, b in _events_of(ref.spikes[name], depth) if a < T - depth}
+        assert len(ours) > 20, name
+        assert ours == theirs, name
+
+
+# --------------------------------------------------------------------------- the ecosystem's files
+
+def _check_backends(g, ev, duration):
+    ref = compile(g, "reference").run(ev, duration)
+    assert sum(n for p, n in ref.counts().items() if not g.populations[p].is_source) > 0
+    for target in ("torch", "brian2"):
+        assert_same_spikes(ref, compile(g, target).run(ev, duration))
+    return ref
+
+
+def test_the_nir_papers_cnn_imports_and_runs_identically_on_every_backend(tmp_path):
+    g = read_nir(real("cnn_sinabs.nir"))
+    assert g.populations["input"].shape == (2, 34, 34)
+    assert g.populations["1"].shape == (16, 16, 16) and g.populations["12"].shape == (10,)
+    assert all(p.model.kind == "DeltaLIF" for p in g.populations.values() if not p.is_source)
+    ref = _check_backends(g, noise_events(200.0, 60.0, size=34, seed=1), 60.0)
+    assert ref.counts()["12"] > 0
+    out = compile(g, "spinnaker").write(tmp_path / "cnn")
+    assert "IF_curr_delta" in out.read_text()
+
+
+def test_a_braille_recurrent_cubalif_graph_imports_runs_and_maps(tmp_path):
+    g = read_nir(real("braille_noDelay_bias_zero.nir"), dt=1e-4, spike="per-step")
+    assert any(p.recurrent and p.pre == p.post == "lif1.lif" for p in g.projections)
+    ref = _check_backends(g, noise_events(200.0, 60.0, size=12, height=1, seed=1), 60.0)
+    assert ref.counts()["lif2"] > 0
+    report = compile(g, "spinnaker").map()
+    assert report["fits"]
+
+
+def test_rockpool_file_needs_no_type_check_and_says_so():
+    notes = []
+    g = read_nir(real("lif_rockpool.nir"), dt=1e-4, spike="per-step", notes=notes)
+    assert any("type check" in n for n in notes)
+    assert g.populations["1_LIFNeuronTorch"].model.kind == "DeltaLIF"
+
+
+# --------------------------------------------------------------------------- bad files
+
+def _write_simple(path, **mutations):
+    g = nir.NIRGraph(nodes={"input": nir.Input(np.array([4])), "fc": nir.Linear(np.ones((3, 4))),
+                            "lif": nir.LIF(tau=np.full(3, 0.01), r=np.ones(3), v_leak=np.zeros(3),
+                                           v_threshold=np.ones(3), v_reset=np.zeros(3)),
+                            "output": nir.Output(np.array([3]))},
+                     edges=[("input", "fc"), ("fc", "lif"), ("lif", "output")])
+    nir.write(path, g)
+    with h5py.File(path, "r+") as f:
+        for key, value in mutations.items():
+            node, field = key.split("__")
+            grp = f["node"]["nodes"][node]
+            if field in grp:
+                del grp[field]
+            grp[field] = value
+    return path
+
+
+def bad_files(tmp_path):
+    conv = nir.NIRGraph(nodes={"input": nir.Input(np.array([2, 6, 6])),
+                               "conv": nir.Conv2d((6, 6), np.ones((4, 1, 3, 3)), 1, 1, 1, 2, np.zeros(4)),
+                               "lif": nir.IF(np.ones((4, 6, 6)), np.ones((4, 6, 6)), np.zeros((4, 6, 6))),
+                               "output": nir.Output(np.array([4, 6, 6]))},
+                        edges=[("input", "conv"), ("conv", "lif"), ("lif", "output")], type_check=False)
+    nir.write(tmp_path / "grouped.nir", conv)
+    sub = nir.NIRGraph(nodes={"input": nir.Input(np.array([3])), "fc": nir.Linear(np.ones((3, 3))),
+                              "lif": nir.LIF(tau=np.full(3, 0.01), r=np.ones(3), v_leak=np.zeros(3),
+                                             v_threshold=np.ones(3), v_reset=np.zeros(3),
+                                             metadata={"reset_mechanism": "subtract"}),
+                              "output": nir.Output(np.array([3]))},
+                       edges=[("input", "fc"), ("fc", "lif"), ("lif", "output")])
+    nir.write(tmp_path / "subtract.nir", sub)
+    (tmp_path / "garbage.nir").write_bytes(b"not hdf5 at all")
+    return {
+        "missing_node": (lambda: real("braille_subgraph_malformed.nir"), "'lif'"),
+        "unknown_type": (_write_simple(tmp_path / "unknown.nir", fc__type=np.bytes_("Quantiser")), "'fc'"),
+        "grouped_conv": (tmp_path / "grouped.nir", "'conv'"),
+        "subtract_reset": (tmp_path / "subtract.nir", "'lif'"),
+        "no_chain": (_write_simple(tmp_path / "chain.nir", fc__weight=np.ones((3, 5))), "'fc'"),
+        "not_hdf5": (tmp_path / "garbage.nir", None),
+    }
+
+
+@pytest.mark.parametrize("case", ["missing_node", "unknown_type", "grouped_conv", "subtract_reset", "no_chain",
+                                  "not_hdf5"])
+def test_bad_nir_files_get_a_one_line_error_naming_file_and_node(tmp_path, capsys, case):
+    path, node = bad_files(tmp_path)[case]
+    path = path() if callable(path) else path
+    code = cli([str(path), "--summary"])
+    err = capsys.readouterr().err
+    first = err.strip().splitlines()[0]
+    assert code == 2, err
+    assert first.startswith("snn-compile: error: ") and str(path) in first, err
+    if node:
+        assert node in first, err
+    assert "Traceback" not in err
+
+
+def test_subtractive_reset_the_file_does_not_state_is_refused_when_declared():
+    path = real("braille_noDelay_noBias_subtract.nir")
+    with pytest.raises(NIRError, match="reset by subtraction"):
+        read_nir(path, dt=1e-4, spike="per-step", reset="subtract")
+    notes = []
+    read_nir(path, dt=1e-4, spike="per-step", notes=notes)  # without the declaration: assumed, and said
+    assert any("does not say how the neurons reset" in n for n in notes)
+
+
+def test_cli_imports_exports_and_dumps(tmp_path, capsys):
+    assert cli([str(ROOT / "pinball_model" / "pinball.yaml"), "--to-nir", str(tmp_path / "p.nir"),
+                "--nir-extensions"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    assert cli([str(tmp_path / "p.nir"), "--dump", str(tmp_path / "p.yaml")]) == 0
+    assert_same_network(snn_graph.load(ROOT / "pinball_model" / "pinball.yaml"), snn_graph.load(tmp_path / "p.yaml"))
+    assert cli([str(ROOT / "pinball_model" / "pinball.yaml"), "--to-nir", str(tmp_path / "q.nir")]) == 2
+    assert "--nir-extensions" in capsys.readouterr().err
