@@ -34,7 +34,7 @@ import numpy as np
 from snn_graph.errors import GraphError
 
 SPIKE_CONVENTIONS = ("dirac", "per-step")
-PROFILES = ("exact", "snntorch")
+PROFILES = ("exact", "snntorch", "norse")
 #: snnTorch's importer and exporter hard-code one step = 1e-4 s.
 SNNTORCH_DT_S = 1e-4
 #: A leak-free NIR IF becomes a DeltaLIF with this membrane time constant (ms) unless told
@@ -122,19 +122,19 @@ def if_to_delta(p: dict, dt_ms: float, spike: str, node: str, file: str | None, 
 
 # --------------------------------------------------------------------------- export
 
-def _snntorch_requirements(name: str, model, c) -> None:
+def _per_step_requirements(name: str, model, c, who: str) -> None:
     problems = []
     if model.v_reset != model.v_rest:
-        problems.append(f"v_reset ({model.v_reset:g}) != v_rest ({model.v_rest:g}); snnTorch resets to its zero")
+        problems.append(f"v_reset ({model.v_reset:g}) != v_rest ({model.v_rest:g}); {who} resets to its zero")
     if model.i_offset != 0.0:
-        problems.append(f"i_offset {model.i_offset:g} != 0; snnTorch has no constant current")
+        problems.append(f"i_offset {model.i_offset:g} != 0; {who} has no constant current")
     if c.T_refract != 0:
-        problems.append(f"tau_refrac {model.tau_refrac:g} ms is {c.T_refract} step(s); snnTorch has no refractory "
+        problems.append(f"tau_refrac {model.tau_refrac:g} ms is {c.T_refract} step(s); {who} has no refractory "
                         f"period")
     if len(set(c.decay.values())) > 1:
-        problems.append("tau_syn_E != tau_syn_I; snnTorch's Synaptic has one synaptic time constant")
+        problems.append(f"tau_syn_E != tau_syn_I; {who} has one synaptic time constant")
     if problems:
-        raise NIRError(f"population {name!r} cannot be written for snnTorch: " + "; ".join(problems),
+        raise NIRError(f"population {name!r} cannot be written for {who}: " + "; ".join(problems),
                        fix="set tau_refrac: 0, v_reset = v_rest, i_offset: 0 and one tau_syn, "
                            "or use --nir-profile exact")
 
@@ -146,9 +146,17 @@ def lif_to_cubalif(name: str, model, dt_ms: float, profile: str) -> tuple[dict, 
         tau_syn = model.tau_syn_E * 1e-3
         return dict(tau_syn=tau_syn, tau_mem=model.tau_m * 1e-3, r=c.R, v_leak=model.v_rest + c.R * model.i_offset,
                     v_threshold=model.v_thresh, v_reset=model.v_reset, w_in=tau_syn), 1.0
-    _snntorch_requirements(name, model, c)
-    dt_s = SNNTORCH_DT_S
     alpha, beta = c.decay["excitatory"], c.exp_tc
+    if profile == "norse":
+        # Norse's from_nir: i += dt/tau_syn (w_in x - i), then v += dt/tau_mem (r i - v) (its LIFBox), with
+        # dt = 1e-3 s by default; our step is the same dt. w_in = 1, r = R, the weight carries init.
+        _per_step_requirements(name, model, c, "Norse")
+        dt_s = dt_ms * 1e-3
+        return dict(tau_syn=dt_s / (1.0 - alpha), tau_mem=dt_s / (1.0 - beta), r=c.R, v_leak=0.0,
+                    v_threshold=model.v_thresh - model.v_rest, v_reset=0.0, w_in=1.0), \
+            c.init["excitatory"] / (1.0 - alpha)
+    _per_step_requirements(name, model, c, "snnTorch")
+    dt_s = SNNTORCH_DT_S
     tau_syn, tau_mem = dt_s / (1.0 - alpha), dt_s / (1.0 - beta)
     return dict(tau_syn=tau_syn, tau_mem=tau_mem, r=tau_mem / dt_s, v_leak=0.0,
                 v_threshold=model.v_thresh - model.v_rest, v_reset=0.0,
@@ -162,7 +170,13 @@ def delta_to_lif(name: str, model, dt_ms: float, profile: str) -> tuple[dict, fl
         tau = model.tau_m * 1e-3
         return dict(tau=tau, r=c.R, v_leak=model.v_rest + c.R * model.i_offset, v_threshold=model.v_thresh,
                     v_reset=model.v_reset), tau / c.R
-    _snntorch_requirements(name, model, c)
+    if profile == "norse":
+        # Norse's LIFBox ignores r: v += dt/tau (W x - v), so the weight carries 1 / (1 - exp_tc)
+        _per_step_requirements(name, model, c, "Norse")
+        dt_s = dt_ms * 1e-3
+        return dict(tau=dt_s / (1.0 - c.exp_tc), r=1.0, v_leak=0.0, v_threshold=model.v_thresh - model.v_rest,
+                    v_reset=0.0), 1.0 / (1.0 - c.exp_tc)
+    _per_step_requirements(name, model, c, "snnTorch")
     dt_s = SNNTORCH_DT_S
     tau = dt_s / (1.0 - c.exp_tc)
     return dict(tau=tau, r=tau / dt_s, v_leak=0.0, v_threshold=model.v_thresh - model.v_rest, v_reset=0.0), 1.0

@@ -91,8 +91,8 @@ class _Export:
             raise NIRError(f"NIR has no Time-Difference Encoder: population(s) {', '.join(tde)} cannot be written "
                            f"as standard NIR", Location(file),
                            "add --nir-extensions (a subgraph stock NIR reads, with the TDE in metadata) or remove them")
-        if tde and profile == "snntorch":
-            raise NIRError(f"snnTorch has no TDE: population(s) {', '.join(tde)}", Location(file),
+        if tde and profile != "exact":
+            raise NIRError(f"{profile} has no TDE: population(s) {', '.join(tde)}", Location(file),
                            "use --nir-profile exact --nir-extensions")
         self.nir, self.g, self.profile, self.file = nir, graph, profile, file
         self.nodes, self.edges = {}, []
@@ -250,6 +250,8 @@ class _Export:
                 "populations": list(self.g.populations), "profile": self.profile}
         if self.profile == "snntorch":
             meta["time"] = "one snnTorch step of 1e-4 s per IR step"
+        elif self.profile == "norse":
+            meta["time"] = f"Norse's from_nir(dt={self.g.dt * 1e-3:g}) steps with the IR"
         try:
             return self.nir.NIRGraph(nodes=self.nodes, edges=self.edges, metadata=_json(meta))
         except Exception as e:  # nir's type inference
@@ -261,8 +263,8 @@ def write_nir(graph: Graph, path, profile: str = "exact", extensions: bool = Fal
     """Write ``graph`` as a NIR file at ``path`` and read it back as a check; returns the NIRGraph.
 
     ``profile``: ``exact`` (Dirac spikes, our time constants, NIR's continuous-time
-    reading) or ``snntorch`` (per-step coefficients snnTorch's importer takes, one IR step
-    = one snnTorch step of 1e-4 s). ``extensions`` writes TDE populations as metadata
+    reading), ``snntorch`` (per-step coefficients snnTorch's importer takes, one IR step
+    = one snnTorch step of 1e-4 s) or ``norse`` (what Norse's ``from_nir`` takes, at our dt). ``extensions`` writes TDE populations as metadata
     subgraphs."""
     import nir
 

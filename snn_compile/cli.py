@@ -73,9 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-progress", action="store_true", help="never show a progress bar")
     nir = ap.add_argument_group("NIR (docs/nir.md)")
     nir.add_argument("--to-nir", metavar="OUT.nir", help="write the network as a NIR graph (read back as a check)")
-    nir.add_argument("--nir-profile", choices=["exact", "snntorch"], default="exact",
-                     help="export: exact (Dirac spikes, our time constants; default) or snntorch (the per-step "
-                          "coefficients snnTorch's importer takes: one IR step = one snnTorch step of 1e-4 s)")
+    nir.add_argument("--nir-profile", choices=["exact", "snntorch", "norse"], default="exact",
+                     help="export: exact (Dirac spikes, our time constants; default), snntorch (the per-step "
+                          "coefficients snnTorch's importer takes: one IR step = one snnTorch step of 1e-4 s) or "
+                          "norse (what Norse's from_nir takes, stepping with our dt)")
     nir.add_argument("--nir-extensions", action="store_true",
                      help="export: write TDE populations as subgraphs with their model in metadata "
                           "(stock nir.read loads them; only snn-compile runs them as TDEs)")

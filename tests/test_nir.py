@@ -134,6 +134,39 @@ def test_stock_nir_without_our_metadata_imports_from_weights_and_parameters(tmp_
     assert ra.counts() == rb.counts()
 
 
+def test_linear_chains_compose_like_pytorch_applies_them(tmp_path):
+    """Conv2d (stride, dilation, padding), AvgPool2d, Scale and Delay between two neuron layers become
+    one projection whose weights are what torch's own operators compute, delayed 1 + tau / dt steps."""
+    torch = pytest.importorskip("torch")
+    F = torch.nn.functional
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=(3, 2, 3, 3))
+    scale = rng.random(3 * 4 * 4) + 0.5
+    lif = dict(tau=np.full(3 * 4 * 4, 0.01), r=np.full(3 * 4 * 4, 0.01), v_leak=np.zeros(48),
+               v_threshold=np.ones(48), v_reset=np.zeros(48))
+    g = nir.NIRGraph(nodes={
+        "input": nir.Input(np.array([2, 9, 9])),
+        "conv": nir.Conv2d((9, 9), w, stride=1, padding=(2, 1), dilation=(2, 1), groups=1, bias=np.zeros(3)),
+        "pool": nir.AvgPool2d(kernel_size=np.array([2, 2]), stride=np.array([2, 2]), padding=np.array([0, 0])),
+        "flat": nir.Flatten(input_type={"input": np.array([3, 4, 4])}, start_dim=0, end_dim=-1),
+        "scale": nir.Scale(scale), "delay": nir.Delay(np.full(48, 0.003)),
+        "lif": nir.LIF(**lif), "output": nir.Output(np.array([48]))},
+        edges=[("input", "conv"), ("conv", "pool"), ("pool", "flat"), ("flat", "scale"), ("scale", "delay"),
+               ("delay", "lif"), ("lif", "output")], type_check=False)
+    nir.write(tmp_path / "chain.nir", g)
+    h = read_nir(tmp_path / "chain.nir", dt=1e-3)
+    eye = torch.eye(2 * 9 * 9, dtype=torch.float64).reshape(-1, 2, 9, 9)
+    y = F.avg_pool2d(F.conv2d(eye, torch.from_numpy(w), stride=1, padding=(2, 1), dilation=(2, 1)), 2)
+    expect = (y.reshape(len(eye), -1).numpy() * scale).T  # (post, pre)
+    got = np.zeros_like(expect)
+    for p in h.projections:
+        s = h.expand(p)
+        assert set(s.delay.tolist()) == {4}  # 1 + 3 ms / 1 ms
+        np.add.at(got, (s.post, s.pre), (-1 if p.receptor == "inhibitory" else 1) * s.weight)
+    assert np.allclose(got, expect, rtol=1e-12, atol=1e-14)
+    assert {p.receptor for p in h.projections} == {"excitatory", "inhibitory"}
+
+
 def test_tde_needs_the_extension_flag_and_names_the_populations(tmp_path):
     g = snn_graph.load(ROOT / "pinball_model" / "pinball.yaml")
     with pytest.raises(NIRError, match=r"(?s)ds_0, ds_45, .*ds_315.*--nir-extensions"):
@@ -256,6 +289,56 @@ def test_a_network_snntorch_built_imports_and_spikes_like_snntorch(tmp_path):
         ours = {(a, b) for a, b in _events_of(ref.spikes[name], depth) if a < T - depth}
         assert len(ours) > 20, name
         assert ours == theirs, name
+
+
+def _norse_spikes(net, modules, x):
+    torch = pytest.importorskip("torch")
+    out = _record({n: getattr(net, n) for n in modules})
+    state = None
+    with torch.no_grad():
+        for t in range(len(x)):
+            _, state = net(x[t], state)
+    return {n: torch.stack(v).numpy() for n, v in out.items()}
+
+
+def test_norse_reads_our_export_and_spikes_like_our_reference(tmp_path):
+    torch = pytest.importorskip("torch")
+    norse = pytest.importorskip("norse.torch")
+    g = _maps_graph()
+    write_nir(g, tmp_path / "maps.nir", profile="norse")
+    net = norse.from_nir(nir.read(tmp_path / "maps.nir"), dt=g.dt * 1e-3).double()
+    T = 150
+    ev, _ = moving_disc(45, 500)
+    ev = ev[ev["t"] < T * 1000]
+    ref = compile(g, "reference").run(ev, float(T))
+    steps, idx = ref.spikes["input"]
+    x = torch.zeros(T, 1, 1, 128, 128, dtype=torch.float64)
+    x[steps, 0, 0, idx // 128, idx % 128] = 1.0
+    spikes = _norse_spikes(net, ("filter_map", "segment_map"), x)
+    for name, depth in (("filter_map", 1), ("segment_map", 2)):
+        theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(spikes[name])) if a < T - depth}
+        ours = {(a, b) for a, b in _events_of(ref.spikes[name], depth) if a < T - depth}
+        assert len(ours) > 100, name
+        assert ours == theirs, name
+
+
+def test_a_file_norse_wrote_imports_and_spikes_like_norse_runs_it():
+    torch = pytest.importorskip("torch")
+    norse = pytest.importorskip("norse.torch")
+    path = real("lif_norse.nir")
+    g = read_nir(path, dt=1e-3, spike="per-step")
+    net = norse.from_nir(nir.read(path), dt=1e-3).double()
+    T = 300
+    hits = np.random.default_rng(2).random(T) < 0.1
+    t = np.flatnonzero(hits)
+    ref = compile(g, "reference").run(make_events(np.zeros_like(t), np.zeros_like(t), t * 1000, np.ones_like(t)),
+                                      float(T))
+    x = torch.from_numpy(hits.astype(np.float64)).reshape(T, 1, 1)
+    spikes = _norse_spikes(net, ("1",), x)
+    theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(spikes["1"])) if a < T - 1}
+    ours = {(a, b) for a, b in _events_of(ref.spikes["1"], 1) if a < T - 1}
+    assert len(ours) > 10
+    assert ours == theirs
 
 
 # --------------------------------------------------------------------------- the ecosystem's files
