@@ -25,25 +25,14 @@ from snn_graph.connectors import Conv2d, Neighbour, Sparse, SumPool2d, kernel_ar
 from snn_graph.errors import Location
 from snn_graph.graph import Graph
 from snn_graph.models import LIF, TDE, DeltaLIF
+from snn_graph.yaml_io import plain
 
 from .conventions import PROFILES, NIRError, delta_to_lif, lif_to_cubalif
 from .reader import META
 
 
 def _json(d) -> dict:
-    return {META: json.dumps(_plain(d))}
-
-
-def _plain(v):
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _plain(v.tolist())
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
+    return {META: json.dumps(plain(d))}
 
 
 def _spatial_kernel(proj, graph: Graph):

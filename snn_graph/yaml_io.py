@@ -257,19 +257,19 @@ def to_dict(graph: Graph) -> dict:
     if graph.metadata:
         out["metadata"] = graph.metadata
     out.update(populations=pops, projections=projs)
-    return _python(out)
+    return plain(out)
 
 
-def _python(v):
+def plain(v):
     """Plain Python values for YAML: graphs built in Python may hold numpy scalars and tuples."""
     import numpy as np
 
     if isinstance(v, dict):
-        return {k: _python(x) for k, x in v.items()}
+        return {k: plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_python(x) for x in v]
+        return [plain(x) for x in v]
     if isinstance(v, np.ndarray):
-        return _python(v.tolist())
+        return plain(v.tolist())
     if isinstance(v, np.generic):
         return v.item()
     return v

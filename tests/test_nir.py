@@ -225,32 +225,41 @@ def _events_of(rec, depth):
     return {(int(a) - depth, int(b)) for a, b in zip(t, i)}
 
 
+def _maps_case(torch, T=150):
+    """The maps graph, our reference run on 150 ms of the 45 deg ball, and its input as (T, 1, 1, 128, 128)."""
+    g = _maps_graph()
+    ev, _ = moving_disc(45, 500)
+    ref = compile(g, "reference").run(ev[ev["t"] < T * 1000], float(T))
+    steps, idx = ref.spikes["input"]
+    x = torch.zeros(T, 1, 1, 128, 128, dtype=torch.float64)
+    x[steps, 0, 0, idx // 128, idx % 128] = 1.0
+    return g, ref, x
+
+
+def _assert_shifted(ref, spikes, depths, T, at_least):
+    """Our layer k at step t + k is the other framework's layer k at step t."""
+    for name, depth in depths.items():
+        theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(spikes[name])) if a < T - depth}
+        ours = {(a, b) for a, b in _events_of(ref.spikes[name], depth) if a < T - depth}
+        assert len(ours) > at_least, name
+        assert ours == theirs, name
+
+
 def test_snntorch_reads_our_export_and_spikes_like_our_reference(tmp_path):
     torch = pytest.importorskip("torch")
     pytest.importorskip("snntorch")
     from snntorch.import_nir import import_from_nir
 
-    g = _maps_graph()
+    g, ref, x = _maps_case(torch)
     write_nir(g, tmp_path / "maps.nir", profile="snntorch")
     net = _float64(import_from_nir(nir.read(tmp_path / "maps.nir")).double(), torch)
-    T = 150
-    ev, _ = moving_disc(45, 500)
-    ev = ev[ev["t"] < T * 1000]
-    ref = compile(g, "reference").run(ev, float(T))
-    steps, idx = ref.spikes["input"]
-    x = torch.zeros(T, 1, 1, 128, 128, dtype=torch.float64)
-    x[steps, 0, 0, idx // 128, idx % 128] = 1.0
     spikes = _record({"filter_map": net.filter_map, "segment_map": net.segment_map})
     state = None
     with torch.no_grad():
-        for t in range(T):
+        for t in range(len(x)):
             _, state = net(x[t], state)
-    for name, depth in (("filter_map", 1), ("segment_map", 2)):
-        s = torch.stack(spikes[name]).numpy()
-        theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(s)) if a < T - depth}
-        ours = {(a, b) for a, b in _events_of(ref.spikes[name], depth) if a < T - depth}
-        assert len(ours) > 100, name
-        assert ours == theirs, name  # our layer k at step t + k is snnTorch's at step t
+    _assert_shifted(ref, {n: torch.stack(v).numpy() for n, v in spikes.items()},
+                    {"filter_map": 1, "segment_map": 2}, len(x), 100)
 
 
 def test_a_network_snntorch_built_imports_and_spikes_like_snntorch(tmp_path):
@@ -283,12 +292,7 @@ def test_a_network_snntorch_built_imports_and_spikes_like_snntorch(tmp_path):
     with torch.no_grad():
         for k in range(T):
             net(torch.from_numpy(frames[k][None].astype(np.float32)))  # snnTorch's own float32 run
-    for name, depth in (("1", 1), ("4", 2)):
-        s = torch.stack(spikes[name]).numpy()
-        theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(s)) if a < T - depth}
-        ours = {(a, b) for a, b in _events_of(ref.spikes[name], depth) if a < T - depth}
-        assert len(ours) > 20, name
-        assert ours == theirs, name
+    _assert_shifted(ref, {n: torch.stack(v).numpy() for n, v in spikes.items()}, {"1": 1, "4": 2}, T, 20)
 
 
 def _norse_spikes(net, modules, x):
@@ -304,22 +308,11 @@ def _norse_spikes(net, modules, x):
 def test_norse_reads_our_export_and_spikes_like_our_reference(tmp_path):
     torch = pytest.importorskip("torch")
     norse = pytest.importorskip("norse.torch")
-    g = _maps_graph()
+    g, ref, x = _maps_case(torch)
     write_nir(g, tmp_path / "maps.nir", profile="norse")
     net = norse.from_nir(nir.read(tmp_path / "maps.nir"), dt=g.dt * 1e-3).double()
-    T = 150
-    ev, _ = moving_disc(45, 500)
-    ev = ev[ev["t"] < T * 1000]
-    ref = compile(g, "reference").run(ev, float(T))
-    steps, idx = ref.spikes["input"]
-    x = torch.zeros(T, 1, 1, 128, 128, dtype=torch.float64)
-    x[steps, 0, 0, idx // 128, idx % 128] = 1.0
     spikes = _norse_spikes(net, ("filter_map", "segment_map"), x)
-    for name, depth in (("filter_map", 1), ("segment_map", 2)):
-        theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(spikes[name])) if a < T - depth}
-        ours = {(a, b) for a, b in _events_of(ref.spikes[name], depth) if a < T - depth}
-        assert len(ours) > 100, name
-        assert ours == theirs, name
+    _assert_shifted(ref, spikes, {"filter_map": 1, "segment_map": 2}, len(x), 100)
 
 
 def test_a_file_norse_wrote_imports_and_spikes_like_norse_runs_it():
@@ -334,11 +327,7 @@ def test_a_file_norse_wrote_imports_and_spikes_like_norse_runs_it():
     ref = compile(g, "reference").run(make_events(np.zeros_like(t), np.zeros_like(t), t * 1000, np.ones_like(t)),
                                       float(T))
     x = torch.from_numpy(hits.astype(np.float64)).reshape(T, 1, 1)
-    spikes = _norse_spikes(net, ("1",), x)
-    theirs = {(int(a), int(b)) for a, b in zip(*np.nonzero(spikes["1"])) if a < T - 1}
-    ours = {(a, b) for a, b in _events_of(ref.spikes["1"], 1) if a < T - 1}
-    assert len(ours) > 10
-    assert ours == theirs
+    _assert_shifted(ref, _norse_spikes(net, ("1",), x), {"1": 1}, T, 10)
 
 
 # --------------------------------------------------------------------------- the ecosystem's files
