@@ -5,7 +5,16 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+# The Lava target runs in its own environment (Python 3.10: lava-nc 0.10.0 needs < 3.11 and numpy < 2).
+# Made when a Python 3.10 is found (on PATH, else pyenv's); without one the Lava tests skip and say so.
+PY310  := $(shell for c in $$(ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.10*/bin/python3.10 2>/dev/null) \
+                             $$(command -v python3.10 2>/dev/null); do \
+                    "$$c" -c 'import sys; assert sys.version_info[:2] == (3, 10)' 2>/dev/null && echo "$$c" && break; \
+                  done)
+LAVA   := .venv-lava
+LAVA_STAMP := $(LAVA)/.installed
+
+.PHONY: demo test bench clean lava-env
 
 $(STAMP): requirements.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +29,16 @@ demo: $(STAMP)
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --check reference,torch,torch:float32,brian2,reference:fixed --duration 300
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --target spinnaker -o deploy/pinball_spinnaker --map
 
-test: $(STAMP)
+$(LAVA_STAMP): requirements-lava.txt
+	@if [ -n "$(PY310)" ]; then \
+		$(PY310) -m venv $(LAVA) && $(LAVA)/bin/python -m pip install --quiet -r requirements-lava.txt && touch $@; \
+	else \
+		echo "no Python 3.10 found: the lava target and its tests are skipped (install Python 3.10, then make lava-env)"; \
+	fi
+
+lava-env: $(LAVA_STAMP)
+
+test: $(STAMP) lava-env
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
@@ -28,4 +46,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/scaling.py --out benchmarks/results/scaling
 
 clean:
-	rm -rf $(VENV) .pytest_cache deploy demo_game reproduction
+	rm -rf $(VENV) $(LAVA) .pytest_cache deploy demo_game reproduction

@@ -34,6 +34,9 @@ TARGETS: dict[str, Target] = {
         Target("brian2", "backends.brian2", "compile_brian2",
                "Brian2 NeuronGroups/Synapses: device runtime (numpy, cython) or cpp_standalone",
                ("device", "codegen", "batch", "progress")),
+        Target("lava", "backends.lava", "compile_lava",
+               "Lava (lava-nc 0.10.0) processes, one per population, float64 models stepping with the "
+               "reference's operations; runs in .venv-lava (Python 3.10)", ("progress", "timeout_s")),
         Target("spinnaker", "backends.spinnaker", "compile_spinnaker",
                "PyNN script for sPyNNaker: -o DIR writes a deployment, --map maps it on a virtual SpiNN-5 "
                "board; executing needs a configured board", ("source_file",)),

@@ -19,7 +19,7 @@ from snn_graph import GraphError
 from . import TARGETS, compile
 
 #: targets whose spike trains must equal the reference exactly, with the options that make them so
-EXACT = {"reference", "torch", "brian2", "torch:float64", "brian2:cpp_standalone"}
+EXACT = {"reference", "torch", "brian2", "torch:float64", "brian2:cpp_standalone", "lava"}
 
 
 def _parse(spec: str):

@@ -24,8 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from snn_graph.graph import Graph, csr_indptr
-from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, TDE
+from snn_graph.models import TDE
 from snn_graph.program import Program, Recording
+
+from .semantics import Neurons, add_input, route_input
 
 
 @dataclass
@@ -42,14 +44,7 @@ class _Route:
 
     def input_from(self, spiking: np.ndarray, n_post: int) -> np.ndarray:
         """Summed weight per post neuron from the spiking pre neurons."""
-        starts = self.indptr[spiking]
-        lengths = self.indptr[spiking + 1] - starts
-        total = int(lengths.sum())
-        if total == 0:
-            return np.zeros(n_post)
-        # Positions of all synapses of the spiking rows, rows in spike order.
-        offsets = np.repeat(starts - np.cumsum(lengths) + lengths, lengths) + np.arange(total)
-        return np.bincount(self.targets[offsets], weights=self.weights[offsets], minlength=n_post)
+        return route_input(self.indptr, self.targets, self.weights, spiking, n_post)
 
 
 def _routes(graph: Graph) -> list[_Route]:
@@ -63,54 +58,11 @@ def _routes(graph: Graph) -> list[_Route]:
     return routes
 
 
-class _Neurons:
-    """State of one LIF or TDE population."""
+class _Neurons(Neurons):
+    """State of one LIF, DeltaLIF or TDE population (the rules: :mod:`backends.reference.semantics`)."""
 
     def __init__(self, pop, dt: float):
-        self.name = pop.name
-        self.n = pop.size
-        self.c = pop.constants(dt)
-        self.tde = isinstance(pop.model, TDE)
-        self.receptors = pop.model.receptors
-        self.reset()
-
-    def reset(self):
-        n = self.n
-        self.v = np.full(n, self.c.v_init)
-        self.refract = np.zeros(n, dtype=np.int64)
-        self.I = {r: np.zeros(n) for r in self.receptors}
-        self.m = np.zeros(n)
-        self.trig_old = np.zeros(n)
-
-    def update(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
-        c = self.c
-        # 1. this step's arriving weights
-        for r, w in inputs.items():
-            self.I[r] += w * c.init[r]
-        # 2. drive (the sEMD latch for TDE), membrane, threshold
-        if self.tde:
-            trig = self.I["trigger"]
-            arm = (trig >= LATCH_THRESHOLD) & (self.m == 0.0) & (self.trig_old == 0.0)
-            self.m = np.where(arm, self.I["facilitation"], self.m)
-            self.m = np.where(trig < LATCH_THRESHOLD, 0.0, self.m)
-            self.trig_old = trig.copy()
-            drive = trig * self.m * c.scaling_factor
-        else:
-            drive = self.I["excitatory"]
-        current = drive - self.I["inhibitory"] + c.i_offset
-        alpha = current * c.R + c.v_rest
-        active = self.refract <= 0
-        self.v = np.where(active, alpha - c.exp_tc * (alpha - self.v), self.v)
-        self.refract = np.where(active, self.refract, self.refract - 1)
-        spiked = self.v >= c.v_thresh
-        self.v[spiked] = c.v_reset
-        self.refract[spiked] = c.T_refract
-        # 3. decay, then flush to zero below one S16.15 unit
-        for r in self.receptors:
-            I = self.I[r] * c.decay[r]
-            I[np.abs(I) < FLUSH_THRESHOLD] = 0.0
-            self.I[r] = I
-        return np.flatnonzero(spiked)
+        super().__init__(pop.name, pop.size, pop.constants(dt), isinstance(pop.model, TDE), pop.model.receptors)
 
 
 class ReferenceProgram(Program):
@@ -187,8 +139,7 @@ class ReferenceProgram(Program):
                 if len(fired) == 0:
                     continue
                 w = route.input_from(fired, sizes[route.post])
-                acc = inputs[route.post]
-                acc[route.receptor] = acc[route.receptor] + w if route.receptor in acc else w
+                add_input(inputs[route.post], route.receptor, w)
             fired_now = {}
             for name, (bounds, idx) in src.items():
                 fired_now[name] = idx[bounds[k]:bounds[k + 1]]
