@@ -98,6 +98,8 @@ class _Runner:
                                      start_new_session=True, cwd=str(work))
         self.pgid = self.proc.pid
         atexit.register(self.close)
+
+    def wait_ready(self):
         self._expect("ready")
 
     def _expect(self, word: str) -> str:
@@ -117,7 +119,7 @@ class _Runner:
                     self.kill()
                     log = (self.work / "runner.log").read_text().strip().splitlines()
                     raise GraphError("the Lava run failed:\n" + "\n".join(log[-12:]),
-                                     fix="see the message above; the runner's log is kept in " + str(self.work))
+                                     fix="see the runner's messages above")
 
     def advance(self, t0: int, n: int):
         self.proc.stdin.write(f"advance {t0} {n}\n")
@@ -125,14 +127,21 @@ class _Runner:
         self._expect("done")
 
     def kill(self):
-        try:
-            os.killpg(self.pgid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            pass
+        """End every process of the runner's group and wait (up to 10 s) until none is left."""
+        deadline = time.monotonic() + 10.0
+        while True:
+            try:
+                os.killpg(self.pgid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                break
+            if self.proc.poll() is None:
+                try:
+                    self.proc.wait(timeout=0.5)
+                except subprocess.TimeoutExpired:
+                    pass
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
 
     def close(self):
         if self.proc.poll() is None:
@@ -160,6 +169,7 @@ class LavaProgram(Program):
         self.meta, self.arrays = lowered(graph)
         self.runner = None
         self.work = None
+        self.last_pgid = None
         self.reset()
 
     def reset(self):
@@ -184,6 +194,8 @@ class LavaProgram(Program):
         self.work = Path(tempfile.mkdtemp(prefix="snn_lava_"))
         np.savez(self.work / "network.npz", meta=np.array(json.dumps(self.meta)), **self.arrays)
         self.runner = _Runner(self.python, self.work, self.timeout_s)
+        self.last_pgid = self.runner.pgid  # for checks that nothing of it outlives the program
+        self.runner.wait_ready()
 
     def _advance(self, spikes, n_steps):
         (spikes,) = spikes
