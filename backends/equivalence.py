@@ -22,7 +22,7 @@ from . import TARGETS, compile
 EXACT = {"reference", "torch", "brian2", "torch:float64", "brian2:cpp_standalone", "lava"}
 
 
-def _parse(spec: str):
+def parse_spec(spec: str):
     """'torch', 'torch:float32', 'brian2:cpp_standalone', 'torch:cuda' -> (label, target, options)."""
     name, _, variant = spec.strip().partition(":")
     if name not in TARGETS:
@@ -54,7 +54,7 @@ def cosine(a: np.ndarray, b: np.ndarray) -> float:
 
 def parse_specs(specs) -> list[tuple[str, str, dict]]:
     """(label, target, options) of each spec; at least two, every target known."""
-    targets = [_parse(s) for s in specs if s.strip()]
+    targets = [parse_spec(s) for s in specs if s.strip()]
     if len(targets) < 2:
         raise GraphError("--check needs at least two targets", fix="e.g. --check reference,torch,brian2")
     return targets

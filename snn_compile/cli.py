@@ -42,8 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Compile a spiking network declared in YAML and run it on a backend.",
         epilog=_targets_help() + ".  Example: snn-compile pinball_model/pinball.yaml --summary",
     )
-    ap.add_argument("file", help="network YAML file (e.g. pinball_model/pinball.yaml) or a NIR file (.nir) "
-                                 "written by snnTorch, Norse, Sinabs, Rockpool, Lava-DL or snn-compile")
+    ap.add_argument("file", nargs="?",
+                    help="network YAML file (e.g. pinball_model/pinball.yaml) or a NIR file (.nir) written by "
+                         "snnTorch, Norse, Sinabs, Rockpool, Lava-DL or snn-compile")
+    ap.add_argument("--conformance", metavar="TARGET",
+                    help="run the canonical conformance graphs (every model and connector, delays, recurrence, "
+                         "the TDE latch, bursts at threshold, refractory edges, the flush) on TARGET against the "
+                         "reference and print a pass/fail table; exit 1 if any case differs (no FILE needed)")
     ap.add_argument("--summary", action="store_true", help="print populations, projections and totals")
     ap.add_argument("--target", help="backend to run on (see the list below)")
     ap.add_argument("--duration", type=float, metavar="MS", help="simulated time in ms")
@@ -121,6 +126,12 @@ def main(argv=None) -> int:
 
 
 def _main(args, ap) -> int:
+    if args.conformance:
+        from backends.conformance import run_conformance
+
+        return run_conformance(args.conformance)
+    if args.file is None:
+        ap.error("give a network FILE (or --conformance TARGET)")
     if args.target is not None and args.target not in TARGETS:
         compile(None, args.target)  # raises the error that lists the known targets
     graph = load_network(args)

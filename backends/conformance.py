@@ -1,0 +1,198 @@
+"""The conformance suite: small canonical graphs every target must run exactly like the reference.
+
+``snn-compile --conformance TARGET`` runs each case on TARGET and on the reference and prints a
+pass/fail table. A case is a graph, its input and a duration, chosen to exercise one rule of
+DESIGN.md where ports go wrong: every connector, per-synapse delays, recurrence across models,
+the TDE latch (arming, no recapture, deafness until the flush, re-arming), neurons bursting
+every step at threshold drive, refractory edges (fractional tau_refrac, inputs arriving during
+it), currents decaying to the flush, DeltaLIF jumps, polarity channels and Sparse weights.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from snn_graph import (LIF, TDE, AllToAll, Conv2d, DeltaLIF, FromList, GaussianAngular, Graph, LateralInhibition,
+                       Neighbour, OneToOne, Population, PopulationToOne, Projection, Sparse, SpikeSource, SumPool2d,
+                       make_events)
+
+from . import compile
+from snn_graph import GraphError
+
+from .equivalence import cosine, parse_spec
+
+BASE = dict(cm=0.25, tau_m=10.0, tau_refrac=2.0, v_rest=-60.0, v_reset=-70.0, v_thresh=-50.0)
+
+
+def noise(rate_hz: float, duration_ms: float, width: int, height: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    n = rng.poisson(rate_hz * width * height * duration_ms / 1000.0)
+    return make_events(rng.integers(0, width, n), rng.integers(0, height, n),
+                       np.sort(rng.integers(0, int(duration_ms * 1000), n)), rng.integers(0, 2, n))
+
+
+def every_connector() -> Graph:
+    """Every connector, per-synapse delays, a LIF <-> TDE loop and a bias-driven population."""
+    rng = np.random.default_rng(5)
+    pops = {
+        "input": Population("input", (8, 8), SpikeSource(polarity="both")),
+        "conv": Population("conv", (4, 4), LIF(**BASE, tau_syn_E=5.0, tau_syn_I=10.0)),
+        "pool": Population("pool", (2, 2), LIF(**BASE, tau_syn_E=8.0, tau_syn_I=10.0)),
+        "mix": Population("mix", (4, 4), LIF(**BASE, tau_syn_E=4.0, tau_syn_I=6.0)),
+        "tde": Population("tde", (4, 3), TDE(**BASE, tau_syn_E=15.0, tau_syn_E2=5.0, tau_syn_I=10.0,
+                                             scaling_factor=50.0)),
+        "wta": Population("wta", (4,), LIF(**{**BASE, "v_reset": -60.0}, tau_syn_E=20.0, tau_syn_I=20.0)),
+        "readout": Population("readout", (12,), LIF(**BASE, tau_syn_E=20.0, tau_syn_I=20.0)),
+        "bias": Population("bias", (3,), LIF(**BASE, i_offset=0.3)),
+    }
+    kernel = tuple(tuple(r) for r in rng.random((3, 3)).round(3))
+    from_list = tuple((int(i), int(j), float(w), float(d)) for i, j, w, d in
+                      zip(rng.integers(0, 64, 60), rng.integers(0, 16, 60), rng.random(60).round(3),
+                          rng.integers(1, 5, 60)))
+    projs = [
+        Projection("input", "conv", Conv2d(kernel, (2, 2), (1, 0, 1, 0)), "excitatory", 1.2, 1.0),
+        Projection("conv", "pool", SumPool2d((2, 2)), "excitatory", 0.5, 2.0),
+        Projection("input", "mix", FromList(from_list), "excitatory", 0.8, 1.0),
+        Projection("conv", "mix", AllToAll(), "excitatory", 0.05, 3.0),
+        Projection("mix", "tde", Neighbour(0, 0), "facilitation", 0.3, 2.0),
+        Projection("mix", "tde", Neighbour(1, 0), "trigger", 0.3, 1.0),
+        Projection("tde", "mix", AllToAll(), "inhibitory", 0.02, 1.0, recurrent=True),  # a LIF <-> TDE loop
+        Projection("mix", "mix", LateralInhibition(), "inhibitory", 0.05, 1.0, recurrent=True),
+        Projection("tde", "wta", PopulationToOne(1), "excitatory", 0.2, 1.0),
+        Projection("pool", "wta", OneToOne(), "excitatory", 0.6, 1.0),
+        Projection("wta", "wta", LateralInhibition(), "inhibitory", 0.4, 1.0, recurrent=True),
+        Projection("wta", "readout", GaussianAngular(40.0, 90.0, 4), "excitatory", 6.0, 1.0),
+        Projection("bias", "readout", AllToAll(), "excitatory", 0.1, 4.0),
+    ]
+    return Graph(pops, projs, 1.0, "small")
+
+
+def _tde_latch() -> tuple[Graph, np.ndarray, float]:
+    """Facilitation and trigger pairs at every interval from -6 to +12 steps, then a second trigger
+    while the current is still above the latch threshold (no recapture) and after the flush (re-arm)."""
+    tde = TDE(cm=0.25, tau_m=10.0, tau_refrac=1.0, v_rest=-60.0, v_reset=-85.0, v_thresh=-50.0, tau_syn_E=20.0,
+              tau_syn_E2=3.0, tau_syn_I=20.0, scaling_factor=100.0)
+    n = 19
+    pops = {"fac": Population("fac", (n,), SpikeSource()), "trig": Population("trig", (n,), SpikeSource()),
+            "tde": Population("tde", (n,), tde)}
+    projs = [Projection("fac", "tde", OneToOne(), "facilitation", 0.2, 1.0),
+             Projection("trig", "tde", OneToOne(), "trigger", 0.2, 2.0)]
+    fac_x, fac_t, trig_x, trig_t = [], [], [], []
+    for k, interval in enumerate(range(-6, 13)):
+        for t0 in (10, 60, 140):  # the third pair comes long after the flush: the latch re-arms
+            fac_x.append(k), fac_t.append(t0)
+            trig_x.append(k), trig_t.append(t0 + interval)
+            trig_x.append(k), trig_t.append(t0 + interval + 4)  # a second trigger: no recapture
+    ev = {"fac": make_events(fac_x, np.zeros(len(fac_x)), np.array(fac_t) * 1000 + 10, np.ones(len(fac_x))),
+          "trig": make_events(trig_x, np.zeros(len(trig_x)), np.clip(np.array(trig_t), 0, None) * 1000 + 10,
+                              np.ones(len(trig_x)))}
+    for k in ev:
+        ev[k] = ev[k][np.argsort(ev[k]["t"], kind="stable")]
+    return Graph(pops, projs, 1.0, "tde_latch"), ev, 260.0
+
+
+def _bursts_and_refractory() -> tuple[Graph, np.ndarray, float]:
+    """Bias currents from just below to far above threshold drive; tau_refrac 0 (a spike every
+    step), a fractional 1.5 ms (two steps) and 3 ms; inputs that arrive during refractoriness."""
+    pops = {"input": Population("input", (6,), SpikeSource())}
+    projs = []
+    for k, refrac in enumerate((0.0, 1.5, 3.0)):
+        for j, i_off in enumerate((0.3999, 0.4001, 2.0, 40.0)):
+            name = f"r{k}_{j}"
+            pops[name] = Population(name, (2,), LIF(cm=0.25, tau_m=10.0, tau_refrac=refrac, v_rest=-60.0,
+                                                    v_reset=-60.0, v_thresh=-50.0, tau_syn_E=2.0, tau_syn_I=2.0,
+                                                    i_offset=i_off))
+            projs.append(Projection("input", name, AllToAll(), "excitatory", 0.5, 1.0))
+            projs.append(Projection("input", name, AllToAll(), "inhibitory", 0.3, 3.0))
+    return Graph(pops, projs, 1.0, "bursts_refractory"), noise(300.0, 300.0, 6, 1, 3), 300.0
+
+
+def _flush_and_long_delays() -> tuple[Graph, np.ndarray, float]:
+    """Tiny weights that decay to the 2**-15 flush, slow synapses, delays up to 16 steps, dt 0.5 ms."""
+    rng = np.random.default_rng(11)
+    rows = tuple((int(i), int(j), float(w), float(d)) for i, j, w, d in
+                 zip(rng.integers(0, 10, 80), rng.integers(0, 5, 80), rng.random(80) * 1e-3,
+                     rng.integers(1, 33, 80) * 0.5))
+    pops = {"input": Population("input", (10,), SpikeSource()),
+            "slow": Population("slow", (5,), LIF(cm=0.05, tau_m=30.0, tau_refrac=0.5, v_rest=-60.0, v_reset=-62.0,
+                                                 v_thresh=-59.99, tau_syn_E=40.0, tau_syn_I=7.0))}
+    projs = [Projection("input", "slow", FromList(rows), "excitatory", 1.0, 0.5),
+             Projection("input", "slow", AllToAll(), "inhibitory", 2e-4, 8.0)]
+    return Graph(pops, projs, 0.5, "flush_delays"), noise(200.0, 400.0, 10, 1, 5), 400.0
+
+
+def _delta_channels_sparse() -> tuple[Graph, np.ndarray, float]:
+    """DeltaLIF jumps, a polarity-channels source, Sparse weights with per-synapse delays, a loop."""
+    rng = np.random.default_rng(1)
+    base = dict(cm=0.5, tau_m=12.0, tau_refrac=1.0, v_rest=-60.0, v_reset=-65.0, v_thresh=-50.0)
+    pops = {"input": Population("input", (2, 4, 4), SpikeSource("channels")),
+            "a": Population("a", (3, 3), DeltaLIF(**base)),
+            "b": Population("b", (5,), LIF(**base, tau_syn_E=3.0, tau_syn_I=6.0)),
+            "c": Population("c", (4,), DeltaLIF(**{**base, "i_offset": 0.2}))}
+    projs = [Projection("input", "a", Sparse(rng.integers(0, 32, 200), rng.integers(0, 9, 200), rng.random(200) * 4),
+                        "excitatory", 1.0, 1.0),
+             Projection("input", "a", Sparse(rng.integers(0, 32, 50), rng.integers(0, 9, 50), rng.random(50),
+                                             rng.integers(1, 4, 50).astype(float)), "inhibitory", 2.0, 1.0),
+             Projection("a", "b", AllToAll(), "excitatory", 0.8, 1.0),
+             Projection("b", "c", AllToAll(), "excitatory", 3.0, 1.0),
+             Projection("c", "a", AllToAll(), "inhibitory", 1.0, 1.0, recurrent=True)]
+    return Graph(pops, projs, 1.0, "delta_channels_sparse"), noise(300.0, 300.0, 4, 4, 3), 300.0
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    what: str
+    build: Callable[[], tuple[Graph, object, float]]
+
+
+CASES = (
+    Case("every_connector", "every connector, per-synapse delays, LIF <-> TDE loop, bias",
+         lambda: (every_connector(), noise(150.0, 400.0, 8, 8, 2), 400.0)),
+    Case("tde_latch", "TDE latch: 19 fac/trig intervals, no recapture, flush then re-arm", _tde_latch),
+    Case("bursts_refractory", "threshold drive, spikes every step, fractional refractory", _bursts_and_refractory),
+    Case("flush_delays", "decay to the 2^-15 flush, delays up to 16 steps, dt 0.5 ms", _flush_and_long_delays),
+    Case("delta_channels_sparse", "DeltaLIF jumps, polarity channels, Sparse weights", _delta_channels_sparse),
+)
+
+
+def run_conformance(spec: str, out=print, cases=CASES) -> int:
+    """Run every case on the target ``spec`` (e.g. ``lava``, ``torch:float32``) and the reference;
+    print the table; 0 when every case passes (identical spikes), else 1."""
+    label, name, options = parse_spec(spec)
+    if name == "spinnaker":
+        raise GraphError("the spinnaker target executes only on a board; here its conformance is structural",
+                         fix="run tests/test_spinnaker.py, or --target spinnaker --map")
+    out(f"conformance of {label} against the reference ({len(cases)} canonical graphs)")
+    out(f"{'case':<24}{'neurons':>8}{'steps':>7}{'spikes':>9}  {'result':<12}{'time':>8}  what")
+    failed = 0
+    for case in cases:
+        graph, events, duration = case.build()
+        ref = compile(graph, "reference").run(events, duration)
+        t0 = time.perf_counter()
+        steps = int(round(duration / graph.dt))
+        try:
+            rec = compile(graph, name, **options).run(events, duration)
+        except GraphError as e:
+            failed += 1
+            out(f"{case.name:<24}{graph.n_neurons:>8}{steps:>7}{'':>9}  {'refused':<12}{'':>8}  {e.what}")
+            continue
+        wall = time.perf_counter() - t0
+        same = all(np.array_equal(ref.spikes[p][0], rec.spikes[p][0]) and
+                   np.array_equal(ref.spikes[p][1], rec.spikes[p][1]) for p in ref.spikes)
+        n_ref = sum(len(ref.spikes[p][0]) for p in ref.spikes if not graph.populations[p].is_source)
+        if same:
+            result = "pass"
+        else:
+            failed += 1
+            rates = [(np.bincount(ref.spikes[p][1], minlength=graph.populations[p].size),
+                      np.bincount(rec.spikes[p][1], minlength=graph.populations[p].size)) for p in ref.spikes]
+            cos = cosine(np.concatenate([a for a, _ in rates]), np.concatenate([b for _, b in rates]))
+            result = f"FAIL cos {cos:.3f}"
+        out(f"{case.name:<24}{graph.n_neurons:>8}{steps:>7}{n_ref:>9,}  {result:<12}{wall:>7.2f}s  {case.what}")
+    out(f"{len(cases) - failed} of {len(cases)} cases pass" + ("" if failed else f": {label} conforms"))
+    return 1 if failed else 0

@@ -1,0 +1,45 @@
+"""The conformance suite: its cases exercise what they say, it passes exact targets and fails a
+target that computes differently."""
+
+import numpy as np
+import pytest
+
+from backends import compile
+from backends.conformance import CASES
+from backends.lava import lava_python
+from snn_compile.cli import main
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_every_case_drives_every_population(case):
+    graph, events, duration = case.build()
+    rec = compile(graph, "reference").run(events, duration)
+    silent = [p for p, n in rec.counts().items() if n == 0]
+    assert not silent, f"{case.name}: populations that never spike compare nothing: {silent}"
+
+
+def test_tde_latch_case_spikes_only_when_facilitation_arrives_first_or_with_the_trigger():
+    graph, events, duration = next(c for c in CASES if c.name == "tde_latch").build()
+    rec = compile(graph, "reference").run(events, duration)
+    # neuron k: trigger sent k - 6 steps after facilitation, arriving one step later (delay 2 vs 1)
+    per_neuron = np.bincount(rec.spikes["tde"][1], minlength=19)
+    assert per_neuron[:5].sum() == 0  # the trigger arrives first: no spike
+    assert (per_neuron[5:] > 0).all()  # with or after the facilitation: spikes, fewer for long intervals
+    assert per_neuron[-1] < per_neuron[6]
+
+
+@pytest.mark.parametrize("target", ["torch", "brian2"])
+def test_exact_targets_conform(target, capsys):
+    assert main(["--conformance", target]) == 0
+    assert f"5 of 5 cases pass: {target} conforms" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(lava_python() is None, reason="no .venv-lava: run make lava-env where a Python 3.10 is installed")
+def test_lava_conforms(capsys):
+    assert main(["--conformance", "lava"]) == 0
+
+
+def test_a_target_that_computes_otherwise_fails(capsys):
+    assert main(["--conformance", "reference:fixed"]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL" in out and "refused" in out
