@@ -76,6 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="spinnaker: map the network on a virtual SpiNN-5 board and print cores, chips, "
                          "routing entries and SDRAM (also written to DIR/mapping_report.txt with -o)")
     ap.add_argument("--no-progress", action="store_true", help="never show a progress bar")
+    ap.add_argument("--loihi-report", action="store_true",
+                    help="lava: which populations Lava's Loihi-ready (fixed-point) processes can take, the changes "
+                         "they need, and the measured cost of those changes and of 8-bit quantisation on the "
+                         "--input events (or the built-in ball), --duration MS (default 500)")
     nir = ap.add_argument_group("NIR (docs/nir.md)")
     nir.add_argument("--to-nir", metavar="OUT.nir", help="write the network as a NIR graph (read back as a check)")
     nir.add_argument("--nir-profile", choices=["exact", "snntorch", "norse"], default="exact",
@@ -154,6 +158,10 @@ def _main(args, ap) -> int:
         return 0
     if args.target == "spinnaker" and (args.output_dir or args.map):
         return _spinnaker(graph, args)
+    if args.loihi_report:
+        if args.target != "lava":
+            ap.error("--loihi-report belongs to --target lava")
+        return _loihi(graph, args)
     if args.output_dir or args.map:
         ap.error("-o DIR and --map belong to --target spinnaker")
     if args.duration is None:
@@ -221,6 +229,25 @@ def _check(graph, args) -> int:
         what = f"built-in input: 200 Hz random events per pixel on the {w}x{h} input {src.name!r}"
     return check_targets(graph, args.check.split(","), events, duration_ms, what,
                          progress=False if args.no_progress else None)
+
+
+def _loihi(graph, args) -> int:
+    from backends.lava.loihi import format_report, loihi_report
+
+    if args.input:
+        from events.files import read_events
+
+        events, what = read_events(args.input), args.input
+    else:
+        from events.synthetic import moving_disc
+
+        events, _ = moving_disc(45, 500)
+        what = "the built-in ball (45 deg, 500 px/s)"
+    duration = args.duration or 500.0
+    events = events[events["t"] < duration * 1000]
+    print(f"running the reference, then Lava's fixed-point models per population on {what} ...", flush=True)
+    print(format_report(loihi_report(graph, events, duration)))
+    return 0
 
 
 def _spinnaker(graph, args) -> int:

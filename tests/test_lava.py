@@ -110,3 +110,34 @@ def test_without_the_lava_environment_the_error_says_how_to_get_it(monkeypatch, 
     code = main([str(ROOT / "pinball_model" / "pinball.yaml"), "--target", "lava", "--duration", "10"])
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err and ".venv-lava" in err.splitlines()[0]
+
+
+@needs_lava
+def test_loihi_report_measures_what_changes_and_quantisation_cost():
+    from backends.lava.loihi import format_report, loihi_report
+    from snn_graph import (LIF, TDE, Conv2d, Graph, LateralInhibition, Neighbour, Population, Projection,
+                           SpikeSource)
+
+    lif = dict(cm=0.25, tau_m=10.0, v_rest=-60.0, v_thresh=-50.0, tau_syn_E=5.0, tau_syn_I=5.0)
+    pops = {"input": Population("input", (16, 16), SpikeSource()),
+            "exact": Population("exact", (8, 8), LIF(**lif, v_reset=-60.0, tau_refrac=0.0)),
+            "board": Population("board", (8, 8), LIF(**lif, v_reset=-70.0, tau_refrac=2.0)),
+            "tde": Population("tde", (8, 7), TDE(**lif, v_reset=-60.0, tau_refrac=0.0, tau_syn_E2=5.0,
+                                                 scaling_factor=50.0))}
+    k = ((0.2, 0.5, 0.2), (0.5, 1.0, 0.5), (0.2, 0.5, 0.2))
+    projs = [Projection("input", "exact", Conv2d(k, (2, 2), (1, 1, 1, 1)), "excitatory", 1.0, 1.0),
+             Projection("input", "board", Conv2d(k, (2, 2), (1, 1, 1, 1)), "excitatory", 1.0, 1.0),
+             Projection("exact", "exact", LateralInhibition(), "inhibitory", 0.05, 1.0, recurrent=True),
+             Projection("exact", "tde", Neighbour(0, 0), "facilitation", 0.3, 2.0),
+             Projection("exact", "tde", Neighbour(1, 0), "trigger", 0.3, 1.0)]
+    g = Graph(pops, projs, 1.0, "loihi")
+    rep = loihi_report(g, noise_events(100.0, 300.0, size=16, seed=3), 300.0)
+    rows = {r["population"]: r for r in rep["rows"]}
+    assert rows["tde"]["process"].startswith("none")
+    assert rows["exact"]["changes"] == [] and rows["exact"]["change_cost"] == pytest.approx((1.0, 1.0))
+    assert rows["exact"]["spikes"] > 50
+    assert rows["exact"]["quantisation_cost"][1] > 0.95  # 8-bit weights, 12-bit decays: close, not equal
+    assert any("v_reset" in c for c in rows["board"]["changes"])
+    assert any("tau_refrac" in c for c in rows["board"]["changes"])
+    text = format_report(rep)
+    assert "the sEMD latch has no Lava process" in text and "8-bit" in text

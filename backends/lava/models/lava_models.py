@@ -38,11 +38,22 @@ def _semantics():
 
 
 class SpikeRaster(AbstractProcess):
-    """A SpikeSource: replays the (step, neuron) spikes of each package, computed on the main side."""
+    """A SpikeSource: replays the (step, neuron) spikes of each package, computed on the main side.
+    ``lag`` 1 (a population's timing): step t sends the spikes of step t - 1; ``lag`` 0 sends
+    those of step t (into Lava's own Dense, which adds the step)."""
+
+    def __init__(self, n: int, lag: int = 1, **kwargs):
+        super().__init__(n=n, lag=lag, **kwargs)
+        self.s_out = OutPort(shape=(n,))
+
+
+class SpikeWriter(AbstractProcess):
+    """Records the spikes arriving on ``s_in`` (sent in the same step) and writes them, as the
+    populations do, to ``<work>/<ident>_<t0>.npz`` at the end of each package."""
 
     def __init__(self, n: int, **kwargs):
         super().__init__(n=n, **kwargs)
-        self.s_out = OutPort(shape=(n,))
+        self.s_in = InPort(shape=(n,))
 
 
 class Population(AbstractProcess):
@@ -92,7 +103,7 @@ class _Packages:
 
 @implements(proc=SpikeRaster, protocol=LoihiProtocol)
 @requires(CPU)
-@tag("floating_pt")
+@tag("floating_pt", "fixed_pt")
 class PySpikeRasterModel(PyLoihiProcessModel, _Packages):
     s_out: PyOutPort = LavaPyType(PyOutPort.VEC_DENSE, float)
 
@@ -106,13 +117,36 @@ class PySpikeRasterModel(PyLoihiProcessModel, _Packages):
 
     def run_spk(self):
         t = self.time_step - 1
-        self.s_out.send(self.last)  # the spikes of step t - 1
+        lag = self.proc_params["lag"]
+        if lag:
+            self.s_out.send(self.last)  # the spikes of step t - 1
         self._package(t)
         lo, hi = np.searchsorted(self.steps, [t, t + 1])
         fired = self.idx[lo:hi]
         self.last = np.zeros(self.n)
         self.last[fired] = 1.0
+        if not lag:
+            self.s_out.send(self.last)
         self._record(t, fired)
+        self._flush(t)
+
+
+@implements(proc=SpikeWriter, protocol=LoihiProtocol)
+@requires(CPU)
+@tag("floating_pt", "fixed_pt")
+class PySpikeWriterModel(PyLoihiProcessModel, _Packages):
+    s_in: PyInPort = LavaPyType(PyInPort.VEC_DENSE, int)
+
+    def __init__(self, proc_params):
+        super().__init__(proc_params)
+        self.work, self.ident = proc_params["work"], proc_params["ident"]
+        self.pkg_end, self.pkg_start = 0, 0
+        self.rec_t, self.rec_i = [], []
+
+    def run_spk(self):
+        t = self.time_step - 1
+        self._package(t)
+        self._record(t, np.flatnonzero(self.s_in.recv()))
         self._flush(t)
 
 
