@@ -143,3 +143,12 @@ def test_recording_round_trips_through_npz(tmp_path):
     rec.to_npz(tmp_path / "r.npz")
     back = Recording.from_npz(tmp_path / "r.npz")
     assert back.same_spikes(rec) and back.n_steps == 10
+
+
+def test_the_numpy_only_step_rules_use_the_irs_constants():
+    """backends/reference/semantics.py cannot import snn_graph (it runs in the Lava interpreter too)."""
+    from backends.reference import semantics
+    from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD
+
+    assert semantics.FLUSH_THRESHOLD == FLUSH_THRESHOLD and semantics.LATCH_THRESHOLD == LATCH_THRESHOLD
+    assert "import snn_graph" not in open(semantics.__file__).read()
