@@ -125,7 +125,7 @@ def _flush_and_long_delays() -> tuple[Graph, np.ndarray, float]:
     return Graph(pops, projs, 0.5, "flush_delays"), noise(200.0, 400.0, 10, 1, 5), 400.0
 
 
-def _delta_channels_sparse() -> tuple[Graph, np.ndarray, float]:
+def delta_channels_sparse() -> tuple[Graph, np.ndarray, float]:
     """DeltaLIF jumps, a polarity-channels source, Sparse weights with per-synapse delays, a loop."""
     rng = np.random.default_rng(1)
     base = dict(cm=0.5, tau_m=12.0, tau_refrac=1.0, v_rest=-60.0, v_reset=-65.0, v_thresh=-50.0)
@@ -156,7 +156,7 @@ CASES = (
     Case("tde_latch", "TDE latch: 19 fac/trig intervals, no recapture, flush then re-arm", _tde_latch),
     Case("bursts_refractory", "threshold drive, spikes every step, fractional refractory", _bursts_and_refractory),
     Case("flush_delays", "decay to the 2^-15 flush, delays up to 16 steps, dt 0.5 ms", _flush_and_long_delays),
-    Case("delta_channels_sparse", "DeltaLIF jumps, polarity channels, Sparse weights", _delta_channels_sparse),
+    Case("delta_channels_sparse", "DeltaLIF jumps, polarity channels, Sparse weights", delta_channels_sparse),
 )
 
 

@@ -29,7 +29,7 @@ import scipy.sparse as sp
 from snn_graph.connectors import Sparse, make_connector
 from snn_graph.errors import GraphError, Location
 from snn_graph.graph import Graph, Population, Projection
-from snn_graph.models import LIF, TDE, DeltaLIF, SpikeSource, make_model
+from snn_graph.models import LIF, DeltaLIF, SpikeSource, make_model
 
 from .conventions import (IF_TAU_MS, SPIKE_CONVENTIONS, NIRError, cubalif_to_lif, if_to_delta, lif_to_delta,
                           uniform)

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from backends import compile
+from backends.conformance import delta_channels_sparse
 from backends.reference import ReferenceProgram
 from events.synthetic import noise_events
-from snn_graph import (LIF, AllToAll, DeltaLIF, Graph, GraphError, OneToOne, Population, Projection, Sparse,
+from snn_graph import (DeltaLIF, Graph, GraphError, OneToOne, Population, Projection, Sparse,
                        SpikeSource, dump, load, make_events)
 from snn_graph.program import source_spikes
 
@@ -50,19 +51,9 @@ def test_i_offset_relaxes_v_to_v_rest_plus_R_i_offset():
 
 
 def mixed_graph():
-    rng = np.random.default_rng(1)
-    pops = {"input": Population("input", (2, 4, 4), SpikeSource("channels")),
-            "a": Population("a", (3, 3), DeltaLIF(**BASE)),
-            "b": Population("b", (5,), LIF(**BASE, tau_syn_E=3.0, tau_syn_I=6.0)),
-            "c": Population("c", (4,), DeltaLIF(**{**BASE, "i_offset": 0.2}))}
-    projs = [Projection("input", "a", Sparse(rng.integers(0, 32, 200), rng.integers(0, 9, 200), rng.random(200) * 4),
-                        "excitatory", 1.0, 1.0),
-             Projection("input", "a", Sparse(rng.integers(0, 32, 50), rng.integers(0, 9, 50), rng.random(50),
-                                             rng.integers(1, 4, 50).astype(float)), "inhibitory", 2.0, 1.0),
-             Projection("a", "b", AllToAll(), "excitatory", 0.8, 1.0),
-             Projection("b", "c", AllToAll(), "excitatory", 3.0, 1.0),
-             Projection("c", "a", AllToAll(), "inhibitory", 1.0, 1.0, recurrent=True)]
-    return Graph(pops, projs, 1.0, "delta")
+    """DeltaLIF, LIF, a polarity-channels source, Sparse weights with per-synapse delays, a loop."""
+    graph, _, _ = delta_channels_sparse()
+    return graph
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,6 @@
 """Every backend on a small graph that uses every connector, per-synapse delays, a
 recurrent loop across two models (LIF <-> TDE) and a bias-driven population."""
 
-import numpy as np
 import pytest
 
 from backends.conformance import every_connector as small_graph  # the conformance suite's graph

@@ -16,7 +16,7 @@ from events.synthetic import moving_disc, noise_events
 from nir_io import read_nir, write_nir
 from nir_io.conventions import NIRError
 from snn_compile.cli import main as cli
-from snn_graph import (LIF, AllToAll, Conv2d, DeltaLIF, Graph, OneToOne, Population, Projection, SpikeSource,
+from snn_graph import (LIF, AllToAll, Conv2d, DeltaLIF, Graph, Population, Projection, SpikeSource,
                        SumPool2d, make_events)
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -12,18 +12,13 @@ models; the spikes go to ``WORK/pK.out_0.npz``.
 
 import json
 import os
-import sys
-import traceback
 
 import numpy as np
-
-HERE = os.path.dirname(os.path.abspath(__file__))
+from runner import entry, models  # the runner beside this file (a script's folder is on sys.path)
 
 
 def main(work: str) -> int:
-    os.environ["SNN_COMPILE_SEMANTICS"] = os.path.join(HERE, "..", "reference", "semantics.py")
-    sys.path.insert(0, os.path.join(HERE, "models"))
-    import lava_models as lm
+    lm = models()
     from lava.magma.core.run_conditions import RunSteps
     from lava.magma.core.run_configs import Loihi2SimCfg
     from lava.proc.dense.process import Dense
@@ -60,8 +55,4 @@ def main(work: str) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main(sys.argv[1]))
-    except Exception:
-        traceback.print_exc()
-        sys.exit(1)
+    entry(main)

@@ -26,11 +26,26 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def build(work: str):
+def models():
+    """Our Lava process models, with the reference's step rules loaded by path."""
     os.environ["SNN_COMPILE_SEMANTICS"] = os.path.join(HERE, "..", "reference", "semantics.py")
     sys.path.insert(0, os.path.join(HERE, "models"))
-    import lava_models as lm
+    import lava_models
 
+    return lava_models
+
+
+def entry(main):
+    """Run ``main(WORK)``; any error goes to stderr and ends the process with status 1."""
+    try:
+        sys.exit(main(sys.argv[1]))
+    except Exception:
+        traceback.print_exc()
+        sys.exit(1)
+
+
+def build(work: str):
+    lm = models()
     with np.load(os.path.join(work, "network.npz"), allow_pickle=False) as z:
         net = json.loads(str(z["meta"]))
         arrays = {k: z[k] for k in z.files if k != "meta"}
@@ -84,8 +99,4 @@ def main(work: str) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main(sys.argv[1]))
-    except Exception:
-        traceback.print_exc()
-        sys.exit(1)
+    entry(main)
