@@ -356,7 +356,7 @@ class _Import:
         self.succ = defaultdict(list)
         for a, b in edges:
             self.succ[a].append(b)
-        pops, kinds = {}, {}
+        pops = {}
         self.weight_scale, self.bias_scale, self.receptor_rows = {}, {}, {}
         for name, node in nodes.items():
             t = type(node).__name__
