@@ -18,8 +18,15 @@ from snn_graph import GraphError
 
 from . import TARGETS, compile
 
-#: targets whose spike trains must equal the reference exactly, with the options that make them so
-EXACT = {"reference", "torch", "brian2", "torch:float64", "brian2:cpp_standalone", "lava"}
+def claims_exact(name: str, options: dict) -> bool:
+    """Whether a target with these options claims spike identity with the reference (README's table):
+    every target and variant does except float32 torch, torch on CUDA (atomic sums in no fixed
+    order), sPyNNaker's fixed-point reference and the spinnaker target (no board here)."""
+    if name == "spinnaker":
+        return False
+    if options.get("dtype") == "float32" or options.get("precision") == "fixed":
+        return False
+    return not (name == "torch" and options.get("device") == "cuda")
 
 
 def parse_spec(spec: str):
@@ -78,6 +85,7 @@ def check_targets(graph, specs, events, duration_ms: float, what: str = "the giv
     print()
     header = f"{'population':<16}" + "".join(f"{t[0]:>24}" for t in targets)
     print(header + "   (spike count; = identical to " + base_label + ", cos: cosine similarity of rates)")
+    exact = {label: claims_exact(name, options) for label, name, options in targets}
     failed = []
     for pop in graph.layer_order():
         size = graph.populations[pop].size
@@ -88,7 +96,7 @@ def check_targets(graph, specs, events, duration_ms: float, what: str = "the giv
             cos = cosine(r.per_neuron(pop, size).astype(float), base.per_neuron(pop, size).astype(float))
             mark = "=" if same else f"cos {cos:.4f}"
             cells.append(f"{len(r.times(pop)):>10,} {mark:>12}")
-            if not same and label in EXACT and base_label in EXACT:
+            if not same and exact[label] and exact[base_label]:
                 failed.append((label, pop))
         print(f"{pop:<16}" + "".join(f"{c:>24}" for c in cells))
     print()

@@ -125,6 +125,44 @@ def test_check_fails_when_an_exact_target_differs(monkeypatch, capsys):
     assert "NOT EQUIVALENT" in out and "torch differs on ds_" in out and "cos 0." in out
 
 
+VARIANTS = {"torch": True, "torch:cpu": True, "torch:float64": True, "brian2": True, "brian2:runtime": True,
+            "brian2:numpy": True, "brian2:cython": True, "brian2:cpp_standalone": True, "lava": True,
+            "torch:float32": False, "torch:cuda": False, "reference:fixed": False}
+
+
+def test_check_fails_on_any_difference_of_a_target_that_claims_exactness(monkeypatch, capsys):
+    """Whatever the variant label: every variant that claims spike identity fails --check when its spikes
+    differ by one; the approximate ones are only reported."""
+    import backends.equivalence as check
+    from backends.reference import ReferenceProgram
+
+    class OneSpikeOff(ReferenceProgram):
+        def run(self, events, duration_ms):
+            rec = super().run(events, duration_ms)
+            t, i = rec.spikes["ds_45"]
+            rec.spikes["ds_45"] = (t[1:], i[1:])
+            return rec
+
+    for spec, exact in VARIANTS.items():
+        monkeypatch.setattr(check, "compile", lambda graph, target, **options: (
+            ReferenceProgram(graph) if target == "reference" and "precision" not in options else OneSpikeOff(graph)))
+        code = check.check_targets(snn_graph_load(), ["reference", spec], *ball(), progress=False)
+        out = capsys.readouterr().out
+        assert code == (1 if exact else 0), (spec, out)
+        assert ("NOT EQUIVALENT" in out) == exact, spec
+
+
+def snn_graph_load():
+    from snn_graph import load
+
+    return load(PINBALL_YAML)
+
+
+def ball():
+    ev, _ = moving_disc(45, 500)
+    return ev[ev["t"] < 150_000], 150.0
+
+
 def test_check_with_an_unknown_target_lists_the_known_ones(capsys):
     assert main([str(PINBALL_YAML), "--check", "reference,loihi"]) == 2
     assert "unknown target 'loihi'" in capsys.readouterr().err
