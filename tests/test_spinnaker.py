@@ -15,7 +15,7 @@ from backends.reference.fixed_point import (ONE, U032, fixed_constants, quantise
                                             stored_weights, weight_scale)
 from backends.spinnaker import write_deployment
 from backends.spinnaker.generate import projection_labels
-from backends.spinnaker.translation import CELL_TYPES, cell_type, pynn_parameters
+from backends.spinnaker.translation import CELL_TYPES
 from backends.spinnaker.virtual import format_report, map_deployment, shifts_from_report
 from snn_compile import compile
 from snn_compile.cli import main as cli
@@ -23,6 +23,11 @@ from snn_graph import GraphError
 
 ROOT = Path(__file__).resolve().parents[1]
 SPYNNAKER_CLASS = {"SpikeSource": "SpikeSourceArray", "LIF": "IFCurrExpBase", "TDE": "IFCurrExpSEMDBase"}
+#: What sPyNNaker calls each IR receptor, written from its synapse types (SynapseTypeExponential:
+#: excitatory, inhibitory; SynapseTypeSEMD: excitatory, excitatory2, inhibitory), not from our table.
+SPYNNAKER_RECEPTORS = {"LIF": {"excitatory": "excitatory", "inhibitory": "inhibitory"},
+                       "TDE": {"facilitation": "excitatory", "trigger": "excitatory2", "inhibitory": "inhibitory"}}
+SPYNNAKER_TARGETS = {"LIF": ["excitatory", "inhibitory"], "TDE": ["excitatory", "excitatory2", "inhibitory"]}
 
 
 def _no_board_env(tmp_path):
@@ -58,11 +63,16 @@ def assert_structurally_equal(graph, report, shifts):
         assert back["celltype"] == SPYNNAKER_CLASS[pop.model.kind], name
         if pop.is_source:
             continue
-        params, initial = pynn_parameters(pop)
-        for k, v in params.items():
-            assert back["parameters"][k] == [v], (name, k)  # homogeneous, and the very value
-        assert back["initial_values"]["v"] == [initial["v"]], name
-        assert back["synapse_targets"] == list(cell_type(pop.model.kind).synapse_order)
+        # independent of our translation table: sPyNNaker's own parameter names (read back from the
+        # population) are PyNN's standard names, which the IR uses too, in the same units
+        ir = pop.model.to_dict()
+        names = set(ir) - {"v_init"}
+        assert names <= set(back["parameters"]), (name, names - set(back["parameters"]))
+        for k in names:
+            assert back["parameters"][k] == [float(ir[k])], (name, k)  # homogeneous, and the very value
+        v0 = ir["v_rest"] if ir.get("v_init") is None else ir["v_init"]
+        assert back["initial_values"]["v"] == [v0], name
+        assert back["synapse_targets"] == SPYNNAKER_TARGETS[pop.model.kind]
     projs = {p["label"]: p for p in report["projections"]}
     labels = projection_labels(graph)
     assert set(projs) == set(labels) and len(labels) == len(graph.projections)
@@ -70,7 +80,7 @@ def assert_structurally_equal(graph, report, shifts):
         back = projs[label]
         post = graph.populations[proj.post]
         assert (back["pre"], back["post"]) == (proj.pre, proj.post)
-        assert back["receptor"] == cell_type(post.model.kind).receptors[proj.receptor]
+        assert back["receptor"] == SPYNNAKER_RECEPTORS[post.model.kind][proj.receptor]
         assert back["dynamics"] == "SynapseDynamicsStatic"
         syn = graph.expand(proj)
         rows = back["connections"]
@@ -84,6 +94,52 @@ def assert_structurally_equal(graph, report, shifts):
         shift = shifts[proj.post][proj.receptor]
         np.testing.assert_array_equal(got[:, 2], stored_weights(syn.weight[order], shift), err_msg=label)
         assert np.all(np.abs(got[:, 2] - syn.weight[order]) <= 0.5 / weight_scale(shift) + 1e-12)
+
+
+def _tiny_tde_graph():
+    from snn_graph import LIF, TDE, Graph, OneToOne, Population, Projection, SpikeSource
+
+    tde = TDE(cm=0.25, tau_m=10.0, tau_refrac=1.0, v_rest=-60.0, v_reset=-85.0, v_thresh=-50.0, tau_syn_E=20.0,
+              tau_syn_E2=7.0, tau_syn_I=15.0, scaling_factor=100.0)
+    lif = LIF(cm=0.25, tau_m=10.0, tau_refrac=1.0, v_rest=-60.0, v_reset=-70.0, v_thresh=-50.0, tau_syn_E=5.0,
+              tau_syn_I=9.0, v_init=-62.0)
+    pops = {"a": Population("a", (4,), SpikeSource()), "b": Population("b", (4,), SpikeSource()),
+            "tde": Population("tde", (4,), tde), "out": Population("out", (4,), lif)}
+    projs = [Projection("a", "tde", OneToOne(), "facilitation", 0.2, 2.0),
+             Projection("b", "tde", OneToOne(), "trigger", 0.3, 1.0),
+             Projection("tde", "out", OneToOne(), "excitatory", 0.5, 1.0),
+             Projection("a", "out", OneToOne(), "inhibitory", 0.1, 1.0)]
+    return Graph(pops, projs, 1.0, "tiny")
+
+
+@pytest.mark.parametrize("mutation", ["tau_syn_E2 factor 2", "facilitation <-> trigger", "v_init -> no state",
+                                      "tau_syn_I as tau_syn_E"])
+def test_an_altered_translation_table_fails_the_structural_check(tmp_path, monkeypatch, mutation):
+    """The structural check does not read our translation table: altering any entry of it is caught."""
+    from backends.spinnaker.translation import Param
+
+    tde, lif = CELL_TYPES["TDE"], CELL_TYPES["LIF"]
+    if mutation == "tau_syn_E2 factor 2":
+        monkeypatch.setitem(tde.params, "tau_syn_E2", Param("tau_syn_E2", 2.0, "ms"))
+    elif mutation == "facilitation <-> trigger":
+        monkeypatch.setitem(tde.receptors, "facilitation", "excitatory2")
+        monkeypatch.setitem(tde.receptors, "trigger", "excitatory")
+    elif mutation == "v_init -> no state":
+        monkeypatch.delitem(lif.initial, "v_init")
+    else:
+        monkeypatch.setitem(lif.params, "tau_syn_I", Param("tau_syn_E", 1.0, "ms"))
+    g = _tiny_tde_graph()
+    write_deployment(g, tmp_path / "dep")
+    report = map_deployment(tmp_path / "dep")
+    with pytest.raises(AssertionError):
+        assert_structurally_equal(g, report, shifts_from_report(report, g))
+
+
+def test_the_unaltered_table_passes_the_same_check(tmp_path):
+    g = _tiny_tde_graph()
+    write_deployment(g, tmp_path / "dep")
+    report = map_deployment(tmp_path / "dep")
+    assert_structurally_equal(g, report, shifts_from_report(report, g))
 
 
 def test_translation_table_names_real_pynn_cells_and_receptors():
