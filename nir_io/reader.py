@@ -491,11 +491,11 @@ class _Import:
     def _connections(self):
         """(path records, bias vectors) of every population's outgoing linear paths."""
         records = []  # (pre, post, {delay_steps: matrix}, via)
-        self.out_shape = {}
+        self.out_shape, self.node_bias, self.ops = {}, {}, {}
         for pre, pop in self.pops.items():
-            start = {0: sp.identity(pop.size, format="csr")}
             if pre in self.skipped:
                 continue
+            start = {0: sp.identity(pop.size, format="csr")}
             stack = [(nxt, start, pop.shape, (pre,)) for nxt in self.succ[pre]]
             while stack:
                 name, state, shape, via = stack.pop()
@@ -514,12 +514,14 @@ class _Import:
                 if name in via:
                     raise NIRError(f"nodes {' -> '.join(via[via.index(name):] + (name,))} form a loop without "
                                    f"neurons", self.where(), "every loop must pass through a neuron node")
-                out_shape, M, _, delays = _linear_op(node, name, shape, self.file, name in self.passthrough)
+                out_shape, M, bias, delays = self._op(name, shape)
                 prev = self.out_shape.get(name)
                 if prev is not None and prev != out_shape:
                     raise NIRError(f"node {name!r} receives inputs of different shapes", self.where(),
                                    "every edge into a node must carry the same shape")
                 self.out_shape[name] = out_shape
+                if bias is not None:
+                    self.node_bias[name] = bias
                 if delays is None:
                     new = {d: (M @ m).tocsr() for d, m in state.items()}
                 else:
@@ -539,32 +541,28 @@ class _Import:
         biases = self._biases()
         return records, biases
 
+    def _op(self, name: str, shape: tuple):
+        """A linear node's (out shape, matrix, bias, delays) for one input shape, built once."""
+        key = (name, tuple(shape))
+        if key not in self.ops:
+            self.ops[key] = _linear_op(self.nodes[name], name, shape, self.file, name in self.passthrough)
+        return self.ops[key]
+
     def _biases(self) -> dict:
-        """Per population, the summed constant input of every biased linear node upstream of it."""
+        """Per population, the summed constant input of every biased linear node upstream of it
+        (each node's bias counted once, however many paths pass through it)."""
         out = {}
-        for name, node in self.nodes.items():
-            if name in self.pops or name not in self.out_shape:
-                continue
-            b = getattr(node, "bias", None)
-            if b is None or not np.any(np.asarray(b) != 0):
-                continue
-            # the node's own bias, in its output layout
-            t = type(node).__name__
-            shape = self.out_shape[name]
-            vec = np.asarray(b, dtype=np.float64).ravel()
-            if t == "Conv2d":
-                vec = np.repeat(vec, _size(shape[1:])) if vec.size == shape[0] else np.broadcast_to(vec, (_size(shape),))
-            stack = [(nxt, vec, shape, (name,)) for nxt in self.succ[name]]
+        for name, vec in self.node_bias.items():
+            stack = [(nxt, vec, self.out_shape[name]) for nxt in self.succ[name]]
             while stack:
-                nxt, v, shape, via = stack.pop()
+                nxt, v, shape = stack.pop()
                 if nxt in self.pops:
                     out[nxt] = out.get(nxt, 0.0) + v
                     continue
-                node2 = self.nodes[nxt]
-                if type(node2).__name__ == "Output" and nxt not in self.passthrough:
+                if type(self.nodes[nxt]).__name__ == "Output" and nxt not in self.passthrough:
                     continue
-                out_shape, M, _, delays = _linear_op(node2, nxt, shape, self.file, nxt in self.passthrough)
-                stack += [(n3, v if M is None else M @ v, out_shape, via + (nxt,)) for n3 in self.succ[nxt]]
+                out_shape, M, _, _ = self._op(nxt, shape)
+                stack += [(n3, v if M is None else M @ v, out_shape) for n3 in self.succ[nxt]]
         return out
 
     # ------------------------------------------------------------- the graph

@@ -265,6 +265,7 @@ def test_snntorch_reads_our_export_and_spikes_like_our_reference(tmp_path):
 def test_a_network_snntorch_built_imports_and_spikes_like_snntorch(tmp_path):
     torch = pytest.importorskip("torch")
     snn = pytest.importorskip("snntorch")
+    pytest.importorskip("nirtorch")  # snnTorch's exporter traces the module with nirtorch.extract_nir_graph
     from snntorch.export_nir import export_to_nir
 
     torch.manual_seed(0)

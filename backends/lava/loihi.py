@@ -66,7 +66,7 @@ def changed_model(pop, graph: Graph):
     return dataclasses.replace(m, **repl)
 
 
-def _quantised(pop, model, graph: Graph, projections, spikes) -> tuple[dict, dict, list]:
+def _quantised(pop, model, graph: Graph, projections, spikes, n_steps: int) -> tuple[dict, dict, list]:
     """Lava LIF parameters, the arrays of each input, and per projection its weight error."""
     c = model.constants(graph.dt)
     theta = model.v_thresh - model.v_rest
@@ -93,11 +93,12 @@ def _quantised(pop, model, graph: Graph, projections, spikes) -> tuple[dict, dic
             key = f"i{len(inputs)}"
             steps, idx = spikes[proj.pre]
             shifted = steps + int(d) - 1
-            keep = shifted < spikes["__n_steps__"]
+            keep = shifted < n_steps
             arrays[f"{key}.weights"] = W
             arrays[f"{key}.steps"], arrays[f"{key}.idx"] = shifted[keep], idx[keep]
+            # the population's own spikes come back live through a Dense, not from a replay
             inputs.append({"n": graph.populations[proj.pre].size, "weight_exp": wexp, "sign": sign,
-                           "projection": proj.label})
+                           "projection": proj.label, "self": proj.pre == proj.post})
         q = np.clip(np.rint(jump / 2**wexp), 0, 255) * 2**wexp
         errors.append((proj.label, float(np.abs(q - jump).max() / top) if top else 0.0, wexp))
     return params, {"arrays": arrays, "inputs": inputs}, errors
@@ -144,7 +145,7 @@ def loihi_report(graph: Graph, events, duration_ms: float, timeout_s: float = 90
                          fix=SETUP)
     ref = compile(graph, "reference").run(events, duration_ms)
     n_steps = int(round(duration_ms / graph.dt))
-    spikes = dict(ref.spikes, __n_steps__=n_steps)
+    spikes = ref.spikes
     rows, job, arrays, measured = [], [], {}, {}
     for name, pop in graph.populations.items():
         row = {"population": name, "model": pop.model.kind, "neurons": pop.size, "spikes": len(ref.spikes[name][0])}
@@ -163,19 +164,15 @@ def loihi_report(graph: Graph, events, duration_ms: float, timeout_s: float = 90
             continue
         model = changed_model(pop, graph)
         sub, sub_events = _alone(graph, name, pop.model, spikes)
-        same_sub = compile(sub, "reference").run(sub_events, duration_ms).spikes[name]
-        assert np.array_equal(same_sub[0], ref.spikes[name][0]), "the replay must reproduce the population"
+        replayed = compile(sub, "reference").run(sub_events, duration_ms).spikes[name]
+        if not all(np.array_equal(a, b) for a, b in zip(replayed, ref.spikes[name])):
+            raise GraphError(f"replaying the inputs of {name!r} does not reproduce its spikes",
+                             fix="report this network: the replay is the report's baseline")
         changed_sub, _ = _alone(graph, name, model, spikes)
         changed = compile(changed_sub, "reference").run(sub_events, duration_ms).spikes[name]
-        projs = [p for p in sub.projections]
         key = f"p{len(job)}"
-        sub_spikes = dict(spikes)
-        params, data, errors = _quantised(changed_sub.populations[name], model, changed_sub, projs, sub_spikes)
-        own = [i for i, inp in enumerate(data["inputs"]) if inp["projection"] in
-               {p.label for p in projs if p.pre == name}]
-        if own:  # the population's own spikes come back live through a Dense, not from a replay
-            for i in own:
-                data["inputs"][i]["self"] = True
+        params, data, errors = _quantised(changed_sub.populations[name], model, changed_sub,
+                                          changed_sub.projections, spikes, n_steps)
         for k, v in data["arrays"].items():
             arrays[f"{key}.{k}"] = v
         job.append({"key": key, "name": name, "n": pop.size, "inputs": data["inputs"],

@@ -144,6 +144,7 @@ class _Runner:
             time.sleep(0.05)
 
     def close(self):
+        atexit.unregister(self.close)
         if self.proc.poll() is None:
             try:
                 self.proc.stdin.write("quit\n")

@@ -79,6 +79,12 @@ class _Packages:
     where it ends and (for a source) which neurons spike at which step. (Attribute names must
     not shadow the process model's own: ``start`` is the method that starts its ports.)"""
 
+    def _packages(self, proc_params):
+        """Start the bookkeeping: the folder, this process's file name, no package and no spikes yet."""
+        self.work, self.ident = proc_params["work"], proc_params["ident"]
+        self.pkg_end, self.pkg_start = 0, 0
+        self.rec_t, self.rec_i = [], []
+
     def _package(self, t: int):
         if t == self.pkg_end:
             self.pkg_start = t
@@ -109,11 +115,10 @@ class PySpikeRasterModel(PyLoihiProcessModel, _Packages):
 
     def __init__(self, proc_params):
         super().__init__(proc_params)
-        self.n, self.work, self.ident = proc_params["n"], proc_params["work"], proc_params["ident"]
-        self.pkg_end, self.pkg_start = 0, 0
+        self._packages(proc_params)
+        self.n = proc_params["n"]
         self.steps = self.idx = np.zeros(0, dtype=np.int64)
         self.last = np.zeros(self.n)
-        self.rec_t, self.rec_i = [], []
 
     def run_spk(self):
         t = self.time_step - 1
@@ -139,9 +144,7 @@ class PySpikeWriterModel(PyLoihiProcessModel, _Packages):
 
     def __init__(self, proc_params):
         super().__init__(proc_params)
-        self.work, self.ident = proc_params["work"], proc_params["ident"]
-        self.pkg_end, self.pkg_start = 0, 0
-        self.rec_t, self.rec_i = [], []
+        self._packages(proc_params)
 
     def run_spk(self):
         t = self.time_step - 1
@@ -162,14 +165,12 @@ class _PopulationModelBase(PyLoihiProcessModel, _Packages):
         self.route_input, self.add_input = sem.route_input, sem.add_input
         p = proc_params
         self.n, self.n_in, self.routes = p["n"], len(p["inputs"]), p["routes"]
-        self.work, self.ident = p["work"], p["ident"]
-        self.pkg_end, self.pkg_start = 0, 0
+        self._packages(p)
         self.neurons = sem.Neurons(p["name"], p["n"], p["constants"], p["tde"], p["receptors"])
         self.L = max([r["delay"] for r in self.routes], default=1) + 1
         empty = np.zeros(0, dtype=np.int64)
         self.history = [[empty] * self.L for _ in range(self.n_in)]
         self.last = np.zeros(self.n)
-        self.rec_t, self.rec_i = [], []
 
     def run_spk(self):
         t = self.time_step - 1
