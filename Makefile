@@ -14,7 +14,7 @@ PY310  := $(shell for c in $$(ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.10*
 LAVA   := .venv-lava
 LAVA_STAMP := $(LAVA)/.installed
 
-.PHONY: demo test bench clean lava-env
+.PHONY: demo test bench clean lava-env mutants
 
 $(STAMP): requirements.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -45,5 +45,22 @@ bench: $(STAMP)
 	$(PY) benchmarks/speed.py --json benchmarks/results/speed.json
 	$(PY) benchmarks/scaling.py --out benchmarks/results/scaling
 
+# Mutation testing of the modules that carry the semantics ([tool.mutmut] in pyproject.toml names them and
+# the fast tests), not part of CI. All ~5,900 mutants take hours on 2 cores; SAMPLE=30 runs a seeded random
+# 30 per module (about 40 minutes) and the report gives each kill rate with its 95 % interval. Kill rates
+# and every survivor's diff: benchmarks/results/mutants.md. numba's JIT is off (it cannot compile mutmut's
+# rewritten functions); the tests may write into mutants/, mutmut's copy of the project.
+MUTANT_ENV := NUMBA_DISABLE_JIT=1 OMP_NUM_THREADS=1 SNN_COMPILE_ALLOW_CHECKOUT_WRITES=1
+mutants: $(STAMP)
+	$(PY) -m pip install --quiet -r requirements-mutants.txt
+	rm -rf mutants
+ifdef SAMPLE
+	-$(MUTANT_ENV) $(VENV)/bin/mutmut run no-such-mutant > /dev/null 2>&1  # generates the mutants, runs none
+	$(MUTANT_ENV) $(VENV)/bin/mutmut run --max-children 2 $$($(PY) tools/mutation_report.py --pick $(SAMPLE))
+else
+	$(MUTANT_ENV) $(VENV)/bin/mutmut run --max-children 2
+endif
+	$(PY) tools/mutation_report.py --out benchmarks/results/mutants.md
+
 clean:
-	rm -rf $(VENV) $(LAVA) .pytest_cache deploy demo_game reproduction
+	rm -rf $(VENV) $(LAVA) .pytest_cache deploy demo_game reproduction mutants

@@ -61,6 +61,7 @@ def every_connector() -> Graph:
         Projection("mix", "tde", Neighbour(0, 0), "facilitation", 0.3, 2.0),
         Projection("mix", "tde", Neighbour(1, 0), "trigger", 0.3, 1.0),
         Projection("tde", "mix", AllToAll(), "inhibitory", 0.02, 1.0, recurrent=True),  # a LIF <-> TDE loop
+        Projection("pool", "tde", AllToAll(), "inhibitory", 0.02, 2.0),  # a TDE's third receptor
         Projection("mix", "mix", LateralInhibition(), "inhibitory", 0.05, 1.0, recurrent=True),
         Projection("tde", "wta", PopulationToOne(1), "excitatory", 0.2, 1.0),
         Projection("pool", "wta", OneToOne(), "excitatory", 0.6, 1.0),
@@ -73,23 +74,32 @@ def every_connector() -> Graph:
 
 def _tde_latch() -> tuple[Graph, np.ndarray, float]:
     """Facilitation and trigger pairs at every interval from -6 to +12 steps, then a second trigger
-    while the current is still above the latch threshold (no recapture) and after the flush (re-arm)."""
+    while the current is still above the latch threshold (no recapture) and after the flush (re-arm);
+    a copy of the TDEs also takes inhibition (its third receptor) at the third pair of every even neuron."""
     tde = TDE(cm=0.25, tau_m=10.0, tau_refrac=1.0, v_rest=-60.0, v_reset=-85.0, v_thresh=-50.0, tau_syn_E=20.0,
               tau_syn_E2=3.0, tau_syn_I=20.0, scaling_factor=100.0)
     n = 19
     pops = {"fac": Population("fac", (n,), SpikeSource()), "trig": Population("trig", (n,), SpikeSource()),
-            "tde": Population("tde", (n,), tde)}
+            "inh": Population("inh", (n,), SpikeSource()), "tde": Population("tde", (n,), tde),
+            "tde_inh": Population("tde_inh", (n,), tde)}
     projs = [Projection("fac", "tde", OneToOne(), "facilitation", 0.2, 1.0),
-             Projection("trig", "tde", OneToOne(), "trigger", 0.2, 2.0)]
-    fac_x, fac_t, trig_x, trig_t = [], [], [], []
+             Projection("trig", "tde", OneToOne(), "trigger", 0.2, 2.0),
+             # the same pairs into TDEs that also take inhibition (their third receptor)
+             Projection("fac", "tde_inh", OneToOne(), "facilitation", 0.2, 1.0),
+             Projection("trig", "tde_inh", OneToOne(), "trigger", 0.2, 2.0),
+             Projection("inh", "tde_inh", OneToOne(), "inhibitory", 0.05, 1.0)]
+    fac_x, fac_t, trig_x, trig_t, inh_x, inh_t = [], [], [], [], [], []
     for k, interval in enumerate(range(-6, 13)):
         for t0 in (10, 60, 140):  # the third pair comes long after the flush: the latch re-arms
             fac_x.append(k), fac_t.append(t0)
             trig_x.append(k), trig_t.append(t0 + interval)
             trig_x.append(k), trig_t.append(t0 + interval + 4)  # a second trigger: no recapture
+        if k % 2 == 0:
+            inh_x.append(k), inh_t.append(140 + max(interval, 0))
     ev = {"fac": make_events(fac_x, np.zeros(len(fac_x)), np.array(fac_t) * 1000 + 10, np.ones(len(fac_x))),
           "trig": make_events(trig_x, np.zeros(len(trig_x)), np.clip(np.array(trig_t), 0, None) * 1000 + 10,
-                              np.ones(len(trig_x)))}
+                              np.ones(len(trig_x))),
+          "inh": make_events(inh_x, np.zeros(len(inh_x)), np.array(inh_t) * 1000 + 10, np.ones(len(inh_x)))}
     for k in ev:
         ev[k] = ev[k][np.argsort(ev[k]["t"], kind="stable")]
     return Graph(pops, projs, 1.0, "tde_latch"), ev, 260.0
@@ -108,7 +118,19 @@ def _bursts_and_refractory() -> tuple[Graph, np.ndarray, float]:
                                                     i_offset=i_off))
             projs.append(Projection("input", name, AllToAll(), "excitatory", 0.5, 1.0))
             projs.append(Projection("input", name, AllToAll(), "inhibitory", 0.3, 3.0))
-    return Graph(pops, projs, 1.0, "bursts_refractory"), noise(300.0, 300.0, 6, 1, 3), 300.0
+    # a long refractory period that outlasts the synaptic currents: the neuron sits at rest, quiet and
+    # refractory, and must count the period down all the same (kicks 30 to 33 steps after each spike)
+    pops["kick"] = Population("kick", (1,), SpikeSource())
+    pops["long_refrac"] = Population("long_refrac", (4,), LIF(cm=0.25, tau_m=10.0, tau_refrac=30.0, v_rest=-60.0,
+                                                              v_reset=-60.0, v_thresh=-50.0, tau_syn_E=0.5,
+                                                              tau_syn_I=0.5))
+    projs.append(Projection("kick", "long_refrac", AllToAll(), "excitatory", 8.0, 1.0))
+    kicks = [10 + 40 * i + d for i, d in enumerate((0, 30, 31, 32, 33))]
+    kicks = sorted(set(kicks + [k + 31 + j for j, k in enumerate(kicks)]))
+    ev = {"input": noise(300.0, 300.0, 6, 1, 3),
+          "kick": make_events(np.zeros(len(kicks)), np.zeros(len(kicks)), np.array(kicks) * 1000 + 10,
+                              np.ones(len(kicks)))}
+    return Graph(pops, projs, 1.0, "bursts_refractory"), ev, 300.0
 
 
 def _flush_and_long_delays() -> tuple[Graph, np.ndarray, float]:
@@ -153,8 +175,8 @@ class Case:
 CASES = (
     Case("every_connector", "every connector, per-synapse delays, LIF <-> TDE loop, bias",
          lambda: (every_connector(), noise(150.0, 400.0, 8, 8, 2), 400.0)),
-    Case("tde_latch", "TDE latch: 19 fac/trig intervals, no recapture, flush then re-arm", _tde_latch),
-    Case("bursts_refractory", "threshold drive, spikes every step, fractional refractory", _bursts_and_refractory),
+    Case("tde_latch", "TDE latch: 19 fac/trig intervals, no recapture, flush then re-arm, inhibition", _tde_latch),
+    Case("bursts_refractory", "threshold drive, spikes every step, fractional and long refractory", _bursts_and_refractory),
     Case("flush_delays", "decay to the 2^-15 flush, delays up to 16 steps, dt 0.5 ms", _flush_and_long_delays),
     Case("delta_channels_sparse", "DeltaLIF jumps, polarity channels, Sparse weights", delta_channels_sparse),
 )

@@ -369,11 +369,14 @@ def report_angle(rows: list[dict], out_dir: Path) -> str:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = sorted(rows, key=lambda r: (r["rf"], r["sigma"], r["rotation"]))
-    table = [{k: r[k] for k in ("rf", "sigma", "rotation", "mae_deg", "median_deg", "lag_ms", "mae_at_lag_deg",
-                                "coarse_mae_deg", "active_neurons", "silent", "n_windows")} for r in rows]
-    md = write_table(table, out_dir / "angle_readout",
-                     ["rf", "sigma", "rotation", "mae_deg", "median_deg", "lag_ms", "mae_at_lag_deg",
-                      "coarse_mae_deg", "active_neurons", "silent", "n_windows"])
+    # raw error first; the lag-corrected one is labelled as such (its lag is chosen per cell on the same data)
+    cols = ["rf", "sigma", "rotation", "mae_raw_deg", "median_raw_deg", "coarse_mae_deg", "lag_ms",
+            "mae_lag_corrected_deg", "active_neurons", "silent", "n_windows"]
+    table = [{**{k: r[k] for k in ("rf", "sigma", "rotation", "coarse_mae_deg", "lag_ms", "active_neurons",
+                                   "silent", "n_windows")},
+              "mae_raw_deg": r["mae_deg"], "median_raw_deg": r["median_deg"],
+              "mae_lag_corrected_deg": r["mae_at_lag_deg"]} for r in rows]
+    md = write_table(table, out_dir / "angle_readout", cols)
     plt = _plt()
     rfs = sorted({r["rf"] for r in rows})
     sigmas = sorted({r["sigma"] for r in rows})
@@ -402,20 +405,32 @@ def report_angle(rows: list[dict], out_dir: Path) -> str:
     for rf in rfs:
         for s in sigmas:
             rs = [r for r in rows if r["rf"] == rf and r["sigma"] == s]
-            summary.append({"rf": f"{rf}x{rf}", "sigma": s, "mae_deg": round(_mean([r["mae_deg"] for r in rs]), 2),
-                            "mae_at_lag_deg": round(_mean([r["mae_at_lag_deg"] for r in rs]), 2),
+            summary.append({"rf": f"{rf}x{rf}", "sigma": s,
+                            "mae_raw_deg": round(_mean([r["mae_deg"] for r in rs]), 2),
                             "lag_ms": round(_mean([r["lag_ms"] for r in rs]), 1),
+                            "mae_lag_corrected_deg": round(_mean([r["mae_at_lag_deg"] for r in rs]), 2),
                             "active_neurons": round(_mean([r["active_neurons"] for r in rs]), 2)})
     md_sum = write_table(summary, out_dir / "angle_readout_summary",
-                         ["rf", "sigma", "mae_deg", "mae_at_lag_deg", "lag_ms", "active_neurons"])
+                         ["rf", "sigma", "mae_raw_deg", "lag_ms", "mae_lag_corrected_deg", "active_neurons"])
+    raw = [r["mae_deg"] for r in rows if np.isfinite(r["mae_deg"])]
+    cor = [r["mae_at_lag_deg"] for r in rows if np.isfinite(r["mae_at_lag_deg"])]
+    lags = [r["lag_ms"] for r in rows]
+    headline = (f"**Raw error (no lag correction): {min(raw):.0f}–{max(raw):.0f}°** over the {len(raw)} cells. "
+                f"Lag-corrected: {min(cor):.0f}–{max(cor):.0f}° at lags of {min(lags)}–{max(lags)} ms, each lag "
+                "chosen per cell on the same windows it is scored on — an optimistic figure that a live decoder, "
+                "which cannot pick its lag after the fact, does not reach; it measures how far the estimate "
+                "trails the turning direction." if raw and cor and lags else "No scored windows.")
     return "\n".join([
         "### Angle specificity of the readout (circular trajectories)",
         "",
         f"Reference: paper {P.ANGLE_SOURCE}. The paper gives no angle-error numbers; ours: the readout's "
         "population-vector angle per package window (AECP, ΔT 16.7 ms) against the true direction of motion "
-        f"over the package, windows after the first {TRANSIENT_MS:g} ms; `lag_ms` is the delay that "
-        "minimises the error (the estimate trails the turning direction), `active_neurons` the mean number "
+        f"over the package, windows after the first {TRANSIENT_MS:g} ms. `mae_raw_deg` compares each window "
+        "with the direction at that window; `mae_lag_corrected_deg` compares it with the direction `lag_ms` "
+        "earlier, the lag (0–200 ms, chosen per cell) that minimises the error; `active_neurons` the mean number "
         "of readout neurons firing per window (breadth of the tuning; the paper's 'overlap').",
+        "",
+        headline,
         "",
         md_sum,
         "",
@@ -539,13 +554,14 @@ def report_network(rows: list[dict], out_dir: Path) -> str:
     dtab = [{"connection": d["connection"], "ours_ms": d["delay_ms"], "paper_ms": paper_delay(d["connection"])}
             for d in r3["delays"]]
     md_d = write_table(dtab, out_dir / "synaptic_delays", ["connection", "ours_ms", "paper_ms"])
-    ltab = [{"quantity": "network latency (sum of delays input -> readout, ms)", "ours": r3["latency_ms"],
-             "paper": P.NETWORK_LATENCY_MS},
-            {"quantity": "reaction time = ΔT + latency (ms)", "ours": r3["reaction_ms"], "paper": P.REACTION_TIME_MS},
-            {"quantity": "measured: package release -> first ds_wta spike after >= 50 ms of WTA silence "
+    ltab = [{"quantity": "measured: package release -> first ds_wta spike after >= 50 ms of WTA silence "
                          f"(median of {r3['n_onsets']} onsets, ms)",
              "ours": r3["measured_wta_delay_ms"], "paper": None},
-            {"quantity": "mean AECP package length (ms)", "ours": r3["mean_package_ms"], "paper": None}]
+            {"quantity": "configured network latency: sum of synaptic delays input -> readout (ms; a setting, "
+                         "not a measurement)", "ours": r3["latency_ms"], "paper": P.NETWORK_LATENCY_MS},
+            {"quantity": "configured reaction time = ΔT + summed delays (ms; a setting)", "ours": r3["reaction_ms"],
+             "paper": P.REACTION_TIME_MS},
+            {"quantity": "measured: mean AECP package length (ms)", "ours": r3["mean_package_ms"], "paper": None}]
     md_l = write_table(ltab, out_dir / "latency", ["quantity", "ours", "paper"])
     # energy, per 16.7 ms window, RF 3 run
     scale = P.ACCUMULATION_MS / r3["duration_ms"]

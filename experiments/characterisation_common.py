@@ -27,10 +27,10 @@ import numpy as np
 from pinball_model import DIRECTIONS, ds_name
 from pinball_model.decode import N_READOUT, WTA_DIRECTIONS, ds_sizes_for
 from snn_graph.cache import cache_dir as cache_dir_of
+from snn_graph.cache import source_fingerprint
 
 from .base import compiled
 
-CACHE_VERSION = "char-v1"
 ROI = 128
 FIELD = 256.0
 SCALE = ROI / FIELD  # input px per simulator px (the camera ROI sees the 256 px field on 128 px)
@@ -271,8 +271,9 @@ _ARRAY_KEYS = ("w0", "w1", "p0", "p1", "n_events", "wta", "ds", "readout", "filt
 
 def line_windows_cached(traj: dict, rf_size: int, dt_ms: float, backend: str, sigma_deg: float = 30.0,
                         n_evt: int = 500, seed: int = 0, mfr_bin_ms: float = 100.0) -> dict:
-    """``simulate_windows`` through a small on-disk cache keyed by every input."""
-    key = json.dumps([CACHE_VERSION, traj, rf_size, dt_ms, backend, sigma_deg, n_evt, seed, mfr_bin_ms],
+    """``simulate_windows`` through a small on-disk cache keyed by every input and by the source fingerprint of
+    the code that computes it (a change to any of it recomputes)."""
+    key = json.dumps([source_fingerprint(), traj, rf_size, dt_ms, backend, sigma_deg, n_evt, seed, mfr_bin_ms],
                      sort_keys=True)
     h = hashlib.sha1(key.encode()).hexdigest()[:20]
     d = cache_dir()

@@ -93,13 +93,36 @@ def binary_report(rows: list[dict], out_dir: Path) -> str:
     lines = [
         "## Closed loop, binary-gate regime (paper Table tab:human_test, Figure fig:exp1Economy)", "",
         f"{len(rows)} run(s) on backend `{backend}`, {eps} episodes in all. Hits per run and actions per run "
-        "are per 100 episodes in the paper; ours are per run of the episodes played.", "", md, "",
+        "are per 100 episodes in the paper; ours are per run of the episodes played.", "",
+        *game_caveats(rows, n), md, "",
         f"Wall time per package (program.step): {_mean(rows, 'step_ms_mean'):.1f} ms mean, "
-        f"loop {_mean(rows, 'loop_ms_per_package'):.1f} ms per package; simulated reaction "
-        f"{_mean(rows, 'reaction_ms_mean'):.1f} ms (package + network latency; paper 21.7 ms).", "",
+        f"loop {_mean(rows, 'loop_ms_per_package'):.1f} ms per package; reaction "
+        f"{_mean(rows, 'reaction_ms_mean'):.1f} ms = measured mean package length + the configured network "
+        "latency (summed synaptic delays; paper 21.7 ms).", "",
         f"![hits vs actions per episode]({fig.name})", "",
     ]
     return "\n".join(lines)
+
+
+def game_caveats(rows: list[dict], paper_npa: dict) -> list[str]:
+    """Where our game differs from the paper's, measured on these runs (empty when nothing to say)."""
+    eps = sum(r.get("episodes", 0) for r in rows)
+    if not eps:
+        return []
+    drains = sum(r.get("drains", 0) for r in rows)
+    timeouts = eps - drains
+    hpe = sum(r.get("hits", 0) for r in rows) / eps
+    ratio = hpe / paper_npa["hits_per_episode"] if paper_npa.get("hits_per_episode") else float("nan")
+    out = ["**Not like for like with the paper's game** (measured on these runs):", ""]
+    out.append(f"- {timeouts} of {eps} balls ({100.0 * timeouts / eps:.0f} %) ended at the episode time limit "
+               "instead of draining; the paper's balls drain.")
+    if ratio > 2 or ratio < 0.5:
+        out.append(f"- {hpe:.2f} hits per ball, {ratio:.1f}x the paper's {paper_npa['hits_per_episode']}: our "
+                   "table (`sim.table.upstream_table`) returns a struck ball to the flippers through its inlanes, "
+                   "and has no hit boost; in the authors' game a hit multiplies the reflected velocity by 55.5 "
+                   "(capped at 1000 px/s) and the ball mostly drains through the 128 px centre gap. Hit rates "
+                   "compare; hits and actions per ball do not.")
+    return out + [""]
 
 
 def _economy_figure(table, rows, path):

@@ -5,13 +5,16 @@
 - every cell's result is appended to ``out_dir/<experiment>/cells.jsonl`` as
   soon as it finishes (one JSON line: ``{"key", "cell", "result", "seconds"}``),
   so an interrupted run loses at most the cells in flight, and a rerun skips
-  every cell whose key is already there;
+  every cell whose key is already there *and* whose ``fingerprint`` (a hash of
+  the project's result-computing sources, ``snn_graph.cache.source_fingerprint``)
+  is the current one: a cell computed by other code is recomputed, never mixed in;
 - cells run in parallel: local processes by default (one per core), or on an
   existing Dask distributed cluster (``cluster="tcp://host:8786"``) or Ray
   cluster (``cluster="ray://host:10001"`` or ``"ray"`` for a local one) — the
   same cells, no code change;
 - then each experiment's ``report`` writes its tables and figures and the
-  sections are joined into ``out_dir/report.md``.
+  sections are joined into ``out_dir/report.md``, whose header and sections say
+  how complete each grid is ("6 of 10 cells"), computed from what is on disk.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+
+from snn_graph.cache import source_fingerprint
 
 from .base import EXPERIMENTS, cell_key
 
@@ -42,8 +47,9 @@ def available() -> dict:
     return dict(sorted(EXPERIMENTS.items(), key=lambda kv: (kv[1].order, kv[0])))
 
 
-def _done(path: Path, repair: bool = False) -> dict[str, dict]:
-    """Finished cells on disk; ``repair`` rewrites the file without a line an interruption cut."""
+def _done(path: Path, repair: bool = False, fingerprint: str | None = None) -> dict[str, dict]:
+    """Finished cells on disk (with ``fingerprint``: only those computed by that code); ``repair`` rewrites the
+    file without a line an interruption cut."""
     out = {}
     if path.exists():
         text = path.read_text()
@@ -52,9 +58,14 @@ def _done(path: Path, repair: bool = False) -> dict[str, dict]:
                 rec = json.loads(line)
             except json.JSONDecodeError:  # a line cut by an interruption
                 continue
-            out[rec["key"]] = rec
+            if isinstance(rec, dict) and "key" in rec and "result" in rec:
+                out[rec["key"]] = rec
         if repair and (text and not text.endswith("\n") or len(out) != len(text.splitlines())):
-            path.write_text("".join(json.dumps(r) + "\n" for r in out.values()))
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_text("".join(json.dumps(r) + "\n" for r in out.values()))
+            os.replace(tmp, path)
+    if fingerprint is not None:
+        out = {k: r for k, r in out.items() if r.get("fingerprint") == fingerprint}
     return out
 
 
@@ -176,16 +187,21 @@ def run(names, out_dir, quick: bool = False, backend: str = "torch", workers: in
             raise GraphError(f"unknown experiment {n!r}", fix=f"known: {', '.join(exps)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    todo, done = [], {}
+    fp = source_fingerprint()
+    todo, done, stale = [], {}, 0
     for n in names:
         path = out / n / "cells.jsonl"
         path.parent.mkdir(parents=True, exist_ok=True)
-        done[n] = _done(path, repair=True)
+        on_disk = _done(path, repair=True)
+        done[n] = {k: r for k, r in on_disk.items() if r.get("fingerprint") == fp}
         for cell in exps[n].cells(quick, backend):
             if cell_key(cell) not in done[n]:
                 todo.append((n, cell))
+                stale += cell_key(cell) in on_disk
     n_done = sum(len(v) for v in done.values())
-    log(f"{len(todo)} cells to run, {n_done} already done in {out}" + (" (resuming)" if n_done else ""))
+    log(f"{len(todo)} cells to run, {n_done} already done in {out}" + (" (resuming)" if n_done else "")
+        + (f"; {stale} of them were computed by other code (source fingerprint is now {fp}) and are recomputed"
+           if stale else ""))
     if todo:
         ex = executor(workers, cluster)
         futures = {}
@@ -200,7 +216,8 @@ def run(names, out_dir, quick: bool = False, backend: str = "torch", workers: in
             for fut in ex.as_completed(list(futures)):
                 n, cell = futures[fut]
                 result, seconds = _result(fut, ex)
-                rec = {"key": cell_key(cell), "cell": cell, "result": result, "seconds": round(seconds, 3)}
+                rec = {"key": cell_key(cell), "cell": cell, "result": result, "seconds": round(seconds, 3),
+                       "fingerprint": fp}
                 with open(out / n / "cells.jsonl", "a") as f:  # written as it finishes
                     f.write(json.dumps(rec) + "\n")
                 done[n][rec["key"]] = rec
@@ -227,25 +244,54 @@ def _relink(md: str, out: Path, name: str) -> str:
     return re.sub(r"(!?\[[^\]]*\])\(([^)\s]+)\)", fix, md)
 
 
+def completeness(exp, out: Path, quick: bool, backend: str, fingerprint: str) -> tuple[int, int, int]:
+    """(cells of the grid done by the current code, cells in the grid, cells on disk from other code)."""
+    keys = {cell_key(c) for c in exp.cells(quick, backend)}
+    on_disk = _done(out / exp.name / "cells.jsonl")
+    current = sum(1 for k, r in on_disk.items() if k in keys and r.get("fingerprint") == fingerprint)
+    other = sum(1 for k, r in on_disk.items() if k in keys and r.get("fingerprint") != fingerprint)
+    return current, len(keys), other
+
+
+def _completeness_note(done: int, total: int, other: int) -> str:
+    if done == total:
+        return ""
+    note = f"**Incomplete: {done} of {total} cells** of this grid are in these results"
+    if other:
+        note += f" ({other} more on disk were computed by other code and are left out)"
+    return note + "; rerun `snn-pinball reproduce` into the same folder to finish it.\n\n"
+
+
 def write_report(names, out: Path, quick: bool, backend: str) -> Path:
     exps = available()
-    sections = []
+    fp = source_fingerprint()
+    sections, status = [], []
     wall = 0.0
     for n in sorted(names, key=lambda k: (exps[k].order, k)):
         exp = exps[n]
-        recs = list(_done(out / n / "cells.jsonl").values())
+        recs = list(_done(out / n / "cells.jsonl", fingerprint=fp).values())
         keys = {cell_key(c) for c in exp.cells(quick, backend)}
         rows = [dict(r["cell"], **r["result"]) for r in recs if r["key"] in keys]
         wall += sum(r["seconds"] for r in recs if r["key"] in keys)
+        done, total, other = completeness(exp, out, quick, backend, fp)
+        status.append((exp.title, done, total))
         body = exp.report(rows, out / n)
         body = _relink(body, out, n)
         # an experiment's own headings sit below the section's
         body = "\n".join("#" + line if line.startswith("#") else line for line in body.splitlines())
-        sections.append(f"## {exp.title}\n\n{body.strip()}\n")
+        sections.append(f"## {exp.title}\n\n{_completeness_note(done, total, other)}{body.strip()}\n")
+    grid = "quick grid" if quick else "full grid"
+    missing = [f"{title} {d} of {t}" for title, d, t in status if d < t]
+    if missing:
+        rest = "; every other experiment complete" if len(missing) < len(status) else ""
+        state = f"{grid}, **incomplete** (cells done of the grid: {'; '.join(missing)}{rest})"
+    else:
+        state = f"{grid}, complete ({sum(t for _, _, t in status)} of {sum(t for _, _, t in status)} cells)"
     head = (f"# Reproduction of \"Can Spiking Neural Networks play pinball?\"\n\n"
-            f"Backend `{backend}`, {'quick grid' if quick else 'full grid'}; "
-            f"{wall / 60:.1f} CPU-minutes of cells. Every table is also a CSV beside its Markdown; "
-            f"the paper's figures are quoted with their source.\n")
+            f"Backend `{backend}`, {state}; {wall / 60:.1f} CPU-minutes of cells; source fingerprint `{fp}`. "
+            f"Every table is also a CSV beside its Markdown; the paper's figures are quoted with their source.\n")
     report = out / "report.md"
-    report.write_text(head + "\n" + "\n".join(sections))
+    tmp = report.with_name(report.name + ".tmp")
+    tmp.write_text(head + "\n" + "\n".join(sections))
+    os.replace(tmp, report)
     return report

@@ -82,7 +82,7 @@ def cmd_play(args) -> int:
     from sim.human import play
 
     if not args.human:
-        raise InputError("play needs a player", fix="use --human (the closed-loop player comes later)")
+        raise InputError("play needs a player", fix="use --human to play yourself; the network plays with `snn-pinball loop`")
     if args.balls < 1:
         raise InputError(f"--balls {args.balls} must be >= 1", fix="e.g. --balls 100 (the paper's study)")
     _out_dir_ok(args.out, "--out")

@@ -1,17 +1,56 @@
-"""Where the project keeps what is slow to build (Brian2 code, sPyNNaker reports, shared simulations).
+"""Where the project keeps what is slow to build, and how cached results are tied to the code that made them.
 
-Inside the project's own ``.cache`` folder, never in $HOME; ``SNN_COMPILE_CACHE``
-moves every cache of the project at once.
+Two roots, both inside the project's own ``.cache`` folder, never in $HOME:
+
+- ``build_cache_dir``: compiled code (Brian2's generated C++ and Cython). Moved with
+  ``SNN_COMPILE_BUILD_CACHE``.
+- ``cache_dir``: results (shared simulations, sPyNNaker reports). ``SNN_COMPILE_CACHE`` moves them (the test
+  suite points it at a temporary folder, so tests never write results into the checkout).
+
+A cached result carries ``source_fingerprint()``: a hash of every source file that computes results. A result
+whose fingerprint differs was made by other code and is recomputed, never mixed in.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
 PROJECT = Path(__file__).resolve().parents[1]
 
+#: The packages whose code (and data files) decide a simulation's or an experiment's numbers.
+RESULT_PACKAGES = ("snn_graph", "backends", "events", "pinball_model", "sim", "closed_loop", "experiments")
+_SUFFIXES = (".py", ".yaml", ".json", ".npz")
+
 
 def cache_dir(name: str) -> Path:
-    """``<cache root>/<name>`` (not created)."""
+    """``<result cache root>/<name>`` (not created)."""
     return Path(os.environ.get("SNN_COMPILE_CACHE") or PROJECT / ".cache") / name
+
+
+def build_cache_dir(name: str) -> Path:
+    """``<build cache root>/<name>`` (not created): compiled code, kept between runs and test sessions."""
+    return Path(os.environ.get("SNN_COMPILE_BUILD_CACHE") or PROJECT / ".cache") / name
+
+
+_FINGERPRINTS: dict = {}
+
+
+def source_fingerprint(packages: tuple[str, ...] = RESULT_PACKAGES, root: Path | None = None) -> str:
+    """16 hex digits of SHA-256 over the relative path and bytes of every source and data file of ``packages``.
+
+    Files are listed once per process and re-hashed only when their size or modification time changes."""
+    root = Path(root or PROJECT)
+    files = sorted(p for pkg in packages for p in (root / pkg).rglob("*")
+                   if p.suffix in _SUFFIXES and p.is_file() and "__pycache__" not in p.parts)
+    stamp = tuple((str(p), p.stat().st_mtime_ns, p.stat().st_size) for p in files)
+    key = (str(root), packages)
+    if key in _FINGERPRINTS and _FINGERPRINTS[key][0] == stamp:
+        return _FINGERPRINTS[key][1]
+    h = hashlib.sha256()
+    for p in files:
+        h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
+    digest = h.hexdigest()[:16]
+    _FINGERPRINTS[key] = (stamp, digest)
+    return digest

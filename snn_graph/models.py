@@ -260,9 +260,4 @@ def make_model(kind: str, params: dict):
     return cls(**values)
 
 
-def receptor_sign(receptor: str) -> int:
-    """+1 for excitatory-type receptors, -1 for inhibitory."""
-    return -1 if receptor == "inhibitory" else 1
-
-
 ALL_RECEPTORS = ("excitatory", "inhibitory", "facilitation", "trigger")

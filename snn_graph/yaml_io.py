@@ -186,7 +186,7 @@ def _population(name, spec, file, where) -> Population:
     except GraphError as e:
         key_line = None
         for key in params:
-            if repr(key) in e.what:
+            if repr(key) in e.what or f"parameter {key} " in e.what:  # "unknown ... 'key'", "parameter key must"
                 key_line = _line(params, key)
         line = key_line or _line(spec, "model" if "model" in e.what and "parameter" not in e.what else "params")
         raise GraphError(f"population {name!r}: {e.what}", Location(file, line), e.fix) from None

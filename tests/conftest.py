@@ -1,7 +1,52 @@
+import os
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from snn_graph import LIF, TDE, Graph, OneToOne, Population, Projection, SpikeSource, make_events
+
+ROOT = Path(__file__).resolve().parents[1]
+# Results the tests compute (shared simulations, sPyNNaker reports) go to a temporary folder, never into the
+# checkout; compiled Brian2 code stays in the project's build cache (.cache/brian2), as the project keeps it.
+_OWN_CACHE = None if os.environ.get("SNN_COMPILE_CACHE") else tempfile.mkdtemp(prefix="snn-compile-test-cache-")
+if _OWN_CACHE:
+    os.environ["SNN_COMPILE_CACHE"] = _OWN_CACHE
+# What a test run may leave in the checkout: the build cache, bytecode, pytest's own cache, the environments.
+_MAY_CHANGE = {".git", ".venv", ".venv-lava", ".pytest_cache", "__pycache__", "mutants"}
+
+
+def _checkout_files() -> dict[str, tuple[int, int]]:
+    out = {}
+    for d, dirs, files in os.walk(ROOT):
+        rel = Path(d).relative_to(ROOT)
+        dirs[:] = [x for x in dirs if x not in _MAY_CHANGE and (rel / x).as_posix() != ".cache/brian2"]
+        for f in files:
+            st = (Path(d) / f).stat()
+            out[(rel / f).as_posix()] = (st.st_mtime_ns, st.st_size)
+    return out
+
+
+def pytest_sessionstart(session):
+    session.config._checkout_before = _checkout_files()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Tests never write into the checkout: any file they created or changed there fails the run."""
+    if _OWN_CACHE:
+        import shutil
+
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
+    before = getattr(session.config, "_checkout_before", None)
+    if before is None or os.environ.get("SNN_COMPILE_ALLOW_CHECKOUT_WRITES"):
+        return
+    after = _checkout_files()
+    changed = sorted(k for k, v in after.items() if before.get(k) != v)
+    if changed:
+        print(f"\nthe tests wrote into the checkout ({len(changed)} file(s)): {', '.join(changed[:10])}"
+              " -- write to tmp_path or the SNN_COMPILE_CACHE folder instead")
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 def events_at(steps_and_pixels, width=1):

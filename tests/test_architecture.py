@@ -143,16 +143,23 @@ def test_the_checks_catch_what_they_guard(tmp_path, code, fails):
     assert bool(list(nx.simple_cycles(g))) == (fails == "cycle")
 
 
-def test_every_cache_lives_in_the_project(monkeypatch):
+def test_every_cache_lives_in_the_project(monkeypatch, tmp_path):
     """A moved module must not move its cache out of the project (the characterisation cache once did)."""
     from backends.brian2.program import cache_root
     from backends.spinnaker.virtual import cache_dir as spinnaker_cache
     from experiments.characterisation_common import cache_dir as characterisation_cache
 
-    monkeypatch.delenv("SNN_COMPILE_CACHE", raising=False)
-    monkeypatch.delenv("SNN_PINBALL_CACHE", raising=False)
+    from snn_graph.cache import cache_dir
+
+    for var in ("SNN_COMPILE_CACHE", "SNN_COMPILE_BUILD_CACHE", "SNN_PINBALL_CACHE"):
+        monkeypatch.delenv(var, raising=False)
     assert cache_root() == ROOT / ".cache" / "brian2"
     assert spinnaker_cache() == ROOT / ".cache" / "spinnaker"
-    assert characterisation_cache() == ROOT / ".cache" / "characterisation"
-    monkeypatch.setenv("SNN_COMPILE_CACHE", "/tmp/elsewhere")
+    assert cache_dir("characterisation") == ROOT / ".cache" / "characterisation"
+    # results move with SNN_COMPILE_CACHE (the test suite's temporary folder), compiled code stays
+    monkeypatch.setenv("SNN_COMPILE_CACHE", str(tmp_path / "results"))
+    assert characterisation_cache() == tmp_path / "results" / "characterisation"
+    assert spinnaker_cache() == tmp_path / "results" / "spinnaker"
+    assert cache_root() == ROOT / ".cache" / "brian2"
+    monkeypatch.setenv("SNN_COMPILE_BUILD_CACHE", "/tmp/elsewhere")
     assert cache_root() == Path("/tmp/elsewhere/brian2")

@@ -25,7 +25,10 @@ def _check_consistent(m, n):
     assert m["packages"] > 0 and m["sim_s"] > 0
 
 
-def test_network_latency_is_the_papers_5_ms():
+def test_configured_latency_is_the_papers_5_ms():
+    """A configuration check, not a measurement: the summed synaptic delays of pinball.yaml's longest
+    input -> readout path. The measured onset (package release -> first ds_wta spike) is in
+    tests/test_experiments_characterisation.py."""
     from pinball_model import load_pinball
 
     assert network_latency_ms(load_pinball()) == 5.0  # 1 + 1 + 2 (facilitation) + 1
@@ -57,17 +60,42 @@ def test_solid_regime_counts_bounces():
     assert 0.0 <= m["conversion_rate"] <= 1.0
 
 
-def test_network_loop_on_torch_plays_and_is_deterministic():
+#: The network's measured binary-gate hit rate on torch: 6 runs x 100 balls, docs/reproduction/report.md.
+MEASURED_HIT_RATE = 0.464
+
+
+def _random_player(seed, frames, p_press, max_episode_s):
+    """Chance: the same game pressing each flipper at random frames, as often as the network acted."""
+    from sim.pinball import PinballSim
+
+    rng = np.random.default_rng(seed)
+    sim = PinballSim("binary", seed=seed, max_episode_s=max_episode_s, log_ground_truth=False)
+    sim.reset()
+    for _ in range(frames):
+        sim.step(bool(rng.random() < p_press), bool(rng.random() < p_press))
+    return sim.metrics()
+
+
+def test_network_loop_on_torch_plays_better_than_chance_near_its_level_and_is_deterministic():
     pytest.importorskip("numba")
     from backends import compile
     from pinball_model import load_pinball
 
-    loop = ClosedLoop(compile(load_pinball(), "torch"), regime="binary", seed=0, n_episodes=1, max_episode_s=4.0)
+    loop = ClosedLoop(compile(load_pinball(), "torch"), regime="binary", seed=0, n_episodes=3, max_episode_s=15.0)
     a = loop.run()
-    _check_consistent(a, 1)
+    _check_consistent(a, 3)
     assert a["decoder"] == "network" and a["latency_net_ms"] == 5.0
     assert a["step_ms_mean"] > 0 and a["seen_fraction"] > 0.2
     assert 10.0 < a["reaction_ms_mean"] <= 21.7 + 1e-9  # AECP package (<= 16.7 ms) + 5 ms
+    # it plays: 32 actions, 18 hits on this seed (56 %); a random player acting as often hits 1 of 29
+    n = a["actions"]
+    assert n >= 15 and a["hits"] >= 8
+    chance = _random_player(0, int(round(a["sim_s"] * 60)), n / (a["sim_s"] * 60) / 2, 15.0)
+    assert chance["actions"] >= 10 and chance["hit_rate"] < 0.15
+    assert a["hit_rate"] > chance["hit_rate"] + 0.25
+    # and near its measured level: within 3 binomial standard deviations for n actions
+    sigma = np.sqrt(MEASURED_HIT_RATE * (1 - MEASURED_HIT_RATE) / n)
+    assert abs(a["hit_rate"] - MEASURED_HIT_RATE) < 3 * sigma, (a["hit_rate"], sigma)
     b = loop.run()
     assert {k: b[k] for k in CONSISTENT + ("packages", "events")} == \
         {k: a[k] for k in CONSISTENT + ("packages", "events")}
@@ -128,3 +156,16 @@ def test_cli_loop_writes_metrics_and_picture(tmp_path, capsys):
         assert (tmp_path / f).stat().st_size > 0, f
     with pytest.raises(SystemExit):
         ap.parse_args(["loop", "--size", "s12"])
+
+
+def test_binary_gate_caveats_are_computed_from_the_runs():
+    from experiments.closed_loop import game_caveats, paper_reference
+
+    npa = paper_reference()["binary_gate"]["npa"]
+    rows = [{"episodes": 100, "drains": 76, "hits": 1430}, {"episodes": 50, "drains": 50, "hits": 700}]
+    text = "\n".join(game_caveats(rows, npa))
+    assert "24 of 150 balls (16 %) ended at the episode time limit" in text
+    assert f"14.20 hits per ball, {14.2 / npa['hits_per_episode']:.1f}x the paper's" in text
+    close = "\n".join(game_caveats([{"episodes": 100, "drains": 100, "hits": 70}], npa))
+    assert "0 of 100 balls" in close and "hits per ball" not in close  # within 2x of the paper: no such caveat
+    assert game_caveats([], npa) == []

@@ -43,3 +43,17 @@ def test_a_target_that_computes_otherwise_fails(capsys):
     assert main(["--conformance", "reference:fixed"]) == 1
     out = capsys.readouterr().out
     assert "FAIL" in out and "refused" in out
+
+
+@pytest.mark.parametrize("kernel", ["engine", "cpu", "torch"])
+def test_every_torch_kernel_conforms(kernel):
+    """The conformance cases through each torch path, not only the default one (the fused window kernel
+    and the tensor cells are exact paths too, and otherwise only pinball-scale tests would run them)."""
+    pytest.importorskip("numba")
+    for case in CASES:
+        graph, events, duration = case.build()
+        want = compile(graph, "reference").run(events, duration)
+        got = compile(graph, "torch", kernel=kernel).run(events, duration)
+        for pop in want.spikes:
+            assert np.array_equal(want.times(pop), got.times(pop)), (case.name, pop)
+            assert np.array_equal(want.indices(pop), got.indices(pop)), (case.name, pop)

@@ -101,9 +101,25 @@ def test_speed_model_committed_file():
     assert m.predict(m.mfr_max * 3) == pytest.approx(m.predict(m.mfr_max))  # no extrapolation
     assert m.predict(5.0, units="sim") == pytest.approx(2.0 * m.predict(5.0))
     assert m.predict(-1.0) >= 0.0
-    # calibrated on sim speeds up to 1000 sim px/s = 500 input px/s: mean predictions land near them
+    # calibrated on sim speeds up to 1000 sim px/s = 500 input px/s: mean predictions track them.
     per = q["per_speed_sim_px_s"]
-    assert abs(per["200"]["pred_mean_sim"] - 200) < 200 and abs(per["800"]["pred_mean_sim"] - 800) < 250
+    speeds = range(100, 1000, 100)
+    pred = {s: per[str(s)]["pred_mean_sim"] for s in (*speeds, 1000)}
+    # stored: 222 290 382 489 604 682 704 732 755 @ 100..900, 757 @ 1000 (sim px/s)
+    assert all(pred[a] < pred[b] for a, b in zip(speeds, speeds[1:]))  # faster ball -> larger estimate
+    # each within [0.5, 1.5] x the truth over 200..900 (stored ratios 1.45 .. 0.84). A units slip between
+    # input and sim px (a factor 2) fails it: x2 gives 2.9 @ 200, /2 gives 0.46 @ 800. Left out: 100 (the
+    # MFR floor: the intercept alone is 2 * coef[-1] = 137 sim px/s, ratio 2.2) and 1000 (saturated, 0.76).
+    assert all(0.5 * s <= pred[s] <= 1.5 * s for s in range(200, 1000, 100)), pred
+    # pred_mean_sim is the mean of 2 * polyval(coef, mfr) over that speed's windows. For a quadratic
+    # p(m) = a m^2 + b m + c, E[p(m)] = p(E m) + a Var(m) exactly (no clipping: mfr_max is the data's
+    # largest MFR; no floor: p(0) > 0 and p increases), so the stored per-speed MFR mean/std, the stored
+    # coefficients and the sim/input scale must reproduce it: a stale quality block or a units slip fails.
+    assert len(m.coef) <= 3 and m.predict(0.0) > 0
+    a2 = m.coef[-3] if len(m.coef) == 3 else 0.0
+    for s, p in per.items():
+        expect = m.sim_px_per_input_px * (np.polyval(m.coef, p["mfr_mean"]) + a2 * p["mfr_std"] ** 2)
+        assert p["pred_mean_sim"] == pytest.approx(expect, rel=1e-9), s
 
 
 def test_fit_recovers_and_refuses():
@@ -162,7 +178,15 @@ def test_decode_state_on_network_output(program):
     phis = [s.phi for s in states if s.phi is not None]
     assert np.median([abs((p - ang + 180) % 360 - 180) for p in phis]) < 20
     vs = [s.v for s in states if s.v is not None]
-    assert 100 < np.median(vs) < 500  # 250 input px/s, through the camera-calibrated model
+    # 250 input px/s = 500 sim px/s. Derived band: the calibration's own windows at 500 sim px/s had
+    # MFR mean 13.2, std 3.5; their +-2 std MFR range, through the model, is [192, 391] input px/s (the
+    # calibration's RMSE, 84.5 input px/s, would give the looser 250 +- 169). Measured: median 211
+    # (21 windows, 195..224). A factor-2 units slip (422 or 105) falls outside.
+    cal = model.quality["per_speed_sim_px_s"]["500"]
+    lo, hi = model.predict([cal["mfr_mean"] - 2 * cal["mfr_std"], cal["mfr_mean"] + 2 * cal["mfr_std"]])
+    assert lo < np.median(vs) < hi, (lo, np.median(vs), hi)
+    # one constant speed: the window-to-window scatter stays below the model's RMSE (measured std 6.1)
+    assert np.std(vs) < model.quality["rmse_input_px_s"]
     vx, vy = states[-1].velocity()
     assert vy < 0 and abs(vx) < abs(vy)  # up = -y in image coordinates
     # without a speed model: no speed, the rest decoded

@@ -112,10 +112,13 @@ def test_sparse_refuses_negative_factors_and_bad_indices():
         Graph(g_pops, [Projection("s", "n", Sparse(np.array([0]), np.array([5]), np.array([1.0])))])
 
 
-def test_spinnaker_writes_delta_weights_the_board_turns_back_into_the_ir_jump(tmp_path):
+@pytest.mark.parametrize("dt", [1.0, 0.5])
+def test_spinnaker_writes_delta_weights_the_board_turns_back_into_the_ir_jump(tmp_path, dt):
     """sPyNNaker's IF_curr_delta steps v by (w_pynn / dt) * (1 - exp_tc) * R: the written weight must
-    make that the IR weight."""
-    g = one_neuron(3.5)
+    make that the IR weight (at dt 0.5 too, where multiplying and dividing by dt differ)."""
+    from dataclasses import replace
+
+    g = replace(one_neuron(3.5), dt=dt)
     out = compile(g, "spinnaker").write(tmp_path / "dep")
     text = out.read_text()
     assert "IF_curr_delta" in text

@@ -9,6 +9,7 @@ import pytest
 
 import experiments.characterisation as C
 from experiments import EXPERIMENTS
+from pinball_model.speed import SpeedModel
 
 TINY = {"step": 500.0, "top": 1000.0, "hold_s": 0.4, "cycles": 1}  # 0, 500, 1000, 500 px/s: 1.6 s
 NAMES = ("direction_accuracy", "speed_estimation", "angle_readout", "network_tables")
@@ -80,11 +81,38 @@ def test_speed_cell(rows):
     for r in rows["speed_estimation"]:
         json.dumps(r)
         assert r["n"] == len(r["speed"]) == len(r["mfr"]) > 50
-        assert r["r"] > 0.5  # MFR grows with speed
-        assert r["r2"] == pytest.approx(r["r"] ** 2, abs=1e-3)
-        assert r["rmse"] == pytest.approx(np.sqrt(1 - r["r2"]), abs=1e-3)
+        # MFR grows with speed. Measured r 0.77 (dir 0) and 0.75 (dir 90), n 90/91; the committed speed
+        # calibration has r 0.79 over 27k windows. Without a relation r would be ~N(0, 1/sqrt(n) = 0.105),
+        # so 0.5 is ~5 sigma above chance (a shuffled pairing measures 0.13 and 0.16).
+        assert r["r"] > 0.5
+        # Recompute the metrics independently from the scored windows the row stores (mfr rounded to 3
+        # decimals, hence abs=1e-3): Pearson r by hand, then the OLS of z(speed) on z(mfr), whose slope is
+        # r and intercept 0, so residual e = z(v) - r z(x). A wrong pairing of windows, metrics computed on
+        # other windows, or errors left in raw units (px/s instead of z units) fail these.
+        x, v = np.asarray(r["mfr"], float), np.asarray(r["speed"], float)
+        dx, dv = x - x.mean(), v - v.mean()
+        r_ind = (dx * dv).sum() / np.sqrt((dx ** 2).sum() * (dv ** 2).sum())
+        zx, zv = dx / np.sqrt((dx ** 2).mean()), dv / np.sqrt((dv ** 2).mean())
+        e = zv - r_ind * zx
+        assert r["r"] == pytest.approx(r_ind, abs=1e-3)
+        assert r["r2"] == pytest.approx(1.0 - (e ** 2).mean(), abs=1e-3)  # var(z(v)) = 1
+        assert r["rmse"] == pytest.approx(np.sqrt((e ** 2).mean()), abs=1e-3)
+        assert r["mae"] == pytest.approx(np.abs(e).mean(), abs=1e-3)  # not a function of r alone
+        # per speed: [mean z-MFR, std z-MFR, mean MFR, n] of the same windows
+        assert set(r["per_speed"]) == {f"{s:g}" for s in np.unique(v)} == {"0", "500", "1000"}
+        for s, (mz, sz, mm, n) in r["per_speed"].items():
+            sel = v == float(s)
+            assert n == sel.sum() and mm == pytest.approx(x[sel].mean(), abs=1e-3)
+            assert mz == pytest.approx(zx[sel].mean(), abs=1e-3) and sz == pytest.approx(zx[sel].std(), abs=1e-3)
         means = [r["per_speed"][s][2] for s in ("0", "500", "1000")]
         assert means[0] < means[1] < means[2]
+        # the MFR is in the speed calibration's units (spikes/neuron/s of the winning DS population, same
+        # rf 3 / 16.7 ms): each level's mean lies within one std of the committed calibration's windows
+        # at that speed (stored 13.2 +- 3.5 @ 500 and 20.4 +- 7.2 @ 1000 sim px/s; measured 12.5/12.1 and
+        # 18.6/17.8). A rate per ms, or per population instead of per neuron, is off by 1000x or ~450x (the DS sizes).
+        cal = SpeedModel.load().quality["per_speed_sim_px_s"]
+        for s in ("500", "1000"):
+            assert abs(r["per_speed"][s][2] - cal[s]["mfr_mean"]) < cal[s]["mfr_std"], s
     up = rows["speed_estimation"][1]
     assert len(up["mfr_series"]) == 8 and len(up["mfr_series"][0]) == len(up["series_speed"])
     assert "mfr_series" not in rows["speed_estimation"][0]
@@ -106,7 +134,15 @@ def test_network_cell(rows):
     r = rows["network_tables"][0]
     json.dumps(r)
     assert r["total_neurons"] == 24620 and r["neurons"]["segment_map"] == 484
+    # configuration checks (the summed delays of the network, and ΔT + that sum), not measurements
     assert r["latency_ms"] == 5.0 and r["reaction_ms"] == pytest.approx(21.7)
+    # the measurement: package release -> first ds_wta spike (after >= 50 ms of WTA silence), in spikes.
+    # No spike can arrive before the summed delays (5 steps = 5 ms); a backend that dropped a delay
+    # would answer earlier.
+    # And it answers within one package window (ΔT 16.7 ms) plus the delays, i.e. before the package after
+    # next is due. Measured: 14.0 ms (median of 5 onsets).
+    print("measured onset", r["measured_wta_delay_ms"], "ms over", r["n_onsets"], "onsets")
+    assert r["n_onsets"] >= 3 and r["latency_ms"] <= r["measured_wta_delay_ms"] <= r["reaction_ms"]
     assert r["latency_path"][0] == "input" and r["latency_path"][-1] in ("ds_wta", "angle_readout")
     d = {x["connection"]: x["delay_ms"] for x in r["delays"]}
     assert d["segment_map->ds:facilitation"] == "2" and d["segment_map->ds:trigger"] == "1"
@@ -142,3 +178,22 @@ def test_reports_write_files(rows, tmp_path):
     assert "0.873" in (tmp_path / "speed_estimation" / "speed_estimation.md").read_text()
     assert "148" in (tmp_path / "network_tables" / "dynamic_power.md").read_text()
     assert "24620" in (tmp_path / "network_tables" / "neuron_count.md").read_text()
+
+
+def test_angle_report_states_the_raw_error_first_and_labels_the_lag_correction(rows, tmp_path):
+    rs = rows["angle_readout"]
+    md = EXPERIMENTS["angle_readout"].report(rs, tmp_path)
+    raw = [r["mae_deg"] for r in rs]
+    assert f"**Raw error (no lag correction): {min(raw):.0f}–{max(raw):.0f}°**" in md
+    assert md.index("Raw error") < md.index("Lag-corrected") and "chosen per cell on the same windows" in md
+    header = (tmp_path / "angle_readout.md").read_text().splitlines()[0]
+    cols = [c.strip() for c in header.strip("|").split("|")]
+    assert cols.index("mae_raw_deg") < cols.index("lag_ms") < cols.index("mae_lag_corrected_deg")
+    assert "mae_deg" not in cols  # no unlabelled error column
+
+
+def test_network_report_labels_configured_latency(rows, tmp_path):
+    EXPERIMENTS["network_tables"].report(rows["network_tables"], tmp_path)
+    lines = (tmp_path / "latency.md").read_text().splitlines()[2:]
+    assert lines[0].startswith("| measured:")  # the measurement first
+    assert all(("configured" in x) for x in lines if "latency" in x and "measured" not in x)

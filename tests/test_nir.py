@@ -444,3 +444,19 @@ def test_cli_imports_exports_and_dumps(tmp_path, capsys):
     assert_same_network(snn_graph.load(ROOT / "pinball_model" / "pinball.yaml"), snn_graph.load(tmp_path / "p.yaml"))
     assert cli([str(ROOT / "pinball_model" / "pinball.yaml"), "--to-nir", str(tmp_path / "q.nir")]) == 2
     assert "--nir-extensions" in capsys.readouterr().err
+
+
+def test_the_norse_profile_reads_back_per_step_to_the_same_spikes(tmp_path):
+    """Our norse export and our per-step import invert each other: the re-imported network, run by the
+    reference, spikes exactly as the original (a wrong tau, r, reset or threshold on either side breaks it)."""
+    g = _maps_graph()
+    ev, _ = moving_disc(45, 500)
+    ev = ev[ev["t"] < 150_000]
+    ref = compile(g, "reference").run(ev, 150.0)
+    write_nir(g, tmp_path / "norse.nir", profile="norse")
+    back = read_nir(tmp_path / "norse.nir", dt=g.dt * 1e-3, spike="per-step")
+    got = compile(back, "reference").run(ev, 150.0)
+    for name in ("input", "filter_map", "segment_map"):
+        assert len(ref.spikes[name][0]) > 100, name
+        assert np.array_equal(ref.spikes[name][0], got.spikes[name][0]), name
+        assert np.array_equal(ref.spikes[name][1], got.spikes[name][1]), name

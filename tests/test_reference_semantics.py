@@ -34,6 +34,23 @@ def test_lif_with_constant_current_fires_when_the_closed_form_says():
     assert rec.times("n").tolist() == want == [17, 43, 69, 95, 121, 147, 173, 199]
 
 
+@pytest.mark.parametrize("target", ["reference", "torch"])
+def test_v_exactly_at_threshold_spikes_and_a_silent_population_records_integers(target):
+    """v >= v_thresh spikes (not v > v_thresh): with i_offset = (v_thresh - v_rest) / R the fixed point
+    alpha is exactly v_thresh (0.25 * 40 - 60 = -50, all exact in binary), and v_init = v_thresh stays
+    there, so the first update leaves v == v_thresh. A population that never spikes (its fixed point
+    is 0.1 * 40 - 60 = -56 mV) still records int64."""
+    from backends import compile
+
+    lif = LIF(tau_m=10.0, cm=0.25, v_rest=-60.0, v_reset=-70.0, v_thresh=-50.0, tau_refrac=1.0, i_offset=0.25,
+              v_init=-50.0)
+    quiet = LIF(tau_m=10.0, cm=0.25, v_rest=-60.0, v_reset=-70.0, v_thresh=-50.0, tau_refrac=1.0, i_offset=0.1)
+    g = Graph({"n": Population("n", (1,), lif), "q": Population("q", (2,), quiet)}, [])
+    rec = compile(g, target).run(None, 20)
+    assert rec.times("n")[0] == 0
+    assert rec.times("q").dtype == np.int64 and rec.indices("q").dtype == np.int64 and len(rec.times("q")) == 0
+
+
 def run_pair(graph, fac_step, trig_step, duration=200):
     ev = {"fac": events_at([(fac_step, 0)]), "trig": events_at([(trig_step, 0)])}
     return ReferenceProgram(graph).run(ev, duration)
@@ -76,7 +93,9 @@ def test_latch_does_not_recapture_while_the_trigger_current_is_nonzero(sources_t
 
 def test_tde_is_deaf_until_the_flush_zeroes_the_trigger_then_rearms(sources_to_tde):
     g = sources_to_tde()
-    # One trigger of weight 0.2 (tau 20): >= 0.001 for 106 steps, nonzero for 70 more.
+    # One trigger of weight 0.2 (tau 20): >= 0.001 for 106 steps, nonzero for 70 more (derived below): the
+    # first trigger (arriving at step 3) is nonzero through step 177, so a pair at 150 meets a deaf TDE and
+    # one at 260 a re-armed one.
     fac_then_trig = lambda t: ([(t, 0)], [(t + 2, 0)])  # noqa: E731
     for start, fires in ((150, False), (260, True)):
         f0, t0 = fac_then_trig(0)
@@ -86,14 +105,28 @@ def test_tde_is_deaf_until_the_flush_zeroes_the_trigger_then_rearms(sources_to_t
         assert spikes[:100].sum() > 0  # the first pair fires
         second = spikes[start:].sum()
         assert (second > 0) == fires, (start, second)
-    # and the phase boundaries are where the flush and the latch threshold put them:
-    # the latch sees the peak at the arrival step plus 105 decayed values >= 0.001,
-    # then 70 nonzero values below it (these traces are taken after each step's decay)
+    # and the phase boundaries are where the flush and the latch threshold put them. Expected, from
+    # the models.py update in plain floats: the trigger spike (step 2, delay 1) arrives at step 3 and
+    # adds I0 = w * init = 0.2 * 20 (1 - exp(-1/20)) = 0.1951; the traces are taken after each step's
+    # decay, I0 d^k (d = exp(-1/20), k = 1, 2, ...), and flushed to 0 once below 2^-15. Closed form:
+    # k <= 20 ln(I0 / 0.001007) = 105.3 stay >= the latch threshold (the latch sees the peak plus these
+    # 105: 106 steps), k <= 20 ln(I0 2^15) = 175.3 stay nonzero: 70 nonzero values below the threshold.
+    d = math.exp(-1 / 20)
+    i0 = 0.2 * 20 * (1 - d)
+    x, n_above, n_below = i0 * d, 0, 0
+    while x >= LATCH_THRESHOLD:
+        n_above, x = n_above + 1, x * d
+    while x >= FLUSH_THRESHOLD:
+        n_below, x = n_below + 1, x * d
+    assert (n_above, n_below) == (math.floor(20 * math.log(i0 / LATCH_THRESHOLD)),
+                                  math.floor(20 * math.log(i0 / FLUSH_THRESHOLD)) - n_above) == (105, 70)
     ev = {"fac": events_at([(0, 0)]), "trig": events_at([(2, 0)])}
     _, _, trig, _ = step_states(g, ev, 200)
     above = np.flatnonzero(trig >= LATCH_THRESHOLD)
     nonzero = np.flatnonzero(trig != 0)
-    assert above[0] == 3 and 1 + len(above) == 106 and nonzero[-1] - above[-1] == 70
+    assert above.tolist() == list(range(3, 3 + n_above))  # contiguous from the arrival step
+    assert nonzero.tolist() == list(range(3, 3 + n_above + n_below))  # then exactly 0 (the flush)
+    assert trig[3] == pytest.approx(i0 * d, rel=1e-12)
 
 
 @pytest.mark.parametrize("delay", [1, 2, 5])

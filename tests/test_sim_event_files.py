@@ -100,22 +100,60 @@ def test_spinning_dot_circle_is_the_readmes():
     assert traj.fit_rms_px < 3  # the path really is a circle
 
 
+def evt3_payload(path):
+    """The 16-bit words after the header: (type = bits 15..12, value = bits 11..0)."""
+    data = path.read_bytes()
+    start = data.index(b"% system_ID 48\n") + len(b"% system_ID 48\n")  # the header's last line
+    w = np.frombuffer(data[start:], "<u2").astype(np.int64)
+    return w >> 12, w & 0xFFF
+
+
+def evt3_spec_walk(typ, val):
+    """Straight from the EVT 3.0 spec, independent of events.files: CD events per word
+    (ADDR_X 0x2: one; VECT_12 0x4 / VECT_8 0x5: one per set bit of 12 / 8), ON events
+    (polarity bit 11 of ADDR_X, or of the last VECT_BASE_X 0x3), and per word how many
+    TIME_HIGH (0x8) changes and TIME_LOW (0x6) back-steps (time below the previous
+    TIME_LOW's) came before it."""
+    bits12 = np.unpackbits(val.astype(">u2").view(np.uint8)).reshape(-1, 16).sum(1).astype(np.int64)
+    bits8 = np.unpackbits((val & 0xFF).astype(np.uint8)[:, None], axis=1).sum(1).astype(np.int64)
+    n = np.where(typ == 0x2, 1, 0) + np.where(typ == 0x4, bits12, 0) + np.where(typ == 0x5, bits8, 0)
+    last_base = np.maximum.accumulate(np.where(typ == 0x3, np.arange(len(typ)), 0))
+    base_p = np.where(typ[last_base] == 0x3, (val[last_base] >> 11) & 1, 0)
+    n_vec = np.where(np.isin(typ, (0x4, 0x5)), n, 0)
+    n_on = int(np.where(typ == 0x2, (val >> 11) & 1, 0).sum() + (n_vec * base_p).sum())
+    steps = np.zeros(len(typ), np.int64)
+    th = prev = None
+    for k in np.flatnonzero((typ == 0x8) | (typ == 0x6)):
+        if typ[k] == 0x8:
+            steps[k] = th is not None and val[k] != th
+            th = int(val[k])
+        else:
+            t = (th << 12) | int(val[k])
+            steps[k] = prev is not None and t < prev
+            prev = t
+    return n, n_on, np.cumsum(steps)
+
+
 def test_evt3_street_duration_is_the_time_high_span():
     """The right duration is 8.8 ms, not 53.9 ms: every event time must lie in the
     span of the file's TIME_HIGH words (bits 23..12 of the 24-bit time base)."""
     ev = read_events(need(EVT3))
-    assert len(ev) == 219_596
+    typ, val = evt3_payload(EVT3)
+    # the file holds only these word types (no EM 0x1, trigger 0xA, other 0xE), so the spec walk counts all CD events
+    assert set(np.unique(typ).tolist()) <= {0x0, 0x2, 0x3, 0x4, 0x5, 0x6, 0x8}
+    n, n_on, _ = evt3_spec_walk(typ, val)
+    assert len(ev) == n.sum() == 219_596  # the README's count, derived from the payload words
     assert_valid(ev, (1280, 720))
     assert 8.7 < (ev["t"][-1] - ev["t"][0]) / 1000 < 8.9
-    data = EVT3.read_bytes()
-    start = data.index(b"% system_ID 48\n") + len(b"% system_ID 48\n")  # the header's last line
-    w = np.frombuffer(data[start:], "<u2")
-    th = (w[(w >> 12) == 0x8] & 0xFFF).astype(np.int64)
-    assert th.min() == 2861 and th.max() == 2863
+    th = val[typ == 0x8]
+    # TIME_HIGH only ever steps by +1 (no gap, no 24-bit wrap) and takes 3 values (2861..2863 in this file),
+    # so the whole file spans less than 3 x 4096 us = 12.3 ms: 53.9 ms cannot be its duration
+    assert set(np.diff(th).tolist()) <= {0, 1} and th.max() - th.min() + 1 == 3
     assert ev["t"].min() >= th.min() << 12 and ev["t"].max() < (th.max() + 1) << 12
+    assert ev["t"][0] >> 12 == th[0] and ev["t"][-1] >> 12 == th[-1]  # first and last events: first and last bases
     info = describe(EVT3)
     assert info.format == "evt3" and info.sensor_size == (1280, 720)
-    assert 0.4 < info.n_on / info.n_events < 0.65
+    assert info.n_events == len(ev) and info.n_on == n_on == (ev["p"] == 1).sum()  # 115,532 ON from the words
 
 
 def test_evt3_differs_from_expelliarmus_only_by_spurious_4096us_overflows():
@@ -127,9 +165,15 @@ def test_evt3_differs_from_expelliarmus_only_by_spurious_4096us_overflows():
     for f in "xyp":
         assert np.array_equal(ours[f], ref[f].astype(ours[f].dtype)), f
     extra = ref["t"].astype(np.int64) - ours["t"]
-    assert (extra % 4096 == 0).all() and (np.diff(extra) >= 0).all()
-    assert extra[-1] == 11 * 4096  # 9 TIME_LOW back-steps + 2 rollovers counted as overflows
-    assert (ref["t"][-1] - ref["t"][0]) / 1000 == pytest.approx(53.857, abs=0.01)
+    # expelliarmus adds 4096 us (one TIME_HIGH unit) at every TIME_HIGH change and at every TIME_LOW back-step.
+    # The spec walk counts both per word (2 changes 2861 -> 2863 and 9 back-steps: 11 in all); spread over
+    # each word's events, that gives its whole offset array, event by event
+    n, _, steps = evt3_spec_walk(*evt3_payload(EVT3))
+    assert np.array_equal(extra, np.repeat(steps, n) * 4096)
+    assert extra[-1] == steps[-1] * 4096 == 11 * 4096
+    # hence its 53.9 ms duration = our 8.801 ms + 11 x 4.096 ms = 53.857 ms, to the microsecond
+    span = int(ref["t"][-1]) - int(ref["t"][0])
+    assert span == int(ours["t"][-1] - ours["t"][0]) + 11 * 4096 == 53_857
 
 
 def test_dvs128_sea_surface_table():
@@ -442,12 +486,23 @@ def test_spinning_dot_fits_the_network_input():
         spinning_dot_input(EVT2, speed_px_s=5000)
 
 
+def input_spikes_expected(ev, width=128):
+    """The input layer's rule (positive polarity, at most one spike per pixel and 1 ms step),
+    applied to the events directly: the number of distinct (step, pixel) of the ON events."""
+    on = ev[ev["p"] == 1]
+    return len(np.unique((on["t"].astype(np.int64) // 1000) * width * width + on["y"].astype(np.int64) * width
+                         + on["x"]))
+
+
 def test_network_consumes_real_recordings():
-    """The sP network on the reference simulator: the fitted spinning dot and a
-    second of DVS128 sea glints reach the filter map. The sea's first second
-    (532 sparse glints) drives the input but no filter cell, so the busiest
-    second is used for the filter-map check."""
-    from pinball_model import PINBALL_YAML
+    """The sP network on the reference simulator, on real sensor output: the
+    input layer takes exactly the recordings' ON events, filter-map cells fire
+    only where input fell into their receptive fields (DVS128 sea glints, the
+    busiest second: the first one's 532 sparse glints drive no filter cell, measured),
+    and on the fitted spinning dot the filter map follows the dot round its circle
+    at the angular speed the time stretch asked for."""
+    from pinball_model import DIRECTIONS, PINBALL_YAML, ds_name
+    from pinball_model.decode import ball_position
     from snn_compile import compile
     from snn_graph import load
 
@@ -455,14 +510,47 @@ def test_network_consumes_real_recordings():
     sea = read_events(need(SEA))
     first = sea[sea["t"] < 1_000_000]
     rec = prog.run(first, 1000.0)
-    assert rec.counts()["input"] > 0
+    assert rec.counts()["input"] == input_spikes_expected(first)  # 180 of the 532 events
     busiest = int(np.bincount(sea["t"] // 1_000_000).argmax())
     window = sea[(sea["t"] >= busiest * 1_000_000) & (sea["t"] < (busiest + 1) * 1_000_000)].copy()
     window["t"] -= busiest * 1_000_000
     rec = prog.run(window, 1000.0)
-    assert rec.counts()["filter_map"] > 0
+    assert rec.counts()["input"] == input_spikes_expected(window)  # 7,261
+    # Locality and causality of input -> filter_map (3x3 kernel, stride 2, pad 1, delay 1). One input spike
+    # at the kernel's largest weight (1.5 x 0.2725) peaks 4.09 mV above rest (tau_syn 5, tau_m 10, R 40,
+    # the models.py update in plain floats); below threshold v responds linearly to its inputs and the gap
+    # is 10 mV, so a filter spike at step t needs >= 3 input spikes in its receptive field before t.
+    # Measured: 69 filter spikes, each with >= 5; with x and y swapped in the mapping 60 of them have < 3.
+    ft, fi = rec.times("filter_map"), rec.indices("filter_map")
+    it, ii = rec.times("input"), rec.indices("input")
+    assert len(ft) > 0
+    for t, i in zip(ft.tolist(), fi.tolist()):
+        in_rf = (np.abs(ii % 128 - 2 * (i % 64)) <= 1) & (np.abs(ii // 128 - 2 * (i // 64)) <= 1) & (it < t)
+        assert in_rf.sum() >= 3, (t, i % 64, i // 64)
 
-    fitted = spinning_dot_input(need(EVT2))
+    fitted = spinning_dot_input(need(EVT2), speed_px_s=500.0)
     rec = prog.run(fitted.events, fitted.duration_ms)
     counts = rec.counts()
-    assert counts["filter_map"] > 1000 and counts["segment_map"] > 0
+    assert counts["input"] == input_spikes_expected(fitted.events)  # 147,696
+    # The filter-map centroid per 20 ms window on the dot's circle (mapped to the input: ROI origin off,
+    # x 128/256). Expected: radius R = sensor radius / 2 (53.3 px), and, the stretch making the dot move at
+    # 500 px/s, 500 / R rad/s = 10.75 deg per window, in the sense of the sensor's rotation (clockwise).
+    x0, y0, w, _ = fitted.roi
+    scale = 128 / w
+    cx, cy = (fitted.sensor.centre[0] - x0) * scale, (fitted.sensor.centre[1] - y0) * scale
+    R = fitted.sensor.radius * scale
+    n_win = int(fitted.duration_ms // 20)  # 32 windows: 650 ms, one revolution
+    pos = [ball_position(rec, window=(20 * k, 20 * (k + 1))) for k in range(n_win)]
+    assert all(p is not None for p in pos)
+    pos = np.array(pos)
+    # radius: measured within 1.0 px of R; bound one filter-cell spacing (2 input px)
+    assert np.abs(np.hypot(pos[:, 0] - cx, pos[:, 1] - cy) - R).max() < 2.0
+    ang = np.degrees(np.unwrap(np.arctan2(-(pos[:, 1] - cy), pos[:, 0] - cx)))  # y up, as blob_trajectory
+    step = np.degrees(500.0 / R * 0.020) * np.sign(fitted.sensor.omega_rad_s)
+    # per window: within 20 % (two centroids each off by <= 1 px move the angle by <= 2 / R rad = 2.15 deg);
+    # measured 9.6 .. 11.4 deg. A wrong time stretch, a mirrored or transposed input fails it
+    assert np.all(np.abs(np.diff(ang) - step) < 0.2 * abs(step)), np.diff(ang)
+    # the whole revolution: the lag cancels; within 3 deg (the end points' 2.15 deg plus margin); measured 0.8
+    assert ang[-1] - ang[0] == pytest.approx(step * (n_win - 1), abs=3.0)
+    # one turn passes every direction: all 8 DS populations take part
+    assert all(counts[ds_name(a)] > 0 for a in DIRECTIONS), counts

@@ -180,8 +180,11 @@ def test_pinball_mapping_report_fits_one_spinn5_board(pinball_map, pinball_graph
     out, report = pinball_map
     text = format_report(report)
     print("\n" + text)
-    (ROOT / ".cache").mkdir(exist_ok=True)
-    (ROOT / ".cache" / "pinball_mapping_report.txt").write_text(text + "\n")
+    from snn_graph.cache import cache_dir
+
+    kept = cache_dir("reports")  # the session's temporary result cache (tests/conftest.py), for a reader to look at
+    kept.mkdir(parents=True, exist_ok=True)
+    (kept / "pinball_mapping_report.txt").write_text(text + "\n")
     assert report["fits"] and "fits one board: yes" in text
     assert report["board_chips"] == 48 and 0 < len(report["chips_used"]) <= 48
     for name, pop in pinball_graph.populations.items():  # every neuron placed exactly once
@@ -342,3 +345,12 @@ def test_fixed_point_decodes_the_same_direction_per_window(pinball_graph):
                 if lead >= 3:
                     assert wa == wb, (speed, angle)
     assert agree >= 0.95 * active, (agree, active)
+
+
+def test_a_model_without_translation_is_a_clear_error():
+    from backends.spinnaker.translation import CELL_TYPES, cell_type
+
+    with pytest.raises(GraphError) as e:
+        cell_type("Izhikevich")
+    assert "model 'Izhikevich' has no SpiNNaker translation" in e.value.what
+    assert e.value.fix == f"add it to backends/spinnaker/translation.py (known: {', '.join(CELL_TYPES)})"

@@ -33,12 +33,18 @@ def test_inputs_are_long_enough():
     assert all(dur >= 2000 for _, dur in INPUTS.values())
 
 
-@pytest.mark.parametrize("name", list(INPUTS))
-def test_float64_is_spike_identical_to_the_reference(reference, float64, name):
-    ref, got = reference[name], float64[name]
+def assert_spike_identical(ref, got):
+    """Every population: the same spike times and indices, in the same order."""
+    assert set(got.spikes) == set(ref.spikes)
     for pop in ref.spikes:
         assert np.array_equal(ref.times(pop), got.times(pop)), pop
         assert np.array_equal(ref.indices(pop), got.indices(pop)), pop
+
+
+@pytest.mark.parametrize("name", list(INPUTS))
+def test_float64_is_spike_identical_to_the_reference(reference, float64, name):
+    ref, got = reference[name], float64[name]
+    assert_spike_identical(ref, got)
     counts = ref.counts()
     layers = ["input", "filter_map", "segment_map", "ds_wta", "angle_readout"]
     assert all(counts[p] > 0 for p in layers), counts  # every layer active: the comparison is not vacuous
@@ -62,16 +68,20 @@ def test_float32_is_close_to_float64(graph, float64):
     counts and 95 % agreement of the decoded direction per 16.7 ms window."""
     prog = TorchProgram(graph, dtype="float32")
     for name, (ev, dur) in INPUTS.items():
-        got, want = prog.run(ev, dur), float64[name]
-        gc, wc = got.counts(), want.counts()
-        rel = {p: abs(gc[p] - wc[p]) / max(wc[p], 1) for p in wc}
-        a, b = windows_direction(got, dur), windows_direction(want, dur)
-        decided = [(x, y) for x, y in zip(a, b) if x is not None or y is not None]
-        agreement = np.mean([x == y for x, y in decided]) if decided else 1.0
-        print(f"{name}: max count error {max(rel.values()):.4f}, direction agreement {agreement:.3f} "
-              f"over {len(decided)} windows, identical spikes: {got.same_spikes(want)}")
-        assert max(rel.values()) <= 0.02, rel
-        assert agreement >= 0.95
+        assert_float32_close(prog.run(ev, dur), float64[name], dur, name)
+
+
+def assert_float32_close(got, want, dur, name):
+    """The float32 bounds of test_float32_is_close_to_float64 (see its docstring)."""
+    gc, wc = got.counts(), want.counts()
+    rel = {p: abs(gc[p] - wc[p]) / max(wc[p], 1) for p in wc}
+    a, b = windows_direction(got, dur), windows_direction(want, dur)
+    decided = [(x, y) for x, y in zip(a, b) if x is not None or y is not None]
+    agreement = np.mean([x == y for x, y in decided]) if decided else 1.0
+    print(f"{name}: max count error {max(rel.values()):.4f}, direction agreement {agreement:.3f} "
+          f"over {len(decided)} windows, identical spikes: {got.same_spikes(want)}")
+    assert max(rel.values()) <= 0.02, rel
+    assert agreement >= 0.95
 
 
 def test_batched_streams_equal_separate_runs(graph):
@@ -131,9 +141,21 @@ def test_clear_errors_for_bad_options(graph):
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU on this machine")
-def test_cuda_is_close_to_cpu(graph, float64):
+def test_cuda_float64_is_spike_identical_to_the_reference(graph, reference):
+    """float64 on CUDA (its defaults: structured connectivity, the torch cells) runs the same
+    operations as the CPU paths that are spike-identical to the reference above
+    (test_structured_connectivity_matches, test_torch_cells_match_without_the_cpu_kernel),
+    so it must be spike-identical too, not merely close."""
+    for name in ("ball 45", "noise"):
+        ev, dur = INPUTS[name]
+        prog = TorchProgram(graph, device="cuda", dtype="float64")
+        assert prog.device.type == "cuda" and prog.connectivity == "structured" and prog.kernel == "torch"
+        assert_spike_identical(reference[name], prog.run(ev, dur))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU on this machine")
+def test_cuda_float32_is_close_to_float64(graph, float64):
+    """float32 only: a tolerance, the same bounds as on the CPU (test_float32_is_close_to_float64)."""
     ev, dur = INPUTS["ball 45"]
-    got = TorchProgram(graph, device="cuda").run(ev, dur)
-    want = float64["ball 45"]
-    gc, wc = got.counts(), want.counts()
-    assert all(abs(gc[p] - wc[p]) <= 0.02 * max(wc[p], 1) for p in wc)
+    got = TorchProgram(graph, device="cuda", dtype="float32").run(ev, dur)
+    assert_float32_close(got, float64["ball 45"], dur, "ball 45 (cuda float32)")

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snn_graph.cache import cache_dir
+from snn_graph.cache import build_cache_dir
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph
 from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD
@@ -60,8 +60,8 @@ EXACT_FLAGS = ["-w", "-O2", "-ffp-contract=off", "-fno-fast-math"]
 
 
 def cache_root() -> Path:
-    """Compiled Brian2 code is kept inside the project (``.cache/brian2``) unless SNN_COMPILE_CACHE says where."""
-    return cache_dir("brian2")
+    """Compiled Brian2 code is kept inside the project (``.cache/brian2``) unless SNN_COMPILE_BUILD_CACHE says where."""
+    return build_cache_dir("brian2")
 
 
 def _routes(graph: Graph):
