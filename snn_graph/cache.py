@@ -40,7 +40,7 @@ _FINGERPRINTS: dict = {}
 def source_fingerprint(packages: tuple[str, ...] = RESULT_PACKAGES, root: Path | None = None) -> str:
     """16 hex digits of SHA-256 over the relative path and bytes of every source and data file of ``packages``.
 
-    Files are listed once per process and re-hashed only when their size or modification time changes."""
+    The files are listed on every call and re-read only when a size or modification time has changed."""
     root = Path(root or PROJECT)
     files = sorted(p for pkg in packages for p in (root / pkg).rglob("*")
                    if p.suffix in _SUFFIXES and p.is_file() and "__pycache__" not in p.parts)
