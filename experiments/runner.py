@@ -47,9 +47,9 @@ def available() -> dict:
     return dict(sorted(EXPERIMENTS.items(), key=lambda kv: (kv[1].order, kv[0])))
 
 
-def _done(path: Path, repair: bool = False, fingerprint: str | None = None) -> dict[str, dict]:
-    """Finished cells on disk (with ``fingerprint``: only those computed by that code); ``repair`` rewrites the
-    file without a line an interruption cut."""
+def _done(path: Path, repair: bool = False) -> dict[str, dict]:
+    """Finished cells on disk, whatever code computed them; ``repair`` rewrites the file without a line an
+    interruption cut."""
     out = {}
     if path.exists():
         text = path.read_text()
@@ -64,8 +64,6 @@ def _done(path: Path, repair: bool = False, fingerprint: str | None = None) -> d
             tmp = path.with_name(path.name + ".tmp")
             tmp.write_text("".join(json.dumps(r) + "\n" for r in out.values()))
             os.replace(tmp, path)
-    if fingerprint is not None:
-        out = {k: r for k, r in out.items() if r.get("fingerprint") == fingerprint}
     return out
 
 
@@ -244,13 +242,11 @@ def _relink(md: str, out: Path, name: str) -> str:
     return re.sub(r"(!?\[[^\]]*\])\(([^)\s]+)\)", fix, md)
 
 
-def completeness(exp, out: Path, quick: bool, backend: str, fingerprint: str) -> tuple[int, int, int]:
-    """(cells of the grid done by the current code, cells in the grid, cells on disk from other code)."""
-    keys = {cell_key(c) for c in exp.cells(quick, backend)}
-    on_disk = _done(out / exp.name / "cells.jsonl")
-    current = sum(1 for k, r in on_disk.items() if k in keys and r.get("fingerprint") == fingerprint)
-    other = sum(1 for k, r in on_disk.items() if k in keys and r.get("fingerprint") != fingerprint)
-    return current, len(keys), other
+def completeness(on_disk: dict, keys: set, fingerprint: str) -> tuple[list[dict], int]:
+    """The grid's records computed by the current code, and how many more on disk came from other code."""
+    mine = [r for k, r in on_disk.items() if k in keys]
+    current = [r for r in mine if r.get("fingerprint") == fingerprint]
+    return current, len(mine) - len(current)
 
 
 def _completeness_note(done: int, total: int, other: int) -> str:
@@ -269,11 +265,11 @@ def write_report(names, out: Path, quick: bool, backend: str) -> Path:
     wall = 0.0
     for n in sorted(names, key=lambda k: (exps[k].order, k)):
         exp = exps[n]
-        recs = list(_done(out / n / "cells.jsonl", fingerprint=fp).values())
         keys = {cell_key(c) for c in exp.cells(quick, backend)}
-        rows = [dict(r["cell"], **r["result"]) for r in recs if r["key"] in keys]
-        wall += sum(r["seconds"] for r in recs if r["key"] in keys)
-        done, total, other = completeness(exp, out, quick, backend, fp)
+        recs, other = completeness(_done(out / n / "cells.jsonl"), keys, fp)  # one read of the journal
+        rows = [dict(r["cell"], **r["result"]) for r in recs]
+        wall += sum(r["seconds"] for r in recs)
+        done, total = len(recs), len(keys)
         status.append((exp.title, done, total))
         body = exp.report(rows, out / n)
         body = _relink(body, out, n)
