@@ -188,3 +188,71 @@ def playfield_figure(path, regime: str = "solid", seed: int = 3, frames: int = 1
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+def draw_table_check(table, events: np.ndarray, path, window_ms: float = 50.0, at_ms: float | None = None):
+    """``snn-pinball calibrate``: a pseudo-frame of ``window_ms`` of a recording of the physical table,
+    on the sensor with the table's ROI (left) and on the network's input with both flippers (lowered
+    and raised) and their strike regions (right), so a user checks a ``TABLE.yaml`` by eye.
+    ``at_ms``: where the window starts (default: the window with the most events). Returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from closed_loop.policy import Capsule, strike_region
+
+    if not len(events):
+        from snn_graph.errors import InputError
+
+        raise InputError("the recording holds no events", fix="record the table while something moves")
+    t = events["t"].astype(np.int64)
+    w_us = int(window_ms * 1000)
+    if at_ms is None:  # the busiest window: most events in [t, t + w)
+        ends = np.searchsorted(t, t + w_us)
+        start = int(t[int(np.argmax(ends - np.arange(len(t))))])
+    else:
+        start = int(t[0] + at_ms * 1000)
+    ev = events[(t >= start) & (t < start + w_us)]
+    sw, sh = table.sensor
+    on_sensor = ev[(ev["x"] < sw) & (ev["y"] < sh)]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.8))
+    axes[0].imshow(np.log1p(pseudo_frame(on_sensor, (sh, sw))), cmap="gray")
+    x0, y0, w, h = table.roi
+    axes[0].add_patch(plt.Rectangle((x0 - 0.5, y0 - 0.5), w, h, fill=False, ec="tab:orange", lw=1.5))
+    axes[0].set_title(f"sensor {sw}x{sh}, {window_ms:g} ms from {start / 1000:.1f} ms; ROI {list(table.roi)}",
+                      fontsize=8)
+    n = table.input_size
+    axes[1].imshow(np.log1p(pseudo_frame(table.to_input(ev), (n, n))), cmap="gray")
+    pt = table.policy_table()
+    for geom, colour in ((pt.left, "tab:blue"), (pt.right, "tab:red")):
+        for deg, style in ((geom.idle_deg, ":"), (geom.active_deg, "-")):
+            c = geom.capsule(deg)
+            axes[1].plot([c.ax, c.bx], [c.ay, c.by], style, color=colour, lw=2)
+        region = strike_region(geom, table.regime, pt.ball_radius, table.size)
+        if isinstance(region, Capsule):
+            (ax_, ay_), (bx_, by_) = region.a, region.b
+            a = np.linspace(0, 2 * np.pi, 73)
+            d = np.hypot(bx_ - ax_, by_ - ay_) or 1.0
+            ux, uy = (bx_ - ax_) / d, (by_ - ay_) / d
+            # the capsule's outline: two half circles joined by straight sides
+            half1 = [(ax_ + region.r * np.cos(q), ay_ + region.r * np.sin(q)) for q in a
+                     if (np.cos(q) * ux + np.sin(q) * uy) <= 0]
+            half2 = [(bx_ + region.r * np.cos(q), by_ + region.r * np.sin(q)) for q in a
+                     if (np.cos(q) * ux + np.sin(q) * uy) >= 0]
+            pts = np.array(half1 + half2)
+            ang = np.arctan2(pts[:, 1] - (ay_ + by_) / 2, pts[:, 0] - (ax_ + bx_) / 2)
+            pts = pts[np.argsort(ang)]
+            axes[1].fill(pts[:, 0], pts[:, 1], color=colour, alpha=0.25)
+        else:
+            v = np.array(region.vertices)
+            axes[1].fill(v[:, 0], v[:, 1], color=colour, alpha=0.25)
+    axes[1].set_xlim(-0.5, n - 0.5)
+    axes[1].set_ylim(n - 0.5, -0.5)
+    axes[1].set_title(f"input {n}x{n}: flippers lowered (dotted) and raised, {table.regime} strike regions "
+                      f"s{table.size}", fontsize=8)
+    fig.suptitle(f"table check: {table.name}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

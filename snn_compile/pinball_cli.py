@@ -110,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .loop_command import add_subcommands as add_loop
 
     add_loop(sub)  # loop: the closed loop on any backend
+    from .live_command import add_subcommands as add_live
+
+    add_live(sub)  # live, serve-events, calibrate: the physical demonstrator
     return ap
 
 

@@ -226,8 +226,18 @@ script; the script bridges them to a host program over UDP on localhost:
 - **board -> host** (UDP port {bridge_out}): one datagram per received batch:
   `uint8 population index` (order of `live_output` in network.json), `uint8 0`, `uint16 n`,
   `uint32 time step`, then `n` `uint16` neuron ids.
-- The simulation starts when sPyNNaker's start callback fires; the script then sends a
-  datagram with `n = 0xFFFF` to the host (start marker).
+- The simulation starts when sPyNNaker's start (or resume) callback fires; the script then
+  sends a datagram with `n = 0xFFFF` to the host (start marker) and starts injecting.
+- A host datagram that breaks this format is skipped and counted, never fatal: shorter than
+  4 bytes, a length other than `4 + 2 n`, an unknown source index, or an id at or beyond that
+  source's size (the second byte is ignored). The counts by reason (and of injections
+  sPyNNaker refused) are printed at the end of the run. Datagrams sent before the start
+  marker wait in the socket's buffer and are injected at the start.
+- Under the UDP bridge, sPyNNaker's own live protocol: the database notification on port
+  {spynnaker_notify}, injected spikes as 16-bit EIEIO keys (the neuron ids) in SDP to the
+  board's port 17893, live output as EIEIO key + time-step payload packets to an IP tag that
+  the connection points at itself (snn-compile's tests/test_spinnaker_live.py plays the
+  board's side of it).
 
 The host side decodes (x, y, v, phi) from the live outputs and drives the flippers.
 """
@@ -248,10 +258,12 @@ See README.md for the board configuration and the live protocol.
 """
 
 import argparse
+import collections
 import json
 import socket
 import struct
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -361,33 +373,162 @@ def unpack_spikes(data, with_time=False):
     return index, t, np.frombuffer(data, "<u2", count=n if n != 0xFFFF else 0, offset=off)
 
 
-def run_live(sim, pops, duration_ms):
-    """Bridge sPyNNaker's live spikes to UDP for a host-side closed loop (README.md)."""
-    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    inp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    inp.bind(("127.0.0.1", PORTS["bridge_in"]))
-    names = list(SOURCES)
-    conn = sim.external_devices.SpynnakerLiveSpikesConnection(
-        receive_labels=LIVE_OUTPUT, local_port=PORTS["spynnaker_notify"], send_labels=names)
+def activate_live_output(sim, pops):
+    """Live output (sPyNNaker's default LivePacketGather) for every LIVE_OUTPUT population."""
     for label in LIVE_OUTPUT:
         sim.external_devices.activate_live_output_for(
             pops[label], database_notify_port_num=PORTS["spynnaker_notify"])
 
-    def forward(label, time, ids):
-        out.sendto(pack_spikes(LIVE_OUTPUT.index(label), ids, int(time)), ("127.0.0.1", PORTS["bridge_out"]))
 
-    for label in LIVE_OUTPUT:
-        conn.add_receive_callback(label, forward)
+def live_connection(external_devices):
+    """sPyNNaker's live connection: injects into SOURCES, receives LIVE_OUTPUT."""
+    return external_devices.SpynnakerLiveSpikesConnection(
+        receive_labels=LIVE_OUTPUT, local_port=PORTS["spynnaker_notify"], send_labels=list(SOURCES))
 
-    def pump(label, connection):
-        out.sendto(struct.pack("<BBH", 0, 0, 0xFFFF), ("127.0.0.1", PORTS["bridge_out"]))
-        while True:
-            index, _, ids = unpack_spikes(inp.recv(65536))
-            if len(ids):
-                connection.send_spikes(names[index], ids.tolist())
 
-    conn.add_start_resume_callback(names[0], pump)
-    sim.run(duration_ms)
+class LiveBridge:
+    """UDP <-> sPyNNaker live spikes for a host-side closed loop (README.md, live protocol).
+
+    ``connection`` is what injects and receives: a ``SpynnakerLiveSpikesConnection``
+    on a board, anything with ``send_spikes(label, ids)``, ``add_receive_callback``,
+    ``add_start_resume_callback`` and ``add_pause_stop_callback`` elsewhere. ``in_port`` 0
+    binds a free port (``self.in_port`` says which). Host datagrams that do not follow the
+    protocol are counted in ``self.malformed`` (by reason) and skipped, injections the
+    connection refuses in ``self.counts["send_errors"]``; neither stops the bridge.
+    """
+
+    RECV_TIMEOUT = 0.1  # s: how often the pump looks at the stop flag
+
+    def __init__(self, connection, host="127.0.0.1", in_port=None, out_port=None):
+        self.connection = connection
+        self.sources = list(SOURCES)
+        self.sizes = [SOURCES[s]["size"] for s in self.sources]
+        self.outputs = list(LIVE_OUTPUT)
+        self.out_addr = (host, PORTS["bridge_out"] if out_port is None else out_port)
+        self.malformed = collections.Counter()  # reason -> datagrams skipped
+        self.counts = collections.Counter()  # datagrams / spikes in and out, errors
+        self.started = threading.Event()  # sPyNNaker's start / resume notification came
+        self.paused = threading.Event()  # ... and its pause / stop notification after it
+        self._stop = threading.Event()
+        self._pump_thread = None
+        self._lock = threading.Lock()
+        self._out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._in = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._in.bind((host, PORTS["bridge_in"] if in_port is None else in_port))
+        except OSError:
+            self._in.close()
+            self._out.close()
+            raise
+        self._in.settimeout(self.RECV_TIMEOUT)
+        self.in_port = self._in.getsockname()[1]
+
+    def register(self):
+        """Forward every live output to the host; start the pump when the simulation starts."""
+        for label in self.outputs:
+            self.connection.add_receive_callback(label, self.forward)
+        self.connection.add_start_resume_callback(self.sources[0], self.on_start)
+        self.connection.add_pause_stop_callback(self.sources[0], self.on_pause)
+
+    def on_start(self, label=None, connection=None):
+        """sPyNNaker's start / resume callback: tell the host, then pump its spikes in."""
+        self.paused.clear()
+        self._out.sendto(struct.pack("<BBH", 0, 0, 0xFFFF), self.out_addr)
+        self.start()
+        self.started.set()
+
+    def on_pause(self, label=None, connection=None):
+        self.paused.set()
+
+    def start(self):
+        with self._lock:
+            if self._pump_thread is None and not self._stop.is_set():
+                self._pump_thread = threading.Thread(target=self._pump, name="live bridge pump", daemon=True)
+                self._pump_thread.start()
+
+    def stop(self, timeout=2.0):
+        """Stop the pump and close the sockets (idempotent)."""
+        self._stop.set()
+        with self._lock:
+            thread, self._pump_thread = self._pump_thread, None
+        if thread is not None:
+            thread.join(timeout)
+        self._in.close()
+        self._out.close()
+
+    def forward(self, label, time, ids):
+        """Receive callback: a batch of one live output at one time step -> one host datagram."""
+        try:
+            self._out.sendto(pack_spikes(self.outputs.index(label), ids, int(time)), self.out_addr)
+            self.counts["datagrams_out"] += 1
+            self.counts["spikes_out"] += len(ids)
+        except OSError:  # the host is not listening (yet), or the bridge is stopping
+            self.counts["forward_errors"] += 1
+
+    def check(self, data):
+        """(source label, ids) of a host datagram, or (reason, None) if it breaks the protocol."""
+        if len(data) < 4:
+            return "short", None
+        index, _, n = struct.unpack_from("<BBH", data)
+        if len(data) != 4 + 2 * n:
+            return "length", None
+        if index >= len(self.sources):
+            return "source", None
+        ids = np.frombuffer(data, "<u2", count=n, offset=4)
+        if n and int(ids.max()) >= self.sizes[index]:
+            return "range", None
+        return self.sources[index], ids
+
+    def handle(self, data):
+        """Inject one host datagram; False if it was skipped."""
+        self.counts["datagrams_in"] += 1
+        label, ids = self.check(data)
+        if ids is None:
+            if not self.malformed[label]:
+                print(f"live bridge: skipping a malformed host datagram ({{label}}, {{len(data)}} bytes); "
+                      "counting the rest", file=sys.stderr)
+            self.malformed[label] += 1
+            return False
+        if len(ids):
+            try:
+                self.connection.send_spikes(label, ids.tolist())
+            except Exception as e:  # the connection is not ready or closing: drop, keep going
+                self.counts["send_errors"] += 1
+                if self.counts["send_errors"] == 1:
+                    print(f"live bridge: cannot inject into {{label}}: {{e!r}}", file=sys.stderr)
+                return False
+            self.counts["spikes_in"] += len(ids)
+        return True
+
+    def _pump(self):
+        while not self._stop.is_set():
+            try:
+                data = self._in.recv(65536)
+            except socket.timeout:
+                continue
+            except OSError:  # closed by stop()
+                break
+            self.handle(data)
+
+
+def run_live(sim, pops, duration_ms):
+    """Bridge sPyNNaker's live spikes to UDP for a host-side closed loop (README.md)."""
+    conn = live_connection(sim.external_devices)
+    bridge = None
+    try:
+        activate_live_output(sim, pops)
+        bridge = LiveBridge(conn)
+        bridge.register()
+        sim.run(duration_ms)
+    finally:
+        if bridge is not None:
+            if bridge.started.is_set():  # let the connection take in the pause / stop notification first
+                bridge.paused.wait(2.0)
+            bridge.stop()
+            if bridge.malformed or bridge.counts["send_errors"]:
+                print(f"live bridge: skipped malformed host datagrams {{dict(bridge.malformed)}}, "
+                      f"{{bridge.counts['send_errors']}} refused injection(s)", file=sys.stderr)
+        conn.close()
 
 
 def main(argv=None):

@@ -1,0 +1,325 @@
+"""The live loop: live events in, flipper commands out, paced by arrival.
+
+    source (events.live) --chunks--> TABLE crop/scale --> StreamPackager (AECP/CTI)
+        --> program.step(package) --> LoopDecoder --> StrikePolicy --> actuator
+
+Nothing here runs on simulated time: a package is processed when it has
+closed on the camera's clock *and* is in hand, and everything is stamped with
+``time.monotonic()``:
+
+- ``arrival``: when the chunk holding the package's last event arrived (for a
+  package closed by time, the chunk that closed it);
+- ``done``: the network has stepped and the decoder has decided;
+- ``sent``: the command has left for the actuator (packages that fired).
+
+Event -> command latency is ``sent - arrival``. A package's deadline is the
+moment the *next* package closed; it is missed when ``done`` comes later.
+
+Behind (more than one closed package waiting when the loop is free), the
+documented policy ``behind``: ``merge`` (default) joins the waiting packages
+into one network step over their whole window, so no event is lost and the
+loop catches up at once; ``drop`` steps only the newest and counts the others
+as dropped. Either way the report counts it: the loop never falls behind
+silently.
+
+The camera clock (µs) is advanced between chunks by the wall clock, so
+time-closed packages close while the stream is quiet (a replayed file is
+stretched to the wall clock by its source). The policy's horizon is the package duration, the
+network latency and the time already spent on this package (the loop knows
+how late it is); ``horizon="paper"`` leaves the last out (the paper's
+constant horizon, and decisions that do not depend on this machine's speed).
+
+The stream ending, stalling for ``stall_s``, a wall-time limit ``max_s``, or
+Ctrl-C end the run; every one of them returns and writes the report.
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from events.packaging import AECP, Package, StreamPackager
+
+from .decoder import LoopDecoder
+from .loop import network_latency_ms, retime
+from .policy import StrikePolicy
+
+BEHIND = ("merge", "drop")
+HORIZONS = ("measured", "paper")
+
+
+@dataclass
+class PackageRecord:
+    index: int
+    t_start_us: int
+    t_end_us: int
+    events: int
+    packages: int          # packages stepped together (> 1: merged)
+    arrival_s: float       # wall (monotonic) times, s: the last event in hand
+    close_s: float         # the package closed (its window ended, or its last event came)
+    done_s: float
+    sent_s: float | None
+    left: bool
+    right: bool
+    seen: bool
+    close_index: int = -1  # the last of its packages in the order they closed
+    deadline_s: float | None = None
+
+    @property
+    def latency_ms(self) -> float:
+        return (self.done_s - self.arrival_s) * 1000.0
+
+    @property
+    def loop_delay_ms(self) -> float:
+        return (self.done_s - self.close_s) * 1000.0
+
+    @property
+    def command_latency_ms(self) -> float | None:
+        return None if self.sent_s is None else (self.sent_s - self.arrival_s) * 1000.0
+
+    @property
+    def missed(self) -> bool:
+        return self.deadline_s is not None and self.done_s > self.deadline_s
+
+
+def percentiles(values) -> dict:
+    v = np.asarray([x for x in values if x is not None], dtype=np.float64)
+    if not len(v):
+        return {"n": 0, "p50": None, "p95": None, "p99": None, "max": None}
+    return {"n": int(len(v)), "p50": float(np.percentile(v, 50)), "p95": float(np.percentile(v, 95)),
+            "p99": float(np.percentile(v, 99)), "max": float(v.max())}
+
+
+class LiveLoop:
+    """``run() -> dict``: the report (also written to ``out`` when given).
+
+    ``program``: a compiled sP network (any target with ``step``); ``source``:
+    an ``events.live`` source; ``actuator``: a ``closed_loop.actuators``
+    actuator; ``table``: a ``closed_loop.table_file.LiveTable``; ``packer``:
+    AECP (default: the paper's 500 events / 16.7 ms, ON only) or CTI.
+    """
+
+    def __init__(self, program, source, actuator, table, packer=None, behind: str = "merge",
+                 stall_s: float = 5.0, max_s: float | None = None, latency_ms: float | None = None,
+                 horizon: str = "measured", out=None, progress: bool = False):
+        if behind not in BEHIND:
+            raise ValueError(f"behind must be one of {BEHIND}, got {behind!r}")
+        if horizon not in HORIZONS:
+            raise ValueError(f"horizon must be one of {HORIZONS}, got {horizon!r}")
+        self.horizon = horizon
+        self.program, self.source, self.actuator, self.table = program, source, actuator, table
+        self.packer = packer or AECP()
+        self.behind, self.stall_s, self.max_s = behind, float(stall_s), max_s
+        self.latency_s = (network_latency_ms(program.graph) if latency_ms is None else float(latency_ms)) / 1000.0
+        self.out = Path(out) if out is not None else None
+        self.progress = progress
+        self.decoder = LoopDecoder(table.view)
+        self.policy = StrikePolicy(table.regime, table.size, table.policy_table(), latency_s=self.latency_s)
+        self.records: list[PackageRecord] = []
+        self.closes: list[float] = []   # wall time every package closed (merged or not)
+        self.dropped_packages = 0
+
+    # ------------------------------------------------------------------
+    def run(self) -> dict:
+        self.program.reset()
+        self.decoder.reset()
+        self.policy.reset()
+        rate = 1.0  # camera µs per wall µs: sources deliver the wall clock's pace (FileSource stretches time)
+        packager = None
+        arrivals_t, arrivals_w = [], []   # newest event time (µs) of each chunk and its arrival
+        newest_t = newest_w = None
+        last_data = t_start = time.monotonic()
+        ended = "stream closed"
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(unit="pk", desc=f"live {self.program.target}")
+        try:
+            while True:
+                try:
+                    chunk = next(self.source)
+                except StopIteration:
+                    break
+                now = chunk.arrival_s
+                ev = self.table.to_input(chunk.events) if len(chunk.events) else chunk.events
+                if len(chunk.events):
+                    last_data = now
+                    newest_t, newest_w = int(chunk.events["t"][-1]), now
+                    if packager is None:
+                        packager = StreamPackager(self.packer, int(chunk.events["t"][0]))
+                    arrivals_t.append(newest_t)
+                    arrivals_w.append(now)
+                self.actuator.tick()
+                if packager is not None:
+                    cam_now = newest_t + int((time.monotonic() - newest_w) * 1e6 * rate)
+                    closed = packager.feed(ev, cam_now) if len(ev) or cam_now > newest_t else []
+                    if closed:
+                        self._handle(closed, arrivals_t, arrivals_w, rate)
+                        if bar is not None:
+                            bar.update(len(closed))
+                if now - last_data > self.stall_s:
+                    ended = f"stream stalled for {self.stall_s:g} s"
+                    break
+                if self.max_s is not None and now - t_start > self.max_s:
+                    ended = f"time limit {self.max_s:g} s"
+                    break
+            if packager is not None:  # the last, possibly short, package: nothing that arrived is left out
+                rest = packager.flush()
+                if rest:
+                    self._handle(rest, arrivals_t, arrivals_w, rate)
+        except KeyboardInterrupt:
+            ended = "interrupted (Ctrl-C)"
+        finally:
+            if bar is not None:
+                bar.close()
+            self.source.close()
+        wall = time.monotonic() - t_start
+        report = self.report(ended, wall)
+        self.actuator.close()
+        if self.out is not None:
+            self.write(report)
+        return report
+
+    # ------------------------------------------------------------------
+    def _handle(self, closed: list[Package], arrivals_t, arrivals_w, rate: float) -> None:
+        """Step the network on the packages that closed, by the ``behind`` policy."""
+        t_seen = time.monotonic()
+
+        def wall_of(t_us: int) -> float:
+            """When the stream reached camera time ``t_us``: the chunk that brought it, or, when it came
+            in a quiet spell, the previous chunk's arrival plus the elapsed camera time."""
+            k = bisect.bisect_left(arrivals_t, t_us)
+            w = arrivals_w[k] if k < len(arrivals_w) else t_seen
+            if k > 0:
+                w = min(w, arrivals_w[k - 1] + (t_us - arrivals_t[k - 1]) / (1e6 * rate))
+            return min(w, t_seen)
+
+        self.closes.extend(wall_of(p.t_end_us - 1) for p in closed)
+        if len(closed) > 1 and self.behind == "drop":
+            self.dropped_packages += len(closed) - 1
+            closed = closed[-1:]
+        parts = [p.events for p in closed if len(p)]
+        pk = Package(np.concatenate(parts) if parts else closed[-1].events[:0], closed[0].t_start_us,
+                     closed[-1].t_end_us)
+        arrival = wall_of(int(pk.events["t"][-1])) if len(pk) else self.closes[-1]
+        prog = self.program
+        dur_s = (pk.t_end_us - pk.t_start_us) / 1e6
+        d = max(1, int(round(dur_s * 1000.0 / prog.dt)))
+        rec = prog.step(retime(pk.events, pk.t_start_us, pk.t_end_us, prog.t, d, prog.dt), d * prog.dt)
+        state = self.decoder.decode(rec, pk.t_start_us / 1e6, pk.t_end_us / 1e6)
+        late = time.monotonic() - arrival if self.horizon == "measured" else 0.0
+        left, right = self.policy.act(state, dur_s, horizon_s=dur_s + self.latency_s + late)
+        done = time.monotonic()
+        sent = None
+        if left or right:
+            self.actuator.send(left, right)
+            sent = time.monotonic()
+        self.records.append(PackageRecord(len(self.records), pk.t_start_us, pk.t_end_us, len(pk), len(closed),
+                                          arrival, self.closes[-1], done, sent, left, right, state is not None,
+                                          len(self.closes) - 1))
+        # forget arrivals the next packages can no longer need
+        k = bisect.bisect_left(arrivals_t, pk.t_start_us)
+        if k > 256:
+            del arrivals_t[:k - 1], arrivals_w[:k - 1]
+
+    # ------------------------------------------------------------------
+    def report(self, ended: str, wall_s: float) -> dict:
+        for r in self.records:  # the deadline: the next package's close
+            j = r.close_index
+            r.deadline_s = self.closes[j + 1] if 0 <= j < len(self.closes) - 1 else None
+        recs = self.records
+        with_deadline = [r for r in recs if r.deadline_s is not None]
+        missed = sum(r.missed for r in with_deadline)
+        merged = sum(r.packages - 1 for r in recs)
+        stats = self.actuator.stats()
+        src = self.source.stats.to_dict()
+        return {
+            "ended": ended, "wall_s": wall_s, "backend": self.program.target, "table": self.table.name,
+            "source": getattr(self.source, "name", "source"), "packaging": type(self.packer).__name__,
+            "behind_policy": self.behind,
+            "packages_closed": len(self.closes), "steps": len(recs),
+            "packages_merged": merged if self.behind == "merge" else 0,
+            "packages_dropped": self.dropped_packages,
+            "deadline_misses": missed, "deadline_miss_fraction": missed / len(with_deadline) if with_deadline else 0.0,
+            "events_in": src["events"], "events_stepped": int(sum(r.events for r in recs)),
+            "ball_seen_fraction": sum(r.seen for r in recs) / len(recs) if recs else 0.0,
+            "latency_event_to_decision_ms": percentiles(r.latency_ms for r in recs),
+            "latency_event_to_command_ms": percentiles(r.command_latency_ms for r in recs),
+            "latency_close_to_decision_ms": percentiles(r.loop_delay_ms for r in recs),
+            "commands": {"left": sum(r.left for r in recs), "right": sum(r.right for r in recs)},
+            "network_latency_ms": self.latency_s * 1000.0,
+            **stats, "source_stats": src, "game": self.source.game_metrics() if hasattr(self.source, "game_metrics")
+            else None,
+        }
+
+    def write(self, report: dict) -> None:
+        """``live_report.json``, ``live_report.md`` and ``live_packages.csv`` in ``out``, each written
+        to a temporary file first and renamed, so an interrupted write never leaves half a report."""
+        self.out.mkdir(parents=True, exist_ok=True)
+
+        def atomic(name, text):
+            tmp = self.out / (name + ".tmp")
+            tmp.write_text(text)
+            os.replace(tmp, self.out / name)
+
+        atomic("live_report.json", json.dumps(report, indent=1) + "\n")
+        atomic("live_report.md", render_markdown(report))
+        rows = []
+        t0 = self.records[0].arrival_s if self.records else 0.0
+        for r in self.records:
+            d = asdict(r)
+            for k in ("arrival_s", "close_s", "done_s", "sent_s", "deadline_s"):
+                d[k] = None if d[k] is None else round((d[k] - t0) * 1000.0, 3)
+            d["missed"] = r.missed
+            rows.append(d)
+        tmp = self.out / "live_packages.csv.tmp"
+        with open(tmp, "w", newline="") as f:
+            names = list(PackageRecord.__dataclass_fields__) + ["missed"]
+            w = csv.DictWriter(f, fieldnames=[n.replace("_s", "_ms") if n.endswith("_s") else n for n in names])
+            w.writeheader()
+            for d in rows:
+                w.writerow({(k.replace("_s", "_ms") if k.endswith("_s") else k): v for k, v in d.items()})
+        os.replace(tmp, self.out / "live_packages.csv")
+
+
+def _fmt(p: dict) -> str:
+    if not p["n"]:
+        return "none"
+    return f"p50 {p['p50']:.1f} ms, p95 {p['p95']:.1f} ms, p99 {p['p99']:.1f} ms (max {p['max']:.1f}; n = {p['n']})"
+
+
+def summary_lines(r: dict) -> list[str]:
+    return [
+        f"ended: {r['ended']} after {r['wall_s']:.1f} s on {r['backend']} ({r['source']} -> {r['actuator']})",
+        f"packages: {r['packages_closed']} closed, {r['steps']} network steps; behind policy '{r['behind_policy']}': "
+        f"{r['packages_merged']} merged, {r['packages_dropped']} dropped",
+        f"deadline misses: {r['deadline_misses']} ({100 * r['deadline_miss_fraction']:.1f} % of packages with a "
+        f"next package)",
+        f"event -> decision: {_fmt(r['latency_event_to_decision_ms'])}",
+        f"event -> command:  {_fmt(r['latency_event_to_command_ms'])}",
+        f"package close -> decision: {_fmt(r['latency_close_to_decision_ms'])}",
+        f"commands: {r['commands']['left']} left, {r['commands']['right']} right; sent {r['commands_sent']}, "
+        f"dropped {r['commands_dropped']}, acks {r['acks']}",
+        *([f"game: {g['episodes']} balls, {g['hits']} hits of {g['actions']} flipper actions "
+           f"(hit rate {100 * g['hit_rate']:.1f} %)"] if (g := r.get("game")) else []),
+        f"events: {r['events_in']:,} in, {r['events_stepped']:,} stepped (ON events in packages); source skipped "
+        f"{r['source_stats']['dropped_events']} events and {r['source_stats']['corrupt_chunks']} corrupt chunks",
+    ]
+
+
+def render_markdown(r: dict) -> str:
+    lines = ["# Live run", "", *[f"- {x}" for x in summary_lines(r)], ""]
+    if r.get("warnings"):
+        lines += ["## Warnings", "", *[f"- {w}" for w in r["warnings"]], ""]
+    lines += ["Latencies are wall-clock on this machine: arrival of a package's last event -> the network's",
+              "decision (or the command leaving for the actuator). A deadline is the next package's close.", ""]
+    return "\n".join(lines)
+

@@ -1,0 +1,279 @@
+"""Live event sources: event chunks as they arrive, with the wall time they arrived.
+
+Every source is an iterator of ``Chunk(events, arrival_s)``: ``events`` an
+``EVENT_DTYPE`` array in the sensor's pixels and the camera's clock (µs),
+``arrival_s`` the ``time.monotonic()`` at which the chunk was in hand. A
+source yields an *empty* chunk when ``poll_s`` passes without data, so the
+loop can keep time, and stops (``StopIteration``) when the stream closes.
+``stats`` counts what was skipped.
+
+- ``NetworkSource(host, port)``: a DV network stream, the iniVation
+  software's live output (``dv.io.NetworkReader``; ``serve_file`` is the
+  other end, ``dv.io.NetworkWriter``).
+- ``FileSource(path, realtime=True, speed=1.0)``: any file ``read_events``
+  takes, replayed at wall-clock pace (``speed`` k: k times faster, its
+  timestamps stretched by 1/k so the stream's clock stays the wall clock),
+  or as fast as read when ``realtime`` is False.
+- ``CameraSource()``: a camera opened through dv-processing (DAVIS,
+  DVXplorer). Untested here: no camera is attached to these machines.
+(``closed_loop.live_sources`` adds the simulated table as a live source and
+reads a source's command-line spelling.)
+
+Chunks are checked as they arrive: events off the sensor, or older than the
+newest event already delivered (a chunk out of order), are dropped and
+counted (``dropped_events``); a chunk that cannot be decoded at all is
+counted (``corrupt_chunks``) and skipped.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from snn_graph.errors import InputError
+from snn_graph.program import EVENT_DTYPE, make_events
+
+
+@dataclass
+class Chunk:
+    events: np.ndarray
+    arrival_s: float
+
+
+@dataclass
+class SourceStats:
+    chunks: int = 0
+    events: int = 0
+    dropped_events: int = 0
+    corrupt_chunks: int = 0
+    notes: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"chunks": self.chunks, "events": self.events, "dropped_events": self.dropped_events,
+                "corrupt_chunks": self.corrupt_chunks, "notes": list(self.notes)}
+
+
+class Source:
+    """Base: subclasses set ``sensor`` (width, height) and implement ``_next() -> ndarray | None``
+    (None: nothing yet) and raise ``StopIteration`` when the stream ends."""
+
+    name = "source"
+    sensor: tuple[int, int] = (128, 128)
+    poll_s = 0.002
+
+    def __init__(self):
+        self.stats = SourceStats()
+        self._t_last = -1
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> Chunk:
+        ev = self._next()
+        now = time.monotonic()
+        if ev is None:
+            return Chunk(np.zeros(0, EVENT_DTYPE), now)
+        return Chunk(self._check(ev), now)
+
+    def _check(self, ev: np.ndarray) -> np.ndarray:
+        self.stats.chunks += 1
+        if not len(ev):
+            return ev
+        w, h = self.sensor
+        t = ev["t"].astype(np.int64)
+        ok = (ev["x"] >= 0) & (ev["x"] < w) & (ev["y"] >= 0) & (ev["y"] < h) & (t >= self._t_last)
+        if len(t) > 1:  # within the chunk, time must not run backwards either
+            ok &= np.concatenate([[True], np.diff(t) >= 0])
+        if not ok.all():
+            self.stats.dropped_events += int((~ok).sum())
+            ev = ev[ok]
+        if len(ev):
+            self._t_last = int(ev["t"][-1])
+        self.stats.events += len(ev)
+        return ev
+
+    def close(self) -> None:
+        pass
+
+    def _paced(self, due: float) -> bool:
+        """Wall-clock pacing: True once ``due`` (monotonic s) is reached; False after one ``poll_s``
+        nap while it is further off (the caller yields an empty chunk so the loop keeps time)."""
+        wait = due - time.monotonic()
+        if wait > self.poll_s:
+            time.sleep(self.poll_s)
+            return False
+        if wait > 0:
+            time.sleep(wait)
+        return True
+
+
+def _from_dv(store) -> np.ndarray:
+    a = store.numpy()
+    return make_events(a["x"], a["y"], a["timestamp"], (a["polarity"] > 0).astype(np.int8))
+
+
+class NetworkSource(Source):
+    """A DV network stream (TCP), read with dv-processing's ``NetworkReader``."""
+
+    name = "dv"
+
+    def __init__(self, host: str, port: int, connect_timeout_s: float = 5.0):
+        super().__init__()
+        import dv_processing as dv
+
+        self.host, self.port = host, int(port)
+        t0 = time.monotonic()
+        while True:
+            try:
+                self.reader = dv.io.NetworkReader(host, int(port))
+                break
+            except RuntimeError as e:
+                if time.monotonic() - t0 > connect_timeout_s:
+                    raise InputError(f"cannot connect to a DV event stream at {host}:{port} ({e})",
+                                     fix="start the DV software's network output (or snn-pinball serve-events) "
+                                         "and check host and port") from None
+                time.sleep(0.1)
+        if not self.reader.isEventStreamAvailable():
+            raise InputError(f"the DV stream at {host}:{port} carries no events",
+                             fix="point it at the camera's events output")
+        res = self.reader.getEventResolution()
+        self.sensor = (int(res[0]), int(res[1])) if res is not None else (128, 128)
+        self.camera_name = self.reader.getCameraName()
+
+    def _next(self):
+        try:
+            store = self.reader.getNextEventBatch()
+        except RuntimeError as e:  # a packet the reader could not decode
+            self.stats.corrupt_chunks += 1
+            if len(self.stats.notes) < 5:
+                self.stats.notes.append(f"undecodable packet skipped: {e}")
+            store = None
+        if store is None:
+            if not self.reader.isRunning():
+                raise StopIteration
+            time.sleep(self.poll_s)
+            return None
+        return _from_dv(store)
+
+    def close(self) -> None:
+        self.reader = None
+
+
+class FileSource(Source):
+    """A recording replayed in chunks of ``chunk_us`` camera time, at
+    ``speed`` times wall-clock pace (``realtime``), or as fast as read."""
+
+    name = "file"
+
+    def __init__(self, path, realtime: bool = True, speed: float = 1.0, chunk_us: int = 1000,
+                 sensor_size: tuple[int, int] | None = None, events: np.ndarray | None = None):
+        super().__init__()
+        from .files import _load
+
+        if speed <= 0:
+            raise InputError(f"replay speed must be > 0, got {speed}", fix="use e.g. --speed 1 (wall-clock pace)")
+        self.path = str(path)
+        if events is None:
+            events, info = _load(path)  # the events and the header's sensor size, in one read
+            sensor_size = sensor_size or info.sensor_size
+        if sensor_size is None:
+            sensor_size = (int(events["x"].max()) + 1, int(events["y"].max()) + 1) if len(events) else (128, 128)
+        self.sensor = (int(sensor_size[0]), int(sensor_size[1]))
+        self.t0 = int(events["t"][0]) if len(events) else 0
+        if realtime and speed != 1.0 and len(events):
+            # the replay's clock is the wall clock: times are stretched by 1 / speed, so a file replayed
+            # at x0.1 is, to the loop and the network, a live stream whose motion is ten times slower
+            events = events.copy()
+            events["t"] = self.t0 + np.rint((events["t"] - self.t0) / speed).astype(np.int64)
+        self.ev, self.realtime, self.speed, self.chunk_us = events, realtime, float(speed), int(chunk_us)
+        t = events["t"]
+        n = int((int(t[-1]) - self.t0) // self.chunk_us) + 1 if len(t) else 0
+        self._cuts = np.searchsorted(t, self.t0 + self.chunk_us * np.arange(n + 1), side="left")
+        self._k, self._start = 0, None
+
+    @property
+    def duration_s(self) -> float:
+        return (len(self._cuts) - 1) * self.chunk_us / 1e6
+
+    def _next(self):
+        if self._k >= len(self._cuts) - 1:
+            raise StopIteration
+        if self._start is None:
+            self._start = time.monotonic()
+        if self.realtime and not self._paced(self._start + (self._k + 1) * self.chunk_us / 1e6):
+            return None
+        a, b = self._cuts[self._k], self._cuts[self._k + 1]
+        self._k += 1
+        return self.ev[a:b]
+
+
+class CameraSource(Source):
+    """A camera attached to this computer, opened through dv-processing
+    (``dv.io.camera.open``; DAVIS, DVXplorer). Untested here: no camera."""
+
+    name = "camera"
+
+    def __init__(self, name: str = ""):
+        super().__init__()
+        import dv_processing as dv
+
+        try:
+            self.cam = dv.io.camera.open(name) if name else dv.io.camera.open()
+        except RuntimeError as e:
+            raise InputError(f"no event camera could be opened ({e})",
+                             fix="attach a DAVIS or DVXplorer and check its USB permissions, or use dv://HOST:PORT") from None
+        res = self.cam.getEventResolution()
+        self.sensor = (int(res[0]), int(res[1]))
+
+    def _next(self):
+        if not self.cam.isRunning():
+            raise StopIteration
+        store = self.cam.getNextEventBatch()
+        if store is None:
+            time.sleep(self.poll_s)
+            return None
+        return _from_dv(store)
+
+
+_WRITERS: list = []
+
+
+def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chunk_us: int = 1000,
+               wait_client_s: float = 30.0, camera_name: str = "snn-pinball-replay", events=None,
+               sensor_size=None, log=print) -> int:
+    """Publish a recording as a DV network stream (``dv.io.NetworkWriter``) at
+    ``speed`` times wall-clock pace, once a client has connected. Returns the
+    number of events written."""
+    import dv_processing as dv
+
+    src = FileSource(path, realtime=True, speed=speed, chunk_us=chunk_us, events=events, sensor_size=sensor_size)
+    stream = dv.io.Stream.EventStream(0, "events", camera_name, src.sensor)
+    writer = dv.io.NetworkWriter(host, int(port), stream)
+    log(f"serving {path} ({len(src.ev):,} events, {src.duration_s:.2f} s, sensor {src.sensor[0]}x{src.sensor[1]}) "
+        f"on dv://{host}:{port}; waiting for a client")
+    t0 = time.monotonic()
+    while writer.getClientCount() < 1:
+        if time.monotonic() - t0 > wait_client_s:
+            log("no client connected; stopping")
+            return 0
+        time.sleep(0.01)
+    n = 0
+    for chunk in src:
+        ev = chunk.events
+        if not len(ev):
+            continue
+        store = dv.EventStore()
+        for x, y, t, p in zip(ev["x"].tolist(), ev["y"].tolist(), ev["t"].tolist(), ev["p"].tolist()):
+            store.push_back(t, x, y, bool(p))
+        writer.writeEvents(store)
+        n += len(ev)
+    while writer.getQueuedPacketCount() > 0 and writer.getClientCount() > 0:
+        time.sleep(0.01)
+    time.sleep(0.2)  # the last packets leave the socket
+    # the writer's destructor blocks while a client is connected: it lives until the process ends
+    # (the command-line caller leaves with os._exit once this returns)
+    _WRITERS.append(writer)
+    log(f"served {n:,} events")
+    return n

@@ -1,0 +1,495 @@
+"""The live loop: live event streams in, flipper commands out (issue: the physical demonstrator).
+
+The acceptance test streams a recorded interactive game through dv-processing's NetworkWriter (a real
+protocol peer, in its own process) into the live loop, with a UDP listener standing in for the ESP8266,
+and checks every command that arrived against an offline replay of the very packages the loop stepped.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from closed_loop.actuators import (NullActuator, SerialActuator, TcpActuator, UdpActuator, decode, encode,
+                                   make_actuator)
+from closed_loop.decoder import LoopDecoder
+from closed_loop.live import LiveLoop
+from closed_loop.loop import retime
+from closed_loop.policy import StrikePolicy
+from closed_loop.table_file import from_sim, load_table
+from closed_loop.live_sources import open_source
+from events.live import FileSource, NetworkSource, Source
+from snn_graph.errors import InputError
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
+SPINNING_DOT = DATA / "prophesee_gen3_spinning_dot_evt2.raw"
+PEER = Path(__file__).with_name("dv_peer.py")
+GAME_S = 6.0
+
+
+def free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def game(tmp_path_factory):
+    """A recorded interactive game: PinballSim through its display and camera, 6 s, the ball dropping
+    onto the flippers (ground truth kept)."""
+    from sim.pinball import PinballSim
+    from sim.pipeline import record
+
+    ev, gt = record(PinballSim("binary", seed=3), GAME_S)
+    path = tmp_path_factory.mktemp("game") / "game.npy"
+    np.save(path, ev)
+    return path, ev, gt
+
+
+@pytest.fixture(scope="module")
+def program():
+    from backends import compile
+    from pinball_model import load_pinball
+
+    return compile(load_pinball(), "torch")
+
+
+class Listener:
+    """A UDP (or TCP) server collecting what the actuator sends, optionally answering."""
+
+    def __init__(self, kind="udp", port=0, reply=None):
+        self.kind, self.reply, self.got, self.stop = kind, reply, [], threading.Event()
+        if kind == "udp":
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.bind(("127.0.0.1", port))
+        else:
+            self.sock = socket.create_server(("127.0.0.1", port))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        conn, buf = None, b""
+        while not self.stop.is_set():
+            try:
+                if self.kind == "udp":
+                    data, addr = self.sock.recvfrom(4096)
+                    self.got.append((time.monotonic(), data))
+                    if self.reply:
+                        self.sock.sendto(self.reply(data), addr)
+                    continue
+                if conn is None:
+                    conn, _ = self.sock.accept()
+                    conn.settimeout(0.05)
+                data = conn.recv(4096)
+                if not data:
+                    conn = None
+                    continue
+                buf += data
+                *lines, buf = buf.split(b"\n")
+                for line in lines:
+                    self.got.append((time.monotonic(), line + b"\n"))
+                    if self.reply:
+                        conn.sendall(self.reply(line))
+            except (socket.timeout, BlockingIOError):
+                continue
+            except OSError:
+                conn = None
+        if conn is not None:
+            conn.close()
+
+    def commands(self):
+        msgs = [decode(d) for _, d in self.got]
+        return [m for m in msgs if m is not None and m["action"] != "PING"]
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(2)
+        self.sock.close()
+
+
+def ack(data: bytes) -> bytes:
+    return b"ACK %d\n" % decode(data)["seq"]
+
+
+def start_peer(path, port, *extra):
+    proc = subprocess.Popen([sys.executable, str(PEER), str(path), str(port), *extra],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return proc
+
+
+def offline_steps(on_events, rows, program, table):
+    """Replay the packages the live loop stepped (from its live_packages.csv) through a fresh program,
+    decoder and policy with the paper's horizon: the (left, right) the loop must have decided."""
+    program.reset()
+    decoder, policy = LoopDecoder(table.view), StrikePolicy(table.regime, table.size, table.policy_table(),
+                                                            latency_s=0.005)
+    out, pos = [], 0
+    for r in rows:
+        n = int(r["events"])
+        pk = on_events[pos:pos + n]
+        pos += n
+        t0, t1 = int(r["t_start_us"]), int(r["t_end_us"])
+        dur_s = (t1 - t0) / 1e6
+        d = max(1, int(round(dur_s * 1000.0 / program.dt)))
+        rec = program.step(retime(pk, t0, t1, program.t, d, program.dt), d * program.dt)
+        state = decoder.decode(rec, t0 / 1e6, t1 / 1e6)
+        out.append(policy.act(state, dur_s, horizon_s=dur_s + 0.005))
+    return out, pos
+
+
+# ------------------------------------------------------------------------------------------ acceptance
+
+def test_game_streamed_over_the_dv_network_protocol_drives_a_udp_actuator(game, program, tmp_path):
+    path, ev, gt = game
+    port = free_port()
+    peer = start_peer(path, port)
+    board = Listener("udp", reply=ack)
+    table = from_sim()
+    try:
+        source = NetworkSource("127.0.0.1", port)
+        actuator = UdpActuator("127.0.0.1", board.port)
+        loop = LiveLoop(program, source, actuator, table, horizon="paper", stall_s=5.0, max_s=60.0, out=tmp_path)
+        report = loop.run()
+        time.sleep(0.2)
+    finally:
+        board.close()
+        peer.wait(10)
+    assert report["ended"] == "stream closed"
+    assert report["source_stats"]["events"] == len(ev), "every event of the game crossed the network"
+    assert report["source_stats"]["dropped_events"] == 0 and report["source_stats"]["corrupt_chunks"] == 0
+    cmds = board.commands()
+    assert len(cmds) == report["commands_sent"] >= 2
+    assert report["commands_dropped"] == 0 and report["acks"] == len(board.got)
+    seqs = [m["seq"] for m in cmds]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    assert all(m["action"] == "UP" and m["hold_ms"] == 100 for m in cmds)
+
+    # every command is the one an offline replay of the same packages decides
+    with open(tmp_path / "live_packages.csv") as f:
+        rows = list(csv.DictReader(f))
+    on = ev[ev["p"] == 1]
+    expected, used = offline_steps(on, rows, program, table)
+    assert used == len(on), "the loop stepped every ON event exactly once"
+    assert [(r["left"] == "True", r["right"] == "True") for r in rows] == expected
+    want = [s for lr in expected for s, on_ in zip("LR", lr) if on_]
+    assert [m["flipper"] for m in cmds] == want
+    assert set(want) == {"L", "R"}, "this game brings the ball to both flippers"
+
+    # and each names the flipper on the ball's side: the true ball at the package's end
+    fired = [(int(r["t_end_us"]), s) for r in rows for s, k in (("L", "left"), ("R", "right")) if r[k] == "True"]
+    for t_us, side in fired:
+        i = min(int(np.searchsorted(gt["t_ms"], t_us / 1000.0)), len(gt) - 1)
+        assert (gt["x"][i] < 128) == (side == "L"), (t_us, side, gt["x"][i], gt["y"][i])
+    lat = report["latency_event_to_command_ms"]
+    print(f"\nlive over DV network, {report['steps']} steps: event->command p50 {lat['p50']:.2f} ms, "
+          f"p95 {lat['p95']:.2f}, p99 {lat['p99']:.2f}; deadline misses {report['deadline_misses']} of "
+          f"{report['packages_closed']}; merged {report['packages_merged']}; ack rtt median "
+          f"{report['ack_rtt_ms_median']:.2f} ms")
+    saved = json.loads((tmp_path / "live_report.json").read_text())
+    assert saved["commands_sent"] == report["commands_sent"] and (tmp_path / "live_report.md").is_file()
+
+
+@pytest.mark.skipif(not SPINNING_DOT.is_file(), reason=f"{SPINNING_DOT} not found (../shared/data)")
+def test_cli_runs_on_a_real_recording_in_real_time(tmp_path, capsys):
+    from snn_compile.pinball_cli import main
+
+    t0 = time.monotonic()
+    rc = main(["live", "--events", str(SPINNING_DOT), "--realtime", "--speed", "0.077",
+               "--table", str(ROOT / "tables" / "prophesee_spinning_dot.yaml"), "--out", str(tmp_path), "--quiet"])
+    wall = time.monotonic() - t0
+    assert rc == 0
+    r = json.loads((tmp_path / "live_report.json").read_text())
+    out = capsys.readouterr().out
+    assert "event -> decision: p50" in out and "deadline misses" in out
+    assert r["ended"] == "stream closed" and r["source_stats"]["events"] == 539_481
+    # paced: 50 ms of recording at x0.077 take 0.65 s of wall time
+    assert r["wall_s"] >= 0.6 and wall >= 0.6
+    assert r["latency_event_to_decision_ms"]["n"] == r["steps"] > 100
+    assert r["ball_seen_fraction"] > 0.9
+    # packages that queued were merged, and the report says so: every ON event in the ROI was stepped
+    assert r["packages_closed"] == r["steps"] + r["packages_merged"]
+    print(f"\nspinning dot x0.077: {r['steps']} steps, event->decision p50 "
+          f"{r['latency_event_to_decision_ms']['p50']:.2f} ms p99 {r['latency_event_to_decision_ms']['p99']:.2f}; "
+          f"misses {r['deadline_misses']}/{r['packages_closed']}, merged {r['packages_merged']}")
+
+
+# ------------------------------------------------------------------------------------------ faults
+
+def test_actuator_down_counts_drops_and_the_loop_goes_on(game, program, tmp_path):
+    path, ev, _ = game
+    act = TcpActuator("127.0.0.1", free_port(), retry_s=0.2)  # nobody listens there: every connect is refused
+    source = FileSource(path, realtime=False, sensor_size=(128, 128))
+    report = LiveLoop(program, source, act, from_sim(), horizon="paper", out=tmp_path).run()
+    decided = report["commands"]["left"] + report["commands"]["right"]
+    assert decided >= 2 and report["steps"] > 100 and report["ended"] == "stream closed"
+    assert report["commands_dropped"] == decided and report["commands_sent"] == 0
+    assert len([w for w in report["warnings"] if "unreachable" in w]) == 1, "one warning, not one per command"
+    assert json.loads((tmp_path / "live_report.json").read_text())["commands_dropped"] == report["commands_dropped"]
+
+
+def test_udp_actuator_reconnects_when_the_board_comes_back():
+    port = free_port(socket.SOCK_DGRAM)
+    act = UdpActuator("127.0.0.1", port, retry_s=0.1)
+    for _ in range(3):
+        act.send(True, False)
+        time.sleep(0.02)
+        act.tick()
+    assert act.dropped >= 1
+    board = Listener("udp", port=port, reply=ack)
+    try:
+        time.sleep(0.15)
+        deadline = time.monotonic() + 3
+        while not board.commands() and time.monotonic() < deadline:
+            act.send(False, True)
+            time.sleep(0.05)
+            act.tick()
+        assert any(m["flipper"] == "R" for m in board.commands())
+        assert any("reconnected" in w for w in act.warnings) and act.acks >= 1
+    finally:
+        board.close()
+        act.close()
+
+
+def test_tcp_actuator_survives_refusal_and_a_board_that_hangs_up():
+    port = free_port()
+    act = TcpActuator("127.0.0.1", port, retry_s=0.1)
+    assert act.send(True, False) == 0 and act.dropped == 1  # refused: counted, no exception
+    board = Listener("tcp", port=port, reply=ack)
+    try:
+        time.sleep(0.15)
+        assert act.send(True, True) == 2
+        deadline = time.monotonic() + 3
+        while act.acks < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
+            act.tick()
+        assert [m["flipper"] for m in board.commands()] == ["L", "R"] and act.acks == 2
+        assert len(act.ack_rtt_ms) == 2
+    finally:
+        board.close()
+    time.sleep(0.1)
+    for _ in range(5):  # the board is gone: the next sends fail, are counted, never raise
+        act.tick()
+        act.send(True, False)
+        time.sleep(0.03)
+    assert act.dropped >= 2
+    act.close()
+
+
+def test_garbage_replies_are_counted_and_acks_still_count():
+    replies = iter([b"\xff\xfe\x00", b"ACK x", b"", b"ACK 1\n"])
+    board = Listener("udp", reply=lambda d: next(replies, b"ACK 9\n"))
+    act = UdpActuator("127.0.0.1", board.port)
+    try:
+        for _ in range(4):
+            act.send(True, False)
+            time.sleep(0.05)
+            act.tick()
+        assert act.bad_replies == 3 and act.acks == 1 and act.sent == 4
+    finally:
+        board.close()
+        act.close()
+
+
+def test_stream_stalls_then_the_loop_ends_with_its_report(game, program, tmp_path):
+    path, _ev, _ = game
+    port = free_port()
+    peer = start_peer(path, port, "--stall-after-s", "1.0", "--stall-s", "6")
+    try:
+        report = LiveLoop(program, NetworkSource("127.0.0.1", port), NullActuator(), from_sim(), stall_s=1.0,
+                          out=tmp_path).run()
+    finally:
+        peer.kill()
+        peer.wait(5)
+    assert report["ended"] == "stream stalled for 1 s"
+    assert report["steps"] > 10
+    written = json.loads((tmp_path / "live_report.json").read_text())
+    assert written["steps"] == report["steps"] and written["ended"] == report["ended"]
+    with open(tmp_path / "live_packages.csv") as f:
+        assert len(list(csv.DictReader(f))) == report["steps"]
+
+
+def test_a_stream_that_is_not_a_dv_stream_is_a_clear_error():
+    port = free_port()
+    peer = start_peer("-", port, "--garbage")
+    try:
+        time.sleep(0.3)
+        with pytest.raises(InputError) as e:
+            NetworkSource("127.0.0.1", port, connect_timeout_s=1.0)
+        assert f"127.0.0.1:{port}" in str(e.value) and "Fix:" in str(e.value)
+    finally:
+        peer.kill()
+        peer.wait(5)
+
+
+def test_nothing_listening_is_a_clear_error():
+    with pytest.raises(InputError, match="cannot connect to a DV event stream"):
+        NetworkSource("127.0.0.1", free_port(), connect_timeout_s=0.3)
+
+
+class ScriptedSource(Source):
+    """Chunks from a list, for fault cases: arrays, or an exception to raise."""
+
+    name = "scripted"
+
+    def __init__(self, items):
+        super().__init__()
+        self.items = list(items)
+
+    def _next(self):
+        if not self.items:
+            raise StopIteration
+        item = self.items.pop(0)
+        if isinstance(item, BaseException):
+            raise item
+        return item
+
+
+def test_corrupt_chunks_are_counted_and_skipped(game, program):
+    _path, ev, _ = game
+    good = ev[:4000]
+    bad_xy = good[:50].copy()
+    bad_xy["x"] = 500  # off the 128 x 128 sensor
+    back = good[:30].copy()  # older than what was delivered: out of order
+    items = [good[:2000], bad_xy, back, good[2000:4000]]
+    src = ScriptedSource(items)
+    report = LiveLoop(program, src, NullActuator(), from_sim()).run()
+    assert report["source_stats"]["dropped_events"] == 80
+    assert report["source_stats"]["events"] == 4000 and report["events_stepped"] == int((good["p"] == 1).sum())
+
+
+def test_ctrl_c_writes_the_report_of_what_ran(game, program, tmp_path):
+    _path, ev, _ = game
+    chunks = [ev[i:i + 500] for i in range(0, 20000, 500)]
+    src = ScriptedSource([*chunks, KeyboardInterrupt(), ev[20000:21000]])
+    report = LiveLoop(program, src, NullActuator(), from_sim(), out=tmp_path).run()
+    assert report["ended"] == "interrupted (Ctrl-C)" and report["steps"] > 5
+    assert report["source_stats"]["events"] == 20000
+    assert json.loads((tmp_path / "live_report.json").read_text())["ended"] == "interrupted (Ctrl-C)"
+
+
+def test_merging_keeps_every_event_and_drop_counts_what_it_skips(game, program):
+    """Fed as fast as read, the loop is behind all the time: merge steps every event, drop says how many
+    packages it skipped; neither falls behind silently."""
+    path, ev, _ = game
+    n_on = int((ev["p"] == 1).sum())
+    merged = LiveLoop(program, FileSource(path, realtime=False, chunk_us=50_000, sensor_size=(128, 128)),
+                      NullActuator(), from_sim(), behind="merge").run()
+    assert merged["events_stepped"] == n_on and merged["packages_merged"] > 0
+    assert merged["packages_closed"] == merged["steps"] + merged["packages_merged"]
+    dropped = LiveLoop(program, FileSource(path, realtime=False, chunk_us=50_000, sensor_size=(128, 128)),
+                       NullActuator(), from_sim(), behind="drop").run()
+    assert dropped["packages_dropped"] > 0 and dropped["events_stepped"] < n_on
+    assert dropped["packages_closed"] == dropped["steps"] + dropped["packages_dropped"]
+
+
+def test_sim_source_plays_the_simulated_table_through_the_live_loop(program):
+    act = make_actuator("sim")
+    src = open_source("sim", actuator=act, speed=4.0, n_episodes=1, max_s=8.0)
+    report = LiveLoop(program, src, act, from_sim(), max_s=30.0).run()
+    assert report["steps"] > 50 and report["game"]["actions"] == report["commands_sent"] > 0
+
+
+# ------------------------------------------------------------------------------------------ parts
+
+def test_wire_protocol_round_trips_and_refuses_garbage():
+    assert encode(7, "L", "UP", 100) == b"SNN1 7 L UP 100\n"
+    assert encode(2 ** 32 + 3, None, "PING") == b"SNN1 3 PING\n"
+    assert decode(b"SNN1 8 R DOWN\n") == {"seq": 8, "flipper": "R", "action": "DOWN", "hold_ms": None}
+    for bad in (b"", b"SNN2 1 L UP", b"SNN1 x L UP", b"SNN1 1 X UP", b"SNN1 1 L SIDEWAYS", b"SNN1 1 L UP ten",
+                b"\xff\xfe", b"SNN1 1 PING extra"):
+        assert decode(bad) is None, bad
+    with pytest.raises(ValueError):
+        encode(1, "M", "UP")
+
+
+def test_serial_actuator_writes_protocol_lines():
+    act = SerialActuator("loop://", 115200)
+    act.send(False, True)
+    port = act.port
+    data = port.read(100)
+    assert data == b"SNN1 0 R UP 100\n"
+    port.write(b"ACK 0\n")
+    act.tick()
+    assert act.acks == 1 and act.stats()["actuator"] == "serial://loop://"
+    act.close()
+
+
+@pytest.mark.parametrize("spec, fix", [("udp://host", "needs a host and a port"), ("ftp://x:1", "unknown actuator"),
+                                       ("serial://", "names no serial port"), ("tcp://:80", "host and a port")])
+def test_bad_actuator_spec_is_a_clear_error(spec, fix):
+    with pytest.raises(InputError, match=fix):
+        make_actuator(spec)
+
+
+def test_sim_table_file_is_the_simulated_tables_own(tmp_path):
+    committed = load_table(ROOT / "tables" / "pinballsim.yaml")
+    assert committed == from_sim()
+    back = load_table(from_sim(size=7).save(tmp_path / "t.yaml"))
+    assert back == from_sim(size=7)
+    pt = committed.policy_table()
+    # the simulated flippers, scaled to input px: left pivot at (64, 420) game px -> (32, 82)
+    assert pt.left.pivot == (32.0, 82.0) and pt.ball_radius == 7.5
+
+
+@pytest.mark.parametrize("text, what", [
+    ("sensor: [128, 128]\nroi: [0, 0, 128, 128]\nball_radius: 5\nflippers: {}\nspeed: 3\n", "unknown key"),
+    ("sensor: [640, 480]\nroi: [500, 0, 256, 256]\nball_radius: 5\nflippers: {}\n", "does not lie on"),
+    ("sensor: [128, 128]\nroi: [0, 0, 128, 128]\nball_radius: 5\nflippers: {left: {}}\n", "exactly 'left'"),
+    ("sensor: [128, 128]\nroi: [0, 0, 128, 128]\nball_radius: 5\nflippers:\n  left: {pivot: [300, 1], length: 2,"
+     " lowered_deg: 1, raised_deg: 2}\n  right: {pivot: [3, 1], length: 2, lowered_deg: 1, raised_deg: 2}\n",
+     "lies outside"),
+    ("sensor: [128, 128]\nroi: [0, 0, 128, 128]\nball_radius: -1\nflippers: {}\n", "ball_radius must be"),
+    ("sensor: [128, 128\nroi: [0, 0]\n", "not valid YAML"),
+    ("sensor: [128, 128]\n", "missing key 'roi'"),
+])
+def test_bad_table_files_say_what_and_how(tmp_path, text, what):
+    p = tmp_path / "TABLE.yaml"
+    p.write_text(text)
+    with pytest.raises(InputError) as e:
+        load_table(p)
+    assert what in str(e.value) and str(p) in str(e.value) and "Fix:" in str(e.value)
+
+
+def test_table_of_another_sensor_is_refused_before_running(tmp_path, capsys):
+    from snn_compile.pinball_cli import main
+
+    if not SPINNING_DOT.is_file():
+        pytest.skip("spinning-dot recording not found")
+    assert main(["live", "--events", str(SPINNING_DOT), "--quiet"]) == 2  # default table: 128 x 128
+    assert "640x480" in capsys.readouterr().err
+
+
+def test_calibrate_draws_the_table_over_a_recording(tmp_path, game):
+    from snn_compile.pinball_cli import main
+
+    path, _ev, _ = game
+    table = from_sim().save(tmp_path / "t.yaml")
+    assert main(["calibrate", "--events", str(path), "--table", str(table), "--out", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 10_000
+
+
+def test_file_source_paces_by_the_wall_clock_and_stretches_time(game):
+    _path, ev, _ = game
+    part = ev[ev["t"] < 300_000]
+    src = FileSource(None, realtime=True, speed=2.0, events=part, sensor_size=(128, 128))
+    t0 = time.monotonic()
+    chunks = [c for c in src if len(c.events)]
+    wall = time.monotonic() - t0
+    got = np.concatenate([c.events for c in chunks])
+    assert len(got) == len(part) and wall >= 0.13  # paced: 0.3 s of recording at x2 take 0.15 s
+    # times stretched by 1/2: the stream's clock is the wall clock
+    assert np.array_equal(got["t"] - part["t"][0], np.rint((part["t"] - part["t"][0]) / 2.0).astype(np.int64))
+    arr = np.array([c.arrival_s for c in chunks])
+    assert np.all(np.diff(arr) >= 0)
