@@ -14,7 +14,7 @@ PY310  := $(shell for c in $$(ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.10*
 LAVA   := .venv-lava
 LAVA_STAMP := $(LAVA)/.installed
 
-.PHONY: demo test bench clean lava-env mutants
+.PHONY: demo test bench clean lava-env mutants fuzz
 
 $(STAMP): requirements.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -64,3 +64,18 @@ endif
 
 clean:
 	rm -rf $(VENV) $(LAVA) .pytest_cache deploy demo_game reproduction mutants
+
+# Coverage-guided fuzzing (atheris, requirements-fuzz.txt) of every parser: the YAML loader, the event-file
+# readers, the NIR importer and the live-protocol parsers (tests/fuzz/); not part of CI. Each harness runs
+# FUZZ_S seconds; a finding stops it and leaves its input (crash-*/oom-*) beside the harness's corpus in the
+# system's temporary folder. Summary: benchmarks/results/fuzz/summary.txt (logs beside it, not committed).
+FUZZ_S ?= 60
+fuzz: $(STAMP)
+	$(PY) -m pip install --quiet -r requirements-fuzz.txt
+	@mkdir -p benchmarks/results/fuzz
+	@for h in tests/fuzz/fuzz_*.py; do \
+		n=$$(basename $$h .py); log=benchmarks/results/fuzz/$$n.log; \
+		$(PY) $$h -max_total_time=$(FUZZ_S) -rss_limit_mb=4096 > $$log 2>&1; rc=$$?; \
+		echo "$$n: exit $$rc; $$(grep -E '^Done' $$log | tail -1); $$(grep -E 'DONE|pulse' $$log | tail -1 | grep -oE 'cov: [0-9]+'); \
+findings: $$(grep -cE 'ERROR: libFuzzer' $$log)"; \
+	done | tee benchmarks/results/fuzz/summary.txt

@@ -51,14 +51,16 @@ def decode(data: bytes) -> dict | None:
         parts = data.decode("ascii").split()
     except UnicodeDecodeError:
         return None
-    if len(parts) < 3 or parts[0] != MAGIC or not parts[1].isdigit():
+    if len(parts) < 3 or parts[0] != MAGIC or not parts[1].isdigit() or len(parts[1]) > 10:
         return None
     seq = int(parts[1])
+    if seq >= 2 ** 32:
+        return None
     if parts[2] == "PING" and len(parts) == 3:
         return {"seq": seq, "flipper": None, "action": "PING", "hold_ms": None}
     if len(parts) not in (4, 5) or parts[2] not in FLIPPERS or parts[3] not in ("UP", "DOWN"):
         return None
-    hold = int(parts[4]) if len(parts) == 5 and parts[4].isdigit() else None
+    hold = int(parts[4]) if len(parts) == 5 and parts[4].isdigit() and len(parts[4]) <= 4 else None
     if len(parts) == 5 and hold is None:
         return None
     return {"seq": seq, "flipper": parts[2], "action": parts[3], "hold_ms": hold}

@@ -38,7 +38,6 @@ from __future__ import annotations
 import bisect
 import csv
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -46,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from events.packaging import AECP, Package, StreamPackager
+from snn_graph.atomic import atomic_open, write_text
 
 from .decoder import LoopDecoder
 from .loop import network_latency_ms, retime
@@ -262,32 +262,25 @@ class LiveLoop:
 
     def write(self, report: dict) -> None:
         """``live_report.json``, ``live_report.md`` and ``live_packages.csv`` in ``out``, each written
-        to a temporary file first and renamed, so an interrupted write never leaves half a report."""
+        whole or not at all (``snn_graph.atomic``), so an interrupted write never leaves half a report."""
         self.out.mkdir(parents=True, exist_ok=True)
-
-        def atomic(name, text):
-            tmp = self.out / (name + ".tmp")
-            tmp.write_text(text)
-            os.replace(tmp, self.out / name)
-
-        atomic("live_report.json", json.dumps(report, indent=1) + "\n")
-        atomic("live_report.md", render_markdown(report))
-        rows = []
+        write_text(self.out / "live_report.json", json.dumps(report, indent=1) + "\n")
+        write_text(self.out / "live_report.md", render_markdown(report))
         t0 = self.records[0].arrival_s if self.records else 0.0
-        for r in self.records:
-            d = asdict(r)
-            for k in ("arrival_s", "close_s", "done_s", "sent_s", "deadline_s"):
-                d[k] = None if d[k] is None else round((d[k] - t0) * 1000.0, 3)
-            d["missed"] = r.missed
-            rows.append(d)
-        tmp = self.out / "live_packages.csv.tmp"
-        with open(tmp, "w", newline="") as f:
-            names = list(PackageRecord.__dataclass_fields__) + ["missed"]
-            w = csv.DictWriter(f, fieldnames=[n.replace("_s", "_ms") if n.endswith("_s") else n for n in names])
+        names = list(PackageRecord.__dataclass_fields__) + ["missed"]
+
+        def column(k: str) -> str:  # wall times are written as ms from the first package's arrival
+            return k[:-2] + "_ms" if k.endswith("_s") else k
+
+        with atomic_open(self.out / "live_packages.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=[column(n) for n in names])
             w.writeheader()
-            for d in rows:
-                w.writerow({(k.replace("_s", "_ms") if k.endswith("_s") else k): v for k, v in d.items()})
-        os.replace(tmp, self.out / "live_packages.csv")
+            for r in self.records:
+                d = asdict(r)
+                for k in ("arrival_s", "close_s", "done_s", "sent_s", "deadline_s"):
+                    d[k] = None if d[k] is None else round((d[k] - t0) * 1000.0, 3)
+                d["missed"] = r.missed
+                w.writerow({column(k): v for k, v in d.items()})
 
 
 def _fmt(p: dict) -> str:

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from snn_graph.atomic import write_text
 from snn_graph.errors import InputError, Location
 
 from .policy import REGIMES, parse_size
@@ -119,7 +120,7 @@ class LiveTable:
         import yaml
 
         path = Path(path)
-        path.write_text("# snn-pinball table: input px (see closed_loop/table_file.py)\n"
+        write_text(path, "# snn-pinball table: input px (see closed_loop/table_file.py)\n"
                         + yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None))
         return path
 

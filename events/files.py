@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from snn_graph import limits
+from snn_graph.atomic import atomic_path
 from snn_graph.errors import InputError, Location, suggest
 from snn_graph.program import EVENT_DTYPE, check_events, make_events
 
@@ -138,6 +140,10 @@ def _open_bytes(path) -> bytes:
         raise _err("no such event file", path, "check the path (relative paths start from the working directory)")
     if path.is_dir():
         raise _err("this is a folder, not an event file", path, "give the path of a file inside it")
+    n_bytes, most = path.stat().st_size, limits.limit("events") * _MAX_BYTES_PER_EVENT
+    if n_bytes > most:
+        raise _err(f"the file is {n_bytes:,} bytes, more than an event file within the limit of "
+                   f"{limits.limit('events'):,} events can be ({most:,} bytes)", path, limits.how_to_raise("events"))
     data = path.read_bytes()
     if not data:
         raise _err("the event file is empty (0 bytes)", path,
@@ -211,9 +217,38 @@ def _short(e: Exception, limit: int = 160) -> str:
     return text if len(text) <= limit else text[:limit] + " ..."
 
 
+_MAX_BYTES_PER_EVENT = 64  # no format here spends more bytes on one event (a file larger than the limit allows)
+
+
+def _check_npy_header(f, n_bytes: int, path, what: str) -> None:
+    """Read a .npy header from ``f`` and refuse, before numpy allocates anything, an array larger than
+    the events limit or than the ``n_bytes`` that hold it (a garbled header)."""
+    from numpy.lib import format as npf
+
+    try:
+        version = npf.read_magic(f)
+        shape, _order, dtype = (npf.read_array_header_1_0(f) if version == (1, 0) else npf.read_array_header_2_0(f))
+    except Exception as e:  # noqa: BLE001 - numpy raises ValueError, SyntaxError, TokenError... on garbage
+        raise _err(f"cannot read the {what} header ({_short(e)})", path,
+                   "the file is truncated or corrupt; write it again with write_events()") from None
+    count = int(np.prod(shape, dtype=object)) if shape else 1
+    rows = int(shape[0]) if shape else 1
+    if limits.over("events", rows):
+        raise _err(f"the {what} header declares {rows:,} events, more than the limit of "
+                   f"{limits.limit('events'):,}", path, limits.how_to_raise("events"))
+    need = count * dtype.itemsize
+    if need > n_bytes:
+        raise _err(f"the {what} header declares {list(shape)} of {dtype} ({need:,} bytes) but only {n_bytes:,} "
+                   "bytes follow", path, "the file is truncated or its header is corrupt; write it again")
+
+
 def _read_npy(path) -> np.ndarray:
     try:
+        with open(path, "rb") as f:
+            _check_npy_header(f, Path(path).stat().st_size, path, ".npy")
         a = np.load(path, allow_pickle=False)
+    except InputError:
+        raise
     except Exception as e:  # EOFError on a cut header, ValueError on a cut body or garbled header...
         raise _err(f"cannot read the .npy file ({_short(e)})", path,
                    "the file is truncated or not a numpy array; write it again with write_events()") from None
@@ -236,12 +271,15 @@ def read_event_arrays(path) -> dict[str, np.ndarray]:
         return _read_h5(path, everything=True)
     if fmt != "npz":
         return {"events": read_events(path)}
-    import zipfile
-
     try:
         with np.load(path, allow_pickle=False) as z:
+            for info in z.zip.infolist():  # every member's header, before numpy allocates its array
+                with z.zip.open(info) as f:
+                    _check_npy_header(f, info.file_size, path, f".npz member {info.filename!r}")
             arrays = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+    except InputError:
+        raise
+    except Exception as e:  # noqa: BLE001 - zipfile, zlib, numpy's header parser: all mean a corrupt file
         raise _err(f"cannot read the .npz file ({_short(e)})", path,
                    "the file is truncated or corrupt; write it again with write_events()") from None
     if "events" not in arrays:
@@ -338,6 +376,7 @@ def _read_aedat4(path):
 
 def _as_events(ev: np.ndarray, path) -> np.ndarray:
     """Our dtype, polarity 1/0 (some tools write -1 for OFF), sorted by time."""
+    ev = check_events(ev, str(path))  # the fields' types first: a file may hold anything
     if ev.dtype != EVENT_DTYPE or (len(ev) and np.any(np.diff(ev["t"]) < 0)):
         ev = make_events(ev["x"], ev["y"], ev["t"], ev["p"])
     if len(ev) and not np.isin(ev["p"], (0, 1)).all():
@@ -462,13 +501,16 @@ def write_events(path, events: np.ndarray, **extra) -> Path:
         if extra:
             raise _err(f"a .npy file holds one array; extra arrays {', '.join(extra)} would be lost", path,
                        "write to .npz (or .h5) to keep them")
-        np.save(path, ev, allow_pickle=False)
+        with atomic_path(path) as tmp:
+            np.save(tmp, ev, allow_pickle=False)
     elif fmt == "npz":
         if "events" in extra:
             raise _err("'events' is the key of the events themselves", path, "name the extra array differently")
-        np.savez_compressed(path, events=ev, **{k: np.asarray(v) for k, v in extra.items()})
+        with atomic_path(path) as tmp:
+            np.savez_compressed(tmp, events=ev, **{k: np.asarray(v) for k, v in extra.items()})
     else:
-        _write_h5(path, ev, extra)
+        with atomic_path(path) as tmp:
+            _write_h5(tmp, ev, extra)
     return path
 
 

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from snn_graph.atomic import atomic_open, write_text
+
 EXPERIMENTS: dict[str, "Experiment"] = {}
 _PROGRAMS: dict = {}
 
@@ -67,7 +69,7 @@ def write_table(rows: list[dict], stem: Path, columns: list[str] | None = None,
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     columns = columns or (list(rows[0]) if rows else [])
-    with open(stem.with_suffix(".csv"), "w", newline="") as f:
+    with atomic_open(stem.with_suffix(".csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         w.writeheader()
         for r in rows:
@@ -81,5 +83,5 @@ def write_table(rows: list[dict], stem: Path, columns: list[str] | None = None,
     lines = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
     lines += ["| " + " | ".join(fmt(r.get(k)) for k in columns) + " |" for r in rows]
     md = "\n".join(lines)
-    stem.with_suffix(".md").write_text(md + "\n")
+    write_text(stem.with_suffix(".md"), md + "\n")
     return md

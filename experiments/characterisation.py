@@ -28,6 +28,7 @@ import numpy as np
 
 from pinball_model import DIRECTIONS, build_pinball, ds_name
 from pinball_model.decode import WTA_DIRECTIONS
+from snn_graph.atomic import savefig
 
 from . import characterisation_paper as P
 from .base import Experiment, register, write_table
@@ -166,7 +167,7 @@ def report_direction(rows: list[dict], out_dir: Path) -> str:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(out_dir / "direction_accuracy_vs_speed.png", dpi=120)
+    savefig(fig, out_dir / "direction_accuracy_vs_speed.png", dpi=120)
     plt.close(fig)
     return "\n".join([
         "### Direction detection accuracy",
@@ -267,7 +268,7 @@ def report_speed(rows: list[dict], out_dir: Path) -> str:
         axes[0, 0].legend(fontsize=6, ncol=8, loc="upper left")
         axes[-1, 0].set_xlabel("time (s)")
         fig.tight_layout()
-        fig.savefig(out_dir / "mfr_over_time.png", dpi=110)
+        savefig(fig, out_dir / "mfr_over_time.png", dpi=110)
         plt.close(fig)
         figs.append("![MFR over time](mfr_over_time.png)")
     # std of normalised MFR vs speed, per RF, one panel per ΔT
@@ -291,7 +292,7 @@ def report_speed(rows: list[dict], out_dir: Path) -> str:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out_dir / "std_vs_speed.png", dpi=110)
+    savefig(fig, out_dir / "std_vs_speed.png", dpi=110)
     plt.close(fig)
     write_table(std_rows, out_dir / "std_vs_speed", ["rf", "dt_ms", "speed", "std_norm_mfr"])
     figs.append("![std vs speed](std_vs_speed.png)")
@@ -399,7 +400,7 @@ def report_angle(rows: list[dict], out_dir: Path) -> str:
     for ax in axes[:, 0]:
         ax.set_ylabel("readout neuron (deg)", fontsize=7)
     fig.tight_layout()
-    fig.savefig(out_dir / "angle_readout_raster.png", dpi=110)
+    savefig(fig, out_dir / "angle_readout_raster.png", dpi=110)
     plt.close(fig)
     summary = []
     for rf in rfs:

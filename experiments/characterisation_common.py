@@ -26,6 +26,7 @@ import numpy as np
 
 from pinball_model import DIRECTIONS, ds_name
 from pinball_model.decode import N_READOUT, WTA_DIRECTIONS, ds_sizes_for
+from snn_graph.atomic import atomic_path
 from snn_graph.cache import cache_dir as cache_dir_of
 from snn_graph.cache import source_fingerprint
 
@@ -292,12 +293,11 @@ def line_windows_cached(traj: dict, rf_size: int, dt_ms: float, backend: str, si
     out.pop("recording", None)
     if f is not None:
         meta = {k: out[k] for k in ("ds_sizes", "counts", "duration_ms", "n_steps", "bin_ms") if k in out}
-        tmp = f.with_suffix(f".{os.getpid()}.tmp.npz")
         try:
-            np.savez_compressed(tmp, meta=json.dumps({**meta, "ds_sizes": {str(k): v for k, v in
-                                                                            meta["ds_sizes"].items()}}),
-                                **{k: out[k] for k in _ARRAY_KEYS if k in out})
-            os.replace(tmp, f)
+            with atomic_path(f) as tmp:
+                np.savez_compressed(tmp, meta=json.dumps({**meta, "ds_sizes": {str(k): v for k, v in
+                                                                                meta["ds_sizes"].items()}}),
+                                    **{k: out[k] for k in _ARRAY_KEYS if k in out})
         except OSError:
             pass
     return out

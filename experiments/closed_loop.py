@@ -14,6 +14,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from snn_graph.atomic import savefig
+
 from .base import Experiment, compiled, register, write_table
 
 REFERENCE = Path(__file__).with_name("paper_reference.json")
@@ -153,7 +155,7 @@ def _economy_figure(table, rows, path):
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -220,7 +222,7 @@ def _solid_figure(rows, ref, path):
     a2.grid(alpha=0.3)
     a2.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig(fig, path, dpi=120)
     plt.close(fig)
 
 

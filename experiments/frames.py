@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 
+from snn_graph.atomic import savefig
+
 
 def pseudo_frame(events: np.ndarray, shape=(128, 128), n_show: int | None = None) -> np.ndarray:
     """Count image of ``events``; ``n_show`` keeps that many, evenly spread over the package."""
@@ -143,7 +145,7 @@ def cti_vs_aecp_figure(path, speeds=(100.0, 200.0, 400.0, 1000.0), dt_ms: float 
     fig.suptitle(f"{n_show} positive events per pseudo-frame, {Display(refresh_hz).label} display: "
                  f"CTI dT={dt_ms:g} ms (top) vs AECP N={n_evt}, dTmax={dt_max_ms:g} ms (bottom)", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    savefig(fig, path, dpi=80)
     plt.close(fig)
     return measures
 
@@ -186,7 +188,7 @@ def playfield_figure(path, regime: str = "solid", seed: int = 3, frames: int = 1
         ax.set_xticks([])
         ax.set_yticks([])
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    savefig(fig, path, dpi=80)
     plt.close(fig)
 
 
@@ -253,6 +255,6 @@ def draw_table_check(table, events: np.ndarray, path, window_ms: float = 50.0, a
                       f"s{table.size}", fontsize=8)
     fig.suptitle(f"table check: {table.name}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    savefig(fig, path, dpi=90)
     plt.close(fig)
     return path

@@ -16,6 +16,7 @@ from pathlib import Path
 from closed_loop.loop import ClosedLoop
 from closed_loop.policy import Capsule, Triangle
 from sim.render import FLIPPER, Renderer, Scene, View
+from snn_graph.atomic import atomic_open, savefig, write_text
 
 from .base import write_table
 
@@ -83,7 +84,7 @@ def game_picture(loop: ClosedLoop, path, window_s: float = 0.5) -> None:
     ax.set_title(f"{loop.regime} s{loop.size}, episode {ep}, t = {t0:.2f} s")
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    savefig(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -94,9 +95,9 @@ def write_game(loop: ClosedLoop, m: dict, out) -> None:
     m = dict(m)
     episodes = m.pop("episode_table", [])
     table = write_table([m], out / "loop_metrics", ROW)
-    (out / "loop_metrics.json").write_text(json.dumps(m, indent=1))
+    write_text(out / "loop_metrics.json", json.dumps(m, indent=1))
     if episodes:
-        with open(out / "loop_episodes.csv", "w", newline="") as fh:
+        with atomic_open(out / "loop_episodes.csv", "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(episodes[0]))
             w.writeheader()
             w.writerows(episodes)
@@ -117,4 +118,4 @@ def _small_report(out: Path, m: dict, loop: ClosedLoop, table: str) -> None:
     lines += [f"Reaction (package + network delays, simulated): {m['reaction_ms_mean']:.1f} ms on average "
               "(paper: 21.7 ms); wall time per package: "
               f"{m['loop_ms_per_package']:.1f} ms for the whole loop.", "", table, ""]
-    (out / "report.md").write_text("\n".join(lines))
+    write_text(out / "report.md", "\n".join(lines))

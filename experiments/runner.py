@@ -25,6 +25,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from snn_graph.atomic import write_text
 from snn_graph.cache import source_fingerprint
 
 from .base import EXPERIMENTS, cell_key
@@ -61,9 +62,7 @@ def _done(path: Path, repair: bool = False) -> dict[str, dict]:
             if isinstance(rec, dict) and "key" in rec and "result" in rec:
                 out[rec["key"]] = rec
         if repair and (text and not text.endswith("\n") or len(out) != len(text.splitlines())):
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_text("".join(json.dumps(r) + "\n" for r in out.values()))
-            os.replace(tmp, path)
+            write_text(path, "".join(json.dumps(r) + "\n" for r in out.values()))
     return out
 
 
@@ -265,8 +264,13 @@ def write_report(names, out: Path, quick: bool, backend: str) -> Path:
     wall = 0.0
     for n in sorted(names, key=lambda k: (exps[k].order, k)):
         exp = exps[n]
-        keys = {cell_key(c) for c in exp.cells(quick, backend)}
+        grid = [cell_key(c) for c in exp.cells(quick, backend)]
+        keys = set(grid)
         recs, other = completeness(_done(out / n / "cells.jsonl"), keys, fp)  # one read of the journal
+        # rows in the grid's order, not the order cells finished in: sums and means over them then come out
+        # the same to the last bit however many workers ran, or in how many sessions (a resumed run)
+        order = {k: i for i, k in enumerate(grid)}
+        recs = sorted(recs, key=lambda r: order[r["key"]])
         rows = [dict(r["cell"], **r["result"]) for r in recs]
         wall += sum(r["seconds"] for r in recs)
         done, total = len(recs), len(keys)
@@ -276,18 +280,14 @@ def write_report(names, out: Path, quick: bool, backend: str) -> Path:
         # an experiment's own headings sit below the section's
         body = "\n".join("#" + line if line.startswith("#") else line for line in body.splitlines())
         sections.append(f"## {exp.title}\n\n{_completeness_note(done, total, other)}{body.strip()}\n")
-    grid = "quick grid" if quick else "full grid"
+    grid_name = "quick grid" if quick else "full grid"
     missing = [f"{title} {d} of {t}" for title, d, t in status if d < t]
     if missing:
         rest = "; every other experiment complete" if len(missing) < len(status) else ""
-        state = f"{grid}, **incomplete** (cells done of the grid: {'; '.join(missing)}{rest})"
+        state = f"{grid_name}, **incomplete** (cells done of the grid: {'; '.join(missing)}{rest})"
     else:
-        state = f"{grid}, complete ({sum(t for _, _, t in status)} of {sum(t for _, _, t in status)} cells)"
+        state = f"{grid_name}, complete ({sum(t for _, _, t in status)} of {sum(t for _, _, t in status)} cells)"
     head = (f"# Reproduction of \"Can Spiking Neural Networks play pinball?\"\n\n"
             f"Backend `{backend}`, {state}; {wall / 60:.1f} CPU-minutes of cells; source fingerprint `{fp}`. "
             f"Every table is also a CSV beside its Markdown; the paper's figures are quoted with their source.\n")
-    report = out / "report.md"
-    tmp = report.with_name(report.name + ".tmp")
-    tmp.write_text(head + "\n" + "\n".join(sections))
-    os.replace(tmp, report)
-    return report
+    return write_text(out / "report.md", head + "\n" + "\n".join(sections))

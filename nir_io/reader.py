@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
+from snn_graph import limits
 from snn_graph.connectors import Sparse, make_connector
 from snn_graph.errors import GraphError, Location
 from snn_graph.graph import Graph, Population, Projection
@@ -80,12 +81,53 @@ def _type_of(group) -> str:
     return t.decode() if isinstance(t, bytes) else str(t)
 
 
+# Reads every dataset of an HDF5 file, in a child process (see _probe_hdf5). Its exit code says how it went.
+_PROBE = """
+import sys
+import h5py
+try:
+    with h5py.File(sys.argv[1], "r") as f:
+        f.visititems(lambda name, obj: obj[()] if isinstance(obj, h5py.Dataset) else None)
+except MemoryError:
+    sys.exit(3)
+except Exception:
+    sys.exit(2)
+"""
+PROBE_TIMEOUT_S = 30.0
+PROBE_MEMORY_BYTES = 4 * 2 ** 30
+
+
+def _probe_hdf5(path: Path) -> None:
+    """Read the whole file once in a child process capped in time and memory. libhdf5, given a corrupt
+    heap or chunk index, can spin or allocate gigabytes in native code, where no Python exception or
+    timeout reaches it; the child takes that instead. A file the child reads in time reads the same way
+    here. Other errors (exit 2) are left to the checks below, which say what is wrong."""
+    import subprocess
+    import sys
+
+    def cap():  # runs in the child before Python starts
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_AS, (PROBE_MEMORY_BYTES, PROBE_MEMORY_BYTES))
+
+    try:
+        done = subprocess.run([sys.executable, "-c", _PROBE, str(path)], capture_output=True,
+                              timeout=PROBE_TIMEOUT_S, preexec_fn=cap)
+    except subprocess.TimeoutExpired:
+        raise NIRError(f"reading the file's HDF5 data did not finish in {PROBE_TIMEOUT_S:g} s (libhdf5 loops on "
+                       "corrupt data)", Location(str(path)), "the file is corrupt; export it again") from None
+    if done.returncode == 3 or done.returncode < 0 or b"MemoryError" in done.stderr:
+        raise NIRError(f"reading the file's HDF5 data needs more than {PROBE_MEMORY_BYTES / 2 ** 30:g} GiB "
+                       "(a corrupt size in the file)", Location(str(path)), "the file is corrupt; export it again")
+
+
 def _prescan(path: Path) -> list[str]:
     """Check with h5py what ``nir.read`` only asserts: every type known, every edge's nodes present.
     Returns the neuron nodes the file gives no ``v_reset`` (files older than NIR 1.0)."""
     import h5py
 
     file = str(path)
+    _probe_hdf5(path)
     try:
         f = h5py.File(path, "r")
     except OSError as e:
@@ -94,7 +136,12 @@ def _prescan(path: Path) -> list[str]:
     known = _known_types()
     no_reset = []
     with f:
-        if "node" not in f:
+        try:
+            has_node = "node" in f
+        except (RuntimeError, OSError) as e:
+            raise NIRError(f"not a readable NIR file: its HDF5 structure is damaged ({e})", Location(file),
+                           "the file is corrupt; export it again") from None
+        if not has_node:
             raise NIRError("not a NIR file: it has no 'node' group", Location(file), "give a .nir file written by nir.write")
 
         def scan(g, prefix: str):
@@ -111,15 +158,36 @@ def _prescan(path: Path) -> list[str]:
                 if t == "NIRGraph":
                     scan(nodes[n], prefix + n + ".")
             edges = g["edges"][()] if "edges" in g else []
+            if len(np.shape(edges)) != 2 or (len(edges) and np.shape(edges)[1] != 2):
+                raise NIRError(f"the edge list{where} has shape {list(np.shape(edges))}, not a list of (source, "
+                               "destination) pairs", Location(file), "fix the edge list of the exporting framework's graph")
             for e in edges:
-                a, b = (x.decode() if isinstance(x, bytes) else str(x) for x in e)
+                a, b = (x.decode(errors="replace") if isinstance(x, bytes) else str(x) for x in e)
                 for end, x in (("source", a), ("destination", b)):
                     if x not in names:
                         raise NIRError(f"edge ({a!r}, {b!r}){where} names {end} node {x!r}, which does not exist "
                                        f"(nodes there: {', '.join(names)})", Location(file),
                                        "fix the edge list of the exporting framework's graph")
 
-        scan(f["node"], "")
+        try:
+            big = []  # a dataset's size is in its header: refuse a huge one before nir.read loads it
+
+            def visit(name, obj):
+                if isinstance(obj, h5py.Dataset):
+                    chunk = int(np.prod(obj.chunks, dtype=object)) if obj.chunks else 0
+                    if max(obj.size, chunk) > limits.limit("synapses"):
+                        big.append((name, obj.shape if obj.size >= chunk else obj.chunks))
+
+            f.visititems(visit)
+            if big:
+                name, shape = big[0]
+                raise NIRError(f"dataset {name!r} holds {list(shape)} values, more than the limit of "
+                               f"{limits.limit('synapses'):,} (a corrupt header, or a model larger than the limits)",
+                               Location(file), limits.how_to_raise("synapses"))
+            scan(f["node"], "")
+        except (RuntimeError, OSError, KeyError, ValueError, TypeError) as e:  # h5py on a damaged file
+            raise NIRError(f"not a readable NIR file: its HDF5 structure is damaged ({type(e).__name__}: "
+                           f"{str(e)[:120]})", Location(file), "the file is corrupt; export it again") from None
     return no_reset
 
 
@@ -166,8 +234,38 @@ def _flatten(graph, prefix: str = ""):
 
 # --------------------------------------------------------------------------- linear maps
 
+def _ints(v, what: str, node: str, file, lo: int = 0) -> list[int]:
+    """Whole numbers >= ``lo`` from a NIR field, refused clearly when they are not (NaN, text, 1e30)."""
+    try:
+        a = np.atleast_1d(np.asarray(v)).ravel()
+        ok = a.size < 64 and np.issubdtype(a.dtype, np.number) and np.all(np.isfinite(a)) and np.all(a == np.round(a))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok or np.any(a < lo) or np.any(np.abs(a) > 2 ** 31):
+        shown = v.tolist() if hasattr(v, "tolist") else v
+        raise NIRError(f"node {node!r}: {what} must be whole numbers >= {lo}, got {shown!r}", Location(file),
+                       "re-export the graph; its shapes and sizes are not integers")
+    return [int(x) for x in a]
+
+
+def _shape_of(v, node: str, file) -> tuple[int, ...]:
+    """A layer's shape: positive whole numbers, within the neuron limit."""
+    shape = tuple(_ints(v, "shape", node, file, lo=1))
+    n = int(np.prod(shape, dtype=object)) if shape else 1
+    if limits.over("neurons", n):
+        raise NIRError(f"node {node!r}: shape {list(shape)} is {n:,} neurons, more than the limit of "
+                       f"{limits.limit('neurons'):,}", Location(file), limits.how_to_raise("neurons"))
+    return shape
+
+
+def _matrix_limit(n: int, node: str, file) -> None:
+    if limits.over("synapses", n):
+        raise NIRError(f"node {node!r} would make {n:,} connections, more than the limit of "
+                       f"{limits.limit('synapses'):,}", Location(file), limits.how_to_raise("synapses"))
+
+
 def _pair(v, name: str, node: str, file):
-    a = np.atleast_1d(np.asarray(v)).astype(np.int64).ravel()
+    a = np.asarray(_ints(v, name, node, file, lo=0 if name == "padding" else 1), dtype=np.int64)
     if a.size == 1:
         return int(a[0]), int(a[0])
     if a.size == 2:
@@ -178,7 +276,7 @@ def _pair(v, name: str, node: str, file):
 
 
 def _chw(shape, node: str, file, need_c=None, hw=None):
-    shape = tuple(int(s) for s in shape)
+    shape = _shape_of(shape, node, file)
     if len(shape) == 3:
         return shape
     if len(shape) == 2:
@@ -234,6 +332,7 @@ def _conv_matrix(node, name, in_shape, file):
         pl = pr = pw
     Ho = _window(H, kh, sy, pt, pb, dy, "Conv2d", name, file)
     Wo = _window(Wd, kw, sx, pl, pr, dx, "Conv2d", name, file)
+    _matrix_limit(Cout * Cin * kh * kw * Ho * Wo, name, file)
     co, ci, ky, kx, oy, ox = np.meshgrid(np.arange(Cout), np.arange(Cin), np.arange(kh), np.arange(kw),
                                          np.arange(Ho), np.arange(Wo), indexing="ij", sparse=True)
     iy = oy * sy + ky * dy - pt
@@ -258,6 +357,7 @@ def _pool_matrix(node, name, in_shape, file, average: bool):
     ph, pw = _pair(node.padding if node.padding is not None else 0, "padding", name, file)
     Ho = _window(H, kh, sy, ph, ph, 1, "pooling", name, file)
     Wo = _window(Wd, kw, sx, pw, pw, 1, "pooling", name, file)
+    _matrix_limit(C * kh * kw * Ho * Wo, name, file)
     c, ky, kx, oy, ox = np.meshgrid(np.arange(C), np.arange(kh), np.arange(kw), np.arange(Ho), np.arange(Wo),
                                     indexing="ij", sparse=True)
     iy = oy * sy + ky - ph
@@ -389,7 +489,7 @@ class _Import:
         return self._graph(gmeta, projections, biases)
 
     def _source(self, name, node) -> Population:
-        shape = tuple(int(s) for s in np.atleast_1d(np.asarray(node.input_type["input"])).ravel())
+        shape = _shape_of(node.input_type["input"], name, self.path)
         meta = _meta(node)
         if meta.get("model") == "SpikeSource":
             return Population(meta.get("population", name), tuple(meta["shape"]),
@@ -478,10 +578,10 @@ class _Import:
         it = getattr(node, "input_type", None) or {}
         shape = None
         if "input" in it and it["input"] is not None and np.size(it["input"]):
-            shape = tuple(int(s) for s in np.atleast_1d(np.asarray(it["input"])).ravel())
+            shape = _shape_of(it["input"], name, self.path)
         if not shape:
             arr = np.asarray(getattr(node, "v_threshold"))
-            shape = tuple(int(s) for s in arr.shape) or (1,)
+            shape = _shape_of(arr.shape, name, self.path) if arr.shape else (1,)
         if len(shape) > 3:
             raise NIRError(f"node {name!r} has shape {list(shape)}; the IR takes up to 3 dimensions", self.where(),
                            "flatten the layer")
@@ -761,7 +861,16 @@ def read_nir(path, dt: float | None = None, spike: str = "dirac", reset: str | N
     represent it); ``if_tau_ms`` is the membrane time constant given to leak-free IF neurons.
     What the import had to assume is appended to ``notes``."""
     imp = _Import(path, dt, spike, reset, if_tau_ms, name)
-    graph = imp.run()
+    try:
+        graph = imp.run()
+    except GraphError:
+        raise
+    except (TypeError, ValueError, OverflowError, ZeroDivisionError, MemoryError, KeyError, IndexError,
+            AttributeError) as e:
+        # a field of the wrong type or shape that the checks above did not name: still the project's error
+        msg = str(e).splitlines()[0] if str(e) else ""
+        raise NIRError(f"a node has fields of the wrong type or shape ({type(e).__name__}: {msg[:160]})",
+                       Location(str(path)), "check the file with nir.read; re-export it with nir 1.0") from None
     if notes is not None:
         notes += imp.notes
     return graph

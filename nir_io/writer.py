@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from snn_graph.atomic import atomic_path
 from snn_graph.connectors import Conv2d, Neighbour, Sparse, SumPool2d, kernel_array
 from snn_graph.errors import Location
 from snn_graph.graph import Graph
@@ -263,10 +264,11 @@ def write_nir(graph: Graph, path, profile: str = "exact", extensions: bool = Fal
     ex.projections()
     ex.outputs()
     ng = ex.graph()
-    nir.write(path, ng)
-    try:
-        nir.read(path)
-    except Exception as e:
-        raise NIRError(f"the written file does not read back with nir.read: {str(e).splitlines()[0]}",
-                       Location(str(path)), "report this network") from None
+    with atomic_path(path) as tmp:  # published only once whole and read back
+        nir.write(tmp, ng)
+        try:
+            nir.read(tmp)
+        except Exception as e:
+            raise NIRError(f"the written file does not read back with nir.read: {str(e).splitlines()[0]}",
+                           Location(str(path)), "report this network") from None
     return ng

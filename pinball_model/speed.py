@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from snn_graph.atomic import write_text
+
 DEFAULT_PATH = Path(__file__).with_name("speed_calibration.json")
 
 
@@ -73,7 +75,7 @@ class SpeedModel:
 
     def save(self, path=DEFAULT_PATH) -> Path:
         path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
         return path
 
     @classmethod

@@ -14,6 +14,8 @@ import os
 
 import numpy as np
 
+from snn_graph.atomic import atomic_open
+
 from .pinball import EpisodeStats, PinballSim
 from .render import Renderer, View
 
@@ -22,7 +24,7 @@ CSV_FIELDS = ["player", "regime", "episode", "frames", "actions", "hits", "misse
 
 
 def write_episodes(path, episodes: list[EpisodeStats], regime: str, player: str = "") -> None:
-    with open(path, "w", newline="") as fh:
+    with atomic_open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
         w.writeheader()
         for e in episodes:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from snn_graph.atomic import atomic_path
 from snn_graph.program import EVENT_DTYPE
 
 from .camera import EventCamera
@@ -100,5 +101,7 @@ def record(sim, duration_s: float, display: Display | None = None, camera: Event
 
 def save_recording(path, events: np.ndarray, ground_truth: np.ndarray, **meta) -> None:
     """One ``.npz``: ``events`` (x, y, t, p), ``ground_truth`` and scalar metadata."""
-    np.savez_compressed(path, events=events, ground_truth=ground_truth,
-                        **{k: np.asarray(v) for k, v in meta.items()})
+    path = str(path) if str(path).endswith(".npz") else f"{path}.npz"  # numpy's own rule
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, events=events, ground_truth=ground_truth,
+                            **{k: np.asarray(v) for k, v in meta.items()})

@@ -7,7 +7,8 @@ import sys
 import time
 from pathlib import Path
 
-from snn_graph import GraphError, Recording, load
+from snn_graph import GraphError, Recording, limits, load
+from snn_graph.atomic import write_text
 
 from . import TARGETS, compile
 
@@ -80,6 +81,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="lava: which populations Lava's Loihi-ready (fixed-point) processes can take, the changes "
                          "they need, and the measured cost of those changes and of 8-bit quantisation on the "
                          "--input events (or the built-in ball), --duration MS (default 500)")
+    lim = ap.add_argument_group("size limits (checked before anything is allocated; snn_graph/limits.py)")
+    for kind, default in limits.DEFAULTS.items():
+        lim.add_argument(f"--max-{kind}", type=int, metavar="N",
+                         help=f"refuse more {kind} than N (default {default:,}, or SNN_COMPILE_MAX_{kind.upper()})")
     nir = ap.add_argument_group("NIR (docs/nir.md)")
     nir.add_argument("--to-nir", metavar="OUT.nir", help="write the network as a NIR graph (read back as a check)")
     nir.add_argument("--nir-profile", choices=["exact", "snntorch", "norse"], default="exact",
@@ -122,6 +127,12 @@ def load_network(args):
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    for kind in limits.DEFAULTS:
+        value = getattr(args, f"max_{kind}")
+        if value is not None:
+            if value < 1:
+                ap.error(f"--max-{kind} must be >= 1")
+            limits.set_limit(kind, value)
     try:
         return _main(args, ap)
     except GraphError as e:
@@ -269,9 +280,9 @@ def _spinnaker(graph, args) -> int:
         print(f"(mapped in {time.perf_counter() - t0:.1f} s)")
         if args.output_dir:
             out = Path(args.output_dir)
-            (out / "mapping_report.txt").write_text(text + "\n")
+            write_text(out / "mapping_report.txt", text + "\n")
             slim = {k: v for k, v in report.items() if k != "projections"}
-            (out / "mapping_report.json").write_text(json.dumps(slim, indent=1) + "\n")
+            write_text(out / "mapping_report.json", json.dumps(slim, indent=1) + "\n")
         if not report["fits"]:
             return 1
     return 0

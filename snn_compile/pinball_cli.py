@@ -12,6 +12,7 @@ import sys
 import time
 
 from snn_graph import GraphError, load
+from snn_graph.atomic import savefig
 
 from . import TARGETS, compile
 
@@ -83,7 +84,7 @@ def _plot(rows, graph, path, speed):
         ax.set_xlabel("readout angle (deg)", fontsize=7)
     fig.suptitle(f"sP network, disc at {speed:g} px/s: DS populations (top) and angle readout (bottom)")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    savefig(fig, path, dpi=100)
 
 
 def build_parser() -> argparse.ArgumentParser:

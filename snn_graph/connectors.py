@@ -19,7 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .errors import ConnectorError, suggest
+from .errors import ConnectorError, GraphError, suggest
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,10 @@ class Connector:
     def expand(self, pre_shape, post_shape) -> Expansion:
         raise NotImplementedError
 
+    def max_synapses(self, pre_shape, post_shape) -> int:
+        """An upper bound on ``len(expand(...))``, computed without expanding (for the size limit)."""
+        return _size(pre_shape) * _size(post_shape)
+
     def to_dict(self) -> dict:
         d = {"type": self.kind}
         for f in fields(self):
@@ -133,17 +137,35 @@ def make_kernel(spec):
             raise ConnectorError(f"unknown kernel {sorted(spec)}",
                                  fix="write kernel: {gaussian: {size: 3, sigma: 0.8}} or a list of rows")
         g = spec["gaussian"]
-        extra = set(g) - {"size", "sigma"}
+        extra = set(map(str, g)) - {"size", "sigma"}
         if extra:
             raise ConnectorError(f"unknown Gaussian kernel key {sorted(extra)[0]!r}", fix="known: size, sigma")
-        return GaussianKernel(int(g.get("size", 3)), float(g.get("sigma", 1.0)))
+        size, sigma = g.get("size", 3), g.get("sigma", 1.0)
+        if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_KERNEL:
+            raise ConnectorError(f"Gaussian kernel size must be an integer 1..{MAX_KERNEL}, got {size!r}",
+                                 fix="write size: 3")
+        if not _finite_number(sigma) or sigma <= 0:
+            raise ConnectorError(f"Gaussian kernel sigma must be a positive number, got {sigma!r}",
+                                 fix="write sigma: 0.8")
+        return GaussianKernel(size, float(sigma))
     if isinstance(spec, (list, tuple)) and spec and all(isinstance(r, (list, tuple)) for r in spec):
+        if len(spec) > MAX_KERNEL or any(len(r) > MAX_KERNEL for r in spec):
+            raise ConnectorError(f"a kernel has at most {MAX_KERNEL} rows and columns", fix="give a smaller kernel")
+        if not all(_finite_number(x) for r in spec for x in r):
+            raise ConnectorError("kernel entries must be finite numbers", fix="write kernel: [[0, 1, 0], [1, 1, 1]]")
         rows = tuple(tuple(float(x) for x in r) for r in spec)
         if len({len(r) for r in rows}) != 1:
             raise ConnectorError("kernel rows have different lengths", fix="give every row the same length")
         return rows
     raise ConnectorError(f"kernel must be a list of rows or {{gaussian: ...}}, got {spec!r}",
                          fix="write kernel: [[0, 1, 0], [1, 1, 1], [0, 1, 0]]")
+
+
+MAX_KERNEL = 255  # rows or columns of a kernel
+
+
+def _finite_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def kernel_array(kernel) -> np.ndarray:
@@ -205,6 +227,9 @@ class Conv2d(Connector):
                 fix=f"set the target shape to {list(out)} or change stride/padding",
             )
 
+    def max_synapses(self, pre_shape, post_shape) -> int:
+        return _size(post_shape) * int(np.prod(kernel_array(self.kernel).shape))
+
     def expand(self, pre_shape, post_shape):
         self.check(pre_shape, post_shape)
         H, W = _grid(pre_shape)
@@ -256,6 +281,9 @@ class SumPool2d(Connector):
                 f"{_fmt(pre_shape)} gives {_fmt(out)}, but the target population is {_fmt(post_shape)}",
                 fix=f"set the target shape to {list(out)}",
             )
+
+    def max_synapses(self, pre_shape, post_shape) -> int:
+        return _size(pre_shape)  # blocks do not overlap: each input cell feeds one output
 
     def expand(self, pre_shape, post_shape):
         self.check(pre_shape, post_shape)
@@ -325,6 +353,9 @@ class OneToOne(Connector):
                 fix="make both populations the same size or use another connector",
             )
 
+    def max_synapses(self, pre_shape, post_shape) -> int:
+        return _size(pre_shape)
+
     def expand(self, pre_shape, post_shape):
         self.check(pre_shape, post_shape)
         i = np.arange(_size(pre_shape))
@@ -380,6 +411,9 @@ class PopulationToOne(Connector):
             raise ConnectorError(f"PopulationToOne target {self.target} is outside the {n} post neurons",
                                  fix=f"use a target in 0..{n - 1}")
 
+    def max_synapses(self, pre_shape, post_shape) -> int:
+        return _size(pre_shape)
+
     def expand(self, pre_shape, post_shape):
         self.check(pre_shape, post_shape)
         pre = np.arange(_size(pre_shape))
@@ -414,9 +448,15 @@ class GaussianAngular(Connector):
     kind: ClassVar[str] = "GaussianAngular"
 
     def __post_init__(self):
-        if not self.sigma_deg > 0:
-            raise ConnectorError(f"GaussianAngular sigma_deg must be > 0, got {self.sigma_deg}",
+        if not (math.isfinite(self.sigma_deg) and self.sigma_deg > 0):
+            raise ConnectorError(f"GaussianAngular sigma_deg must be a positive number, got {self.sigma_deg}",
                                  fix="use sigma_deg: 30")
+        if not math.isfinite(self.pre_angle_deg):
+            raise ConnectorError(f"GaussianAngular pre_angle_deg must be a number, got {self.pre_angle_deg}",
+                                 fix="use pre_angle_deg: 45")
+        if self.n_directions < 1 or self.n_directions > 3600:
+            raise ConnectorError(f"GaussianAngular n_directions must be 1..3600, got {self.n_directions}",
+                                 fix="use n_directions: 8")
         step = 360.0 / self.n_directions
         i = self.pre_angle_deg / step
         if abs(i - round(i)) > 1e-9:
@@ -463,6 +503,9 @@ class FromList(Connector):
                 k = int(np.argmax(bad))
                 raise ConnectorError(f"FromList row {k}: {what} index {a[k, col]:g} is not in 0..{n - 1}",
                                      fix=f"use whole {what} indices below {n}")
+
+    def max_synapses(self, pre_shape, post_shape) -> int:
+        return len(self.connections)
 
     def expand(self, pre_shape, post_shape):
         self.check(pre_shape, post_shape)
@@ -514,6 +557,9 @@ class Sparse(Connector):
                 k = int(np.argmax((a < 0) | (a >= n)))
                 raise ConnectorError(f"Sparse synapse {k}: {what} index {a[k]} is not in 0..{n - 1}",
                                      fix=f"the {what} population has {n} neurons")
+
+    def max_synapses(self, pre_shape, post_shape) -> int:
+        return len(self.pre)
 
     def expand(self, pre_shape, post_shape):
         self.check(pre_shape, post_shape)
@@ -568,11 +614,23 @@ CONNECTORS: dict[str, type] = {
 def make_connector(spec: dict, base=None) -> Connector:
     """Build a connector from its YAML mapping ``{type: ..., **args}``; ``base`` is the folder
     relative file names (a Sparse connector's weights) are read from."""
+    try:
+        return _make_connector(spec, base)
+    except (TypeError, ValueError, OverflowError, ZeroDivisionError) as e:  # a wrong type or value deep in a conversion
+        if isinstance(e, GraphError):  # already the project's error (GraphError is a ValueError)
+            raise
+        kind = spec.get("type") if isinstance(spec, dict) else None
+        raise ConnectorError(f"{kind if isinstance(kind, str) else 'connector'} arguments do not fit: "
+                             f"{type(e).__name__}: {e}", fix="check each argument's type: numbers, "
+                                                              "lists of numbers, names as text") from None
+
+
+def _make_connector(spec, base) -> Connector:
     if not isinstance(spec, dict) or "type" not in spec:
         raise ConnectorError("a connector is a mapping with a 'type'",
                              fix="write connector: {type: OneToOne}")
     kind = spec["type"]
-    if kind not in CONNECTORS:
+    if not isinstance(kind, str) or kind not in CONNECTORS:
         raise ConnectorError(f"unknown connector type {kind!r}", fix=suggest(kind, CONNECTORS))
     cls = CONNECTORS[kind]
     if cls is Sparse:

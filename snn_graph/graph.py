@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
+from . import limits
 from .connectors import Connector, ConnectorError, Expansion, LateralInhibition
 from .errors import GraphError, Location, suggest
 from .models import LIF, SpikeSource, TDE, Constants, ALL_RECEPTORS
@@ -28,6 +29,10 @@ class Population:
             raise GraphError(f"population {self.name!r}: shape must be 1 to 3 positive integers, got "
                              f"{list(self.shape)}", self.where,
                              "write shape: [64, 64], shape: [8] or shape: [channels, height, width]")
+        if limits.over("neurons", math.prod(self.shape)):
+            raise GraphError(f"population {self.name!r}: shape {list(self.shape)} is {math.prod(self.shape):,} "
+                             f"neurons, more than the limit of {limits.limit('neurons'):,}", self.where,
+                             limits.how_to_raise("neurons"))
         if getattr(self.model, "polarity", None) == "channels" and (len(self.shape) != 3 or self.shape[0] != 2):
             raise GraphError(f"population {self.name!r}: a polarity-channels source has shape [2, height, width], "
                              f"got {list(self.shape)}", self.where,
@@ -135,9 +140,12 @@ class Graph:
 
     # ------------------------------------------------------------------ checks
     def validate(self) -> None:
-        if not (isinstance(self.dt, (int, float)) and self.dt > 0):
+        if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0):
             raise GraphError(f"dt must be a positive number of ms, got {self.dt!r}",
                              Location(self.source_file), "write dt: 1.0")
+        if limits.over("neurons", self.n_neurons):
+            raise GraphError(f"the network has {self.n_neurons:,} neurons, more than the limit of "
+                             f"{limits.limit('neurons'):,}", Location(self.source_file), limits.how_to_raise("neurons"))
         for p in self.projections:
             self._check_projection(p)
         self._check_topology()
@@ -171,10 +179,16 @@ class Graph:
         if isinstance(p.connector, LateralInhibition) and p.pre != p.post:
             raise GraphError(f"projection {p.label!r}: LateralInhibition must connect a population to itself",
                              where, f"set post: {p.pre}")
+        pre_shape = self.populations[p.pre].shape
         try:
-            p.connector.check(self.populations[p.pre].shape, post.shape)
+            p.connector.check(pre_shape, post.shape)
         except ConnectorError as e:
             raise ConnectorError(f"projection {p.label!r}: {e.what}", _at(p, "connector"), e.fix) from None
+        n_syn = p.connector.max_synapses(pre_shape, post.shape)
+        if limits.over("synapses", n_syn):
+            raise ConnectorError(f"projection {p.label!r}: {p.connector.kind} from {list(pre_shape)} to "
+                                 f"{list(post.shape)} makes up to {n_syn:,} synapses, more than the limit of "
+                                 f"{limits.limit('synapses'):,}", _at(p, "connector"), limits.how_to_raise("synapses"))
 
     def topology(self) -> nx.MultiDiGraph:
         g = nx.MultiDiGraph()

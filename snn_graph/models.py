@@ -235,7 +235,7 @@ MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE, DeltaLIF)}
 
 def make_model(kind: str, params: dict):
     """Build a model from its YAML name and parameter mapping, with clear errors."""
-    if kind not in MODELS:
+    if not isinstance(kind, str) or kind not in MODELS:
         raise GraphError(f"unknown model {kind!r}", fix=suggest(kind, MODELS))
     cls = MODELS[kind]
     known = [f.name for f in fields(cls)]
@@ -250,12 +250,15 @@ def make_model(kind: str, params: dict):
             continue
         v = params[f.name]
         if f.type in ("float", "float | None"):
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise GraphError(
-                    f"{kind} parameter {f.name} must be a number, got {v!r}",
+                    f"{kind} parameter {f.name} must be a finite number, got {v!r}",
                     fix=f"write {f.name}: <number>",
                 )
             v = float(v)
+        elif f.type == "str" and not isinstance(v, str):
+            raise GraphError(f"{kind} parameter {f.name} must be a name, got {v!r}",
+                             fix=f"write {f.name}: <name>")
         values[f.name] = v
     return cls(**values)
 

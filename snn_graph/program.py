@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path
 from .errors import InputError, Location
 from .graph import Graph, Population
 
@@ -36,6 +37,12 @@ def check_events(events, where: str = "events") -> np.ndarray:
                          f"(has {', '.join(events.dtype.names)})", fix="events need x, y, t (µs) and p")
     if events.ndim != 1:
         raise InputError(f"{where}: event array must be 1-D, got shape {events.shape}", fix="flatten it")
+    odd = [f for f in ("x", "y", "t", "p") if events.dtype[f].shape != () or events.dtype[f].kind not in "iubf"
+           or events.dtype[f].kind == "f" and len(events) and not np.isfinite(events[f]).all()]
+    if odd:
+        raise InputError(f"{where}: field(s) {', '.join(odd)} must each hold one finite number per event (got "
+                         f"{', '.join(str(events.dtype[f]) for f in odd)})",
+                         fix="store x, y, t (µs) and p as integer columns: snn_graph.make_events(x, y, t, p)")
     if len(events) and (events["t"] < 0).any():
         raise InputError(f"{where}: negative timestamps", fix="shift times so the first event is at t >= 0")
     return events
@@ -138,7 +145,9 @@ class Recording:
             arrays[f"{k}.indices"] = i
         for k, v in self.v.items():
             arrays[f"{k}.v"] = v
-        np.savez_compressed(path, **arrays)
+        path = str(path) if str(path).endswith(".npz") else f"{path}.npz"  # numpy's own rule
+        with atomic_path(path) as tmp:
+            np.savez_compressed(tmp, **arrays)
 
     @staticmethod
     def from_npz(path) -> "Recording":

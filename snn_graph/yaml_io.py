@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from . import limits
+from .atomic import atomic_path, write_text
 from .connectors import Sparse, make_connector
 from .errors import GraphError, Location, suggest
 from .graph import Graph, Population, Projection
@@ -63,6 +65,9 @@ def _construct_map(loader, node):
     own = set()
     for i, (k_node, v_node) in enumerate(node.value):
         key = loader.construct_object(k_node, deep=True)
+        if isinstance(key, (list, dict)):
+            raise GraphError(f"a key must be a name, got a {'list' if isinstance(key, list) else 'mapping'}",
+                             Location(loader.name, k_node.start_mark.line + 1), "write key: value")
         if i >= n_merged:
             if key in own:
                 raise GraphError(f"duplicate key {key!r}", Location(loader.name, k_node.start_mark.line + 1),
@@ -88,6 +93,13 @@ def _line(m, key=None) -> int | None:
     if key is not None and hasattr(m, "key_lines") and key in m.key_lines:
         return m.key_lines[key]
     return getattr(m, "line", None)
+
+
+def _name(value, what: str, where: Location, example: str) -> str:
+    """A name (population, model, receptor): text, not a list, mapping or number."""
+    if not isinstance(value, str) or not value:
+        raise GraphError(f"{what} must be a name, got {value!r}", where, f"write {example}")
+    return value
 
 
 def _check_keys(m, allowed, what: str, file: str | None):
@@ -145,7 +157,9 @@ def from_dict(doc, file: str | None = None) -> Graph:
                          Location(file, _line(doc, "populations")), "write populations: {input: {...}}")
     populations = {}
     for name, spec in pops_doc.items():
-        populations[name] = _population(name, spec, file, Location(file, _line(pops_doc, name)))
+        where_p = Location(file, _line(pops_doc, name))
+        _name(name, "a population's name", where_p, "layer: {shape: [8], model: LIF}")
+        populations[name] = _population(name, spec, file, where_p)
     proj_doc = doc["projections"] or []
     if not isinstance(proj_doc, list):
         raise GraphError("'projections' must be a list", Location(file, _line(doc, "projections")),
@@ -155,11 +169,18 @@ def from_dict(doc, file: str | None = None) -> Graph:
         line = proj_doc.item_lines[i] if hasattr(proj_doc, "item_lines") else None
         projections.append(_projection(spec, file, Location(file, line)))
     dt = doc.get("dt", 1.0)
-    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or dt <= 0:
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) or dt <= 0:
         raise GraphError(f"dt must be a positive number of ms, got {dt!r}", Location(file, _line(doc, "dt")),
                          "write dt: 1.0")
     metadata = doc.get("metadata") or {}
-    return Graph(populations, projections, float(dt), str(doc.get("name", Path(file).stem if file else "network")),
+    if not isinstance(metadata, dict):
+        raise GraphError("metadata must be a mapping", Location(file, _line(doc, "metadata")),
+                         "write metadata: {key: value}")
+    name = doc.get("name", Path(file).stem if file else "network")
+    if isinstance(name, (list, dict)):
+        raise GraphError(f"the network's name must be text, got {name!r}", Location(file, _line(doc, "name")),
+                         "write name: my_network")
+    return Graph(populations, projections, float(dt), str(name),
                  _plain(metadata), source_file=file)
 
 
@@ -172,11 +193,19 @@ def _population(name, spec, file, where) -> Population:
         if key not in spec:
             raise GraphError(f"population {name!r} has no {key}", where, f"add {key}: ...")
     shape = spec["shape"]
-    if isinstance(shape, int):
+    if isinstance(shape, int) and not isinstance(shape, bool):
         shape = [shape]
+    at_shape = Location(file, _line(spec, "shape"))
     if not isinstance(shape, list) or not all(isinstance(s, int) and not isinstance(s, bool) for s in shape):
         raise GraphError(f"population {name!r}: shape must be a list of integers, got {shape!r}",
-                         Location(file, _line(spec, "shape")), "write shape: [64, 64]")
+                         at_shape, "write shape: [64, 64]")
+    if not 1 <= len(shape) <= 3 or any(s < 1 for s in shape):
+        raise GraphError(f"population {name!r}: shape must be 1 to 3 positive integers, got {list(shape)}",
+                         at_shape, "write shape: [64, 64], shape: [8] or shape: [channels, height, width]")
+    n = int(np.prod(shape, dtype=object))
+    if limits.over("neurons", n):
+        raise GraphError(f"population {name!r}: shape {list(shape)} is {n:,} neurons, more than the limit of "
+                         f"{limits.limit('neurons'):,}", at_shape, limits.how_to_raise("neurons"))
     params = spec.get("params") or {}
     if not isinstance(params, dict):
         raise GraphError(f"population {name!r}: params must be a mapping", Location(file, _line(spec, "params")),
@@ -201,6 +230,12 @@ def _projection(spec, file, where) -> Projection:
     for key in ("pre", "post", "connector"):
         if key not in spec:
             raise GraphError(f"projection has no {key}", where, f"add {key}: ...")
+    for key in ("pre", "post"):
+        _name(spec[key], f"projection {key}", Location(file, _line(spec, key)), f"{key}: <population name>")
+    for key in ("name", "receptor"):
+        if key in spec:
+            _name(spec[key], f"projection {key}", Location(file, _line(spec, key)), f"{key}: excitatory"
+                  if key == "receptor" else f"{key}: my_projection")
     label = spec.get("name") or f"{spec['pre']}->{spec['post']}"
     try:
         connector = make_connector(spec["connector"], Path(file).parent if file else None)
@@ -209,8 +244,8 @@ def _projection(spec, file, where) -> Projection:
     weight = spec.get("weight", 1.0)
     delay = spec.get("delay", 1.0)
     for key, v in (("weight", weight), ("delay", delay)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise GraphError(f"projection {label!r}: {key} must be a number, got {v!r}",
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise GraphError(f"projection {label!r}: {key} must be a finite number, got {v!r}",
                              Location(file, _line(spec, key)), f"write {key}: 1.0")
     receptor = spec.get("receptor", "excitatory")
     recurrent = spec.get("recurrent", False)
@@ -307,5 +342,6 @@ def dump(graph: Graph, path) -> None:
                 arrays[f"{key}.delay"] = c.delay
             d["connector"] = {"type": "Sparse", "file": weights.name, "key": key}
     if arrays:
-        np.savez_compressed(weights, **arrays)
-    path.write_text(yaml.dump(doc, Dumper=_Dumper, sort_keys=False, default_flow_style=False))
+        with atomic_path(weights) as tmp:
+            np.savez_compressed(tmp, **arrays)
+    write_text(path, yaml.dump(doc, Dumper=_Dumper, sort_keys=False, default_flow_style=False))

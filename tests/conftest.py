@@ -13,6 +13,9 @@ ROOT = Path(__file__).resolve().parents[1]
 _OWN_CACHE = None if os.environ.get("SNN_COMPILE_CACHE") else tempfile.mkdtemp(prefix="snn-compile-test-cache-")
 if _OWN_CACHE:
     os.environ["SNN_COMPILE_CACHE"] = _OWN_CACHE
+# hypothesis keeps its own files (unicode tables, examples) out of the checkout too
+os.environ.setdefault("HYPOTHESIS_STORAGE_DIRECTORY",
+                      os.path.join(_OWN_CACHE or tempfile.gettempdir(), "hypothesis"))
 # What a test run may leave in the checkout: the build cache, bytecode, pytest's own cache, the environments.
 _MAY_CHANGE = {".git", ".venv", ".venv-lava", ".pytest_cache", "__pycache__", "mutants"}
 

@@ -879,3 +879,29 @@ def test_main_lowers_the_flippers_when_serving_fails(board, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         board.fw.main(stop=boom)
     assert board.pwms[5].duties[-1] == duty(board.config, board.config.RIGHT_LOWERED_DEG)
+
+
+def test_any_datagram_is_obeyed_or_counted_and_never_crashes_the_board(board):
+    """Property (hypothesis): arbitrary bytes through Flippers.handle never raise; each one is accepted (and
+    acked), stale, or malformed, and the counters add up."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    f = board.fw.make_flippers(board.config)
+    clock = [0]
+    valid = st.builds(lambda seq, side, act, hold: f"SNN1 {seq} {side} {act} {hold}\n".encode(),
+                      st.integers(0, 2 ** 32 - 1), st.sampled_from("LR"), st.sampled_from(["UP", "DOWN"]),
+                      st.integers(0, 9999))
+
+    @settings(max_examples=400, deadline=None, derandomize=True, database=None)
+    @given(st.one_of(st.binary(max_size=80), valid), st.integers(0, 700))
+    def check(data, dt):
+        clock[0] += dt
+        before = f.accepted + f.malformed + f.stale
+        reply = f.handle(data, clock[0])
+        f.tick(clock[0])
+        assert f.accepted + f.malformed + f.stale == before + 1
+        assert reply is None or reply.startswith(b"ACK ")
+
+    check()
+    assert f.accepted and f.malformed

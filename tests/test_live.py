@@ -408,7 +408,7 @@ def test_wire_protocol_round_trips_and_refuses_garbage():
     assert encode(2 ** 32 + 3, None, "PING") == b"SNN1 3 PING\n"
     assert decode(b"SNN1 8 R DOWN\n") == {"seq": 8, "flipper": "R", "action": "DOWN", "hold_ms": None}
     for bad in (b"", b"SNN2 1 L UP", b"SNN1 x L UP", b"SNN1 1 X UP", b"SNN1 1 L SIDEWAYS", b"SNN1 1 L UP ten",
-                b"\xff\xfe", b"SNN1 1 PING extra"):
+                b"\xff\xfe", b"SNN1 1 PING extra", b"SNN1 4294967296 L UP", b"SNN1 1 L UP 99999"):
         assert decode(bad) is None, bad
     with pytest.raises(ValueError):
         encode(1, "M", "UP")
@@ -493,3 +493,51 @@ def test_file_source_paces_by_the_wall_clock_and_stretches_time(game):
     assert np.array_equal(got["t"] - part["t"][0], np.rint((part["t"] - part["t"][0]) / 2.0).astype(np.int64))
     arr = np.array([c.arrival_s for c in chunks])
     assert np.all(np.diff(arr) >= 0)
+
+
+# ------------------------------------------------------------------------------------------ properties
+
+def test_any_bytes_decode_to_a_valid_message_or_none():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    messages = st.builds(lambda seq, f, a, h: encode(seq, f, a, h), st.integers(0, 2 ** 32 - 1),
+                         st.sampled_from(["L", "R"]), st.sampled_from(["UP", "DOWN"]), st.integers(0, 9999))
+
+    @settings(max_examples=400, deadline=None, derandomize=True, database=None)
+    @given(st.one_of(st.binary(max_size=70), messages, st.text(max_size=30).map(str.encode)))
+    def check(data):
+        m = decode(data)
+        if m is None:
+            return
+        assert 0 <= m["seq"] < 2 ** 32 and (m["hold_ms"] is None or 0 <= m["hold_ms"] <= 9999)
+        assert m["action"] in ("UP", "DOWN", "PING") and m["flipper"] in ("L", "R", None)
+        # what decodes, encodes back to the same message (up to spacing and the hold of a DOWN)
+        again = decode(encode(m["seq"], m["flipper"], m["action"], m["hold_ms"]))
+        assert again is not None and again["flipper"] == m["flipper"] and again["action"] == m["action"]
+
+    check()
+
+
+def test_any_chunk_is_cut_to_what_lies_on_the_sensor_in_time_order():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+    from snn_graph import make_events
+
+    col = st.lists(st.tuples(st.integers(-5, 140), st.integers(-5, 140), st.integers(0, 2000), st.integers(0, 1)),
+                   max_size=60)
+
+    @settings(max_examples=200, deadline=None, derandomize=True, database=None)
+    @given(st.lists(col, min_size=1, max_size=5))
+    def check(chunks):
+        src = ScriptedSource([make_events(*map(np.array, zip(*c))) if c else make_events([], [], [], [])
+                              for c in chunks])
+        got = [ch.events for ch in src if len(ch.events)]
+        allev = np.concatenate(got) if got else make_events([], [], [], [])
+        n_in = sum(len(c) for c in chunks)
+        assert src.stats.events + src.stats.dropped_events == n_in and src.stats.events == len(allev)
+        if len(allev):
+            assert allev["x"].min() >= 0 and allev["x"].max() < 128 and allev["y"].max() < 128
+            assert np.all(np.diff(allev["t"]) >= 0)
+
+    check()

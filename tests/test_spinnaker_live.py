@@ -589,3 +589,45 @@ def test_pinball_deployment_bridge_uses_its_own_sources_and_outputs(tmp_path):
     finally:
         bridge.stop()
         host.close()
+
+
+def test_any_host_datagram_is_injected_whole_or_counted_as_malformed(live_deployment):
+    """Property (hypothesis): for arbitrary bytes, the bridge's check gives either a source with ids all inside
+    it (and the datagram is exactly what pack_spikes makes of them) or a reason; handle() never raises."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    mod = load_script(live_deployment[0])
+
+    class Sink:
+        def __init__(self):
+            self.sent = []
+
+        def send_spikes(self, label, ids):
+            self.sent.append((label, ids))
+
+    sink = Sink()
+    bridge = mod.LiveBridge(sink, in_port=0, out_port=1)
+    sizes = {s: mod.SOURCES[s]["size"] for s in mod.SOURCES}
+    reasons = {"short", "length", "source", "range"}
+    valid = st.builds(lambda i, ids: mod.pack_spikes(i, ids), st.integers(0, len(sizes) - 1),
+                      st.lists(st.integers(0, 7), max_size=20))
+
+    @settings(max_examples=300, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.too_slow])
+    @given(st.one_of(st.binary(max_size=80), valid))
+    def check(data):
+        label, ids = bridge.check(data)
+        if ids is None:
+            assert label in reasons
+            assert bridge.handle(data) is False
+        else:
+            assert label in sizes and all(0 <= i < sizes[label] for i in ids.tolist())
+            assert mod.pack_spikes(list(sizes).index(label), ids) == data
+            assert bridge.handle(data) is True
+
+    try:
+        check()
+    finally:
+        bridge.stop()
+    assert sink.sent and sum(bridge.malformed.values()) > 0

@@ -89,9 +89,9 @@ def test_pinball_yaml_equals_the_builder_and_round_trips():
     # unknown connector argument
     (lambda t: t.replace("size: 2}", "size: 2, stride: 2}"), "type: SumPool2d", "unknown SumPool2d argument"),
     # a parameter that is not a number: a plain float and an optional one (v_init may be left out)
-    (lambda t: t.replace("tau_m: 10.0", "tau_m: fast"), "tau_m: fast", "LIF parameter tau_m must be a number"),
-    (lambda t: t.replace("tau_m: 10.0", "v_init: low"), "v_init: low", "LIF parameter v_init must be a number"),
-    (lambda t: t.replace("tau_m: 10.0", "v_init: true"), "v_init: true", "LIF parameter v_init must be a number"),
+    (lambda t: t.replace("tau_m: 10.0", "tau_m: fast"), "tau_m: fast", "LIF parameter tau_m must be a finite number"),
+    (lambda t: t.replace("tau_m: 10.0", "v_init: low"), "v_init: low", "LIF parameter v_init must be a finite number"),
+    (lambda t: t.replace("tau_m: 10.0", "v_init: true"), "v_init: true", "LIF parameter v_init must be a finite number"),
 ])
 def test_bad_input_names_file_line_what_and_fix(tmp_path, change, needle, message):
     text = change(GOOD)

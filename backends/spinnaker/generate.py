@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from snn_graph.atomic import atomic_path, write_text
 from snn_graph.graph import Graph
 
 from .board import board_configured
@@ -129,9 +130,9 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
         post = graph.populations[proj.post]
         sign = WEIGHT_SIGN[proj.receptor] * weight_factor(post, dt)
         delay_ms = syn.delay.astype(np.float64) * dt
-        np.savez_compressed(out / "connections" / f"{file_stem(label)}.npz",
-                            pre=syn.pre.astype(np.uint32), post=syn.post.astype(np.uint32),
-                            weight=sign * syn.weight.astype(np.float64), delay=delay_ms)
+        with atomic_path(out / "connections" / f"{file_stem(label)}.npz") as tmp:
+            np.savez_compressed(tmp, pre=syn.pre.astype(np.uint32), post=syn.post.astype(np.uint32),
+                                weight=sign * syn.weight.astype(np.float64), delay=delay_ms)
         d = f"{delay_ms.min():g}" if len(syn) == 0 or delay_ms.min() == delay_ms.max() else \
             f"{delay_ms.min():g}-{delay_ms.max():g}"
         proj_code.append(_projection_code(graph, proj, label, len(syn), d))
@@ -153,9 +154,9 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
         "projections": projections, "sources": sources, "record": neurons, "live_output": live_out,
         "live_ports": LIVE_PORTS,
     }
-    (out / "network.json").write_text(json.dumps(network, indent=2) + "\n")
+    write_text(out / "network.json", json.dumps(network, indent=2) + "\n")
     script = out / script_name(graph)
-    script.write_text(_SCRIPT.format(
+    write_text(script, _SCRIPT.format(
         name=graph.name, n_neurons=f"{graph.n_neurons:,}", n_pops=len(graph.populations),
         n_proj=len(graph.projections), source=source_file or "(built in Python)", script=script.name,
         dt=_fmt(dt), sources=json.dumps(sources), record=neurons, live_out=live_out,
@@ -163,8 +164,8 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
         populations="".join(pop_code), projections="\n".join(proj_code),
         board_configured=inspect.getsource(board_configured).rstrip(),
     ))
-    (out / "spynnaker.cfg.template").write_text(_CFG)
-    (out / "README.md").write_text(_README.format(name=graph.name, script=script.name, **LIVE_PORTS,
+    write_text(out / "spynnaker.cfg.template", _CFG)
+    write_text(out / "README.md", _README.format(name=graph.name, script=script.name, **LIVE_PORTS,
                                                   live_out=", ".join(live_out),
                                                   sources=", ".join(sources), spynnaker=SPYNNAKER_VERSION,
                                                   pynn=PYNN_VERSION))

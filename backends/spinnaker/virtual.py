@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from snn_graph.atomic import atomic_path
 from snn_graph.cache import PROJECT
 from snn_graph.cache import cache_dir as project_cache
 
@@ -197,7 +198,8 @@ def _worker(deploy_dir: Path, out: Path) -> None:
         "seconds": {"build": round(t_build, 2), "map_and_generate": round(t_map, 2)},
     }
     sim.end()
-    np.savez_compressed(out, report=json.dumps(report), **arrays)
+    with atomic_path(str(out) if str(out).endswith(".npz") else f"{out}.npz") as tmp:
+        np.savez_compressed(tmp, report=json.dumps(report), **arrays)
 
 
 def format_report(r: dict) -> str:
