@@ -110,8 +110,12 @@ def _probe_hdf5(path: Path) -> None:
 
         resource.setrlimit(resource.RLIMIT_AS, (PROBE_MEMORY_BYTES, PROBE_MEMORY_BYTES))
 
+    import os
+
+    # one BLAS thread: thread pools reserve address space per core, which the cap would count
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     try:
-        done = subprocess.run([sys.executable, "-c", _PROBE, str(path)], capture_output=True,
+        done = subprocess.run([sys.executable, "-c", _PROBE, str(path)], capture_output=True, env=env,
                               timeout=PROBE_TIMEOUT_S, preexec_fn=cap)
     except subprocess.TimeoutExpired:
         raise NIRError(f"reading the file's HDF5 data did not finish in {PROBE_TIMEOUT_S:g} s (libhdf5 loops on "
