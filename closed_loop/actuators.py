@@ -29,6 +29,8 @@ import sys
 import time
 from urllib.parse import parse_qs, urlparse
 
+import serial  # pyserial: the serial:// actuator
+
 MAGIC = "SNN1"
 FLIPPERS = ("L", "R")
 KEEPALIVE_S = 0.2
@@ -80,6 +82,7 @@ class Actuator:
         self.sent = self.dropped = self.acks = self.bad_replies = 0
         self.commands: list[tuple[float, int, str]] = []  # (wall time, seq, flipper) of every UP sent
         self.warnings: list[str] = []
+        self._buf = b""  # a partial reply line (stream transports)
         self._last_write = time.monotonic()
         self._down_since: float | None = None
         self._sent_at: dict[int, float] = {}
@@ -180,6 +183,12 @@ class Actuator:
         elif line.strip():
             self.bad_replies += 1
 
+    def _lines(self, data: bytes) -> None:
+        """Replies over a byte stream (TCP, serial): whole lines are acks, a partial one waits for its end."""
+        *lines, self._buf = (self._buf + data).split(b"\n")
+        for line in lines:
+            self._ack(line.strip())
+
     def _connect(self) -> None:
         pass
 
@@ -278,7 +287,6 @@ class TcpActuator(_SocketActuator):
     def __init__(self, host: str, port: int, timeout_s: float = 0.2, **kw):
         super().__init__(host, port, **kw)
         self.timeout_s = timeout_s
-        self._buf = b""
 
     def _connect(self) -> None:
         s = socket.create_connection((self.host, self.port), timeout=self.timeout_s)
@@ -301,10 +309,7 @@ class TcpActuator(_SocketActuator):
             if not data:  # the peer closed
                 self._down("connection closed by the board")
                 return
-            self._buf += data
-        *lines, self._buf = self._buf.split(b"\n")
-        for line in lines:
-            self._ack(line)
+            self._lines(data)
 
 
 class SerialActuator(Actuator):
@@ -316,15 +321,12 @@ class SerialActuator(Actuator):
         super().__init__(**kw)
         self.url, self.baud = url, int(baud)
         self.port = None
-        self._buf = b""
 
     @property
     def target(self) -> str:
         return f"serial://{self.url}"
 
     def _connect(self) -> None:
-        import serial
-
         try:
             self.port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0, write_timeout=0.05)
         except (serial.SerialException, ValueError) as e:
@@ -339,16 +341,12 @@ class SerialActuator(Actuator):
             self.port = None
 
     def _write(self, data: bytes) -> None:
-        import serial
-
         try:
             self.port.write(data)
         except serial.SerialException as e:
             raise OSError(str(e)) from None
 
     def _read_acks(self) -> None:
-        import serial
-
         if self.port is None:
             return
         try:
@@ -356,10 +354,7 @@ class SerialActuator(Actuator):
         except serial.SerialException as e:
             self._down(e)
             return
-        self._buf += data
-        *lines, self._buf = self._buf.split(b"\n")
-        for line in lines:
-            self._ack(line.strip())
+        self._lines(data)
 
 
 def make_actuator(spec: str, hold_ms: float = 100.0) -> Actuator:

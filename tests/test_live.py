@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import serial
 
 from closed_loop.actuators import (NullActuator, SerialActuator, TcpActuator, UdpActuator, decode, encode,
                                    make_actuator)
@@ -398,7 +399,10 @@ def test_sim_source_plays_the_simulated_table_through_the_live_loop(program):
     act = make_actuator("sim")
     src = open_source("sim", actuator=act, speed=4.0, n_episodes=1, max_s=8.0)
     report = LiveLoop(program, src, act, from_sim(), max_s=30.0).run()
-    assert report["steps"] > 50 and report["game"]["actions"] == report["commands_sent"] > 0
+    # every command reaches the table at its next frame, except those of the packages stepped after the
+    # game's last frame (the final flush: at most one package, two flippers)
+    sent, acted = report["commands_sent"], report["game"]["actions"]
+    assert report["steps"] > 50 and 0 < acted <= sent <= acted + 2
 
 
 # ------------------------------------------------------------------------------------------ parts
@@ -418,6 +422,7 @@ def test_serial_actuator_writes_protocol_lines():
     act = SerialActuator("loop://", 115200)
     act.send(False, True)
     port = act.port
+    assert isinstance(port, serial.SerialBase)  # pyserial's own loopback port
     data = port.read(100)
     assert data == b"SNN1 0 R UP 100\n"
     port.write(b"ACK 0\n")
