@@ -24,7 +24,8 @@ $(STAMP): requirements.txt pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --summary
-	$(VENV)/bin/snn-pinball loop --backend torch --regime binary --episodes 5 --max-sim-s 90 --out demo_game
+	$(VENV)/bin/snn-pinball loop --backend torch --regime binary --episodes 5 --max-sim-s 90 --out demo_game \
+		--video demo_game/game.gif --video-s 6
 	$(VENV)/bin/snn-pinball demo --speed 500 --plot demo_direction_selectivity.png
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --check reference,torch,torch:float32,brian2,reference:fixed --duration 300
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --target spinnaker -o deploy/pinball_spinnaker --map

@@ -101,12 +101,76 @@ def retime(events: np.ndarray, t_start_us: int, t_end_us: int, step0: int, n_ste
 @dataclass
 class Trace:
     """What the loop did, for pictures: per frame the true ball, per package
-    the decoded and predicted positions, per command the frame and flipper."""
+    the decoded and predicted positions, per command the frame and flipper.
+
+    With ``video_s`` > 0 it also keeps, for the first ``video_s`` seconds of
+    game, what a video of the game draws (``experiments.video``): per frame
+    the scene and the camera's events (``scenes``), per package the decoded
+    state, the prediction and the network's activity (``packages``). Set it
+    before ``run()`` (``loop.trace = Trace(video_s=20)``); memory grows with
+    ``video_s``, not with the game."""
 
     frames: list = field(default_factory=list)     # (episode, t_s, x, y)
     decisions: list = field(default_factory=list)  # (episode, t_end_s, x, y, px, py) decoded, predicted
     commands: list = field(default_factory=list)   # (episode, frame, t_s, left, right, x_true, y_true)
     hits: list = field(default_factory=list)       # (episode, t_s, x, y, side)
+    video_s: float = 0.0
+    scenes: list = field(default_factory=list)     # VideoFrame per game frame while t_s <= video_s
+    packages: list = field(default_factory=list)   # VideoPackage per package closed while t_end_s <= video_s
+
+    def keeps(self, t_s: float) -> bool:
+        """Whether game time ``t_s`` lies in the part kept for a video."""
+        return self.video_s > 0 and t_s <= self.video_s + 1e-9
+
+    def add_frame(self, frame: int, info, scene, events: np.ndarray) -> None:
+        xyp = np.empty((len(events), 3), dtype=np.uint16)
+        if len(events):
+            xyp[:, 0], xyp[:, 1], xyp[:, 2] = events["x"], events["y"], events["p"] > 0
+        self.scenes.append(VideoFrame(frame, info.episode, info.t_s, scene, xyp))
+
+    def add_package(self, frame: int, episode: int, pk, state, prediction, rec) -> None:
+        ds = readout = None
+        if rec is not None:  # the sP network's populations; a network without them shows none
+            from pinball_model.builder import DIRECTIONS, ds_name
+            from pinball_model.decode import N_READOUT
+
+            sp = rec.spikes
+            ds = np.array([len(sp[ds_name(a)][0]) if ds_name(a) in sp else 0 for a in DIRECTIONS], np.int32)
+            if "angle_readout" in sp:
+                readout = rec.per_neuron("angle_readout", N_READOUT).astype(np.int32)
+        st = None if state is None else (state.x, state.y, state.v, state.phi_deg)
+        self.packages.append(VideoPackage(frame, episode, pk.t_start_us / 1e6, pk.t_end_us / 1e6, len(pk), st,
+                                          prediction, ds, readout))
+
+
+@dataclass(frozen=True)
+class VideoFrame:
+    """One game frame for a video: ``scene`` (``sim.render.Scene`` at the frame's end) and the camera's
+    events of the frame, ``events[:, 0:3]`` = x, y, ON (1) / OFF (0) in camera px."""
+
+    frame: int
+    episode: int
+    t_s: float
+    scene: object
+    events: np.ndarray
+
+
+@dataclass(frozen=True)
+class VideoPackage:
+    """One package for a video, handled at the end of game frame ``frame``: its window and event count,
+    the decoded ``state`` (x, y, v, phi_deg) or None, the policy's ``prediction`` (x, y) or None, the
+    spike counts of the DS populations (ordered as ``pinball_model.builder.DIRECTIONS``) and of the 36
+    angle-readout neurons (None with the oracle decoder)."""
+
+    frame: int
+    episode: int
+    t_start_s: float
+    t_end_s: float
+    n_events: int
+    state: tuple | None
+    prediction: tuple | None
+    ds: np.ndarray | None
+    readout: np.ndarray | None
 
 
 class ClosedLoop:
@@ -129,7 +193,8 @@ class ClosedLoop:
                  phi_source: str = "readout", speed_model=None, refresh_hz: float | None = 60.0,
                  camera: str = "evk4", n_evt: int = 500, dt_max_ms: float = 16.7, fps: float = 60.0,
                  progress: bool = False,
-                 trace: bool = False, max_sim_s: float | None = None, max_episode_s: float = 60.0):
+                 trace: bool = False, max_sim_s: float | None = None, max_episode_s: float = 60.0,
+                 table="upstream"):
         if decoder not in DECODERS:
             raise ValueError(f"decoder must be one of {DECODERS}, got {decoder!r}")
         if horizon not in HORIZONS:
@@ -152,7 +217,8 @@ class ClosedLoop:
             latency_ms = network_latency_ms(self.graph) if self.graph is not None else 5.0
         self.latency_s = float(latency_ms) / 1000.0
         self.sim = PinballSim(regime, seed=self.seed, fps=self.fps, log_ground_truth=False,
-                              max_episode_s=max_episode_s)
+                              max_episode_s=max_episode_s, table=table)
+        self.table_name = self.sim.table.name or "custom"
         self.policy = StrikePolicy(regime, self.size, self.sim.table, latency_s=self.latency_s, trigger=trigger)
         self.view = self.sim.view(128)
         self.decoder = LoopDecoder(self.view, speed_model=speed_model, position=position, phi_source=phi_source)
@@ -204,6 +270,8 @@ class ClosedLoop:
                                       for a in (0.0, 0.25, 0.5, 0.75, 1.0))
             if tr is not None:
                 tr.frames.append((info.episode, info.t_s, info.x, info.y))
+                if tr.keeps(info.t_s):
+                    tr.add_frame(frame, info, sim.scene(), ev)
                 if info.hit_left or info.hit_right:
                     tr.hits.append((n_done, info.t_s, info.x, info.y, "left" if info.hit_left else "right"))
             if bar is not None and len(sim.episodes) > n_done:
@@ -234,6 +302,9 @@ class ClosedLoop:
                 if tr is not None and state is not None:
                     tr.decisions.append((len(sim.episodes), t_end_s, state.x, state.y,
                                          *self.policy.last_prediction))
+                if tr is not None and tr.keeps(t_end_s):
+                    tr.add_package(frame, len(sim.episodes), pk, state, self.policy.last_prediction,
+                                   rec if self.decoder_kind == "network" else None)
                 if lft or rgt:
                     cur = pending.setdefault(f_cmd, [False, False])
                     cur[0] |= lft
@@ -248,7 +319,8 @@ class ClosedLoop:
         m.update(
             backend=self.backend if self.decoder_kind == "network" else "oracle", regime=self.regime,
             seed=self.seed, size=self.size, decoder=self.decoder_kind, horizon=self.horizon,
-            episodes_requested=self.n_episodes, sim_s=float(sim.t), wall_s=float(wall),
+            episodes_requested=self.n_episodes, table=self.table_name, sim_s=float(sim.t),
+            wall_s=float(wall),
             realtime_factor=float(sim.t / wall) if wall > 0 else 0.0,
             packages=n_pk, events=n_events, seen_fraction=n_seen / n_pk if n_pk else 0.0,
             package_ms_mean=float(dur.mean()) if len(dur) else 0.0,

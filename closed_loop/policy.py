@@ -190,9 +190,9 @@ class StrikePolicy:
         if latency_s < 0:
             raise ValueError(f"latency_s must be >= 0, got {latency_s}")
         if table is None:
-            from sim.table import upstream_table
+            from sim.table import pinballsim_table
 
-            table = upstream_table()
+            table = pinballsim_table()
         self.regime, self.size, self.trigger = regime, parse_size(size), trigger
         self.latency_s = float(latency_s)
         self.table = table

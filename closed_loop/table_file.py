@@ -127,9 +127,9 @@ class LiveTable:
 
 def from_sim(table=None, view=None, regime: str = "binary", size=5, name: str = "pinballsim") -> LiveTable:
     """The simulated table in input px: what the simulated camera sees (``PinballSim.view``)."""
-    from sim.table import upstream_table
+    from sim.table import pinballsim_table
 
-    table = table or upstream_table()
+    table = table or pinballsim_table()
     if view is None:
         from sim.render import View
 

@@ -26,14 +26,21 @@ _PROGRAMS: dict = {}
 
 def compiled(network: tuple, target: str, **options):
     """The network compiled for ``target``, once per worker process. ``network``:
-    ``("pinball",)`` (pinball.yaml) or ``("rf", rf_size, sigma_deg)`` (a builder variant)."""
+    ``("pinball",)`` (pinball.yaml), ``("rf", rf_size, sigma_deg)`` (a builder variant of the paper's
+    network) or ``("rf", rf_size, sigma_deg, name)`` (a variant of the named network: "paper",
+    "lowlatency"; ``pinball_model.NETWORKS``)."""
+    if len(network) == 4 and network[3] == "paper":
+        network = network[:3]  # the paper's network keeps its key
     key = (network, target, tuple(sorted(options.items())))
     if key not in _PROGRAMS:
         from backends import compile
-        from pinball_model import build_pinball, load_pinball
+        from pinball_model import build_pinball, load_pinball, network_params
 
-        graph = load_pinball() if network == ("pinball",) else build_pinball(rf_size=int(network[1]),
-                                                                             sigma_deg=float(network[2]))
+        if network == ("pinball",):
+            graph = load_pinball()
+        else:
+            base = network_params(network[3]) if len(network) == 4 else None
+            graph = build_pinball(base, rf_size=int(network[1]), sigma_deg=float(network[2]))
         _PROGRAMS[key] = compile(graph, target, **options)
     return _PROGRAMS[key]
 

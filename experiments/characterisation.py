@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pinball_model import DIRECTIONS, build_pinball, ds_name
+from pinball_model import DIRECTIONS, NETWORKS, build_pinball, ds_name, network_params
 from pinball_model.decode import WTA_DIRECTIONS
 from snn_graph.atomic import savefig
 
@@ -36,6 +36,7 @@ from .characterisation_common import (SCALE, ang_diff, decoded_direction, direct
                                       readout_angles, regression_metrics, simulate_windows, winner_mfr, zscore)
 
 DIRS = list(DIRECTIONS)
+NETWORK_NAMES = tuple(NETWORKS)
 QUICK_PROFILE = {"step": 250.0, "top": 1000.0, "hold_s": 0.5, "cycles": 1}  # 0..1000..250, 4 s
 TRANSIENT_MS = 100.0  # angle readout: windows before this are the network filling up
 
@@ -58,14 +59,44 @@ def _line_cells(quick: bool, backend: str) -> list[dict]:
         dirs, rfs, dts, profile = [0, 45, 90, 135], [3, 5], [16.7], QUICK_PROFILE
     else:
         dirs, rfs, dts, profile = DIRS, list(P.RF_SIZES), list(P.DT_MS), None
-    return [{"direction": d, "rf": rf, "dt_ms": dt, "profile": profile, "backend": backend or "torch", "seed": 0}
-            for dt in dts for rf in rfs for d in dirs]
+    return [{"direction": d, "rf": rf, "dt_ms": dt, "profile": profile, "backend": backend or "torch", "seed": 0,
+             "network": n} for n in _networks(quick) for dt in dts for rf in rfs for d in dirs]
+
+
+def _networks(quick: bool) -> tuple[str, ...]:
+    """The networks every characterisation runs on: both in the full grid, the paper's in the quick one."""
+    return ("paper",) if quick else NETWORK_NAMES
+
+
+def per_network(report):
+    """A report over rows of several networks: the paper network's section as ``report`` writes it into
+    ``out_dir``, then each other network's, written into ``out_dir/<network>`` under its own heading."""
+    import re
+
+    def wrapped(rows: list[dict], out_dir: Path) -> str:
+        by: dict[str, list] = {}
+        for r in rows:
+            by.setdefault(r.get("network", "paper"), []).append(r)
+        parts = []
+        for n in sorted(by, key=lambda k: (NETWORK_NAMES.index(k) if k in NETWORK_NAMES else 9, k)):
+            if n == "paper":
+                parts.append(report(by[n], Path(out_dir)))
+                continue
+            md = report(by[n], Path(out_dir) / n)
+            md = re.sub(r"(!?\[[^\]]*\])\((?![a-z]+://|/|#)([^)\s]+)\)", rf"\1({n}/\2)", md)
+            md = "\n".join("#" + line if line.startswith("#") else line for line in md.splitlines())
+            parts.append(f"#### The same on the {n} network (`pinball_model/pinball_{n}.yaml`)\n\n{md}")
+        return "\n\n".join(parts)
+
+    wrapped.__name__ = getattr(report, "__name__", "report")
+    return wrapped
 
 
 def _line(cell: dict) -> dict:
     traj = {"trajectory": "line", "direction_deg": float(cell["direction"]), "profile": cell.get("profile")}
     return line_windows_cached(traj, int(cell["rf"]), float(cell["dt_ms"]), cell.get("backend", "torch"),
-                               float(cell.get("sigma", 30.0)), int(cell.get("n_evt", 500)), int(cell.get("seed", 0)))
+                               float(cell.get("sigma", 30.0)), int(cell.get("n_evt", 500)), int(cell.get("seed", 0)),
+                               network=cell.get("network", "paper"))
 
 
 # ====================================================================== direction accuracy
@@ -81,6 +112,12 @@ def run_direction_cell(cell: dict) -> dict:
     px), window_ms (mean decision window), events_per_package."""
     w = _line(cell)
     d = int(cell["direction"])
+    return {"direction": d, "rf": int(cell["rf"]), "dt_ms": float(cell["dt_ms"]),
+            **({"network": cell["network"]} if "network" in cell else {}), **direction_metrics(w, d)}
+
+
+def direction_metrics(w: dict, d: int) -> dict:
+    """``run_direction_cell``'s scores of one line run's windows ``w`` (true direction ``d``)."""
     dec = decoded_direction(w["wta"], w["ds"])
     ds_only = np.where(w["ds"].max(axis=1) > 0, np.array(WTA_DIRECTIONS)[np.argmax(w["ds"], axis=1)], -1)
     scored = w["in_view"] & (w["speed"] > 0) & (w["w1"] > w["w0"])
@@ -96,8 +133,7 @@ def run_direction_cell(cell: dict) -> dict:
     fx, fy = w["filter_x"], w["filter_y"]
     pos_ok = np.isfinite(fx) & w["in_view"]
     perr = np.hypot(fx[pos_ok] - w["gt_x"][pos_ok], fy[pos_ok] - w["gt_y"][pos_ok])
-    return {"direction": d, "rf": int(cell["rf"]), "dt_ms": float(cell["dt_ms"]),
-            "accuracy": _f(100.0 * ok.mean() if n else float("nan"), 2),
+    return {"accuracy": _f(100.0 * ok.mean() if n else float("nan"), 2),
             "accuracy_decided": _f(100.0 * ok[decided].mean() if decided.any() else float("nan"), 2),
             "accuracy_ds": _f(100.0 * (ds_only[scored] == d).mean() if n else float("nan"), 2),
             "silent": _f(100.0 * (1.0 - decided.mean()) if n else float("nan"), 2),
@@ -193,19 +229,21 @@ def report_direction(rows: list[dict], out_dir: Path) -> str:
 
 # ====================================================================== speed estimation
 def run_speed_cell(cell: dict) -> dict:
-    """MFR of the winning DS population per package window vs the true speed.
+    """MFR of the winning DS population per fixed ΔT bin vs the true speed.
 
-    Scored windows: ball inside the field, speed constant over the package
-    (speed 0 included; silent windows have MFR 0). Keys: r, r2, mae, rmse
+    Scored bins: ball inside the field and speed constant over the bin and
+    the ΔT before it (speed 0 included; silent bins have MFR 0). Keys: r, r2, mae, rmse
     (normalised units: both z-scored, OLS), r_raw (Pearson on raw values),
     n, per_speed {speed: [mean z-MFR, std z-MFR, mean MFR, n]}, speed/mfr
     (the scored windows, for pooling), and for direction 90 (the paper's
     Figure fig:mfr_all) ``mfr_series`` (8 DS populations, 100 ms bins,
     spikes/neuron/s, ordered as ``WTA_DIRECTIONS``) with ``series_speed``."""
     w = _line(cell)
-    m = winner_mfr(w["wta"], w["ds"], w["ds_sizes"], w["w0"], w["w1"])
-    ok = w["in_view"] & w["speed_const"] & (w["w1"] > w["w0"])
-    x, v = m[ok], w["speed"][ok]
+    # over fixed ΔT bins, as the paper ("over each ΔT window"): package windows shrink with speed once the
+    # N_evt cap closes packages, and their short windows' MFR spread made r fall with ΔT (experiments.departures)
+    m = winner_mfr(w["dtbin_wta"], w["dtbin_ds"], w["ds_sizes"], w["dtbin_w0"], w["dtbin_w1"])
+    ok = w["dtbin_in_view"] & w["dtbin_const"] & (w["dtbin_w1"] > w["dtbin_w0"])
+    x, v = m[ok], w["dtbin_speed"][ok]
     met = regression_metrics(x, v, normalise=True)
     xz = zscore(x)
     per = {}
@@ -300,9 +338,11 @@ def report_speed(rows: list[dict], out_dir: Path) -> str:
         "### Speed estimation from the winning DS population's MFR",
         "",
         f"Reference: paper {P.SPEED_SOURCE} (`paper_*` columns) and Figures fig:mfr_all, fig:std_all. Ours: per "
-        "package window, the MFR (spikes/neuron/s) of the winning DS population against the simulator's speed; "
+        "fixed ΔT bin (the paper counts \"over each ΔT window\"; package windows, which the 500-event cap "
+        "shortens at speed, make r fall with ΔT: see the departures section), the MFR (spikes/neuron/s) of the "
+        "winning DS population against the simulator's speed; "
         "both z-scored, then an ordinary least-squares line (so RMSE = sqrt(1 - R²), as the paper's numbers "
-        "also satisfy). Windows: ball inside the field, speed constant over the package (0 px/s included, "
+        "also satisfy). Bins: ball inside the field, speed constant over the bin and the ΔT before it (0 px/s included, "
         "silent windows as MFR 0). r, R², MAE, RMSE are the mean over directions; `pooled_*` one regression "
         "over all directions (z-scored per direction).",
         "",
@@ -317,7 +357,8 @@ def report_speed(rows: list[dict], out_dir: Path) -> str:
 def _angle_cells(quick: bool, backend: str) -> list[dict]:
     sigmas, rfs, dur = ([30.0], [3, 5], 1.5) if quick else (list(P.SIGMAS), [3, 5], 3.0)
     return [{"rf": rf, "sigma": s, "rotation": rot, "speed": 1000.0, "duration_s": dur, "dt_ms": 16.7,
-             "backend": backend or "torch", "seed": 0} for rf in rfs for s in sigmas for rot in ("cw", "ccw")]
+             "backend": backend or "torch", "seed": 0, "network": n}
+            for n in _networks(quick) for rf in rfs for s in sigmas for rot in ("cw", "ccw")]
 
 
 def run_angle_cell(cell: dict) -> dict:
@@ -335,9 +376,23 @@ def run_angle_cell(cell: dict) -> dict:
             "duration_s": float(cell["duration_s"])}
     w = simulate_windows(traj, int(cell["rf"]), float(cell.get("dt_ms", 16.7)), cell.get("backend", "torch"),
                          float(cell["sigma"]), int(cell.get("n_evt", 500)), int(cell.get("seed", 0)),
-                         keep_raster=True)
+                         keep_raster=True, network=cell.get("network", "paper"))
+    rt, ri = w["raster_t"], w["raster_i"]
+    keep = rt < 1000
+    return {"rf": int(cell["rf"]), "sigma": float(cell["sigma"]), "rotation": cell["rotation"],
+            "speed": float(cell["speed"]), **({"network": cell["network"]} if "network" in cell else {}),
+            **angle_metrics(w), "readout_spikes": int(len(rt)),
+            "raster": [[int(a), int(b)] for a, b in zip(rt[keep], ri[keep])],
+            "gt_dir": [round(float(a), 1) for a in w["gt_dir_ms"][:1000:5]]}
+
+
+def angle_metrics(w: dict, transient_ms: float = TRANSIENT_MS, max_lag_ms: int = 200) -> dict:
+    """Angle errors of one run's package windows (``simulate_windows`` with ``keep_raster``, or any dict with
+    ``readout``, ``wta``, ``ds``, ``p0``, ``p1``, ``w0``, ``w1``, ``gt_dir`` per window and ``gt_dir_ms``
+    every ms): mae_deg, median_deg, silent, coarse_mae_deg, lag_ms, mae_at_lag_deg, active_neurons,
+    n_windows (see ``run_angle_cell``)."""
     ang = readout_angles(w["readout"])
-    use = (w["p0"] >= TRANSIENT_MS) & (w["w1"] > w["w0"])
+    use = (w["p0"] >= transient_ms) & (w["w1"] > w["w0"])
     have = use & np.isfinite(ang)
     err = ang_diff(ang[have], w["gt_dir"][have])
     coarse = decoded_direction(w["wta"], w["ds"])
@@ -346,24 +401,18 @@ def run_angle_cell(cell: dict) -> dict:
     gd = w["gt_dir_ms"]
     mid = ((w["p0"] + w["p1"]) / 2.0).astype(np.int64)
     best = (0, float(err.mean()) if len(err) else float("nan"))
-    for lag in range(0, 201, 5):
+    for lag in range(0, max_lag_ms + 1, 5):
         j = np.clip(mid[have] - lag, 0, len(gd) - 1)
         e = float(ang_diff(ang[have], gd[j]).mean()) if have.any() else float("nan")
         if np.isfinite(e) and (not np.isfinite(best[1]) or e < best[1]):
             best = (lag, e)
-    rt, ri = w["raster_t"], w["raster_i"]
-    keep = rt < 1000
-    return {"rf": int(cell["rf"]), "sigma": float(cell["sigma"]), "rotation": cell["rotation"],
-            "speed": float(cell["speed"]),
-            "mae_deg": _f(err.mean() if len(err) else float("nan"), 2),
+    return {"mae_deg": _f(err.mean() if len(err) else float("nan"), 2),
             "median_deg": _f(np.median(err) if len(err) else float("nan"), 2),
             "silent": _f(100.0 * (1 - have.sum() / max(use.sum(), 1)), 2),
             "coarse_mae_deg": _f(cerr.mean() if len(cerr) else float("nan"), 2),
             "lag_ms": int(best[0]), "mae_at_lag_deg": _f(best[1], 2),
             "active_neurons": _f(((w["readout"][use] > 0).sum(axis=1)).mean() if use.any() else float("nan"), 2),
-            "n_windows": int(use.sum()), "readout_spikes": int(len(rt)),
-            "raster": [[int(a), int(b)] for a, b in zip(rt[keep], ri[keep])],
-            "gt_dir": [round(float(a), 1) for a in gd[:1000:5]]}
+            "n_windows": int(use.sum())}
 
 
 def report_angle(rows: list[dict], out_dir: Path) -> str:
@@ -449,8 +498,8 @@ def report_angle(rows: list[dict], out_dir: Path) -> str:
 # ====================================================================== network tables
 def _net_cells(quick: bool, backend: str) -> list[dict]:
     rfs, profile = ([3], QUICK_PROFILE) if quick else (list(P.RF_SIZES), None)
-    return [{"rf": rf, "direction": 90, "dt_ms": 16.7, "profile": profile, "backend": backend or "torch", "seed": 0}
-            for rf in rfs]
+    return [{"rf": rf, "direction": 90, "dt_ms": 16.7, "profile": profile, "backend": backend or "torch", "seed": 0,
+             "network": n} for n in _networks(quick) for rf in rfs]
 
 
 def _delay_table(graph) -> list[dict]:
@@ -501,12 +550,13 @@ def run_network_cell(cell: dict) -> dict:
     latency_ms, latency_path, reaction_ms, spikes {pop}, syn_events {pop},
     duration_ms, n_packages, mean_package_ms, measured_wta_delay_ms."""
     rf = int(cell["rf"])
-    graph = build_pinball(rf_size=rf)
+    network = cell.get("network", "paper")
+    graph = build_pinball(network_params(network), rf_size=rf)
     neurons = {n: int(p.size) for n, p in graph.populations.items()}
     lat, path = _latency(graph)
     traj = {"trajectory": "line", "direction_deg": float(cell.get("direction", 90)), "profile": cell.get("profile")}
     w = simulate_windows(traj, rf, float(cell.get("dt_ms", 16.7)), cell.get("backend", "torch"), 30.0,
-                         int(cell.get("n_evt", 500)), int(cell.get("seed", 0)))
+                         int(cell.get("n_evt", 500)), int(cell.get("seed", 0)), network=network)
     rec = w["recording"]
     deg = out_degrees(graph)
     spikes = {n: int(len(rec.times(n))) for n in graph.populations}
@@ -646,16 +696,17 @@ def report_network(rows: list[dict], out_dir: Path) -> str:
 # ====================================================================== registration
 DIRECTION_ACCURACY = register(Experiment(
     "direction_accuracy", "Direction detection accuracy (RF size x ΔT)",
-    _line_cells, run_direction_cell, report_direction, order=20))
+    _line_cells, run_direction_cell, per_network(report_direction), order=20))
 SPEED_ESTIMATION = register(Experiment(
     "speed_estimation", "Speed estimation from DS mean firing rates",
-    _line_cells, run_speed_cell, report_speed, order=21))
+    _line_cells, run_speed_cell, per_network(report_speed), order=21))
 ANGLE_READOUT = register(Experiment(
     "angle_readout", "Angle specificity of the readout on circular trajectories",
-    _angle_cells, run_angle_cell, report_angle, order=22))
+    _angle_cells, run_angle_cell, per_network(report_angle), order=22))
 NETWORK_TABLES = register(Experiment(
     "network_tables", "Neuron counts, synaptic delays, latency and energy",
-    _net_cells, run_network_cell, report_network, order=23))
+    _net_cells, run_network_cell, per_network(report_network), order=23))
 
-__all__ = ["DIRECTION_ACCURACY", "SPEED_ESTIMATION", "ANGLE_READOUT", "NETWORK_TABLES", "run_direction_cell",
+__all__ = ["DIRECTION_ACCURACY", "SPEED_ESTIMATION", "ANGLE_READOUT", "NETWORK_TABLES", "angle_metrics",
+           "direction_metrics", "run_direction_cell",
            "run_speed_cell", "run_angle_cell", "run_network_cell", "out_degrees", "SCALE"]

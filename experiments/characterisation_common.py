@@ -39,9 +39,15 @@ SCALE = ROI / FIELD  # input px per simulator px (the camera ROI sees the 256 px
 _EVENTS: dict = {}
 
 
-def program_for(rf_size: int, sigma_deg: float = 30.0, backend: str = "torch"):
-    """Compiled sP network for (RF, sigma, backend), cached per process."""
-    return compiled(("rf", int(rf_size), float(sigma_deg)), backend)
+def program_for(rf_size: int, sigma_deg: float = 30.0, backend: str = "torch", network: str = "paper"):
+    """Compiled sP network for (RF, sigma, backend, network), cached per process. ``network``: "paper"
+    (the paper's parameters, pinball.yaml at RF 3) or "lowlatency" (``pinball_model.LOW_LATENCY``)."""
+    from pinball_model import network_params
+
+    network_params(network)  # a clear error for an unknown name
+    if network == "paper":
+        return compiled(("rf", int(rf_size), float(sigma_deg)), backend)
+    return compiled(("rf", int(rf_size), float(sigma_deg), network), backend)
 
 
 def profile_from(spec: dict | None):
@@ -80,7 +86,7 @@ def record_events(traj: dict, seed: int = 0, refresh_hz: float | None = 60.0):
     sim = make_sim(traj)
     dur = float(sim.duration_s)
     ev, gt = record(sim, dur, display=Display(refresh_hz), camera=EventCamera("evk4", shape=(ROI, ROI), seed=seed))
-    if len(_EVENTS) >= 2:
+    while _EVENTS and (len(_EVENTS) >= 8 or sum(len(v[0]) for v in _EVENTS.values()) + len(ev) > 8_000_000):
         _EVENTS.pop(next(iter(_EVENTS)))
     _EVENTS[key] = (ev, gt, dur)
     return ev, gt, dur
@@ -101,7 +107,7 @@ def _per_neuron_by_window(steps, idx, edges, n):
 
 def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "torch", sigma_deg: float = 30.0,
                      n_evt: int = 500, seed: int = 0, keep_raster: bool = False,
-                     mfr_bin_ms: float | None = None) -> dict:
+                     mfr_bin_ms: float | None = None, network: str = "paper", program=None) -> dict:
     """Run one trajectory through the network and cut it into package windows.
 
     Returns numpy arrays, one entry per package (see the module docstring):
@@ -117,7 +123,8 @@ def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "tor
     population), ``duration_ms``; with ``mfr_bin_ms`` the 8 DS MFRs in
     fixed bins (``mfr_bins`` B x 8, ``bin_speed``); with ``keep_raster`` the
     angle-readout spikes (``raster_t``, ``raster_i``) and the ground-truth
-    direction every ms (``gt_dir_ms``).
+    direction every ms (``gt_dir_ms``). ``network`` names the network
+    (``program_for``); ``program`` (a compiled RF-``rf_size`` network) overrides it.
     """
     from events.packaging import AECP, delivered, package
 
@@ -128,7 +135,7 @@ def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "tor
     d = delivered(pk, "release")
     tail = 50
     n_steps = int(np.ceil(dur_s * 1000.0)) + tail
-    prog = program_for(rf_size, sigma_deg, backend)
+    prog = program if program is not None else program_for(rf_size, sigma_deg, backend, network)
     rec = prog.run(d, float(n_steps))
 
     rel = np.array([p.t_end_us // 1000 for p in pk], np.int64)  # release step of each package
@@ -169,6 +176,20 @@ def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "tor
     inside = (gt["x"] >= 0) & (gt["x"] <= FIELD) & (gt["y"] >= 0) & (gt["y"] <= FIELD)
     isum = np.concatenate([[0], np.cumsum(~inside)])
     out["in_view"] = (isum[b] - isum[a]) == 0
+    # fixed ΔT bins (the paper counts spikes "over each ΔT window"; experiments.departures measures why
+    # package windows, whose length the N_evt cap shortens at speed, make r fall with ΔT): DS and WTA counts per
+    # bin, ground truth over the bin and the ΔT before it (the events that drove it)
+    be = np.round(np.arange(0.0, dur_s * 1000.0 + 1e-9, float(dt_ms))).astype(np.int64)
+    out["dtbin_w0"], out["dtbin_w1"] = be[:-1], be[1:]
+    out["dtbin_wta"] = _per_neuron_by_window(wta_t, wta_i, be, len(WTA_DIRECTIONS))
+    out["dtbin_ds"] = (np.stack([_hist_by_window(rec.times(ds_name(a_)), be) for a_ in WTA_DIRECTIONS], axis=1)
+                       if len(be) > 1 else np.zeros((0, 8), np.int64))
+    a2 = np.searchsorted(gt_t, np.maximum(be[:-1] - float(dt_ms), 0), side="left")
+    b2 = np.minimum(np.maximum(np.searchsorted(gt_t, be[1:], side="left"), a2 + 1), len(gt))
+    a2 = np.minimum(a2, b2 - 1)
+    out["dtbin_speed"] = (csum[b2] - csum[a2]) / (b2 - a2)
+    out["dtbin_const"] = chg[b2 - 1] == chg[a2]
+    out["dtbin_in_view"] = (isum[b2] - isum[a2]) == 0
     mid = np.minimum((a + b) // 2, len(gt) - 1)
     out["gt_dir"] = np.rad2deg(np.arctan2(-gt["vy"][mid], gt["vx"][mid])) % 360.0
     end = np.maximum(b - 1, 0)
@@ -267,15 +288,18 @@ def cache_dir() -> Path | None:
 
 
 _ARRAY_KEYS = ("w0", "w1", "p0", "p1", "n_events", "wta", "ds", "readout", "filter_n", "filter_x", "filter_y",
-               "speed", "speed_const", "in_view", "gt_dir", "gt_x", "gt_y", "mfr_bins", "bin_speed")
+               "speed", "speed_const", "in_view", "gt_dir", "gt_x", "gt_y", "mfr_bins", "bin_speed", "dtbin_w0",
+               "dtbin_w1", "dtbin_wta", "dtbin_ds", "dtbin_speed", "dtbin_const", "dtbin_in_view")
 
 
 def line_windows_cached(traj: dict, rf_size: int, dt_ms: float, backend: str, sigma_deg: float = 30.0,
-                        n_evt: int = 500, seed: int = 0, mfr_bin_ms: float = 100.0) -> dict:
+                        n_evt: int = 500, seed: int = 0, mfr_bin_ms: float = 100.0, network: str = "paper") -> dict:
     """``simulate_windows`` through a small on-disk cache keyed by every input and by the source fingerprint of
     the code that computes it (a change to any of it recomputes)."""
-    key = json.dumps([source_fingerprint(), traj, rf_size, dt_ms, backend, sigma_deg, n_evt, seed, mfr_bin_ms],
-                     sort_keys=True)
+    parts = [source_fingerprint(), traj, rf_size, dt_ms, backend, sigma_deg, n_evt, seed, mfr_bin_ms]
+    if network != "paper":  # the paper's network keeps its keys
+        parts.append(network)
+    key = json.dumps(parts, sort_keys=True)
     h = hashlib.sha1(key.encode()).hexdigest()[:20]
     d = cache_dir()
     f = d / f"{h}.npz" if d else None
@@ -289,7 +313,8 @@ def line_windows_cached(traj: dict, rf_size: int, dt_ms: float, backend: str, si
             return out
         except Exception:  # a torn or stale file: recompute
             pass
-    out = simulate_windows(traj, rf_size, dt_ms, backend, sigma_deg, n_evt, seed, mfr_bin_ms=mfr_bin_ms)
+    out = simulate_windows(traj, rf_size, dt_ms, backend, sigma_deg, n_evt, seed, mfr_bin_ms=mfr_bin_ms,
+                           network=network)
     out.pop("recording", None)
     if f is not None:
         meta = {k: out[k] for k in ("ds_sizes", "counts", "duration_ms", "n_steps", "bin_ms") if k in out}

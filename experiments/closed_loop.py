@@ -29,25 +29,48 @@ def paper_reference() -> dict:
     return json.loads(REFERENCE.read_text())
 
 
+def network_key(name: str) -> tuple:
+    """``experiments.base.compiled``'s key of a named network ("paper": pinball.yaml)."""
+    return ("pinball",) if name == "paper" else ("rf", 3, 30.0, name)
+
+
 def run_cell(cell: dict) -> dict:
     """One closed-loop run; keys of ``cell`` are ``ClosedLoop`` arguments
-    (``episodes`` -> ``n_episodes``; ``run`` is a label)."""
+    (``episodes`` -> ``n_episodes``; ``run`` is a label; ``network`` names
+    the network, "paper" by default; ``table`` the table preset)."""
     from closed_loop.loop import ClosedLoop
 
-    kw = {k: v for k, v in cell.items() if k not in ("run", "episodes", "backend")}
-    program = compiled(("pinball",), cell["backend"]) if kw.get("decoder", "network") == "network" else None
+    kw = {k: v for k, v in cell.items() if k not in ("run", "episodes", "backend", "network")}
+    network = cell.get("network", "paper")
+    program = (compiled(network_key(network), cell["backend"]) if kw.get("decoder", "network") == "network"
+               else None)
     m = ClosedLoop(program, n_episodes=int(cell["episodes"]), **kw).run()
     m.pop("episode_table", None)
-    return {**cell, **m}
+    return {**cell, "network": network, **m}
+
+
+#: (table, network) pairs every closed-loop experiment runs; the paper's game first
+TABLES = ("upstream", "pinballsim")
+NETWORKS = ("paper", "lowlatency")
+#: binary-gate runs of 100 balls per (table, network): the paper's 10 on its own game;
+#: 3 on our inlane table, whose balls last ~10x longer (kept for comparison with earlier reports)
+BINARY_RUNS = {"upstream": 10, "pinballsim": 1}
+#: game time after which a ball still in play ends as a timeout. The paper states none, and its balls drain
+#: after ~1.6 descents; ours are sent back up far more often, so without a limit a ball could stay in play
+#: indefinitely. 20 s keeps the full reproduction within its time budget (the binary gate on both networks).
+MAX_EPISODE_S = 20.0
+#: solid-sweep balls per size: the paper's 30 on its game, 10 on our table (for comparison only)
+SOLID_EPISODES = {"upstream": 30, "pinballsim": 10}
 
 
 # ------------------------------------------------------------------ binary gate
 def binary_cells(quick: bool, backend: str) -> list[dict]:
     if quick:
         return [{"run": 0, "seed": 0, "episodes": 3, "backend": backend, "regime": "binary", "size": 5,
-                 "max_sim_s": 30.0, "max_episode_s": 10.0}]
-    return [{"run": r, "seed": r, "episodes": 100, "backend": backend, "regime": "binary", "size": 5}
-            for r in range(10)]
+                 "max_sim_s": 30.0, "max_episode_s": 10.0, "table": t, "network": "paper"} for t in TABLES]
+    return [{"run": r, "seed": r, "episodes": 100, "backend": backend, "regime": "binary", "size": 5, "table": t,
+             "network": n, "max_episode_s": MAX_EPISODE_S}
+            for t in TABLES for n in NETWORKS for r in range(BINARY_RUNS[t])]
 
 
 def _mean(rows, k):
@@ -55,48 +78,112 @@ def _mean(rows, k):
     return sum(vals) / len(vals) if vals else 0.0
 
 
-def binary_report(rows: list[dict], out_dir: Path) -> str:
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rows = sorted(rows, key=lambda r: r.get("run", 0))
-    ref = paper_reference()["binary_gate"]
-    write_table(rows, out_dir / "binary_gate_runs", ["run", "seed", "backend"] + METRICS + TIMING)
-    # totals over all runs (the paper averages its 10 runs of 100 episodes)
+def _groups(rows: list[dict]) -> list[tuple[tuple[str, str], list[dict]]]:
+    """Rows by (table, network), in TABLES x NETWORKS order (rows without the keys: the defaults)."""
+    out: dict = {}
+    for r in rows:
+        out.setdefault((r.get("table", "upstream"), r.get("network", "paper")), []).append(r)
+    order = {t: i for i, t in enumerate(TABLES)}, {n: i for i, n in enumerate(NETWORKS)}
+    return sorted(out.items(), key=lambda kv: (order[0].get(kv[0][0], 9), order[1].get(kv[0][1], 9), kv[0]))
+
+
+def return_pct(hits: float, drains: float) -> float:
+    """Of the ball's descents to the flippers, the share a hit sent back up (%): each descent ends in a hit
+    or a drain, so hits / (hits + drains). Unlike hits per ball it does not grow with how long a ball may
+    stay in play; the paper's balls all drain (100 per 100 episodes)."""
+    return 100.0 * hits / (hits + drains) if hits + drains else 0.0
+
+
+def _totals(rows: list[dict]) -> dict:
     tot = {k: sum(r[k] for r in rows) for k in ("hits", "misses", "actions", "episodes")}
-    act, eps = tot["actions"], tot["episodes"]
-    ours = {"hits_per_run": tot["hits"] / max(len(rows), 1), "actions_per_run": act / max(len(rows), 1),
+    act, eps, n = tot["actions"], tot["episodes"], max(len(rows), 1)
+    drains = sum(r.get("drains", r["episodes"]) for r in rows)
+    return {"hits": tot["hits"] / n, "actions": act / n, "return_pct": return_pct(tot["hits"], drains),
             "hit_rate_pct": 100.0 * tot["hits"] / act if act else 0.0,
             "miss_rate_pct": 100.0 * tot["misses"] / act if act else 0.0,
             "hits_per_episode": tot["hits"] / eps if eps else 0.0,
-            "actions_per_episode": act / eps if eps else 0.0}
+            "actions_per_episode": act / eps if eps else 0.0, "episodes": eps, "runs": len(rows)}
+
+
+def _cap(rows: list[dict]) -> str:
+    caps = sorted({float(r.get("max_episode_s", MAX_EPISODE_S)) for r in rows}) or [MAX_EPISODE_S]
+    return "/".join(f"{c:g}" for c in caps)
+
+
+def _spread(rows: list[dict], key: str) -> tuple[float, float]:
+    vals = [r[key] for r in rows]
+    return (min(vals), max(vals)) if vals else (float("nan"), float("nan"))
+
+
+def binary_report(rows: list[dict], out_dir: Path) -> str:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = sorted(rows, key=lambda r: (TABLES.index(r.get("table", "upstream")) if r.get("table", "upstream")
+                                       in TABLES else 9, r.get("network", "paper"), r.get("run", 0)))
+    ref = paper_reference()["binary_gate"]
+    write_table(rows, out_dir / "binary_gate_runs", ["table", "network", "run", "seed", "backend"] + METRICS
+                + ["drains", "relaunches"] + TIMING)
     table = []
     for name, p in ref["players"].items():
         table.append({"who": f"player {name}", "hits": p["hits"], "actions": p["actions"],
                       "hit_rate_pct": p["hit_rate_pct"], "miss_rate_pct": p["miss_rate_pct"],
                       "hits_per_episode": p["hits"] / ref["episodes"],
-                      "actions_per_episode": p["actions"] / ref["episodes"]})
+                      "actions_per_episode": p["actions"] / ref["episodes"],
+                      "return_pct": return_pct(p["hits"], ref["episodes"])})
     for label, key in (("human min", "human_min"), ("human max", "human_max"), ("human avg", "human_avg")):
         p = ref[key]
         table.append({"who": label, **{k: p[k] for k in ("hits", "actions", "hit_rate_pct", "miss_rate_pct")}})
     n = ref["npa"]
     table.append({"who": "nPA (paper, SpiNNaker)", **{k: n[k] for k in ("hits", "actions", "hit_rate_pct",
                                                                         "miss_rate_pct", "hits_per_episode",
-                                                                        "actions_per_episode")}})
+                                                                        "actions_per_episode")},
+                  "return_pct": return_pct(n["hits"], ref["episodes"])})
     backend = rows[0].get("backend", "?") if rows else "?"
-    table.append({"who": f"nPA (ours, {backend}, {len(rows)} run(s), {eps} episodes)",
-                  "hits": ours["hits_per_run"], "actions": ours["actions_per_run"],
-                  "hit_rate_pct": ours["hit_rate_pct"], "miss_rate_pct": ours["miss_rate_pct"],
-                  "hits_per_episode": ours["hits_per_episode"], "actions_per_episode": ours["actions_per_episode"]})
+    groups = _groups(rows)
+    spread_rows = []
+    for (tname, net), rs in groups:
+        t = _totals(rs)
+        table.append({"who": f"nPA (ours, {backend}, {tname} table, {net} network, {t['runs']} run(s), "
+                             f"{t['episodes']} episodes)", **{k: t[k] for k in ("hits", "actions", "hit_rate_pct",
+                                                                              "miss_rate_pct", "hits_per_episode",
+                                                                              "actions_per_episode",
+                                                                              "return_pct")}})
+        lo, hi = _spread(rs, "hit_rate")
+        hlo, hhi = _spread(rs, "hits_per_episode")
+        alo, ahi = _spread(rs, "actions_per_episode")
+        spread_rows.append({"table": tname, "network": net, "runs": t["runs"], "hit_rate_pct": t["hit_rate_pct"],
+                            "hit_rate_range_pct": f"{100 * lo:.1f}-{100 * hi:.1f}",
+                            "hits_per_episode": t["hits_per_episode"], "hits_per_episode_range": f"{hlo:.2f}-{hhi:.2f}",
+                            "actions_per_episode": t["actions_per_episode"],
+                            "actions_per_episode_range": f"{alo:.2f}-{ahi:.2f}",
+                            "timeouts": sum(r["episodes"] - r.get("drains", r["episodes"]) for r in rs)})
     md = write_table(table, out_dir / "binary_gate_vs_humans",
                      ["who", "hits", "actions", "hit_rate_pct", "miss_rate_pct", "hits_per_episode",
-                      "actions_per_episode"])
+                      "actions_per_episode", "return_pct"])
+    md_spread = write_table(spread_rows, out_dir / "binary_gate_spread",
+                            ["table", "network", "runs", "hit_rate_pct", "hit_rate_range_pct", "hits_per_episode",
+                             "hits_per_episode_range", "actions_per_episode", "actions_per_episode_range",
+                             "timeouts"])
     fig = out_dir / "binary_gate_economy.png"
-    _economy_figure(table, rows, fig)
+    _economy_figure(table, groups, fig)
+    caveats = []
+    for (tname, net), rs in groups:
+        c = game_caveats(rs, n, tname)
+        if c:
+            caveats += [f"*{tname} table, {net} network:*", ""] + c
+    eps = sum(r["episodes"] for r in rows)
     lines = [
         "## Closed loop, binary-gate regime (paper Table tab:human_test, Figure fig:exp1Economy)", "",
-        f"{len(rows)} run(s) on backend `{backend}`, {eps} episodes in all. Hits per run and actions per run "
-        "are per 100 episodes in the paper; ours are per run of the episodes played.", "",
-        *game_caveats(rows, n), md, "",
+        f"{len(rows)} run(s) on backend `{backend}`, {eps} episodes in all, on the tables and networks below. "
+        "The `upstream` table is the authors' game (`sim.table.upstream_table`: flat floor with the 128 px "
+        "centre gap, hit boost x55.5 capped at 1000 px/s); `pinballsim` is this project's inlane table. "
+        "Hits per run and actions per run are per 100 episodes in the paper; ours are per run of the episodes "
+        f"played. A ball still in play after {_cap(rows)} s ends as a timeout (the paper states no limit; "
+        "its balls drain). `return_pct` = hits / (hits + drains): of the ball's descents to the flippers, the "
+        "share a hit sent back up, which does not grow with the time a ball may stay in play.", "", md, "",
+        "Spread over runs (the paper's nPA: one average over its 10 runs; its players' hit rates span "
+        f"{ref['human_min']['hit_rate_pct']}-{ref['human_max']['hit_rate_pct']} %):", "", md_spread, "",
+        *caveats,
         f"Wall time per package (program.step): {_mean(rows, 'step_ms_mean'):.1f} ms mean, "
         f"loop {_mean(rows, 'loop_ms_per_package'):.1f} ms per package; reaction "
         f"{_mean(rows, 'reaction_ms_mean'):.1f} ms = measured mean package length + the configured network "
@@ -106,8 +193,8 @@ def binary_report(rows: list[dict], out_dir: Path) -> str:
     return "\n".join(lines)
 
 
-def game_caveats(rows: list[dict], paper_npa: dict) -> list[str]:
-    """Where our game differs from the paper's, measured on these runs (empty when nothing to say)."""
+def game_caveats(rows: list[dict], paper_npa: dict, table: str = "upstream") -> list[str]:
+    """Where a game differs from the paper's, measured on these runs (empty when nothing to say)."""
     eps = sum(r.get("episodes", 0) for r in rows)
     if not eps:
         return []
@@ -115,25 +202,24 @@ def game_caveats(rows: list[dict], paper_npa: dict) -> list[str]:
     timeouts = eps - drains
     hpe = sum(r.get("hits", 0) for r in rows) / eps
     ratio = hpe / paper_npa["hits_per_episode"] if paper_npa.get("hits_per_episode") else float("nan")
-    out = ["**Not like for like with the paper's game** (measured on these runs):", ""]
-    out.append(f"- {timeouts} of {eps} balls ({100.0 * timeouts / eps:.0f} %) ended at the episode time limit "
-               "instead of draining; the paper's balls drain.")
-    if ratio > 2 or ratio < 0.5:
-        out.append(f"- {hpe:.2f} hits per ball, {ratio:.1f}x the paper's {paper_npa['hits_per_episode']}: our "
-                   "table (`sim.table.upstream_table`) returns a struck ball to the flippers through its inlanes, "
-                   "and has no hit boost; in the authors' game a hit multiplies the reflected velocity by 55.5 "
-                   "(capped at 1000 px/s) and the ball mostly drains through the 128 px centre gap. Hit rates "
+    out = []
+    if timeouts:
+        out.append(f"- {timeouts} of {eps} balls ({100.0 * timeouts / eps:.0f} %) ended at the episode time limit "
+                   "instead of draining; the paper's balls drain.")
+    if table == "pinballsim" and (ratio > 2 or ratio < 0.5):
+        out.append(f"- {hpe:.2f} hits per ball, {ratio:.1f}x the paper's {paper_npa['hits_per_episode']}: this "
+                   "table returns a struck ball to the flippers through its inlanes and has no hit boost. Hit rates "
                    "compare; hits and actions per ball do not.")
-    return out + [""]
+    return out + [""] if out else []
 
 
-def _economy_figure(table, rows, path):
+def _economy_figure(table, groups, path):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    fig, ax = plt.subplots(figsize=(6.2, 4.6))
     humans = [t for t in table if t["who"].startswith("player")]
     ax.scatter([h["actions_per_episode"] for h in humans], [h["hits_per_episode"] for h in humans],
                c="tab:gray", label="human players (paper)")
@@ -143,16 +229,21 @@ def _economy_figure(table, rows, path):
     npa = next(t for t in table if t["who"].startswith("nPA (paper"))
     ax.scatter([npa["actions_per_episode"]], [npa["hits_per_episode"]], marker="*", s=160, c="tab:red",
                label="nPA (paper)")
-    if rows:
-        ax.scatter([r["actions_per_episode"] for r in rows], [r["hits_per_episode"] for r in rows], marker="x",
-                   c="tab:blue", label="nPA (ours), per run")
-        ours = table[-1]
-        ax.scatter([ours["actions_per_episode"]], [ours["hits_per_episode"]], marker="*", s=160, c="tab:blue",
-                   label="nPA (ours), all runs")
+    colours = {("upstream", "paper"): "tab:blue", ("upstream", "lowlatency"): "tab:green",
+               ("pinballsim", "paper"): "tab:purple", ("pinballsim", "lowlatency"): "tab:olive"}
+    for (tname, net), rs in groups:
+        c = colours.get((tname, net), "tab:brown")
+        ax.scatter([r["actions_per_episode"] for r in rs], [r["hits_per_episode"] for r in rs], marker="x", c=c,
+                   alpha=0.6)
+        t = _totals(rs)
+        ax.scatter([t["actions_per_episode"]], [t["hits_per_episode"]], marker="*", s=160, c=c,
+                   label=f"nPA (ours), {tname} table, {net} network")
     ax.set_xlabel("actions per episode")
     ax.set_ylabel("hits per episode")
-    ax.set_title("Binary gate: accuracy-economy")
-    ax.legend(fontsize=7)
+    ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_title("Binary gate: accuracy-economy (x: runs, *: all runs)")
+    ax.legend(fontsize=6)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     savefig(fig, path, dpi=120)
@@ -163,64 +254,66 @@ def _economy_figure(table, rows, path):
 def solid_cells(quick: bool, backend: str) -> list[dict]:
     if quick:
         return [{"size": s, "seed": 0, "episodes": 2, "backend": backend, "regime": "solid",
-                 "max_sim_s": 20.0, "max_episode_s": 10.0}
+                 "max_sim_s": 20.0, "max_episode_s": 10.0, "table": "upstream", "network": "paper"}
                 for s in (1, 5, 9)]
-    return [{"size": s, "seed": 0, "episodes": 30, "backend": backend, "regime": "solid"} for s in range(1, 10)]
+    return [{"size": s, "seed": 0, "episodes": SOLID_EPISODES[t], "backend": backend, "regime": "solid", "table": t,
+             "network": n, "max_episode_s": MAX_EPISODE_S} for t in TABLES for n in NETWORKS for s in range(1, 10)]
 
 
 def solid_report(rows: list[dict], out_dir: Path) -> str:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = sorted(rows, key=lambda r: r["size"])
     for r in rows:
         r["s"] = f"s{r['size']}"
-    md = write_table(rows, out_dir / "solid_sweep", ["s", "backend"] + METRICS + TIMING)
+        r.setdefault("table", "upstream")
+        r.setdefault("network", "paper")
+    groups = [(k, sorted(rs, key=lambda r: r["size"])) for k, rs in _groups(rows)]
+    rows = [r for _, rs in groups for r in rs]
+    md = write_table(rows, out_dir / "solid_sweep", ["table", "network", "s", "backend"] + METRICS + TIMING)
     ref = paper_reference()["solid"]
     fig = out_dir / "solid_sweep.png"
-    _solid_figure(rows, ref, fig)
+    _solid_figure(groups, ref, fig)
     backend = rows[0].get("backend", "?") if rows else "?"
     lines = [
         "## Closed loop, solid-flipper regime: strike-region sweep (paper Figure fig:exp2Economy)", "",
         f"Sizes s1..s9 (linear scale 2^((k-5)/4) of the swept triangle, s5 nominal) on backend `{backend}`, "
-        f"{rows[0]['episodes'] if rows else 0} episodes each, cooldown 10 frames. The paper gives no human "
-        "numbers for this regime, only its Figure: shaded bands are the hit-rate ranges its text names "
-        "(avoid misclicks ~0.6, maximise score 0.2-0.35).", "", md, "",
+        f"{rows[0]['episodes'] if rows else 0} episodes each, cooldown 10 frames, on each table and network. "
+        "The paper gives no human numbers for this regime, only its Figure: shaded bands are the hit-rate ranges "
+        "its text names (avoid misclicks ~0.6, maximise score 0.2-0.35).", "", md, "",
         f"![action economy and precision-conversion]({fig.name})", "",
     ]
     return "\n".join(lines)
 
 
-def _solid_figure(rows, ref, path):
+def _solid_figure(groups, ref, path):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.2))
-    xs = [r["actions_per_episode"] for r in rows]
-    a1.plot(xs, [r["hits_per_episode"] for r in rows], "o-", c="tab:blue", label="nPA (ours)")
-    for r, x in zip(rows, xs):
-        a1.annotate(r["s"], (x, r["hits_per_episode"]), fontsize=8, xytext=(3, 3), textcoords="offset points")
-    a1.set_xlabel("actions per episode")
-    a1.set_ylabel("hits per episode")
-    a1.set_title("Action economy")
-    a1.grid(alpha=0.3)
-    a1.legend(fontsize=8)
     lo, hi = ref["groups"]["maximise_score"]["hit_rate_range"]
     a2.axhspan(lo, hi, color="tab:orange", alpha=0.2, label="maximise score (paper text)")
     a2.axhline(ref["groups"]["avoid_misclicks"]["hit_rate_approx"], color="tab:green", ls="--",
                label="most precise avoid-misclicks (paper text)")
-    a2.plot([r["conversion_rate"] for r in rows], [r["hit_rate"] for r in rows], "o-", c="tab:blue",
-            label="nPA (ours)")
-    for r in rows:
-        a2.annotate(r["s"], (r["conversion_rate"], r["hit_rate"]), fontsize=8, xytext=(3, 3),
-                    textcoords="offset points")
+    for (tname, net), rows in groups:
+        label = f"nPA (ours), {tname}, {net}"
+        xs = [r["actions_per_episode"] for r in rows]
+        a1.plot(xs, [r["hits_per_episode"] for r in rows], "o-", label=label)
+        for r, x in zip(rows, xs):
+            a1.annotate(r["s"], (x, r["hits_per_episode"]), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        a2.plot([r["conversion_rate"] for r in rows], [r["hit_rate"] for r in rows], "o-", label=label)
+    a1.set_xlabel("actions per episode")
+    a1.set_ylabel("hits per episode")
+    a1.set_title("Action economy")
+    a1.grid(alpha=0.3)
+    a1.legend(fontsize=7)
     a2.set_xlabel("conversion rate  hits / (hits + bounces)")
     a2.set_ylabel("hit rate  hits / actions")
     a2.set_title("Precision-conversion")
     a2.set_ylim(0, 1.05)
     a2.grid(alpha=0.3)
-    a2.legend(fontsize=7)
+    a2.legend(fontsize=6)
     fig.tight_layout()
     savefig(fig, path, dpi=120)
     plt.close(fig)

@@ -4,13 +4,15 @@
 row of totals), ``loop_episodes.csv`` (one row per episode), ``loop_game.png``
 (the camera's view at a strike with both strike regions, the ball's true
 path, the decoded positions and the predictions) and ``report.md`` (the
-picture and the hit rate beside the paper's).
+picture and the hit rate beside the paper's; with ``video=``, the game's clip
+from ``experiments.video`` when it exists: a GIF shown, an MP4 linked).
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 from closed_loop.loop import ClosedLoop
@@ -88,8 +90,9 @@ def game_picture(loop: ClosedLoop, path, window_s: float = 0.5) -> None:
     plt.close(fig)
 
 
-def write_game(loop: ClosedLoop, m: dict, out) -> None:
-    """Write the tables, the picture and the one-page report of a finished ``loop.run()`` (``m``)."""
+def write_game(loop: ClosedLoop, m: dict, out, video=None) -> None:
+    """Write the tables, the picture and the one-page report of a finished ``loop.run()`` (``m``);
+    ``video``: the game's clip (``experiments.video.write_video``), embedded in report.md if it exists."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     m = dict(m)
@@ -102,13 +105,22 @@ def write_game(loop: ClosedLoop, m: dict, out) -> None:
             w.writeheader()
             w.writerows(episodes)
     game_picture(loop, out / "loop_game.png")
-    _small_report(out, m, loop, table)
+    _small_report(out, m, loop, table, video)
 
 
-def _small_report(out: Path, m: dict, loop: ClosedLoop, table: str) -> None:
-    """A one-page look at the game: the picture, the hit rate, the paper's figures beside ours."""
+def _video_lines(out: Path, video) -> list[str]:
+    if video is None or not Path(video).is_file():
+        return []
+    rel = Path(os.path.relpath(Path(video).resolve(), out.resolve())).as_posix()
+    if rel.lower().endswith(".gif"):
+        return [f"![the game]({rel})", ""]
+    return [f"[the game as a video]({rel})", ""]
+
+
+def _small_report(out: Path, m: dict, loop: ClosedLoop, table: str, video=None) -> None:
+    """A one-page look at the game: the picture (and the clip), the hit rate, the paper's figures beside ours."""
     lines = [f"# sP network playing pinball: {loop.regime} flippers, {m['episodes']} balls on `{m['backend']}`", "",
-             "![the game](loop_game.png)", "",
+             "![the game](loop_game.png)", "", *_video_lines(out, video),
              f"Hit rate **{100 * m['hit_rate']:.1f} %** ({m['hits']} hits of {m['actions']} flipper actions); "
              f"{m['hits_per_episode']:.2f} hits and {m['actions_per_episode']:.2f} actions per ball.",
              ""]

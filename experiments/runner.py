@@ -35,7 +35,7 @@ def _load_all():
     """Import every module that registers experiments."""
     import importlib
 
-    for mod in ("characterisation", "closed_loop", "equivalence"):
+    for mod in ("characterisation", "closed_loop", "equivalence", "departures"):
         try:
             importlib.import_module(f"experiments.{mod}")
         except ModuleNotFoundError as e:  # a module not written yet must not hide the others
@@ -262,6 +262,7 @@ def write_report(names, out: Path, quick: bool, backend: str) -> Path:
     fp = source_fingerprint()
     sections, status = [], []
     wall = 0.0
+    all_rows: dict[str, list[dict]] = {}
     for n in sorted(names, key=lambda k: (exps[k].order, k)):
         exp = exps[n]
         grid = [cell_key(c) for c in exp.cells(quick, backend)]
@@ -272,6 +273,7 @@ def write_report(names, out: Path, quick: bool, backend: str) -> Path:
         order = {k: i for i, k in enumerate(grid)}
         recs = sorted(recs, key=lambda r: order[r["key"]])
         rows = [dict(r["cell"], **r["result"]) for r in recs]
+        all_rows[n] = rows
         wall += sum(r["seconds"] for r in recs)
         done, total = len(recs), len(keys)
         status.append((exp.title, done, total))
@@ -280,6 +282,10 @@ def write_report(names, out: Path, quick: bool, backend: str) -> Path:
         # an experiment's own headings sit below the section's
         body = "\n".join("#" + line if line.startswith("#") else line for line in body.splitlines())
         sections.append(f"## {exp.title}\n\n{_completeness_note(done, total, other)}{body.strip()}\n")
+    if {"binary_gate", "direction_accuracy", "angle_readout"} & set(all_rows):
+        from .beyond import beyond_section
+
+        sections.append(beyond_section(all_rows))
     grid_name = "quick grid" if quick else "full grid"
     missing = [f"{title} {d} of {t}" for title, d, t in status if d < t]
     if missing:

@@ -49,19 +49,25 @@ class PinballParams:
     segment_map: LIF = LIF(**_BASE, tau_syn_E=20.0, tau_syn_I=20.0)
     tde: TDE = TDE(**_BASE, tau_syn_E=20.0, tau_syn_E2=20.0, tau_syn_I=20.0, scaling_factor=100.0)
     readout: LIF = LIF(**{**_BASE, "v_reset": -60.0}, tau_syn_E=20.0, tau_syn_I=20.0)
+    # the ds_wta units: a near-perfect integrator (tau_m 1 s) with fast, strong lateral inhibition counts its
+    # DS population's spikes instead of racing to threshold; the fastest such unit that still answers within
+    # the paper's 21.7 ms reaction time (`snn-pinball tune --stage wta`, experiments/tune.py)
+    wta: LIF = LIF(**{**_BASE, "v_reset": -60.0, "tau_m": 1000.0}, tau_syn_E=20.0, tau_syn_I=1.0)
     filter_weight: float = 1.5  # x normalised Gaussian kernel
     segment_weight: float = 0.45  # per filter-map cell of a receptive field
     facilitation_weight: float = 0.2
     trigger_weight: float = 0.2
-    wta_weight: float = 0.05  # per TDE -> its WTA unit
+    wta_weight: float = 0.02  # per TDE -> its WTA unit (chosen by `snn-pinball tune --stage wta`)
     readout_gain: float = 25.0  # x w_ij / N_i (50 saturates the readout at 1000 px/s)
-    wta_inhibition: float = 0.5
+    wta_inhibition: float = 5.0
     readout_inhibition: float = 0.3
     delay_filter: float = 1.0
     delay_segment: float = 1.0
     delay_facilitation: float = 2.0
     delay_trigger: float = 1.0
     delay_readout: float = 1.0
+    delay_wta: float = 1.0  # DS -> ds_wta
+    delay_wta_inhibition: float = 1.0  # ds_wta lateral inhibition
 
 
 def segment_geometry(n_in: int, rf: int) -> tuple[int, tuple[int, int]]:
@@ -97,22 +103,56 @@ def build_pinball(params: PinballParams | None = None, **overrides) -> Graph:
             Projection("segment_map", name, Neighbour(*trig), "trigger", p.trigger_weight,
                        p.delay_trigger, f"segment_map->{name}:trigger"),
         ]
-    pops["ds_wta"] = Population("ds_wta", (len(DIRECTIONS),), p.readout)
+    pops["ds_wta"] = Population("ds_wta", (len(DIRECTIONS),), p.wta)
     pops["angle_readout"] = Population("angle_readout", (36,), p.readout)
     for k, angle in enumerate(DIRECTIONS):
         name = ds_name(angle)
         projs += [
-            Projection(name, "ds_wta", PopulationToOne(k), "excitatory", p.wta_weight, p.delay_readout,
+            Projection(name, "ds_wta", PopulationToOne(k), "excitatory", p.wta_weight, p.delay_wta,
                        f"{name}->ds_wta"),
             Projection(name, "angle_readout", GaussianAngular(p.sigma_deg, float(angle), len(DIRECTIONS)),
                        "excitatory", p.readout_gain, p.delay_readout, f"{name}->angle_readout"),
         ]
     projs += [
-        Projection("ds_wta", "ds_wta", LateralInhibition(), "inhibitory", p.wta_inhibition, p.delay_readout,
-                   "ds_wta:lateral_inhibition", recurrent=True),
+        Projection("ds_wta", "ds_wta", LateralInhibition(), "inhibitory", p.wta_inhibition,
+                   p.delay_wta_inhibition, "ds_wta:lateral_inhibition", recurrent=True),
         Projection("angle_readout", "angle_readout", LateralInhibition(), "inhibitory", p.readout_inhibition,
                    p.delay_readout, "angle_readout:lateral_inhibition", recurrent=True),
     ]
     meta = {"paper": "Can Spiking Neural Networks play pinball?", "rf_size": p.rf_size,
             "sigma_deg": p.sigma_deg, "directions_deg": list(DIRECTIONS)}
     return Graph(pops, projs, 1.0, "pinball", meta)
+
+
+#: The paper's network (pinball.yaml at RF 3x3).
+PAPER = PinballParams()
+
+#: The low-latency network (pinball_lowlatency.yaml): same architecture and neuron counts, timing and
+#: WTA parameters chosen by ``snn-pinball tune`` (experiments/tune.py; docs/tuning.md): faster segment
+#: and trigger currents (tau_syn_E 10, tau_syn_E2 5; segment weight doubled to keep a burst per passage),
+#: a fast angle readout (tau_syn_E 2, tau_syn_I 2, gain 100) and its own WTA weights.
+LOW_LATENCY = replace(
+    PAPER,
+    segment_map=replace(PAPER.segment_map, tau_syn_E=10.0),
+    segment_weight=0.9,
+    tde=replace(PAPER.tde, tau_syn_E=20.0, tau_syn_E2=5.0),
+    readout=replace(PAPER.readout, tau_syn_E=2.0, tau_syn_I=2.0),
+    readout_inhibition=0.3,
+    readout_gain=100.0,
+    wta=replace(PAPER.wta, tau_m=1000.0, tau_syn_E=20.0, tau_syn_I=1.0),
+    wta_weight=0.05,
+    wta_inhibition=5.0,
+)
+
+NETWORKS: dict[str, PinballParams] = {"paper": PAPER, "lowlatency": LOW_LATENCY}
+
+
+def network_params(name: str | None) -> PinballParams:
+    """The parameters of a named network ("paper", "lowlatency"); None is the paper's."""
+    if name is None:
+        return PAPER
+    if name not in NETWORKS:
+        from snn_graph import GraphError
+
+        raise GraphError(f"unknown network {name!r}", fix=f"use one of: {', '.join(NETWORKS)}")
+    return NETWORKS[name]

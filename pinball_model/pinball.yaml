@@ -14,6 +14,11 @@
 # every one of 8 directions x 200/500/1000 px/s win in its own DS population
 # (tests/test_pinball_acceptance.py; counts in the issue note).
 #
+# The DS WTA's weights (0.02 per TDE, lateral inhibition 5.0) and its units'
+# parameters come from a grid search on recorded DS spikes (`snn-pinball tune
+# --stage wta`, experiments/tune.py, docs/tuning.md): 92 % direction accuracy
+# at RF 3x3 / dT 16.7 ms (was 80 % with 0.05 / 0.5 and the readout's LIF).
+#
 # TDE timing with these weights (trigger tau 20 ms, one trigger spike of
 # weight 0.2 -> peak current 0.2 * init = 0.195 nA):
 #   - reuse: while I_trig >= 0.001 (33 * 2^-15) the TDE keeps the multiplier it
@@ -73,10 +78,29 @@ populations:
   ds_315: {shape: [21, 21], model: TDE, params: *tde}
 
   # One unit per DS population (index k <-> direction 45k), lateral inhibition.
+  # A near-perfect integrator (tau_m 1 s) with fast, strong inhibition
+  # (tau_syn_I 1, weight 5): its spikes count its population's spikes, so the
+  # largest DS population wins (with tau_m 10 and weak inhibition the first
+  # unit to reach threshold won, and 10 points of accuracy were lost). Chosen
+  # by `snn-pinball tune --stage wta` under the 21.7 ms onset limit.
   ds_wta:
     shape: [8]
     model: LIF
-    params: &readout
+    params:
+      tau_m: 1000.0
+      cm: 0.25
+      v_rest: -60.0
+      v_reset: -60.0
+      v_thresh: -50.0
+      tau_refrac: 1.0
+      tau_syn_E: 20.0
+      tau_syn_I: 1.0
+
+  # 36 neurons, neuron j prefers 10j deg.
+  angle_readout:
+    shape: [36]
+    model: LIF
+    params:
       tau_m: 10.0
       cm: 0.25
       v_rest: -60.0
@@ -85,12 +109,6 @@ populations:
       tau_refrac: 1.0
       tau_syn_E: 20.0
       tau_syn_I: 20.0
-
-  # 36 neurons, neuron j prefers 10j deg.
-  angle_readout:
-    shape: [36]
-    model: LIF
-    params: *readout
 
 projections:
   - name: input->filter_map
@@ -129,27 +147,27 @@ projections:
   - {name: "segment_map->ds_315:facilitation", pre: segment_map, post: ds_315, receptor: facilitation, connector: {type: Neighbour, dx: 0, dy: 0}, weight: 0.2, delay: 2.0}
   - {name: "segment_map->ds_315:trigger",      pre: segment_map, post: ds_315, receptor: trigger,      connector: {type: Neighbour, dx: 1, dy: 1}, weight: 0.2, delay: 1.0}
 
-  # DS -> WTA: each TDE to its direction's unit, 0.05 per connection.
+  # DS -> WTA: each TDE to its direction's unit, 0.02 per connection.
   # DS -> angle readout: 25 * w_ij / N_i per connection (w_ij of the paper,
   # sigma 30 deg, split evenly over the N_i cells of DS population i; a gain
   # of 50 saturates the readout at 1000 px/s and flattens its peak).
-  - {name: ds_0->ds_wta,          pre: ds_0,   post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 0}, weight: 0.05, delay: 1.0}
+  - {name: ds_0->ds_wta,          pre: ds_0,   post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 0}, weight: 0.02, delay: 1.0}
   - {name: ds_0->angle_readout,   pre: ds_0,   post: angle_readout, receptor: excitatory, connector: {type: GaussianAngular, sigma_deg: 30.0, pre_angle_deg: 0.0, n_directions: 8}, weight: 25.0, delay: 1.0}
-  - {name: ds_45->ds_wta,         pre: ds_45,  post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 1}, weight: 0.05, delay: 1.0}
+  - {name: ds_45->ds_wta,         pre: ds_45,  post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 1}, weight: 0.02, delay: 1.0}
   - {name: ds_45->angle_readout,  pre: ds_45,  post: angle_readout, receptor: excitatory, connector: {type: GaussianAngular, sigma_deg: 30.0, pre_angle_deg: 45.0, n_directions: 8}, weight: 25.0, delay: 1.0}
-  - {name: ds_90->ds_wta,         pre: ds_90,  post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 2}, weight: 0.05, delay: 1.0}
+  - {name: ds_90->ds_wta,         pre: ds_90,  post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 2}, weight: 0.02, delay: 1.0}
   - {name: ds_90->angle_readout,  pre: ds_90,  post: angle_readout, receptor: excitatory, connector: {type: GaussianAngular, sigma_deg: 30.0, pre_angle_deg: 90.0, n_directions: 8}, weight: 25.0, delay: 1.0}
-  - {name: ds_135->ds_wta,        pre: ds_135, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 3}, weight: 0.05, delay: 1.0}
+  - {name: ds_135->ds_wta,        pre: ds_135, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 3}, weight: 0.02, delay: 1.0}
   - {name: ds_135->angle_readout, pre: ds_135, post: angle_readout, receptor: excitatory, connector: {type: GaussianAngular, sigma_deg: 30.0, pre_angle_deg: 135.0, n_directions: 8}, weight: 25.0, delay: 1.0}
-  - {name: ds_180->ds_wta,        pre: ds_180, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 4}, weight: 0.05, delay: 1.0}
+  - {name: ds_180->ds_wta,        pre: ds_180, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 4}, weight: 0.02, delay: 1.0}
   - {name: ds_180->angle_readout, pre: ds_180, post: angle_readout, receptor: excitatory, connector: {type: GaussianAngular, sigma_deg: 30.0, pre_angle_deg: 180.0, n_directions: 8}, weight: 25.0, delay: 1.0}
-  - {name: ds_225->ds_wta,        pre: ds_225, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 5}, weight: 0.05, delay: 1.0}
+  - {name: ds_225->ds_wta,        pre: ds_225, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 5}, weight: 0.02, delay: 1.0}
   - {name: ds_225->angle_readout, pre: ds_225, post: angle_readout, receptor: excitatory, connector: {type: GaussianAngular, sigma_deg: 30.0, pre_angle_deg: 225.0, n_directions: 8}, weight: 25.0, delay: 1.0}
-  - {name: ds_270->ds_wta,        pre: ds_270, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 6}, weight: 0.05, delay: 1.0}
+  - {name: ds_270->ds_wta,        pre: ds_270, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 6}, weight: 0.02, delay: 1.0}
   - {name: ds_270->angle_readout, pre: ds_270, post: angle_readout, receptor: excitatory, connector: {type: GaussianAngular, sigma_deg: 30.0, pre_angle_deg: 270.0, n_directions: 8}, weight: 25.0, delay: 1.0}
-  - {name: ds_315->ds_wta,        pre: ds_315, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 7}, weight: 0.05, delay: 1.0}
+  - {name: ds_315->ds_wta,        pre: ds_315, post: ds_wta,        receptor: excitatory, connector: {type: PopulationToOne, target: 7}, weight: 0.02, delay: 1.0}
   - {name: ds_315->angle_readout, pre: ds_315, post: angle_readout, receptor: excitatory, connector: {type: GaussianAngular, sigma_deg: 30.0, pre_angle_deg: 315.0, n_directions: 8}, weight: 25.0, delay: 1.0}
 
   # Winner-take-all within each readout (recurrent, so declared).
-  - {name: "ds_wta:lateral_inhibition",        pre: ds_wta,        post: ds_wta,        receptor: inhibitory, connector: {type: LateralInhibition}, weight: 0.5, delay: 1.0, recurrent: true}
+  - {name: "ds_wta:lateral_inhibition",        pre: ds_wta,        post: ds_wta,        receptor: inhibitory, connector: {type: LateralInhibition}, weight: 5.0, delay: 1.0, recurrent: true}
   - {name: "angle_readout:lateral_inhibition", pre: angle_readout, post: angle_readout, receptor: inhibitory, connector: {type: LateralInhibition}, weight: 0.3, delay: 1.0, recurrent: true}

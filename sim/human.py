@@ -20,7 +20,7 @@ from .pinball import EpisodeStats, PinballSim
 from .render import Renderer, View
 
 CSV_FIELDS = ["player", "regime", "episode", "frames", "actions", "hits", "misses", "bounces", "wall_contacts",
-              "rejected", "end"]
+              "rejected", "relaunches", "end"]
 
 
 def write_episodes(path, episodes: list[EpisodeStats], regime: str, player: str = "") -> None:

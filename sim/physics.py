@@ -15,7 +15,8 @@ surface velocity ``u`` (zero for static colliders)::
 
     v_rel = v - u;  if v_rel . n < 0:  v <- v - (1 + e) (v_rel . n) n
 
-with restitution ``e`` <= 1, so a static contact never adds kinetic energy.
+with restitution ``e`` <= 1, so a static contact adds no kinetic energy unless its
+``gain`` > 1 (the upstream game's bumpers).
 """
 
 from __future__ import annotations
@@ -33,7 +34,9 @@ class Capsule:
 
     A wall is a capsule of radius 0 (its end points still round the corners),
     a bumper one of length 0. ``restitution`` is the normal restitution ``e``
-    of a contact, ``kind`` the ground-truth contact code.
+    of a contact, ``kind`` the ground-truth contact code, ``gain`` a factor
+    on the whole velocity after a contact (1: none; the upstream game's
+    bumpers return 1.2x, the one place a static contact adds energy).
     """
 
     ax: float
@@ -43,12 +46,15 @@ class Capsule:
     radius: float = 0.0
     restitution: float = 0.98
     kind: int = CONTACT_WALL
+    gain: float = 1.0
 
     def __post_init__(self):
         if self.radius < 0:
             raise ValueError(f"capsule radius must be >= 0, got {self.radius}")
         if not 0.0 <= self.restitution <= 1.0:
-            raise ValueError(f"restitution must be in [0, 1] (no energy gain), got {self.restitution}")
+            raise ValueError(f"restitution must be in [0, 1], got {self.restitution}")
+        if not self.gain > 0.0:
+            raise ValueError(f"a contact's velocity gain must be > 0, got {self.gain}")
 
 
 def closest_point(px: float, py: float, c: Capsule) -> tuple[float, float]:
@@ -159,6 +165,8 @@ def sweep(px: float, py: float, vx: float, vy: float, dt: float, colliders, ball
         px, py = px + first * dx, py + first * dy
         nx, ny, c = hit
         vx, vy, _ = reflect(vx, vy, nx, ny, c.restitution)
+        if c.gain != 1.0:
+            vx, vy = vx * c.gain, vy * c.gain
         mask |= c.kind
         remaining *= 1.0 - first
         if remaining <= 0.0:

@@ -30,9 +30,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .physics import CONTACT_LEFT, CONTACT_RIGHT, push_out, sweep
+from .physics import CONTACT_LEFT, CONTACT_RIGHT, closest_point, push_out, reflect, sweep
 from .render import FLIPPER, LED_ON, Renderer, Scene, View
-from .table import Table, upstream_table
+from .table import Table, make_table, pinballsim_table
 
 #: ground truth, one row per physics sub-step
 GROUND_TRUTH_DTYPE = np.dtype([
@@ -79,6 +79,7 @@ class EpisodeStats:
     bounces: int = 0
     wall_contacts: int = 0
     rejected: int = 0  # trigger requests refused by the cooldown
+    relaunches: int = 0  # balls come to rest on the floor and launched again (upstream table)
     end: str = ""  # "drain" or "timeout"
 
     def to_dict(self) -> dict:
@@ -184,7 +185,9 @@ class PinballSim:
     ``regime``: "binary" or "solid"; ``seed`` fixes ball launches (the run is
     deterministic for a seed and an action sequence); ``cooldown_frames``
     defaults to 10 in the solid regime (the paper's limit) and 1 in the binary
-    one; ``max_episode_s`` ends a ball that never drains.
+    one; ``max_episode_s`` ends a ball that never drains. ``table``: a
+    ``Table`` or a preset name ("upstream", the authors' game; "pinballsim",
+    the default).
     """
 
     def __init__(self, regime: str = "binary", seed: int = 0, fps: float = 60.0, table: Table | None = None,
@@ -196,7 +199,7 @@ class PinballSim:
         if fps <= 0 or swing_frames < 1 or hold_frames < 0:
             raise ValueError("fps > 0, swing_frames >= 1 and hold_frames >= 0 are required")
         self.regime, self.seed, self.fps = regime, seed, float(fps)
-        self.table = table or upstream_table()
+        self.table = make_table(table) if table is not None else pinballsim_table()
         self.physics = physics or PhysicsParams()
         self.cooldown = (10 if regime == "solid" else 1) if cooldown_frames is None else int(cooldown_frames)
         self.swing_frames, self.hold_frames, self.max_episode_s = swing_frames, hold_frames, max_episode_s
@@ -221,10 +224,20 @@ class PinballSim:
         self._new_ball()
         return self._info(False, False, False)
 
-    def _new_ball(self):
-        x0, y0, x1, y1 = self.table.spawn_box
+    def _new_ball(self, relaunch: bool = False):
+        tb = self.table
+        x0, y0, x1, y1 = tb.spawn_box
         self.x, self.y = float(self.rng.uniform(x0, x1)), float(self.rng.uniform(y0, y1))
-        self.vx, self.vy = float(self.rng.uniform(-200.0, 200.0)), float(self.rng.uniform(0.0, 150.0))
+        vx0, vx1, vy0, vy1 = tb.spawn_v
+        if tb.spawn_v_step > 0:  # whole multiples, bounds included (upstream: randint px/frame)
+            q = tb.spawn_v_step
+            self.vx = float(self.rng.integers(round(vx0 / q), round(vx1 / q) + 1)) * q
+            self.vy = float(self.rng.integers(round(vy0 / q), round(vy1 / q) + 1)) * q
+        else:
+            self.vx, self.vy = float(self.rng.uniform(vx0, vx1)), float(self.rng.uniform(vy0, vy1))
+        if relaunch:
+            self.stats.relaunches += 1
+            return
         self.episode_start = self.frame
         self.stats = EpisodeStats(len(self.episodes))
         self._log(0)
@@ -278,12 +291,15 @@ class PinballSim:
             for i, f, w in moving:
                 cap = f.g.capsule(f.angle)
                 px, py = f.g.pivot
+                vin = (vx, vy)
                 x, y, vx, vy, touched, imp, ny = push_out(
                     x, y, vx, vy, cap, self.table.ball_radius, lambda qx, qy: (-w * (qy - py), w * (qx - px)))
                 touching[i] |= touched
                 if imp and ny < 0 and f.window > 0:
                     if not f.struck:
                         hit[i] = True
+                        if self.table.hit_boost != 1.0:
+                            x, y, vx, vy = self._boost(x, y, vin, (vx, vy), cap)
                     f.struck = True
             vx, vy = self._cap(vx, vy)
             self.x, self.y, self.vx, self.vy = x, y, vx, vy
@@ -312,11 +328,35 @@ class PinballSim:
                 else:
                     self.stats.misses += 1
         info = self._info(hit[0], hit[1], drained)
+        if not drained and self._stuck():
+            self._new_ball(relaunch=True)
         if drained or (self.frame - self.episode_start) / self.fps > self.max_episode_s:
             self._close_episode("drain" if drained else "timeout")
             self._touching = [False, False]
             self._new_ball()
         return info
+
+    def _boost(self, x, y, vin, vout, cap):
+        """The upstream hit: the ball's velocity before the contact reflected
+        about the contact normal, times ``hit_boost`` (the cap follows), and the
+        ball moved ``hit_clearance`` px off the flipper."""
+        tb = self.table
+        qx, qy = closest_point(x, y, cap)
+        d = math.hypot(x - qx, y - qy)
+        if d == 0.0:
+            return x, y, vout[0], vout[1]
+        nx, ny = (x - qx) / d, (y - qy) / d
+        vx, vy, moved = reflect(vin[0], vin[1], nx, ny, 1.0)
+        if not moved:  # the ball was already leaving: boost the flipper's own response
+            vx, vy = vout
+        vx, vy = self._cap(vx * tb.hit_boost, vy * tb.hit_boost)
+        reach = tb.ball_radius + cap.radius + tb.hit_clearance
+        return qx + nx * reach, qy + ny * reach, vx, vy
+
+    def _stuck(self) -> bool:
+        tb = self.table
+        return (tb.relaunch_below is not None and self.y >= tb.relaunch_below
+                and math.hypot(self.vx, self.vy) < tb.stuck_speed)
 
     def _cap(self, vx, vy):
         s = math.hypot(vx, vy)
@@ -381,7 +421,7 @@ class PinballSim:
         eps = self.episodes
         n = len(eps)
         tot = {k: sum(getattr(e, k) for e in eps) for k in ("actions", "hits", "misses", "bounces", "wall_contacts",
-                                                            "rejected")}
+                                                            "rejected", "relaunches")}
         act = tot["actions"]
         tot.update(episodes=n, drains=sum(e.end == "drain" for e in eps),
                    hit_rate=tot["hits"] / act if act else 0.0, miss_rate=tot["misses"] / act if act else 0.0,

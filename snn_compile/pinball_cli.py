@@ -108,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .calibrate_command import add_subcommand as add_calibrate_speed
 
     add_calibrate_speed(sub)  # calibrate-speed
+    from .tune_command import add_subcommand as add_tune
+
+    add_tune(sub)  # tune: the low-latency network's parameter search
     from .loop_command import add_subcommands as add_loop
 
     add_loop(sub)  # loop: the closed loop on any backend

@@ -108,9 +108,16 @@ def test_experiments_registered_cells_run_and_report(tmp_path):
 
     assert {"binary_gate", "solid_sweep"} <= set(EXPERIMENTS)
     full = cl.binary_cells(False, "torch")
-    assert len(full) == 10 and {c["episodes"] for c in full} == {100} and len({c["seed"] for c in full}) == 10
+    paper_game = [c for c in full if c["table"] == "upstream"]
+    assert {c["network"] for c in paper_game} == {"paper", "lowlatency"}
+    for net in ("paper", "lowlatency"):  # the paper's 10 runs of 100 balls on its own game, on each network
+        runs = [c for c in paper_game if c["network"] == net]
+        assert len(runs) == 10 and {c["episodes"] for c in runs} == {100} and len({c["seed"] for c in runs}) == 10
+    assert {(c["table"], c["network"]) for c in full} == {(t, n) for t in cl.TABLES for n in cl.NETWORKS}
     sweep = cl.solid_cells(False, "torch")
-    assert [c["size"] for c in sweep] == list(range(1, 10)) and {c["episodes"] for c in sweep} == {30}
+    one = [c for c in sweep if (c["table"], c["network"]) == ("upstream", "paper")]
+    assert [c["size"] for c in one] == list(range(1, 10)) and {c["episodes"] for c in one} == {30}
+    assert len(sweep) == 9 * len(cl.TABLES) * len(cl.NETWORKS)
     assert [c["size"] for c in cl.solid_cells(True, "torch")] == [1, 5, 9]
     for c in full + sweep:
         json.dumps(c)
@@ -119,11 +126,23 @@ def test_experiments_registered_cells_run_and_report(tmp_path):
                        "max_episode_s": 5.0})
     json.dumps(row)
     assert row["episodes"] == 1 and row["run"] == 0 and "episode_table" not in row
-    md = cl.binary_report([row, {**row, "run": 1}], tmp_path / "bg")
+    assert row["table"] == "upstream" and row["network"] == "paper"  # the paper's game is the default
+    other = {**row, "run": 0, "table": "pinballsim", "hits": 0, "actions": 4, "episodes": 1,
+             "hits_per_episode": 0.0, "actions_per_episode": 4.0, "hit_rate": 0.0}
+    md = cl.binary_report([row, {**row, "run": 1}, other], tmp_path / "bg")
     for f in ("binary_gate_runs.csv", "binary_gate_vs_humans.csv", "binary_gate_vs_humans.md",
-              "binary_gate_economy.png"):
+              "binary_gate_spread.csv", "binary_gate_economy.png"):
         assert (tmp_path / "bg" / f).stat().st_size > 0, f
     assert "56.1" in md and "player 10" in md
+    # one summary row per (table, network), each from its own runs only
+    assert "upstream table, paper network, 2 run(s), 2 episodes" in md
+    assert "pinballsim table, paper network, 1 run(s), 1 episodes" in md
+    from experiments.closed_loop import return_pct
+
+    assert return_pct(64, 100) == pytest.approx(39.02, abs=0.01)  # the paper's nPA: 0.64 hits per ball, all drain
+    assert return_pct(0, 0) == 0.0
+    spread = (tmp_path / "bg" / "binary_gate_spread.csv").read_text().splitlines()
+    assert len(spread) == 3 and spread[1].startswith("upstream,paper,2,") and spread[2].startswith("pinballsim,")
     rows = [cl.run_cell({"size": s, "seed": 1, "episodes": 1, "regime": "solid", "decoder": "oracle",
                          "max_episode_s": 4.0}) for s in (1, 9)]
     md = cl.solid_report(rows, tmp_path / "ss")
@@ -163,9 +182,10 @@ def test_binary_gate_caveats_are_computed_from_the_runs():
 
     npa = paper_reference()["binary_gate"]["npa"]
     rows = [{"episodes": 100, "drains": 76, "hits": 1430}, {"episodes": 50, "drains": 50, "hits": 700}]
-    text = "\n".join(game_caveats(rows, npa))
+    text = "\n".join(game_caveats(rows, npa, "pinballsim"))
     assert "24 of 150 balls (16 %) ended at the episode time limit" in text
     assert f"14.20 hits per ball, {14.2 / npa['hits_per_episode']:.1f}x the paper's" in text
-    close = "\n".join(game_caveats([{"episodes": 100, "drains": 100, "hits": 70}], npa))
-    assert "0 of 100 balls" in close and "hits per ball" not in close  # within 2x of the paper: no such caveat
+    assert "hits per ball" not in "\n".join(game_caveats(rows, npa, "upstream"))  # the paper's own game
+    close = game_caveats([{"episodes": 100, "drains": 100, "hits": 70}], npa, "pinballsim")
+    assert close == []  # every ball drained, within 2x of the paper: nothing to say
     assert game_caveats([], npa) == []

@@ -51,9 +51,16 @@ def test_registered_with_json_cells():
         assert all(c["backend"] == "torch" for c in quick)
         assert exp.cells(True, "reference")[0]["backend"] == "reference"
     full = EXPERIMENTS["direction_accuracy"].cells(False, "torch")
+    assert {c["network"] for c in full} == {"paper", "lowlatency"}  # the full grid on both networks
+    assert {c["network"] for c in EXPERIMENTS["direction_accuracy"].cells(True, "torch")} == {"paper"}
+    full = [c for c in full if c["network"] == "paper"]
     assert len(full) == 8 * 5 * 3 and {c["dt_ms"] for c in full} == {16.7, 40.0, 100.0}
     assert {c["rf"] for c in full} == {3, 5, 7, 9, 11} and all(c["profile"] is None for c in full)
     ang = EXPERIMENTS["angle_readout"].cells(False, "torch")
+    assert {(c["sigma"], c["rf"], c["rotation"], c["network"]) for c in ang} == {
+        (s, rf, r, n) for s in (10.0, 30.0, 50.0, 150.0) for rf in (3, 5) for r in ("cw", "ccw")
+        for n in ("paper", "lowlatency")}
+    ang = [c for c in ang if c["network"] == "paper"]
     assert {(c["sigma"], c["rf"], c["rotation"]) for c in ang} == {
         (s, rf, r) for s in (10.0, 30.0, 50.0, 150.0) for rf in (3, 5) for r in ("cw", "ccw")}
 

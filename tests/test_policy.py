@@ -6,9 +6,9 @@ import pytest
 
 from closed_loop.policy import (BallState, Capsule, StrikePolicy, Triangle, parse_size, size_factor, strike_region,
                         swept_triangle)
-from sim.table import upstream_table
+from sim.table import pinballsim_table
 
-TABLE = upstream_table()
+TABLE = pinballsim_table()
 R = TABLE.ball_radius
 
 

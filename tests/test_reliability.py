@@ -29,6 +29,15 @@ ROOT = Path(__file__).resolve().parents[1]
 TIMING = re.compile(r"wall|realtime|step_ms|loop_ms|seconds|cpu|per_s$", re.I)
 
 
+def _quick_cells() -> int:
+    from experiments.runner import available
+
+    return sum(len(e.cells(True, "torch")) for e in available().values())
+
+
+QUICK_CELLS = _quick_cells()  # every experiment's quick grid (35 cells: the journals must hold them all)
+
+
 def reproduce(out: Path, workers: int) -> subprocess.Popen:
     """One ``reproduce --quick`` into ``out``, with caches of its own beside it (shared by the resumes of one
     folder, as a user's are, never between the runs compared)."""
@@ -104,7 +113,7 @@ def tables(out: Path) -> dict:
 
 def test_serial_and_two_workers_give_identical_results_and_report(serial, parallel):
     a, b = results(serial), results(parallel)
-    assert len(a) == 27 and a == b
+    assert len(a) == QUICK_CELLS and a == b
     ta, tb = tables(serial), tables(parallel)
     assert ta.keys() == tb.keys() and len(ta) > 10
     for k in ta:
@@ -137,7 +146,7 @@ def test_reproduce_killed_five_times_then_resumed_ends_as_an_uninterrupted_run(p
         assert ta[k] == tb[k], k
     leftovers = [p.name for p in out.rglob("*") if ".tmp" in p.name]
     assert not leftovers, f"temporary files left by the kills: {leftovers}"
-    print(f"\n5 kills; {done_before} of 27 cells were on disk before the final resume")
+    print(f"\n5 kills; {done_before} of {QUICK_CELLS} cells were on disk before the final resume")
 
 
 def _by_cell(out: Path, experiment: str) -> dict:

@@ -1,0 +1,57 @@
+"""``snn-pinball tune``: the documented parameter search for the low-latency sP network (and its WTA).
+
+Runs ``experiments.tune.run_search``: a declared grid over the timing parameters (segment-map and TDE
+synaptic time constants, angle-readout time constants and gain), scored on circles at 500 / 1000 px/s
+and the Prophesee spinning dot, then a grid over the ds_wta parameters on recorded DS spikes, then a
+full-pipeline confirmation. Writes ``timing.csv``/``.md``, ``wta.csv``/``.md`` and ``result.json`` into
+``--out``; ``--write-yaml`` also writes the winner as a network YAML.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def cmd_tune(args) -> int:
+    from experiments import tune
+    from pinball_model import PINBALL_LOWLATENCY_YAML, network_params
+    from snn_graph import GraphError
+    from snn_graph.atomic import write_text
+
+    try:
+        base = network_params(args.base)
+    except GraphError as e:
+        print(f"snn-pinball tune: error: {e}", file=sys.stderr)
+        return 2
+    stages = ("timing", "wta") if args.stage == "all" else (args.stage,)
+    res = tune.run_search(args.out, quick=args.quick, base=base, stages=stages, progress=not args.no_progress)
+    print(f"wrote {args.out / 'result.json'}")
+    print("winner (for pinball_model/builder.py):")
+    print("  " + res["params_code"])
+    if args.write_yaml is not None:
+        path = args.write_yaml or PINBALL_LOWLATENCY_YAML
+        write_text(path, tune.lowlatency_yaml(res["best"]))
+        print(f"wrote {path}")
+    return 0
+
+
+def add_subcommand(subparsers) -> argparse.ArgumentParser:
+    """Register ``tune`` on an argparse ``subparsers`` object."""
+    p = subparsers.add_parser("tune", help="search the low-latency network's timing and WTA parameters "
+                                           "(grid, scored on circles and the spinning dot)",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="a tiny grid on short runs (seconds; for tests)")
+    p.add_argument("--stage", choices=("all", "timing", "wta"), default="all",
+                   help="which search to run (default all: timing, then WTA on its winner)")
+    p.add_argument("--base", default="paper", help="parameters the search starts from: paper (default) or "
+                                                    "lowlatency")
+    p.add_argument("-o", "--out", type=Path, default=Path("results") / "tune",
+                   help="folder for the score tables and result.json (default results/tune)")
+    p.add_argument("--write-yaml", nargs="?", const="", type=lambda s: Path(s) if s else "", metavar="FILE",
+                   help="also write the winner's network YAML (default file: pinball_model/"
+                        "pinball_lowlatency.yaml)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_tune)
+    return p
