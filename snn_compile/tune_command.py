@@ -28,8 +28,9 @@ def cmd_tune(args) -> int:
     stages = ("timing", "wta") if args.stage == "all" else (args.stage,)
     res = tune.run_search(args.out, quick=args.quick, base=base, stages=stages, progress=not args.no_progress)
     print(f"wrote {args.out / 'result.json'}")
-    print("winner (for pinball_model/builder.py):")
-    print("  " + res["params_code"])
+    name = "LOW_LATENCY" if args.base == "lowlatency" or "timing" in stages else "PAPER"
+    print(f"winner, as a change of the paper's parameters (pinball_model/builder.py, {name}):")
+    print("  " + tune.params_code(res["best"], name))
     if args.write_yaml is not None:
         path = args.write_yaml or PINBALL_LOWLATENCY_YAML
         write_text(path, tune.lowlatency_yaml(res["best"]))
