@@ -12,7 +12,7 @@ from dataclasses import fields
 
 import numpy as np
 
-from .closed_loop import paper_reference
+from .closed_loop import paper_reference, totals
 
 #: the issue's goals for the low-latency network on the paper's game
 GOALS = {"hit_rate_pct": 70.0, "hits_per_episode": 0.8, "accuracy_pct": 90.0, "angle_error_deg": 10.0,
@@ -25,11 +25,7 @@ def _net(r: dict) -> str:
 
 def _binary(rows: list[dict], net: str) -> dict | None:
     rs = [r for r in rows if _net(r) == net and r.get("table", "upstream") == "upstream"]
-    if not rs:
-        return None
-    hits, acts, eps = (sum(r[k] for r in rs) for k in ("hits", "actions", "episodes"))
-    return {"hit_rate_pct": 100.0 * hits / acts if acts else float("nan"), "hits_per_episode": hits / eps,
-            "actions_per_episode": acts / eps, "runs": len(rs), "episodes": eps}
+    return totals(rs) if rs else None
 
 
 def _direction(rows: list[dict], net: str, key: str) -> float | None:

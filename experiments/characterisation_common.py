@@ -45,9 +45,7 @@ def program_for(rf_size: int, sigma_deg: float = 30.0, backend: str = "torch", n
     from pinball_model import network_params
 
     network_params(network)  # a clear error for an unknown name
-    if network == "paper":
-        return compiled(("rf", int(rf_size), float(sigma_deg)), backend)
-    return compiled(("rf", int(rf_size), float(sigma_deg), network), backend)
+    return compiled(("rf", int(rf_size), float(sigma_deg), network), backend)  # "paper" keeps its old key
 
 
 def profile_from(spec: dict | None):
@@ -105,6 +103,33 @@ def _per_neuron_by_window(steps, idx, edges, n):
     return out
 
 
+def window_counts(rec, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ds_wta spikes per unit, spikes per DS population) in each window [edges[k], edges[k+1]), both
+    windows x 8 with columns ordered as ``WTA_DIRECTIONS``."""
+    wta_t, wta_i = rec.spikes["ds_wta"]
+    wta = _per_neuron_by_window(wta_t, wta_i, edges, len(WTA_DIRECTIONS))
+    ds = (np.stack([_hist_by_window(rec.times(ds_name(a)), edges) for a in WTA_DIRECTIONS], axis=1)
+          if len(edges) > 1 else np.zeros((0, len(WTA_DIRECTIONS)), np.int64))
+    return wta, ds
+
+
+def truth_over(gt: np.ndarray, a_ms, b_ms) -> dict:
+    """Ground truth over the intervals [a, b) ms (rows every 1 ms): ``speed`` (mean), ``const`` (the speed
+    did not change inside), ``in_view`` (the ball centre inside the field throughout), and the row indices
+    ``a``, ``b`` (b > a) the intervals map to."""
+    t = gt["t_ms"]
+    a = np.searchsorted(t, a_ms, side="left")
+    b = np.minimum(np.maximum(np.searchsorted(t, b_ms, side="left"), a + 1), len(gt))
+    a = np.minimum(a, b - 1)
+    sp = gt["speed"]
+    csum = np.concatenate([[0.0], np.cumsum(sp)])
+    chg = np.concatenate([[0], np.cumsum(sp[1:] != sp[:-1])])  # speed changes up to each row
+    inside = (gt["x"] >= 0) & (gt["x"] <= FIELD) & (gt["y"] >= 0) & (gt["y"] <= FIELD)
+    isum = np.concatenate([[0], np.cumsum(~inside)])
+    return {"speed": (csum[b] - csum[a]) / (b - a), "const": chg[b - 1] == chg[a],
+            "in_view": (isum[b] - isum[a]) == 0, "a": a, "b": b}
+
+
 def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "torch", sigma_deg: float = 30.0,
                      n_evt: int = 500, seed: int = 0, keep_raster: bool = False,
                      mfr_bin_ms: float | None = None, network: str = "paper", program=None) -> dict:
@@ -146,10 +171,7 @@ def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "tor
                  "p0": np.array([p.t_start_us / 1000.0 for p in pk]),
                  "p1": np.array([p.t_end_us / 1000.0 for p in pk]),
                  "n_events": np.array([len(p) for p in pk], np.int64)}
-    wta_t, wta_i = rec.spikes["ds_wta"]
-    out["wta"] = _per_neuron_by_window(wta_t, wta_i, edges, len(WTA_DIRECTIONS))
-    out["ds"] = np.stack([_hist_by_window(rec.times(ds_name(a)), edges) for a in WTA_DIRECTIONS], axis=1) \
-        if K else np.zeros((0, 8), np.int64)
+    out["wta"], out["ds"] = window_counts(rec, edges)
     ro_t, ro_i = rec.spikes["angle_readout"]
     out["readout"] = _per_neuron_by_window(ro_t, ro_i, edges, N_READOUT)
     ft, fi = rec.spikes["filter_map"]
@@ -163,33 +185,18 @@ def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "tor
     out["filter_n"] = fn.astype(np.int64)
 
     # ground truth over each package's accumulation interval (gt rows every 1 ms)
-    gt_t = gt["t_ms"]
-    a = np.searchsorted(gt_t, out["p0"], side="left")
-    b = np.maximum(np.searchsorted(gt_t, out["p1"], side="left"), a + 1)
-    b = np.minimum(b, len(gt))
-    a = np.minimum(a, b - 1)
+    tr = truth_over(gt, out["p0"], out["p1"])
+    a, b = tr["a"], tr["b"]
+    out["speed"], out["speed_const"], out["in_view"] = tr["speed"], tr["const"], tr["in_view"]
     sp = gt["speed"]
-    csum = np.concatenate([[0.0], np.cumsum(sp)])
-    out["speed"] = (csum[b] - csum[a]) / (b - a)
-    chg = np.concatenate([[0], np.cumsum(sp[1:] != sp[:-1])])  # speed changes up to each row
-    out["speed_const"] = chg[b - 1] == chg[a]
-    inside = (gt["x"] >= 0) & (gt["x"] <= FIELD) & (gt["y"] >= 0) & (gt["y"] <= FIELD)
-    isum = np.concatenate([[0], np.cumsum(~inside)])
-    out["in_view"] = (isum[b] - isum[a]) == 0
     # fixed ΔT bins (the paper counts spikes "over each ΔT window"; experiments.departures measures why
     # package windows, whose length the N_evt cap shortens at speed, make r fall with ΔT): DS and WTA counts per
     # bin, ground truth over the bin and the ΔT before it (the events that drove it)
     be = np.round(np.arange(0.0, dur_s * 1000.0 + 1e-9, float(dt_ms))).astype(np.int64)
     out["dtbin_w0"], out["dtbin_w1"] = be[:-1], be[1:]
-    out["dtbin_wta"] = _per_neuron_by_window(wta_t, wta_i, be, len(WTA_DIRECTIONS))
-    out["dtbin_ds"] = (np.stack([_hist_by_window(rec.times(ds_name(a_)), be) for a_ in WTA_DIRECTIONS], axis=1)
-                       if len(be) > 1 else np.zeros((0, 8), np.int64))
-    a2 = np.searchsorted(gt_t, np.maximum(be[:-1] - float(dt_ms), 0), side="left")
-    b2 = np.minimum(np.maximum(np.searchsorted(gt_t, be[1:], side="left"), a2 + 1), len(gt))
-    a2 = np.minimum(a2, b2 - 1)
-    out["dtbin_speed"] = (csum[b2] - csum[a2]) / (b2 - a2)
-    out["dtbin_const"] = chg[b2 - 1] == chg[a2]
-    out["dtbin_in_view"] = (isum[b2] - isum[a2]) == 0
+    out["dtbin_wta"], out["dtbin_ds"] = window_counts(rec, be)
+    tb = truth_over(gt, np.maximum(be[:-1] - float(dt_ms), 0), be[1:])
+    out["dtbin_speed"], out["dtbin_const"], out["dtbin_in_view"] = tb["speed"], tb["const"], tb["in_view"]
     mid = np.minimum((a + b) // 2, len(gt) - 1)
     out["gt_dir"] = np.rad2deg(np.arctan2(-gt["vy"][mid], gt["vx"][mid])) % 360.0
     end = np.maximum(b - 1, 0)

@@ -83,8 +83,13 @@ def _groups(rows: list[dict]) -> list[tuple[tuple[str, str], list[dict]]]:
     out: dict = {}
     for r in rows:
         out.setdefault((r.get("table", "upstream"), r.get("network", "paper")), []).append(r)
-    order = {t: i for i, t in enumerate(TABLES)}, {n: i for i, n in enumerate(NETWORKS)}
-    return sorted(out.items(), key=lambda kv: (order[0].get(kv[0][0], 9), order[1].get(kv[0][1], 9), kv[0]))
+    return sorted(out.items(), key=lambda kv: _order(*kv[0]))
+
+
+def _order(table: str, network: str) -> tuple:
+    """TABLES x NETWORKS order (unknown names last)."""
+    return (TABLES.index(table) if table in TABLES else 9, NETWORKS.index(network) if network in NETWORKS else 9,
+            table, network)
 
 
 def return_pct(hits: float, drains: float) -> float:
@@ -94,7 +99,8 @@ def return_pct(hits: float, drains: float) -> float:
     return 100.0 * hits / (hits + drains) if hits + drains else 0.0
 
 
-def _totals(rows: list[dict]) -> dict:
+def totals(rows: list[dict]) -> dict:
+    """Hits, actions per run; hit, miss and return rates; hits and actions per episode, over ``rows``."""
     tot = {k: sum(r[k] for r in rows) for k in ("hits", "misses", "actions", "episodes")}
     act, eps, n = tot["actions"], tot["episodes"], max(len(rows), 1)
     drains = sum(r.get("drains", r["episodes"]) for r in rows)
@@ -118,8 +124,7 @@ def _spread(rows: list[dict], key: str) -> tuple[float, float]:
 def binary_report(rows: list[dict], out_dir: Path) -> str:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = sorted(rows, key=lambda r: (TABLES.index(r.get("table", "upstream")) if r.get("table", "upstream")
-                                       in TABLES else 9, r.get("network", "paper"), r.get("run", 0)))
+    rows = sorted(rows, key=lambda r: (_order(r.get("table", "upstream"), r.get("network", "paper")), r.get("run", 0)))
     ref = paper_reference()["binary_gate"]
     write_table(rows, out_dir / "binary_gate_runs", ["table", "network", "run", "seed", "backend"] + METRICS
                 + ["drains", "relaunches"] + TIMING)
@@ -142,7 +147,7 @@ def binary_report(rows: list[dict], out_dir: Path) -> str:
     groups = _groups(rows)
     spread_rows = []
     for (tname, net), rs in groups:
-        t = _totals(rs)
+        t = totals(rs)
         table.append({"who": f"nPA (ours, {backend}, {tname} table, {net} network, {t['runs']} run(s), "
                              f"{t['episodes']} episodes)", **{k: t[k] for k in ("hits", "actions", "hit_rate_pct",
                                                                               "miss_rate_pct", "hits_per_episode",
@@ -235,7 +240,7 @@ def _economy_figure(table, groups, path):
         c = colours.get((tname, net), "tab:brown")
         ax.scatter([r["actions_per_episode"] for r in rs], [r["hits_per_episode"] for r in rs], marker="x", c=c,
                    alpha=0.6)
-        t = _totals(rs)
+        t = totals(rs)
         ax.scatter([t["actions_per_episode"]], [t["hits_per_episode"]], marker="*", s=160, c=c,
                    label=f"nPA (ours), {tname} table, {net} network")
     ax.set_xlabel("actions per episode")

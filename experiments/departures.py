@@ -34,7 +34,8 @@ from snn_graph.atomic import savefig
 from . import characterisation_paper as P
 from .base import Experiment, register, write_table
 from .characterisation_common import (FIELD, decoded_direction, program_for, record_events,
-                                      regression_metrics, winner_mfr, zscore)
+                                      regression_metrics, truth_over, window_counts, winner_mfr,
+                                      zscore)
 
 FULL_PROFILE = {"step": 100.0, "top": 1000.0, "hold_s": 1.0, "cycles": 1}  # 0..1000..100 px/s, 20 s
 QUICK_PROFILE = {"step": 500.0, "top": 1000.0, "hold_s": 0.5, "cycles": 1}  # 0, 500, 1000, 500: 2 s
@@ -95,29 +96,9 @@ def _run(direction: int, profile, rf: int, dt_ms: float, backend: str = "torch",
             "offset_px": int(offset_px), "direction": int(direction)}
 
 
-def _counts(rec, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(WTA spikes, DS-population spikes) per window [edges[k], edges[k+1]), columns ``WTA_DIRECTIONS``."""
-    def hist(t):
-        return np.diff(np.searchsorted(np.sort(t), edges, side="left"))
-
-    wt, wi = rec.spikes["ds_wta"]
-    wta = np.stack([hist(wt[wi == k]) for k in range(len(WTA_DIRECTIONS))], axis=1)
-    ds = np.stack([hist(rec.times(ds_name(a))) for a in WTA_DIRECTIONS], axis=1)
-    return wta, ds
-
-
-def _truth(gt, a_ms: np.ndarray, b_ms: np.ndarray) -> dict:
-    """Ground truth over intervals [a, b) ms (gt rows every 1 ms): mean speed, speed constant, ball in view."""
-    t = gt["t_ms"]
-    a = np.searchsorted(t, a_ms, side="left")
-    b = np.minimum(np.maximum(np.searchsorted(t, b_ms, side="left"), a + 1), len(gt))
-    a = np.minimum(a, b - 1)
-    sp = gt["speed"]
-    cs = np.concatenate([[0.0], np.cumsum(sp)])
-    chg = np.concatenate([[0], np.cumsum(sp[1:] != sp[:-1])])
-    inside = (gt["x"] >= 0) & (gt["x"] <= FIELD) & (gt["y"] >= 0) & (gt["y"] <= FIELD)
-    isum = np.concatenate([[0], np.cumsum(~inside)])
-    return {"speed": (cs[b] - cs[a]) / (b - a), "const": chg[b - 1] == chg[a], "in_view": (isum[b] - isum[a]) == 0}
+def _truth_of(gt, a_ms, b_ms) -> dict:
+    t = truth_over(gt, a_ms, b_ms)
+    return {"speed": t["speed"], "const": t["const"], "in_view": t["in_view"]}
 
 
 def _package_windows(run: dict) -> dict:
@@ -126,8 +107,8 @@ def _package_windows(run: dict) -> dict:
     pk = run["pk"]
     rel = np.array([p.t_end_us // 1000 for p in pk], np.int64)
     edges = np.concatenate([rel, [run["n_steps"]]])
-    wta, ds = _counts(run["rec"], edges)
-    tr = _truth(run["gt"], np.array([p.t_start_us / 1000.0 for p in pk]), np.array([p.t_end_us / 1000.0 for p in pk]))
+    wta, ds = window_counts(run["rec"], edges)
+    tr = _truth_of(run["gt"], np.array([p.t_start_us / 1000.0 for p in pk]), np.array([p.t_end_us / 1000.0 for p in pk]))
     return {"wta": wta, "ds": ds, "len_ms": np.diff(edges).astype(np.float64), **tr,
             "pk_ms": np.array([p.duration_ms for p in pk]), "n_events": np.array([len(p) for p in pk])}
 
@@ -136,8 +117,8 @@ def _fixed_windows(run: dict, bin_ms: float, lookback_ms: float) -> dict:
     """Fixed bins of ``bin_ms`` over the run; truth over [start - lookback, end) (the packages that feed the
     bin were accumulated up to one ΔT before it)."""
     edges = np.round(np.arange(0.0, run["dur_ms"] + 1e-9, bin_ms)).astype(np.int64)
-    wta, ds = _counts(run["rec"], edges)
-    tr = _truth(run["gt"], np.maximum(edges[:-1] - lookback_ms, 0.0), edges[1:].astype(np.float64))
+    wta, ds = window_counts(run["rec"], edges)
+    tr = _truth_of(run["gt"], np.maximum(edges[:-1] - lookback_ms, 0.0), edges[1:].astype(np.float64))
     return {"wta": wta, "ds": ds, "len_ms": np.diff(edges).astype(np.float64), **tr}
 
 

@@ -48,7 +48,8 @@ def test_per_network_report_writes_each_network_apart(tmp_path):
 
 
 def _bg(net, hits, actions, episodes=100, table="upstream"):
-    return {"network": net, "table": table, "hits": hits, "actions": actions, "episodes": episodes}
+    return {"network": net, "table": table, "hits": hits, "misses": actions - hits, "actions": actions,
+            "episodes": episodes}
 
 
 def test_beyond_section_is_computed_from_the_rows():
