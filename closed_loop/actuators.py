@@ -330,7 +330,9 @@ class SerialActuator(Actuator):
         try:
             self.port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0, write_timeout=0.05)
         except (serial.SerialException, ValueError) as e:
-            raise OSError(str(e)) from None
+            from importlib.metadata import version
+
+            raise OSError(f"{e} (pyserial {version('pyserial')})") from None
 
     def _disconnect(self) -> None:
         if self.port is not None:

@@ -103,12 +103,15 @@ class LiveLoop:
     ``program``: a compiled sP network (any target with ``step``); ``source``:
     an ``events.live`` source; ``actuator``: a ``closed_loop.actuators``
     actuator; ``table``: a ``closed_loop.table_file.LiveTable``; ``packer``:
-    AECP (default: the paper's 500 events / 16.7 ms, ON only) or CTI.
+    AECP (default: the paper's 500 events / 16.7 ms, ON only) or CTI;
+    ``phi_source``, ``track_n`` (decoder) and ``rearm_px`` (policy): as in
+    ``ClosedLoop`` (``closed_loop.loop.LOOPS``: the paper's, or the tracked loop).
     """
 
     def __init__(self, program, source, actuator, table, packer=None, behind: str = "merge",
                  stall_s: float = 5.0, max_s: float | None = None, latency_ms: float | None = None,
-                 horizon: str = "measured", out=None, progress: bool = False):
+                 horizon: str = "measured", out=None, progress: bool = False, phi_source: str = "readout",
+                 track_n: int = 4, rearm_px: float = 0.0):
         if behind not in BEHIND:
             raise ValueError(f"behind must be one of {BEHIND}, got {behind!r}")
         if horizon not in HORIZONS:
@@ -120,8 +123,9 @@ class LiveLoop:
         self.latency_s = (network_latency_ms(program.graph) if latency_ms is None else float(latency_ms)) / 1000.0
         self.out = Path(out) if out is not None else None
         self.progress = progress
-        self.decoder = LoopDecoder(table.view)
-        self.policy = StrikePolicy(table.regime, table.size, table.policy_table(), latency_s=self.latency_s)
+        self.decoder = LoopDecoder(table.view, phi_source=phi_source, track_n=track_n)
+        self.policy = StrikePolicy(table.regime, table.size, table.policy_table(), latency_s=self.latency_s,
+                                   rearm_px=rearm_px)
         self.records: list[PackageRecord] = []
         self.closes: list[float] = []   # wall time every package closed (merged or not)
         self.dropped_packages = 0

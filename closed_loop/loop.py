@@ -59,6 +59,22 @@ from .policy import NOMINAL_SIZE, StrikePolicy, parse_size
 
 DECODERS = ("network", "oracle")
 HORIZONS = ("paper", "apply")
+#: the decoder's and policy's settings by name (``ClosedLoop`` keywords). "paper": the paper's loop (the
+#: readout's angle, speed from successive positions, horizon package + latency, nominal region, a strike on
+#: every entry). "tracked": beyond the paper, the winner of ``snn-pinball tune --stage loop``
+#: (``experiments.loop_tune``, docs/tuning/loop.md): velocity from a least-squares track, one strike per
+#: approach, the horizon until the command acts.
+LOOPS = {
+    "paper": {"phi_source": "readout", "track_n": 4, "rearm_px": 0.0, "size": 5, "horizon": "paper"},
+    "tracked": {"phi_source": "track", "track_n": 5, "rearm_px": 40.0, "size": 4, "horizon": "apply"},
+}
+
+
+def loop_settings(name: str) -> dict:
+    """``LOOPS[name]``, with a clear error for an unknown name."""
+    if name not in LOOPS:
+        raise ValueError(f"unknown loop {name!r}: choose one of {sorted(LOOPS)}")
+    return dict(LOOPS[name])
 
 
 def network_latency_ms(graph) -> float:
@@ -184,7 +200,10 @@ class ClosedLoop:
     "oracle" (the simulator's true state: the policy's ceiling);
     ``latency_ms``: None = the graph's synaptic-delay latency;
     ``max_sim_s`` stops the run (finished episodes are counted);
-    ``max_episode_s`` ends a ball that never drains (the sim's timeout).
+    ``max_episode_s`` ends a ball that never drains (the sim's timeout);
+    ``phi_source``, ``track_n``: the decoder's direction (and with "track"
+    speed) source (``closed_loop.decoder``); ``rearm_px``: the policy's
+    re-arming distance (``closed_loop.policy``; 0 = the paper's policy).
     """
 
     def __init__(self, program=None, regime: str = "binary", seed: int = 0, size=NOMINAL_SIZE,
@@ -194,7 +213,7 @@ class ClosedLoop:
                  camera: str = "evk4", n_evt: int = 500, dt_max_ms: float = 16.7, fps: float = 60.0,
                  progress: bool = False,
                  trace: bool = False, max_sim_s: float | None = None, max_episode_s: float = 60.0,
-                 table="upstream"):
+                 table="upstream", rearm_px: float = 0.0, track_n: int = 4):
         if decoder not in DECODERS:
             raise ValueError(f"decoder must be one of {DECODERS}, got {decoder!r}")
         if horizon not in HORIZONS:
@@ -219,9 +238,11 @@ class ClosedLoop:
         self.sim = PinballSim(regime, seed=self.seed, fps=self.fps, log_ground_truth=False,
                               max_episode_s=max_episode_s, table=table)
         self.table_name = self.sim.table.name or "custom"
-        self.policy = StrikePolicy(regime, self.size, self.sim.table, latency_s=self.latency_s, trigger=trigger)
+        self.policy = StrikePolicy(regime, self.size, self.sim.table, latency_s=self.latency_s, trigger=trigger,
+                                   rearm_px=rearm_px)
         self.view = self.sim.view(128)
-        self.decoder = LoopDecoder(self.view, speed_model=speed_model, position=position, phi_source=phi_source)
+        self.decoder = LoopDecoder(self.view, speed_model=speed_model, position=position, phi_source=phi_source,
+                                   track_n=track_n)
         self.trace = Trace() if trace else None
 
     # ------------------------------------------------------------------

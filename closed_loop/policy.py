@@ -29,6 +29,12 @@ L, rest (idle) angle a0 and raised (active) angle a1, ball radius R:
 - ``solid``: the triangle (P, rest tip, raised tip) the flipper sweeps,
   scaled by ``f(s)`` about its centroid; the predicted centre must lie in it.
 
+Re-arming (``rearm_px``, beyond the paper; 0 = the paper's policy): a flipper that fired stays disarmed
+until a decoded ball position lies more than ``rearm_px`` outside its strike region. One descent then gets
+one strike: after a hit the ball leaves upwards, but the decoded velocity lags the reversal by a package or
+two, so the paper's policy predicts the ball still entering the region and fires again at nothing (on the
+paper's game most wasted actions are of this kind: ``docs/closed_loop.md``).
+
 Strike-region size ``s1 .. s9`` (the solid-regime sweep, smallest to largest):
 a linear scale factor ``f(s_k) = 2 ** ((k - 5) / 4)``, so s5 = 1 is the
 nominal region of the paper, s1 half its linear size (a quarter of its area),
@@ -93,6 +99,10 @@ class Capsule:
     b: tuple[float, float]
     r: float
 
+    def outside(self, x: float, y: float) -> float:
+        """How far ``(x, y)`` lies outside the region (<= 0: inside)."""
+        return self.distance(x, y) - self.r
+
     def distance(self, x: float, y: float) -> float:
         (ax, ay), (bx, by) = self.a, self.b
         dx, dy = bx - ax, by - ay
@@ -117,6 +127,13 @@ class Triangle:
     a: tuple[float, float]
     b: tuple[float, float]
     c: tuple[float, float]
+
+    def outside(self, x: float, y: float) -> float:
+        """How far ``(x, y)`` lies outside the triangle (0: inside or on it)."""
+        if self.contains(x, y):
+            return 0.0
+        return min(Capsule(p, q, 0.0).distance(x, y) for p, q in ((self.a, self.b), (self.b, self.c),
+                                                                    (self.c, self.a)))
 
     def contains(self, x: float, y: float) -> bool:
         def cross(p, q):
@@ -178,23 +195,27 @@ class StrikePolicy:
     ``latency_s`` is added to the package duration to form the prediction
     horizon; ``trigger``: "enter" (rising edge of predicted-in-region, per
     flipper) or "inside" (every decision while inside). ``state`` None (no
-    ball seen) never triggers and re-arms the edge detector.
+    ball seen) never triggers and re-arms the edge detector. ``rearm_px`` > 0:
+    a flipper that fired re-arms only once a decoded position lies more than
+    ``rearm_px`` outside its region (see the module docstring).
     """
 
     def __init__(self, regime: str = "binary", size=NOMINAL_SIZE, table=None,
-                 latency_s: float = DEFAULT_LATENCY_S, trigger: str = "enter"):
+                 latency_s: float = DEFAULT_LATENCY_S, trigger: str = "enter", rearm_px: float = 0.0):
         if regime not in REGIMES:
             raise ValueError(f"regime must be one of {REGIMES}, got {regime!r}")
         if trigger not in ("enter", "inside"):
             raise ValueError(f"trigger must be 'enter' or 'inside', got {trigger!r}")
         if latency_s < 0:
             raise ValueError(f"latency_s must be >= 0, got {latency_s}")
+        if not rearm_px >= 0:
+            raise ValueError(f"rearm_px must be >= 0 (0: the paper's policy), got {rearm_px}")
         if table is None:
             from sim.table import pinballsim_table
 
             table = pinballsim_table()
         self.regime, self.size, self.trigger = regime, parse_size(size), trigger
-        self.latency_s = float(latency_s)
+        self.latency_s, self.rearm_px = float(latency_s), float(rearm_px)
         self.table = table
         self.regions = (strike_region(table.left, regime, table.ball_radius, size),
                         strike_region(table.right, regime, table.ball_radius, size))
@@ -202,6 +223,7 @@ class StrikePolicy:
 
     def reset(self) -> None:
         self._inside = [False, False]
+        self._armed = [True, True]
         self.last_prediction: tuple[float, float] | None = None
 
     def horizon(self, package_duration_s: float) -> float:
@@ -227,4 +249,12 @@ class StrikePolicy:
         else:
             out = tuple(n and not was for n, was in zip(now, self._inside))
         self._inside = list(now)
+        if self.rearm_px > 0:
+            out = list(out)
+            for i, region in enumerate(self.regions):
+                if not self._armed[i]:
+                    self._armed[i] = region.outside(state.x, state.y) > self.rearm_px
+                    out[i] = False
+                elif out[i]:
+                    self._armed[i] = False
         return bool(out[0]), bool(out[1])

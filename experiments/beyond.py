@@ -23,8 +23,9 @@ def _net(r: dict) -> str:
     return r.get("network", "paper")
 
 
-def _binary(rows: list[dict], net: str) -> dict | None:
-    rs = [r for r in rows if _net(r) == net and r.get("table", "upstream") == "upstream"]
+def _binary(rows: list[dict], net: str, loop: str = "paper") -> dict | None:
+    rs = [r for r in rows if _net(r) == net and r.get("table", "upstream") == "upstream"
+          and r.get("loop", "paper") == loop]
     return totals(rs) if rs else None
 
 
@@ -76,6 +77,7 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
     ref = paper_reference()["binary_gate"]["npa"]
     bg, da, ar = rows.get("binary_gate", []), rows.get("direction_accuracy", []), rows.get("angle_readout", [])
     b = {n: _binary(bg, n) for n in ("paper", "lowlatency")}
+    tracked = _binary(bg, "lowlatency", "tracked")
     acc = {n: _direction(da, n, "accuracy") for n in ("paper", "lowlatency")}
     acc_ds = {n: _direction(da, n, "accuracy_ds") for n in ("paper", "lowlatency")}
     err = {n: _angle(ar, n, "mae_deg") for n in ("paper", "lowlatency")}
@@ -87,6 +89,9 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
     def g(n, k):
         return b[n][k] if b[n] else None
 
+    def tr(k):
+        return tracked[k] if tracked else None
+
     table = [
         ("binary-gate hit rate on the paper's game (%)", f"{ref['hit_rate_pct']}", _fmt(g("paper", "hit_rate_pct")),
          _fmt(g("lowlatency", "hit_rate_pct")), f">= {GOALS['hit_rate_pct']:g}",
@@ -96,6 +101,11 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
          _verdict(g("lowlatency", "hits_per_episode"), GOALS["hits_per_episode"], True)),
         ("actions per ball", f"{ref['actions_per_episode']}", _fmt(g("paper", "actions_per_episode"), 2),
          _fmt(g("lowlatency", "actions_per_episode"), 2), "", ""),
+        ("binary-gate hit rate, tracked loop (%)", "", "", _fmt(tr("hit_rate_pct")), f">= {GOALS['hit_rate_pct']:g}",
+         _verdict(tr("hit_rate_pct"), GOALS["hit_rate_pct"], True)),
+        ("hits per ball, tracked loop", "", "", _fmt(tr("hits_per_episode"), 2),
+         f">= {GOALS['hits_per_episode']:g}", _verdict(tr("hits_per_episode"), GOALS["hits_per_episode"], True)),
+        ("actions per ball, tracked loop", "", "", _fmt(tr("actions_per_episode"), 2), "", ""),
         ("ds_wta direction accuracy, RF 3x3 / ΔT 16.7 ms (%)", _fmt(paper_acc), _fmt(acc["paper"]),
          _fmt(acc["lowlatency"]), f">= {GOALS['accuracy_pct']:g} (both)",
          "met" if all(v is not None and v >= GOALS["accuracy_pct"] for v in acc.values()) else
@@ -116,6 +126,12 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
     for n in ("paper", "lowlatency"):
         if b[n]:
             lines.append(f"\nBinary gate, {n} network: {b[n]['runs']} run(s), {b[n]['episodes']} balls.")
+    if tracked:
+        lines.append(f"\nBinary gate, low-latency network, tracked loop: {tracked['runs']} run(s), "
+                     f"{tracked['episodes']} balls. The tracked loop (`closed_loop.loop.LOOPS['tracked']`, "
+                     "docs/closed_loop.md) takes the ball's velocity from a least-squares line through the network's "
+                     "last positions instead of the readout's angle and a two-point speed, strikes once per approach "
+                     "and predicts until the command acts; its settings were searched on seeds these runs do not use.")
     changes = parameter_changes()
     lines += ["", "**What changed** (`PinballParams`, paper's preset vs low-latency preset):", ""]
     if changes:

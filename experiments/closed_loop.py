@@ -37,24 +37,31 @@ def network_key(name: str) -> tuple:
 def run_cell(cell: dict) -> dict:
     """One closed-loop run; keys of ``cell`` are ``ClosedLoop`` arguments
     (``episodes`` -> ``n_episodes``; ``run`` is a label; ``network`` names
-    the network, "paper" by default; ``table`` the table preset)."""
-    from closed_loop.loop import ClosedLoop
+    the network, "paper" by default; ``table`` the table preset; ``loop``
+    the decoder and policy settings, ``closed_loop.loop.LOOPS``, "paper" by
+    default, which the cell's own keys override)."""
+    from closed_loop.loop import ClosedLoop, loop_settings
 
-    kw = {k: v for k, v in cell.items() if k not in ("run", "episodes", "backend", "network")}
+    loop = cell.get("loop", "paper")
+    kw = {**loop_settings(loop),
+          **{k: v for k, v in cell.items() if k not in ("run", "episodes", "backend", "network", "loop")}}
     network = cell.get("network", "paper")
     program = (compiled(network_key(network), cell["backend"]) if kw.get("decoder", "network") == "network"
                else None)
     m = ClosedLoop(program, n_episodes=int(cell["episodes"]), **kw).run()
     m.pop("episode_table", None)
-    return {**cell, "network": network, **m}
+    return {**cell, "network": network, "loop": loop, **m}
 
 
 #: (table, network) pairs every closed-loop experiment runs; the paper's game first
 TABLES = ("upstream", "pinballsim")
 NETWORKS = ("paper", "lowlatency")
 #: binary-gate runs of 100 balls per (table, network): the paper's 10 on its own game;
-#: 3 on our inlane table, whose balls last ~10x longer (kept for comparison with earlier reports)
+#: 1 on our inlane table, whose balls last ~10x longer (kept for comparison with earlier reports)
 BINARY_RUNS = {"upstream": 10, "pinballsim": 1}
+#: the loops (``closed_loop.loop.LOOPS``) the binary gate plays: the paper's on every (table, network); the
+#: tracked loop (beyond the paper) on the paper's game with the low-latency network, the paper's 10 runs
+TRACKED = ("upstream", "lowlatency")
 #: game time after which a ball still in play ends as a timeout. The paper states none, and its balls drain
 #: after ~1.6 descents; ours are sent back up far more often, so without a limit a ball could stay in play
 #: indefinitely. 20 s keeps the full reproduction within its time budget (the binary gate on both networks).
@@ -68,9 +75,13 @@ def binary_cells(quick: bool, backend: str) -> list[dict]:
     if quick:
         return [{"run": 0, "seed": 0, "episodes": 3, "backend": backend, "regime": "binary", "size": 5,
                  "max_sim_s": 30.0, "max_episode_s": 10.0, "table": t, "network": "paper"} for t in TABLES]
-    return [{"run": r, "seed": r, "episodes": 100, "backend": backend, "regime": "binary", "size": 5, "table": t,
-             "network": n, "max_episode_s": MAX_EPISODE_S}
-            for t in TABLES for n in NETWORKS for r in range(BINARY_RUNS[t])]
+    cells = [{"run": r, "seed": r, "episodes": 100, "backend": backend, "regime": "binary", "size": 5, "table": t,
+              "network": n, "max_episode_s": MAX_EPISODE_S}
+             for t in TABLES for n in NETWORKS for r in range(BINARY_RUNS[t])]
+    t, n = TRACKED
+    return cells + [{"run": r, "seed": r, "episodes": 100, "backend": backend, "regime": "binary", "table": t,
+                     "network": n, "loop": "tracked", "max_episode_s": MAX_EPISODE_S}
+                    for r in range(BINARY_RUNS[t])]
 
 
 def _mean(rows, k):
@@ -78,18 +89,27 @@ def _mean(rows, k):
     return sum(vals) / len(vals) if vals else 0.0
 
 
-def _groups(rows: list[dict]) -> list[tuple[tuple[str, str], list[dict]]]:
-    """Rows by (table, network), in TABLES x NETWORKS order (rows without the keys: the defaults)."""
+def _key(r: dict) -> tuple[str, str, str]:
+    """(table, network, loop) of a row (missing keys: the defaults)."""
+    return r.get("table", "upstream"), r.get("network", "paper"), r.get("loop", "paper")
+
+
+def _groups(rows: list[dict]) -> list[tuple[tuple[str, str, str], list[dict]]]:
+    """Rows by (table, network, loop), in TABLES x NETWORKS x loop order."""
     out: dict = {}
     for r in rows:
-        out.setdefault((r.get("table", "upstream"), r.get("network", "paper")), []).append(r)
+        out.setdefault(_key(r), []).append(r)
     return sorted(out.items(), key=lambda kv: _order(*kv[0]))
 
 
-def _order(table: str, network: str) -> tuple:
-    """TABLES x NETWORKS order (unknown names last)."""
+def _order(table: str, network: str, loop: str = "paper") -> tuple:
+    """TABLES x NETWORKS order, the paper's loop first (unknown names last)."""
     return (TABLES.index(table) if table in TABLES else 9, NETWORKS.index(network) if network in NETWORKS else 9,
-            table, network)
+            loop != "paper", table, network, loop)
+
+
+def _label(table: str, network: str, loop: str) -> str:
+    return f"{table} table, {network} network" + ("" if loop == "paper" else f", {loop} loop")
 
 
 def return_pct(hits: float, drains: float) -> float:
@@ -124,9 +144,9 @@ def _spread(rows: list[dict], key: str) -> tuple[float, float]:
 def binary_report(rows: list[dict], out_dir: Path) -> str:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = sorted(rows, key=lambda r: (_order(r.get("table", "upstream"), r.get("network", "paper")), r.get("run", 0)))
+    rows = sorted(rows, key=lambda r: (_order(*_key(r)), r.get("run", 0)))
     ref = paper_reference()["binary_gate"]
-    write_table(rows, out_dir / "binary_gate_runs", ["table", "network", "run", "seed", "backend"] + METRICS
+    write_table(rows, out_dir / "binary_gate_runs", ["table", "network", "loop", "run", "seed", "backend"] + METRICS
                 + ["drains", "relaunches"] + TIMING)
     table = []
     for name, p in ref["players"].items():
@@ -146,9 +166,9 @@ def binary_report(rows: list[dict], out_dir: Path) -> str:
     backend = rows[0].get("backend", "?") if rows else "?"
     groups = _groups(rows)
     spread_rows = []
-    for (tname, net), rs in groups:
+    for (tname, net, loop), rs in groups:
         t = totals(rs)
-        table.append({"who": f"nPA (ours, {backend}, {tname} table, {net} network, {t['runs']} run(s), "
+        table.append({"who": f"nPA (ours, {backend}, {_label(tname, net, loop)}, {t['runs']} run(s), "
                              f"{t['episodes']} episodes)", **{k: t[k] for k in ("hits", "actions", "hit_rate_pct",
                                                                               "miss_rate_pct", "hits_per_episode",
                                                                               "actions_per_episode",
@@ -156,7 +176,8 @@ def binary_report(rows: list[dict], out_dir: Path) -> str:
         lo, hi = _spread(rs, "hit_rate")
         hlo, hhi = _spread(rs, "hits_per_episode")
         alo, ahi = _spread(rs, "actions_per_episode")
-        spread_rows.append({"table": tname, "network": net, "runs": t["runs"], "hit_rate_pct": t["hit_rate_pct"],
+        spread_rows.append({"table": tname, "network": net, "loop": loop, "runs": t["runs"],
+                            "hit_rate_pct": t["hit_rate_pct"],
                             "hit_rate_range_pct": f"{100 * lo:.1f}-{100 * hi:.1f}",
                             "hits_per_episode": t["hits_per_episode"], "hits_per_episode_range": f"{hlo:.2f}-{hhi:.2f}",
                             "actions_per_episode": t["actions_per_episode"],
@@ -166,16 +187,17 @@ def binary_report(rows: list[dict], out_dir: Path) -> str:
                      ["who", "hits", "actions", "hit_rate_pct", "miss_rate_pct", "hits_per_episode",
                       "actions_per_episode", "return_pct"])
     md_spread = write_table(spread_rows, out_dir / "binary_gate_spread",
-                            ["table", "network", "runs", "hit_rate_pct", "hit_rate_range_pct", "hits_per_episode",
+                            ["table", "network", "loop", "runs", "hit_rate_pct", "hit_rate_range_pct",
+                             "hits_per_episode",
                              "hits_per_episode_range", "actions_per_episode", "actions_per_episode_range",
                              "timeouts"])
     fig = out_dir / "binary_gate_economy.png"
     _economy_figure(table, groups, fig)
     caveats = []
-    for (tname, net), rs in groups:
+    for (tname, net, loop), rs in groups:
         c = game_caveats(rs, n, tname)
         if c:
-            caveats += [f"*{tname} table, {net} network:*", ""] + c
+            caveats += [f"*{_label(tname, net, loop)}:*", ""] + c
     eps = sum(r["episodes"] for r in rows)
     lines = [
         "## Closed loop, binary-gate regime (paper Table tab:human_test, Figure fig:exp1Economy)", "",
@@ -184,7 +206,11 @@ def binary_report(rows: list[dict], out_dir: Path) -> str:
         "centre gap, hit boost x55.5 capped at 1000 px/s); `pinballsim` is this project's inlane table. "
         "Hits per run and actions per run are per 100 episodes in the paper; ours are per run of the episodes "
         f"played. A ball still in play after {_cap(rows)} s ends as a timeout (the paper states no limit; "
-        "its balls drain). `return_pct` = hits / (hits + drains): of the ball's descents to the flippers, the "
+        "its balls drain). Every row plays the paper's loop (readout angle, speed from successive positions, "
+        "horizon package + latency, s5, a strike on every entry) except the *tracked loop* rows, beyond the "
+        "paper (`closed_loop.loop.LOOPS['tracked']`, found by `snn-pinball tune --stage loop`, docs/closed_loop.md): "
+        "velocity from a least-squares track of the network's positions, one strike per approach, the horizon "
+        "until the command acts. `return_pct` = hits / (hits + drains): of the ball's descents to the flippers, the "
         "share a hit sent back up, which does not grow with the time a ball may stay in play.", "", md, "",
         "Spread over runs (the paper's nPA: one average over its 10 runs; its players' hit rates span "
         f"{ref['human_min']['hit_rate_pct']}-{ref['human_max']['hit_rate_pct']} %):", "", md_spread, "",
@@ -234,15 +260,16 @@ def _economy_figure(table, groups, path):
     npa = next(t for t in table if t["who"].startswith("nPA (paper"))
     ax.scatter([npa["actions_per_episode"]], [npa["hits_per_episode"]], marker="*", s=160, c="tab:red",
                label="nPA (paper)")
-    colours = {("upstream", "paper"): "tab:blue", ("upstream", "lowlatency"): "tab:green",
-               ("pinballsim", "paper"): "tab:purple", ("pinballsim", "lowlatency"): "tab:olive"}
-    for (tname, net), rs in groups:
-        c = colours.get((tname, net), "tab:brown")
+    colours = {("upstream", "paper", "paper"): "tab:blue", ("upstream", "lowlatency", "paper"): "tab:green",
+               ("pinballsim", "paper", "paper"): "tab:purple", ("pinballsim", "lowlatency", "paper"): "tab:olive",
+               ("upstream", "lowlatency", "tracked"): "tab:orange"}
+    for key, rs in groups:
+        c = colours.get(key, "tab:brown")
         ax.scatter([r["actions_per_episode"] for r in rs], [r["hits_per_episode"] for r in rs], marker="x", c=c,
                    alpha=0.6)
         t = totals(rs)
         ax.scatter([t["actions_per_episode"]], [t["hits_per_episode"]], marker="*", s=160, c=c,
-                   label=f"nPA (ours), {tname} table, {net} network")
+                   label=f"nPA (ours), {_label(*key)}")
     ax.set_xlabel("actions per episode")
     ax.set_ylabel("hits per episode")
     ax.set_xscale("symlog", linthresh=1.0)
@@ -272,7 +299,7 @@ def solid_report(rows: list[dict], out_dir: Path) -> str:
         r["s"] = f"s{r['size']}"
         r.setdefault("table", "upstream")
         r.setdefault("network", "paper")
-    groups = [(k, sorted(rs, key=lambda r: r["size"])) for k, rs in _groups(rows)]
+    groups = [(k[:2], sorted(rs, key=lambda r: r["size"])) for k, rs in _groups(rows)]
     rows = [r for _, rs in groups for r in rs]
     md = write_table(rows, out_dir / "solid_sweep", ["table", "network", "s", "backend"] + METRICS + TIMING)
     ref = paper_reference()["solid"]

@@ -59,14 +59,15 @@ DOT_PATH = Path(__file__).resolve().parents[2] / "shared" / "data" / "prophesee_
 
 # Stage 1: every combination (keys are PinballParams fields, or "<field>.<param>" for a neuron's parameter).
 TIMING_GRID: dict[str, list] = {
-    "segment_map.tau_syn_E": [10.0],
-    "segment_weight": [0.45, 0.9],
+    "segment_map.tau_syn_E": [5.0, 10.0],
+    "segment_weight": [0.9, 1.8],
     "tde.tau_syn_E": [10.0, 20.0],
-    "tde.tau_syn_E2": [5.0, 10.0],
-    "readout.tau_syn_E": [2.0, 5.0],
+    "tde.tau_syn_E2": [2.0, 5.0],
+    "trigger_weight": [0.2, 0.5],
+    "readout.tau_syn_E": [2.0],
     "readout.tau_syn_I": [2.0],
-    "readout_inhibition": [0.1, 0.3],
-    "readout_gain": [100.0, 200.0],
+    "readout_inhibition": [0.3],
+    "readout_gain": [100.0, 300.0],
 }
 TIMING_GRID_QUICK: dict[str, list] = {"tde.tau_syn_E2": [5.0, 20.0]}
 MAX_SILENT = 25.0  # % of a circle's windows with a silent angle readout

@@ -129,16 +129,16 @@ PAPER = PinballParams()
 
 #: The low-latency network (pinball_lowlatency.yaml): same architecture and neuron counts, timing and
 #: WTA parameters chosen by ``snn-pinball tune`` (experiments/tune.py; docs/tuning.md): faster segment
-#: and trigger currents (tau_syn_E 10, tau_syn_E2 5; segment weight doubled to keep a burst per passage),
-#: a fast angle readout (tau_syn_E 2, tau_syn_I 2, gain 100) and its own WTA weights.
+#: and trigger currents (tau_syn_E 5, tau_syn_E2 5; segment weight x4 to keep a burst per passage),
+#: a fast angle readout (tau_syn_E 2, tau_syn_I 2, gain 300) and its own WTA weights.
 LOW_LATENCY = replace(
     PAPER,
-    segment_map=replace(PAPER.segment_map, tau_syn_E=10.0),
-    segment_weight=0.9,
+    segment_map=replace(PAPER.segment_map, tau_syn_E=5.0),
+    segment_weight=1.8,
     tde=replace(PAPER.tde, tau_syn_E=20.0, tau_syn_E2=5.0),
     readout=replace(PAPER.readout, tau_syn_E=2.0, tau_syn_I=2.0),
     readout_inhibition=0.3,
-    readout_gain=100.0,
+    readout_gain=300.0,
     wta=replace(PAPER.wta, tau_m=1000.0, tau_syn_E=20.0, tau_syn_I=1.0),
     wta_weight=0.05,
     wta_inhibition=5.0,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import sys
 
+from closed_loop.loop import LOOPS
 from events.packaging import packer_from_name
 
 
@@ -53,8 +54,12 @@ def cmd_live(args) -> int:
                                                if args.events == "sim" else {}))
     table = _table(args, source)
     packer = packer_from_name(args.packaging, args.n_evt, args.dt_max)
+    from closed_loop.loop import loop_settings
+
+    tracked = {k: v for k, v in loop_settings(args.loop).items() if k in ("phi_source", "track_n", "rearm_px")}
     loop = LiveLoop(program, source, actuator, table, packer, behind=args.behind, stall_s=args.stall_s,
-                    max_s=args.max_s, horizon=args.horizon, out=args.out, progress=not args.quiet and sys.stderr.isatty())
+                    max_s=args.max_s, horizon=args.horizon, out=args.out, progress=not args.quiet and sys.stderr.isatty(),
+                    **tracked)
     report = loop.run()
     for line in summary_lines(report):
         print(line)
@@ -106,6 +111,10 @@ def add_subcommands(sub) -> None:
     p.add_argument("--horizon", choices=["measured", "paper"], default="measured",
                    help="prediction horizon: package + network latency + the time already spent (default), "
                         "or the paper's package + network latency")
+    p.add_argument("--loop", choices=list(LOOPS), default="paper",
+                   help="decoder and re-arming of closed_loop.loop.LOOPS: paper (default) or tracked (velocity "
+                        "from a least-squares track, one strike per approach); the table file keeps its "
+                        "strike-region size")
     p.add_argument("--hold-ms", type=float, default=100.0, help="how long the board holds a flipper up (default 100)")
     p.add_argument("--stall-s", type=float, default=5.0, help="end when the stream is silent this long (default 5)")
     p.add_argument("--max-s", type=float, help="end after this much wall time")

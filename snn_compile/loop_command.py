@@ -1,19 +1,24 @@
 """``snn-pinball loop``: the closed nPA loop from the command line.
 
     snn-pinball loop --backend torch --regime binary --episodes 100 [--size s5] [--table upstream]
-                     [--network paper|lowlatency] [--out DIR] [--video OUT.gif|OUT.mp4 [--video-s 20]]
+                     [--network paper|lowlatency] [--loop paper|tracked] [--out DIR]
+                     [--video OUT.gif|OUT.mp4 [--video-s 20]]
 
 compiles the sP network for the backend, plays, writes what
 ``experiments.game_report.write_game`` writes into DIR (tables, the game's
 picture, report.md) and prints the hit rate beside the paper's 56.1 % (binary gate).
 With ``--video`` it also writes a video of the game's first ``--video-s`` seconds
 (``experiments.video``: table, events, decoded and predicted ball, strike regions,
-flipper commands, DS and readout activity).
+flipper commands, DS and readout activity). ``--loop`` picks the decoder's and policy's
+settings (``closed_loop.loop.LOOPS``: the paper's, or the tracked loop found by
+``snn-pinball tune --stage loop``); ``--phi``, ``--horizon``, ``--size``, ``--rearm-px`` and
+``--track-n`` override single settings of it.
 """
 
 from __future__ import annotations
 
-from closed_loop.loop import DECODERS, HORIZONS, ClosedLoop
+from closed_loop.decoder import PHI_SOURCES
+from closed_loop.loop import DECODERS, HORIZONS, LOOPS, ClosedLoop, loop_settings
 from closed_loop.policy import REGIMES, parse_size
 from experiments.closed_loop import MAX_EPISODE_S
 from pinball_model import NETWORKS
@@ -30,11 +35,16 @@ def cmd_loop(args) -> int:
         from experiments.video import check_video
 
         video = check_video(args.video, args.video_s, args.video_fps)
+    settings = loop_settings(args.loop)
+    for key, value in (("phi_source", args.phi), ("horizon", args.horizon), ("size", args.size),
+                       ("rearm_px", args.rearm_px), ("track_n", args.track_n)):
+        if value is not None:
+            settings[key] = value
     program = compile(load_network(args.network), args.backend) if args.decoder == "network" else None
-    loop = ClosedLoop(program, regime=args.regime, seed=args.seed, size=args.size, table=args.table,
-                      n_episodes=args.episodes, decoder=args.decoder, horizon=args.horizon,
-                      phi_source=args.phi, speed_model=args.speed_model, progress=not args.quiet, trace=True,
-                      max_sim_s=args.max_sim_s, max_episode_s=args.max_episode_s)
+    loop = ClosedLoop(program, regime=args.regime, seed=args.seed, table=args.table,
+                      n_episodes=args.episodes, decoder=args.decoder, speed_model=args.speed_model,
+                      progress=not args.quiet, trace=True, max_sim_s=args.max_sim_s,
+                      max_episode_s=args.max_episode_s, **settings)
     if video is not None:
         from closed_loop.loop import Trace
 
@@ -47,7 +57,7 @@ def cmd_loop(args) -> int:
     write_game(loop, m, args.out, video=video)
     paper = "  (paper: 56.1 %, 0.64 hits and 1.14 actions per episode)" if args.regime == "binary" else ""
     print(f"{m['episodes']} episodes on {m['backend']} ({args.table} table, {args.network} network), "
-          f"{args.regime} s{loop.size}: hit rate "
+          f"{args.loop} loop, {args.regime} s{loop.size}: hit rate "
           f"{100 * m['hit_rate']:.1f} % ({m['hits']}/{m['actions']}), {m['hits_per_episode']:.2f} hits and "
           f"{m['actions_per_episode']:.2f} actions per episode{paper}")
     if args.regime == "solid":
@@ -71,14 +81,26 @@ def add_subcommands(sub) -> None:
     p.add_argument("--network", choices=list(NETWORKS), default="paper",
                    help="paper = pinball.yaml (default); lowlatency = pinball_lowlatency.yaml")
     p.add_argument("--episodes", type=int, default=100, help="balls to play (default 100)")
-    p.add_argument("--size", type=parse_size, default=5, help="strike-region size s1..s9 (default s5)")
+    p.add_argument("--loop", choices=list(LOOPS), default="paper",
+                   help="decoder and policy settings: paper = the paper's loop (default); tracked = velocity "
+                        "from a least-squares track, one strike per approach, horizon until the command acts "
+                        "(found by snn-pinball tune --stage loop)")
+    p.add_argument("--size", type=parse_size, default=None,
+                   help="strike-region size s1..s9 (default: the loop's, s5 for paper)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--decoder", choices=DECODERS, default="network",
                    help="network (spikes) or oracle (true ball state: the policy's ceiling)")
-    p.add_argument("--horizon", choices=HORIZONS, default="paper",
-                   help="prediction horizon: paper = package + latency, apply = until the command acts")
-    p.add_argument("--phi", choices=["readout", "displacement"], default="readout",
-                   help="direction from the angle readout (paper) or from successive positions")
+    p.add_argument("--horizon", choices=HORIZONS, default=None,
+                   help="prediction horizon: paper = package + latency, apply = until the command acts "
+                        "(default: the loop's)")
+    p.add_argument("--phi", choices=list(PHI_SOURCES), default=None,
+                   help="direction from the angle readout (paper), from successive positions, or (track) "
+                        "direction and speed from a least-squares line through the last --track-n positions "
+                        "(default: the loop's)")
+    p.add_argument("--track-n", type=int, default=None, help="positions in the track fit (default: the loop's)")
+    p.add_argument("--rearm-px", type=float, default=None,
+                   help="a flipper that fired re-arms once the decoded ball is this far outside its strike "
+                        "region; 0 = fire on every entry, the paper's (default: the loop's)")
     p.add_argument("--speed-model", help="speed regression JSON (pinball_model.speed); default: displacement")
     p.add_argument("--max-sim-s", type=float, help="stop after this much game time")
     p.add_argument("--max-episode-s", type=float, default=MAX_EPISODE_S,

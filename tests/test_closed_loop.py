@@ -110,10 +110,12 @@ def test_experiments_registered_cells_run_and_report(tmp_path):
     full = cl.binary_cells(False, "torch")
     paper_game = [c for c in full if c["table"] == "upstream"]
     assert {c["network"] for c in paper_game} == {"paper", "lowlatency"}
-    for net in ("paper", "lowlatency"):  # the paper's 10 runs of 100 balls on its own game, on each network
-        runs = [c for c in paper_game if c["network"] == net]
+    for net, loop in (("paper", "paper"), ("lowlatency", "paper"), ("lowlatency", "tracked")):
+        # the paper's 10 runs of 100 balls on its own game, on each network; the tracked loop on the low-latency one
+        runs = [c for c in paper_game if c["network"] == net and c.get("loop", "paper") == loop]
         assert len(runs) == 10 and {c["episodes"] for c in runs} == {100} and len({c["seed"] for c in runs}) == 10
     assert {(c["table"], c["network"]) for c in full} == {(t, n) for t in cl.TABLES for n in cl.NETWORKS}
+    assert {c.get("loop", "paper") for c in full if c["table"] == "pinballsim"} == {"paper"}
     sweep = cl.solid_cells(False, "torch")
     one = [c for c in sweep if (c["table"], c["network"]) == ("upstream", "paper")]
     assert [c["size"] for c in one] == list(range(1, 10)) and {c["episodes"] for c in one} == {30}
@@ -129,7 +131,11 @@ def test_experiments_registered_cells_run_and_report(tmp_path):
     assert row["table"] == "upstream" and row["network"] == "paper"  # the paper's game is the default
     other = {**row, "run": 0, "table": "pinballsim", "hits": 0, "actions": 4, "episodes": 1,
              "hits_per_episode": 0.0, "actions_per_episode": 4.0, "hit_rate": 0.0}
-    md = cl.binary_report([row, {**row, "run": 1}, other], tmp_path / "bg")
+    tracked = cl.run_cell({"run": 0, "seed": 2, "episodes": 1, "regime": "binary", "decoder": "oracle",
+                           "max_episode_s": 5.0, "loop": "tracked"})
+    assert tracked["loop"] == "tracked" and row["loop"] == "paper"
+    assert tracked["horizon"] == "apply" and tracked["size"] == 4  # the preset's settings reached ClosedLoop
+    md = cl.binary_report([row, {**row, "run": 1}, other, tracked], tmp_path / "bg")
     for f in ("binary_gate_runs.csv", "binary_gate_vs_humans.csv", "binary_gate_vs_humans.md",
               "binary_gate_spread.csv", "binary_gate_economy.png"):
         assert (tmp_path / "bg" / f).stat().st_size > 0, f
@@ -137,12 +143,14 @@ def test_experiments_registered_cells_run_and_report(tmp_path):
     # one summary row per (table, network), each from its own runs only
     assert "upstream table, paper network, 2 run(s), 2 episodes" in md
     assert "pinballsim table, paper network, 1 run(s), 1 episodes" in md
+    assert "upstream table, paper network, tracked loop, 1 run(s), 1 episodes" in md
     from experiments.closed_loop import return_pct
 
     assert return_pct(64, 100) == pytest.approx(39.02, abs=0.01)  # the paper's nPA: 0.64 hits per ball, all drain
     assert return_pct(0, 0) == 0.0
     spread = (tmp_path / "bg" / "binary_gate_spread.csv").read_text().splitlines()
-    assert len(spread) == 3 and spread[1].startswith("upstream,paper,2,") and spread[2].startswith("pinballsim,")
+    assert len(spread) == 4 and spread[1].startswith("upstream,paper,paper,2,")
+    assert spread[2].startswith("upstream,paper,tracked,1,") and spread[3].startswith("pinballsim,")
     rows = [cl.run_cell({"size": s, "seed": 1, "episodes": 1, "regime": "solid", "decoder": "oracle",
                          "max_episode_s": 4.0}) for s in (1, 9)]
     md = cl.solid_report(rows, tmp_path / "ss")

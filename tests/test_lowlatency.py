@@ -105,3 +105,13 @@ def test_tune_quick_writes_its_results(tmp_path, capsys):
     assert g.n_neurons == 24620
     assert main(["tune", "--quick", "--base", "nonsense", "-o", str(tmp_path)]) == 2
     assert "unknown network" in capsys.readouterr().err
+
+
+def test_lowlatency_preset_is_the_documented_search_winner():
+    """LOW_LATENCY is what snn-pinball tune chose (docs/tuning/result_lowlatency.json), not hand-edited."""
+    from dataclasses import asdict
+    from pathlib import Path
+
+    res = json.loads((Path(__file__).resolve().parents[1] / "docs" / "tuning" / "result_lowlatency.json").read_text())
+    assert res["params"] == json.loads(json.dumps(asdict(LOW_LATENCY)))
+    assert res["timing_winner"]["feasible"] and res["confirmed"]["accuracy"] >= tune.MIN_WTA_ACCURACY

@@ -70,7 +70,14 @@ def test_beyond_section_is_computed_from_the_rows():
     assert acc[0] == "68.5" and acc[1] == "92.0" and acc[2] == "88.0" and acc[4] == "not met"  # RF 5 left out
     err = line["angle error at 1000 px/s, no lag correction (deg)"]
     assert err[1] == "not run" and err[2] == "8.0" and err[4] == "met"
+    assert line["binary-gate hit rate, tracked loop (%)"][2:5] == ["not run", ">= 70", "not run"]
     assert beyond_section({}).count("not run") >= 6
+    # the tracked loop's runs have rows of their own, and do not enter the paper loop's figures
+    rows["binary_gate"] += [{**_bg("lowlatency", 80, 100), "loop": "tracked"}]
+    line = {r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]] for r in beyond_section(rows).splitlines()
+            if r.startswith("| ") and not r.startswith("| quantity")}
+    assert line["binary-gate hit rate on the paper's game (%)"][2] == "75.0"
+    assert line["binary-gate hit rate, tracked loop (%)"][2:5] == ["80.0", ">= 70", "met"]
 
 
 def test_the_low_latency_preset_differs_in_timing_only():
