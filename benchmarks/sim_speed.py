@@ -2,7 +2,7 @@
 
 Interactive PinballSim (physics) + 60 Hz display (numpy rendering) + EVK4
 event camera on the 128 x 128 ROI, headless, one core; with and without
-flipper activity, and the minimal sim for comparison. Goal: >= 20x real time.
+flipper activity, and the minimal sim for comparison. Goal (issue 14): >= 60x real time.
 
     PYTHONPATH=. python benchmarks/sim_speed.py [--seconds 30]
 """
@@ -35,6 +35,7 @@ def main():
     ap.add_argument("--seconds", type=float, default=30.0)
     a = ap.parse_args()
     s = a.seconds
+    record(PinballSim("binary", seed=0), 0.5, Display(60.0))  # load the compiled camera and renderer first
     rng = np.random.default_rng(0)
     presses = lambda info: (bool(rng.random() < 0.05), bool(rng.random() < 0.05))  # noqa: E731  ~3/s each
     bench("interactive binary, no presses", lambda: PinballSim("binary", seed=1), s)

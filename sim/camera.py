@@ -31,7 +31,12 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from snn_graph.program import make_events
+from snn_graph.program import EVENT_DTYPE
+
+try:
+    from numba import njit
+except ImportError:  # the pixel pass then runs as plain Python (slow, same arithmetic)
+    njit = None
 
 
 @dataclass(frozen=True)
@@ -91,14 +96,6 @@ def lin_log(dn: np.ndarray, threshold: float = 20.0) -> np.ndarray:
     return np.where(dn < threshold, dn * (lt / threshold), np.log(np.maximum(dn, threshold)))
 
 
-def _ragged_k(counts: np.ndarray):
-    """For segments of lengths ``counts``: segment index and 1-based rank of each element."""
-    seg = np.repeat(np.arange(len(counts)), counts)
-    starts = np.cumsum(counts) - counts
-    k = np.arange(len(seg)) - starts[seg] + 1
-    return seg, k
-
-
 class EventCamera:
     """A ``shape`` (rows, cols) DVS region of interest, seeded.
 
@@ -123,8 +120,10 @@ class EventCamera:
         self.theta_on = np.maximum(self.rng.normal(p.pos_thres, p.sigma_thres, n), 0.01)
         self.theta_off = np.maximum(self.rng.normal(p.neg_thres, p.sigma_thres, n), 0.01)
         self.leak = p.leak_rate_hz * np.maximum(self.rng.normal(1.0, p.sigma_leak, n), 0.0) * self.theta_on
-        self._two_on, self._minus_off = 2.0 * self.theta_on, -self.theta_off
         self._phase = self.rng.uniform(0.0, 1.0, n)  # leak phases, spread so leaks are not synchronous
+        self._ev_pix = np.empty((3, 4 * _PER_PIXEL), np.int64)  # event buffers of the pixel pass
+        self._busy = np.zeros(n, np.bool_)
+        self._ev_t = np.empty((3, 4 * _PER_PIXEL), np.float64)
         self.L = None
         self.t = None
 
@@ -145,10 +144,11 @@ class EventCamera:
             return
         if t_s > self.t + 1e-12:
             raise ValueError("set_frame: advance the camera to the frame's time first")
-        changed = np.flatnonzero(dn != self._dn)
-        if len(changed):
-            self.Y[changed] = lin_log(dn[changed], p.lin_log_dn)
-            self._set_tau(dn, changed)
+        # the pixels whose level changed get their new log level and time constant (one compiled pass;
+        # the same float32 / float64 steps as lin_log and _set_tau)
+        tau0 = 1.0 / (2.0 * math.pi * p.cutoff_hz) if p.cutoff_hz else 0.0
+        _update_pixels(dn, self._dn, self.Y, self.tau, p.lin_log_dn, math.log(p.lin_log_dn),
+                       p.cutoff_hz is not None, np.array([20.0, 275.0, 1e-3, 1.0, tau0], dn.dtype))
 
     def _set_tau(self, dn, idx):
         p = self.params
@@ -169,95 +169,203 @@ class EventCamera:
         t0, t1 = self.t, float(t_s)
         dt = t1 - t0
         if dt <= 0:
-            return make_events([], [], [], [])
+            return np.zeros(0, EVENT_DTYPE)
         p = self.params
-        if p.leak_rate_hz > 0:
-            self.M -= self.leak * dt  # leak drift of the memorised level (ON leak events)
-        parts = []
-        # pixels still moving, or holding events the refractory period delayed
-        d = self.L - self.M
-        moving = np.abs(self.Y - self.L) > 1e-6
-        moving |= d >= self._two_on
-        moving |= d <= self._minus_off
-        act = np.flatnonzero(moving)
-        # static pixels: leak crossings, at their exact time (before _crossings changes M)
-        idle = d >= self.theta_on
-        idle &= ~moving
-        idle_on = np.flatnonzero(idle)
-        if len(act):
-            parts += self._crossings(act, t0, dt)
-        if len(idle_on):
-            excess = self.L[idle_on] - self.M[idle_on] - self.theta_on[idle_on]
-            rate = np.maximum(self.leak[idle_on], 1e-12)
-            te = np.maximum(np.maximum(t1 - excess / rate, t0), self.last[idle_on] + p.refractory_s)
-            ok = te < t1
-            idx, te = idle_on[ok], te[ok]
-            self.M[idx] += self.theta_on[idx]
-            self.last[idx] = te
-            parts.append((idx, te, np.ones(len(idx), np.int8)))
-        if p.shot_noise_hz > 0:
-            n = self.rng.poisson(p.shot_noise_hz * self.L.size * dt)
-            if n:
-                idx = self.rng.integers(0, self.L.size, n)
-                tn = t0 + self.rng.random(n) * dt
-                pol = (self.rng.random(n) < 0.5).astype(np.int8)
-                np.add.at(self.M, idx, np.where(pol == 1, self.theta_on[idx], -self.theta_off[idx]))
-                parts.append((idx, tn, pol))
-        self.t = t1
-        if not parts:
-            return make_events([], [], [], [])
-        idx = np.concatenate([q[0] for q in parts])
-        tt = np.concatenate([q[1] for q in parts])
-        pol = np.concatenate([q[2] for q in parts])
-        cols = self.shape[1]
-        return make_events(idx % cols, idx // cols, np.round(tt * 1e6).astype(np.int64), pol)
-
-    def _crossings(self, act, t0, dt):
-        """Threshold crossings of the pixels ``act`` whose low-pass still moves."""
-        p = self.params
-        Y, L0, M, tau = self.Y[act], self.L[act], self.M[act], self.tau[act]
-        if p.cutoff_hz is None:
-            L1 = Y.copy()
+        # one pass over the pixels: leak drift, then threshold crossings of the pixels whose low-pass
+        # still moves (or that hold events the refractory period delayed), or the exact leak crossing
+        # of a static one; resumed with larger buffers should the events outgrow them
+        count = np.zeros(3, np.int64)
+        start = 0
+        while True:
+            start = _pixel_pass(self.L, self.M, self.Y, self.tau, self.theta_on, self.theta_off, self.leak,
+                                self.last, t0, t1, p.refractory_s, p.cutoff_hz is not None, p.leak_rate_hz > 0,
+                                start, self._busy, self._ev_pix, self._ev_t, count)
+            if start == self.L.size:
+                break
+            self._ev_pix = np.concatenate([self._ev_pix, np.empty_like(self._ev_pix)], axis=1)
+            self._ev_t = np.concatenate([self._ev_t, np.empty_like(self._ev_t)], axis=1)
+        if p.shot_noise_hz > 0 and (n := self.rng.poisson(p.shot_noise_hz * self.L.size * dt)):
+            nidx = self.rng.integers(0, self.L.size, n)
+            tn = t0 + self.rng.random(n) * dt
+            npol = (self.rng.random(n) < 0.5).astype(np.int8)
+            np.add.at(self.M, nidx, np.where(npol == 1, self.theta_on[nidx], -self.theta_off[nidx]))
         else:
-            L1 = Y + (L0 - Y) * np.exp(-dt / tau)
-        self.L[act] = L1
-        out = []
-        for sign, theta in ((1, self.theta_on[act]), (-1, self.theta_off[act])):
-            n = np.floor(sign * (L1 - M) / theta).astype(np.int64)
-            sel = np.flatnonzero(n > 0)
-            if not len(sel):
-                continue
-            n = np.minimum(n[sel], 10_000)
-            seg, k = _ragged_k(n)
-            pix = sel[seg]
-            level = M[pix] + sign * k * theta[pix]
-            y, l0 = Y[pix], L0[pix]
-            if p.cutoff_hz is None:
-                tk = np.zeros(len(pix))
-            else:
-                # crossing time of the exponential approach; 0 when the level was already passed
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    r = (l0 - y) / (level - y)
-                    tk = np.where(sign * (level - l0) <= 0, 0.0, tau[pix] * np.log(np.maximum(r, 1.0)))
-            tk = np.minimum(tk, dt)
-            refr = p.refractory_s
-            if refr > 0:  # t'_k = max(t_k, t'_{k-1} + refr): cumulative max of t_k - k refr per pixel
-                last_rel = np.maximum(self.last[act[pix]] - t0, -1.0)
-                s = tk - k * refr
-                first = k == 1
-                s[first] = np.maximum(s[first], last_rel[first])
-                big = 10.0 + dt + 10_000 * refr
-                s = np.maximum.accumulate(s + seg * big) - seg * big
-                tk = s + k * refr
-            keep = tk < dt
-            emitted = np.bincount(seg[keep], minlength=len(sel))
-            gi = act[sel]
-            self.M[gi] += sign * emitted * theta[sel]
-            M[sel] += sign * emitted * theta[sel]
-            if keep.any():
-                tl = np.full(len(sel), -np.inf)
-                np.maximum.at(tl, seg[keep], tk[keep])
-                fired = emitted > 0
-                self.last[gi[fired]] = t0 + tl[fired]
-            out.append((act[pix[keep]], t0 + tk[keep], np.full(int(keep.sum()), 1 if sign > 0 else 0, np.int8)))
-        return out
+            nidx, tn, npol = _NO_PIX, _NO_T, _NO_POL
+        self.t = t1
+        x, y, t_us, pol = _sorted_events(self._ev_pix, self._ev_t, count, nidx, tn, npol, self.shape[1])
+        ev = np.empty(len(t_us), EVENT_DTYPE)
+        ev["x"], ev["y"], ev["t"], ev["p"] = x, y, t_us, pol
+        return ev
+
+
+def _update_pixels(dn, dn_old, Y, tau, lin_dn, log_lin_dn, lowpass, c):
+    """``set_frame`` for the pixels whose display level ``dn`` differs from ``dn_old``; ``c``: the
+    constants 20, 275, 1e-3, 1 and tau0 of the time constant, in ``dn``'s type (numpy computes it
+    in the frame's precision)."""
+    for i in range(dn.shape[0]):
+        d = dn[i]
+        if d == dn_old[i]:
+            continue
+        dn_old[i] = d
+        d64 = np.float64(d)
+        Y[i] = d64 * (log_lin_dn / lin_dn) if d64 < lin_dn else np.log(max(d64, lin_dn))
+        if lowpass:  # v2e: darker pixels are slower
+            i01 = min(max((d + c[0]) / c[1], c[2]), c[3])
+            tau[i] = c[4] / i01
+
+
+_NO_PIX, _NO_T, _NO_POL = np.zeros(0, np.int64), np.zeros(0, np.float64), np.zeros(0, np.int8)
+
+
+def _stable_order(keys):
+    """The stable sorting permutation of int64 ``keys``: an LSD radix sort, one 8-bit pass per byte
+    of ``keys - keys.min()`` (a camera call spans at most a display frame, so mostly 2 passes)."""
+    n = keys.shape[0]
+    order = np.arange(n)
+    if n < 2:
+        return order
+    lo, hi = keys.min(), keys.max()
+    span = hi - lo
+    tmp = np.empty(n, np.int64)
+    counts = np.empty(257, np.int64)
+    shift = 0
+    while span >> shift:
+        counts[:] = 0
+        for k in range(n):
+            counts[((keys[order[k]] - lo) >> shift & 255) + 1] += 1
+        for b in range(256):
+            counts[b + 1] += counts[b]
+        for k in range(n):
+            o = order[k]
+            b = (keys[o] - lo) >> shift & 255
+            tmp[counts[b]] = o
+            counts[b] += 1
+        order, tmp = tmp, order
+        shift += 8
+    return order
+
+
+def _sorted_events(e_pix, e_t, count, nidx, tn, npol, cols):
+    """The pixel pass's events (rows ON, OFF, leak), then the shot-noise events, as (x, y, t µs,
+    p) sorted stably by the time rounded to µs (the order ``make_events`` gives)."""
+    n = count[0] + count[1] + count[2] + nidx.shape[0]
+    pix = np.empty(n, np.int64)
+    t_us = np.empty(n, np.int64)
+    pol = np.empty(n, np.int8)
+    j = 0
+    for c in range(3):
+        for q in range(count[c]):
+            pix[j] = e_pix[c, q]
+            t_us[j] = np.int64(np.rint(e_t[c, q] * 1e6))
+            pol[j] = 0 if c == 1 else 1
+            j += 1
+    for q in range(nidx.shape[0]):
+        pix[j] = nidx[q]
+        t_us[j] = np.int64(np.rint(tn[q] * 1e6))
+        pol[j] = npol[q]
+        j += 1
+    order = _stable_order(t_us)
+    x = np.empty(n, np.int16)
+    y = np.empty(n, np.int16)
+    t_out = np.empty(n, np.int64)
+    p_out = np.empty(n, np.int8)
+    for k in range(n):
+        o = order[k]
+        x[k] = pix[o] % cols
+        y[k] = pix[o] // cols
+        t_out[k] = t_us[o]
+        p_out[k] = pol[o]
+    return x, y, t_out, p_out
+
+
+#: most events one pixel can emit in one call: crossings are capped at 10,000 per direction and
+#: a pixel that crosses one way cannot cross the other in the same call
+_PER_PIXEL = 10_001
+
+
+def _pixel_pass(L, M, Y, tau, theta_on, theta_off, leak, last, t0, t1, refr, lowpass, leaking,
+                start, busy, e_pix, e_t, count):
+    """Advance pixels ``start..`` from ``t0`` to ``t1`` with their image held (``busy``: scratch, the
+    pixels that may emit; set when ``start`` is 0), appending their
+    events to ``e_pix`` / ``e_t`` row 0 (ON crossings), 1 (OFF crossings) and 2 (leak events),
+    each in pixel order, ``count`` events per row (``_sorted_events`` then sorts them stably by
+    time). Returns the pixel it stopped before: ``len(L)`` when done, earlier when a row might
+    overflow (the caller grows the buffers and resumes there).
+
+    A pixel is *moving* while its low-pass has not reached the image (``|Y - L| > 1e-6``) or
+    while it holds more than one threshold of change (events the refractory period delayed).
+    Its low-pass follows the closed form ``L1 = Y + (L0 - Y) exp(-dt / tau)``; the k-th
+    crossing of level ``M + k theta`` happens at ``tau ln((L0 - Y) / (level - Y))`` (0 when
+    the level was passed already), pushed back to ``t_{k-1} + refractory``; crossings before
+    ``t1`` are events. A static pixel one threshold above ``M`` emits its leak event when the
+    drift ``leak * t`` closes the gap. Compiled by numba (no fast-math) when it is installed.
+    """
+    n_pix = L.shape[0]
+    cap = e_pix.shape[1]
+    dt = t1 - t0
+    if start == 0:  # leak drift of every pixel, and which pixels may emit (a loop the compiler vectorises)
+        for i in range(n_pix):
+            if leaking:
+                M[i] -= leak[i] * dt
+            d = L[i] - M[i]
+            busy[i] = (abs(Y[i] - L[i]) > 1e-6) | (d >= theta_on[i]) | (d <= -theta_off[i])
+    for i in range(start, n_pix):
+        if not busy[i]:
+            continue
+        if count[0] + _PER_PIXEL > cap or count[1] + _PER_PIXEL > cap or count[2] + 1 > cap:
+            return i
+        d = L[i] - M[i]
+        if abs(Y[i] - L[i]) > 1e-6 or d >= 2.0 * theta_on[i] or d <= -theta_off[i]:
+            y, l0 = Y[i], L[i]
+            l1 = y + (l0 - y) * np.exp(-dt / tau[i]) if lowpass else y
+            L[i] = l1
+            for c in range(2):
+                sign = 1 if c == 0 else -1
+                theta = theta_on[i] if c == 0 else theta_off[i]
+                n = int(np.floor(sign * (l1 - M[i]) / theta))
+                if n <= 0:
+                    continue
+                n = min(n, 10_000)
+                last_rel = max(last[i] - t0, -1.0)
+                run_max = -np.inf
+                emitted = 0
+                t_last = -np.inf
+                for k in range(1, n + 1):
+                    tk = 0.0
+                    if lowpass:
+                        level = M[i] + sign * k * theta
+                        if sign * (level - l0) > 0:
+                            tk = tau[i] * np.log(max((l0 - y) / (level - y), 1.0))
+                    tk = min(tk, dt)
+                    if refr > 0:  # t'_k = max(t_k, t'_{k-1} + refr), t'_0 = the last event
+                        s = tk - k * refr
+                        if k == 1:
+                            s = max(s, last_rel)
+                        run_max = max(run_max, s)
+                        tk = run_max + k * refr
+                    if tk < dt:
+                        e_pix[c, count[c]] = i
+                        e_t[c, count[c]] = t0 + tk
+                        count[c] += 1
+                        emitted += 1
+                        t_last = max(t_last, tk)
+                M[i] += sign * emitted * theta
+                if emitted:
+                    last[i] = t0 + t_last
+        elif d >= theta_on[i]:
+            excess = d - theta_on[i]
+            te = max(max(t1 - excess / max(leak[i], 1e-12), t0), last[i] + refr)
+            if te < t1:
+                M[i] += theta_on[i]
+                last[i] = te
+                e_pix[2, count[2]] = i
+                e_t[2, count[2]] = te
+                count[2] += 1
+    return n_pix
+
+
+if njit is not None:
+    _stable_order = njit(cache=True, nogil=True)(_stable_order)
+    _sorted_events = njit(cache=True, nogil=True)(_sorted_events)
+    _update_pixels = njit(cache=True, nogil=True)(_update_pixels)
+    _pixel_pass = njit(cache=True, nogil=True, error_model="numpy")(_pixel_pass)

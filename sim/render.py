@@ -2,8 +2,9 @@
 
 Shapes are drawn with anti-aliased coverage from the distance of each pixel
 centre to the shape, ``coverage = clip(r + 1/2 - d, 0, 1)`` (in output px),
-only on the shape's bounding box, so a frame costs tens of microseconds. The
-image is what the monitor shows; its value is relative luminance (1 = white).
+only on the shape's bounding box (compiled by numba when it is installed), so a
+frame costs a few microseconds. The image is what the monitor shows; its value
+is relative luminance (1 = white).
 """
 
 from __future__ import annotations
@@ -11,6 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+try:
+    from numba import njit
+except ImportError:  # then the drawing loops run as plain Python (slow, same arithmetic)
+    njit = None
 
 #: grey levels of the playfield (relative luminance)
 BACKGROUND, WALL, BUMPER, FLIPPER, BALL, LED_OFF, LED_ON = 0.1, 0.45, 0.55, 0.75, 1.0, 0.14, 0.9
@@ -56,43 +62,54 @@ class View:
         return rows, self.out
 
 
-def _patch(img, x0, y0, x1, y1):
-    h, w = img.shape
+def _bounds(h, w, x0, y0, x1, y1):
+    """The pixel rows ``i0..i1`` and columns ``j0..j1`` of ``img`` that the box may cover."""
     j0, j1 = max(int(np.floor(x0)), 0), min(int(np.ceil(x1)) + 1, w)
     i0, i1 = max(int(np.floor(y0)), 0), min(int(np.ceil(y1)) + 1, h)
-    if j0 >= j1 or i0 >= i1:
-        return None
     return i0, i1, j0, j1
 
 
+def _draw_disc(img, cx, cy, r, level):
+    h, w = img.shape
+    i0, i1, j0, j1 = _bounds(h, w, cx - r - 1, cy - r - 1, cx + r + 1, cy + r + 1)
+    for i in range(i0, i1):
+        dy = i + 0.5 - cy
+        for j in range(j0, j1):
+            dx = j + 0.5 - cx
+            cov = min(max(r + 0.5 - np.sqrt(dx * dx + dy * dy), 0.0), 1.0)
+            img[i, j] += cov * (level - img[i, j])
+
+
+def _draw_capsule(img, ax, ay, bx, by, r, level):
+    h, w = img.shape
+    i0, i1, j0, j1 = _bounds(h, w, min(ax, bx) - r - 1, min(ay, by) - r - 1, max(ax, bx) + r + 1,
+                             max(ay, by) + r + 1)
+    dx, dy = bx - ax, by - ay
+    ll = dx * dx + dy * dy
+    for i in range(i0, i1):
+        py = i + 0.5 - ay
+        for j in range(j0, j1):
+            px = j + 0.5 - ax
+            s = min(max((px * dx + py * dy) / ll, 0.0), 1.0) if ll > 0 else 0.0
+            ex, ey = px - s * dx, py - s * dy
+            cov = min(max(r + 0.5 - np.sqrt(ex * ex + ey * ey), 0.0), 1.0)
+            img[i, j] += cov * (level - img[i, j])
+
+
+if njit is not None:
+    _bounds = njit(cache=True, nogil=True, inline="always")(_bounds)
+    _draw_disc = njit(cache=True, nogil=True)(_draw_disc)
+    _draw_capsule = njit(cache=True, nogil=True)(_draw_capsule)
+
+
 def draw_disc(img: np.ndarray, cx: float, cy: float, r: float, level: float) -> None:
-    """Composite an anti-aliased disc (centre and radius in output px) onto ``img``."""
-    p = _patch(img, cx - r - 1, cy - r - 1, cx + r + 1, cy + r + 1)
-    if p is None:
-        return
-    i0, i1, j0, j1 = p
-    ys = np.arange(i0, i1, dtype=np.float32)[:, None] + 0.5 - cy
-    xs = np.arange(j0, j1, dtype=np.float32)[None, :] + 0.5 - cx
-    cov = np.clip(r + 0.5 - np.sqrt(xs * xs + ys * ys), 0.0, 1.0)
-    sub = img[i0:i1, j0:j1]
-    sub += cov * (level - sub)
+    """Composite an anti-aliased disc (centre and radius in output px) onto ``img``, in place."""
+    _draw_disc(img, float(cx), float(cy), float(r), float(level))
 
 
 def draw_capsule(img: np.ndarray, ax, ay, bx, by, r, level) -> None:
-    """Composite an anti-aliased capsule (output px) onto ``img``."""
-    p = _patch(img, min(ax, bx) - r - 1, min(ay, by) - r - 1, max(ax, bx) + r + 1, max(ay, by) + r + 1)
-    if p is None:
-        return
-    i0, i1, j0, j1 = p
-    ys = np.arange(i0, i1, dtype=np.float32)[:, None] + 0.5
-    xs = np.arange(j0, j1, dtype=np.float32)[None, :] + 0.5
-    dx, dy = bx - ax, by - ay
-    ll = dx * dx + dy * dy
-    s = np.clip(((xs - ax) * dx + (ys - ay) * dy) / ll, 0.0, 1.0) if ll > 0 else np.zeros_like(xs + ys)
-    d = np.sqrt((xs - ax - s * dx) ** 2 + (ys - ay - s * dy) ** 2)
-    cov = np.clip(r + 0.5 - d, 0.0, 1.0)
-    sub = img[i0:i1, j0:j1]
-    sub += cov * (level - sub)
+    """Composite an anti-aliased capsule (output px) onto ``img``, in place."""
+    _draw_capsule(img, float(ax), float(ay), float(bx), float(by), float(r), float(level))
 
 
 class Renderer:

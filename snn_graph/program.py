@@ -67,14 +67,22 @@ def load_events(path) -> np.ndarray:
 def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Events -> (step, neuron) spikes of a SpikeSource: step = floor(t / dt),
     neuron = y * width + x (plus height * width for ON events of a ``channels``
-    source), at most one spike per neuron per step."""
+    source), at most one spike per neuron per step, sorted by step then neuron."""
     events = check_events(events, f"input of {pop.name!r}")
     pol = pop.model.polarity
-    x, y, t = events["x"], events["y"], events["t"]
-    if pol in ("positive", "negative"):  # filter the fields, not the records (cheaper per package)
-        keep = events["p"] > 0 if pol == "positive" else events["p"] <= 0
-        x, y, t = x[keep], y[keep], t[keep]
     h, w = (1, pop.shape[0]) if len(pop.shape) == 1 else pop.shape[-2:]
+    dt_us = dt * 1000.0
+    whole = dt_us == int(dt_us)  # exact integer arithmetic for whole-µs steps
+    x, y, t, p = (events[f] for f in ("x", "y", "t", "p"))
+    if _spike_keys is not None and all(a.dtype.kind in "iu" for a in (x, y, t, p)):
+        key, bad = _spike_keys(x, y, t, p, _POLARITY_CODE[pol], w, h, whole, int(dt_us) if whole else 1,
+                               dt_us, pop.size)
+        if bad < 0:
+            return key // pop.size, key % pop.size
+    # the plain path: any field types, and the error that names the first event outside the population
+    if pol in ("positive", "negative"):  # filter the fields, not the records (cheaper per package)
+        keep = p > 0 if pol == "positive" else p <= 0
+        x, y, t, p = x[keep], y[keep], t[keep], p[keep]
     x = x.astype(np.int64)
     y = y.astype(np.int64)
     bad = (x.view(np.uint64) >= w) | (y.view(np.uint64) >= h)  # a negative coordinate is huge unsigned
@@ -85,18 +93,55 @@ def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.nd
             f"({int(bad.sum())} such events)",
             fix=f"crop or rescale the events to x < {w}, y < {h} (e.g. a region of interest)",
         )
-    dt_us = dt * 1000.0
-    if dt_us == int(dt_us):  # exact integer arithmetic for whole-µs steps
+    if whole:
         steps = t.astype(np.int64) // int(dt_us)
     else:
         steps = np.floor(t / dt_us).astype(np.int64)
     idx = y * w + x
     if pol == "channels":  # channel 0 OFF, channel 1 ON
-        idx = idx + (events["p"] > 0).astype(np.int64) * (h * w)
+        idx = idx + (p > 0).astype(np.int64) * (h * w)
     key = np.sort(steps * pop.size + idx)  # sorted unique (step, neuron): a sort beats np.unique on packages
     if len(key) > 1:
         key = key[np.concatenate(([True], key[1:] != key[:-1]))]
     return key // pop.size, key % pop.size
+
+
+_POLARITY_CODE = {"both": 0, "positive": 1, "negative": 2, "channels": 3}
+
+
+def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size):
+    """The sorted unique keys ``step * size + neuron`` of integer-typed events in one pass;
+    ``bad`` >= 0 when an event (kept by the polarity) lies outside the population."""
+    key = np.empty(len(t), np.int64)
+    n = 0
+    for k in range(len(t)):
+        on = p[k] > 0
+        if (pol == 1 and not on) or (pol == 2 and on):
+            continue
+        xk, yk = np.int64(x[k]), np.int64(y[k])
+        if xk < 0 or xk >= w or yk < 0 or yk >= h:
+            return key[:0], k
+        step = np.int64(t[k]) // dt_int if whole else np.int64(np.floor(t[k] / dt_us))
+        idx = yk * w + xk
+        if pol == 3 and on:
+            idx += h * w
+        key[n] = step * size + idx
+        n += 1
+    key = np.sort(key[:n])
+    m = 0
+    for k in range(n):
+        if m == 0 or key[k] != key[m - 1]:
+            key[m] = key[k]
+            m += 1
+    return key[:m], -1
+
+
+try:
+    from numba import njit
+
+    _spike_keys = njit(cache=True, nogil=True)(_spike_keys_py)
+except ImportError:  # the numpy path serves every input
+    _spike_keys = None
 
 
 @dataclass
@@ -199,6 +244,7 @@ class Program(ABC):
         self.graph = graph
         self.dt = graph.dt
         self.t = 0  # next step to simulate
+        self._sources = graph.sources()  # looked up once: step() is called per package in a closed loop
 
     @abstractmethod
     def reset(self) -> None: ...
@@ -233,7 +279,7 @@ class Program(ABC):
         end = self.t + n_steps
         for sp in spikes:
             for name, (steps, _) in sp.items():
-                if len(steps) and (steps.min() < self.t or steps.max() >= end):
+                if len(steps) and (steps[0] < self.t or steps[-1] >= end):  # sorted by step
                     bad = steps[(steps < self.t) | (steps >= end)][0]
                     raise InputError(
                         f"input of {name!r} has an event in step {bad}, outside the package's steps "
@@ -245,7 +291,7 @@ class Program(ABC):
         return recs if batched else recs[0]
 
     def _source_spikes(self, events) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        sources = self.graph.sources()
+        sources = self._sources
         if events is None:
             events = {}
         if isinstance(events, np.ndarray):
@@ -255,11 +301,10 @@ class Program(ABC):
             events = {sources[0].name: events}
         elif not isinstance(events, dict):
             check_events(events)  # says what an event array must be
-        names = {p.name for p in sources}
         for k in events:
-            if k not in names:
+            if not any(k == p.name for p in sources):
                 raise InputError(f"events given for {k!r}, which is not a SpikeSource population",
-                                 fix=f"sources: {', '.join(sorted(names))}")
+                                 fix=f"sources: {', '.join(sorted(p.name for p in sources))}")
         empty = (np.zeros(0, np.int64), np.zeros(0, np.int64))
         return {p.name: source_spikes(events[p.name], p, self.dt) if p.name in events else empty
                 for p in sources}

@@ -311,13 +311,8 @@ class TorchProgram(Program):
 
     def _engine_recording(self, times, gidx, n_steps):
         net = self.net
-        pop = (np.searchsorted(net.pop_off, gidx, side="right") - 1).astype(np.uint16)
-        order = np.argsort(pop, kind="stable")  # a radix sort; per population still sorted by (step, index)
-        cuts = np.searchsorted(pop[order], np.arange(len(net.names) + 1))
-        spikes = {}
-        for k, n in enumerate(net.names):
-            sel = order[cuts[k]:cuts[k + 1]]
-            spikes[n] = (times[sel], gidx[sel] - net.pop_off[k])
+        t_out, i_out, cuts = engine.split_by_population(times, gidx, net.pop_off)
+        spikes = {n: (t_out[cuts[k]:cuts[k + 1]], i_out[cuts[k]:cuts[k + 1]]) for k, n in enumerate(net.names)}
         return Recording(self.dt, self.t, n_steps, spikes)
 
     def _window(self, spikes, start, T):

@@ -1,0 +1,129 @@
+"""The compiled fast paths of the world and of a program's step (issue 14) against what they replace:
+the camera's pixel pass against the closed form of one pixel and across resumed buffers, its radix
+sort against numpy's stable sort, the numba drawing against the coverage formula, the spike keys
+of a source against the numpy path, and the engine's split of spikes by population."""
+
+import math
+
+import numpy as np
+import pytest
+
+import sim.camera as camera
+import snn_graph.program as program
+from backends.torch.engine import split_by_population
+from sim.camera import EventCamera, lin_log
+from sim.minimal import MinimalSim
+from sim.pipeline import record
+from sim.render import draw_capsule, draw_disc
+from snn_graph import Population, SpikeSource, make_events
+
+
+def test_one_pixel_crossings_follow_the_closed_form_with_refractory_pushback():
+    tau_s, refr, theta = None, 2e-3, 0.25
+    cam = EventCamera("evk4", shape=(1, 1), seed=0, sigma_thres=0.0, shot_noise_hz=0.0, leak_rate_hz=0.0,
+                      refractory_s=refr, cutoff_hz=300.0)
+    cam.set_frame(np.full((1, 1), 0.1), 0.0)
+    cam.advance(0.01)
+    m0, l0 = float(cam.M[0]), float(cam.L[0])
+    cam.set_frame(np.full((1, 1), 1.0), 0.01)
+    ev = np.concatenate([cam.advance(0.01 + 0.004 * (k + 1)) for k in range(10)])  # split across calls
+    y = float(lin_log(255.0))
+    tau_s = 1.0 / (2.0 * math.pi * 300.0) / min((255.0 + 20.0) / 275.0, 1.0)
+    want, prev = [], -1.0
+    for k in range(1, int((y - m0) / theta) + 1):
+        level = m0 + k * theta
+        t = 0.01 + (tau_s * math.log((l0 - y) / (level - y)) if level > l0 else 0.0)
+        prev = max(t, prev + refr) if prev >= 0 else t
+        want.append(prev)
+    assert (ev["p"] == 1).all() and len(ev) == len(want) >= 8
+    np.testing.assert_allclose(ev["t"], np.round(np.array(want) * 1e6), atol=1)
+    assert np.diff(ev["t"]).min() >= refr * 1e6 - 1  # the refractory period pushed the later ones back
+
+
+def test_pixel_pass_resumes_with_grown_buffers_to_the_same_events():
+    def run(shrink):
+        cam = EventCamera("davis346", shape=(128, 128), seed=4)
+        if shrink:  # buffers too small for one pixel: every call grows them and resumes
+            cam._ev_pix, cam._ev_t = cam._ev_pix[:, :1].copy(), cam._ev_t[:, :1].copy()
+        ev, _ = record(MinimalSim("line", 30, speed=1500, duration_s=0.5), 0.5, camera=cam)
+        return ev, cam
+    a, _ = run(False)
+    b, cam = run(True)
+    assert cam._ev_pix.shape[1] > camera._PER_PIXEL and len(a) > 10_000
+    assert len(a) == len(b) and (a == b).all()  # the leak drift is applied once, not again on resume
+
+
+@pytest.mark.parametrize("n, span", [(0, 1), (1, 1), (7, 1), (500, 300), (3000, 17_000), (1000, 2 ** 40)])
+def test_radix_order_is_numpys_stable_order(n, span):
+    rng = np.random.default_rng(n)
+    keys = rng.integers(0, span, n) + 10 ** 9
+    keys[: n // 3] = keys[0] if n else 0  # many ties: stability matters
+    assert (camera._stable_order(keys) == np.argsort(keys, kind="stable")).all()
+
+
+def test_drawn_shapes_follow_the_coverage_formula():
+    img = np.zeros((40, 50), np.float32)
+    draw_disc(img, 20.3, 17.8, 6.2, 0.8)
+    draw_capsule(img, 5.0, 30.0, 41.5, 36.0, 2.5, 0.5)
+    yy, xx = np.mgrid[0:40, 0:50] + 0.5
+    disc = np.clip(6.2 + 0.5 - np.hypot(xx - 20.3, yy - 17.8), 0, 1) * 0.8
+    dx, dy = 36.5, 6.0
+    s = np.clip(((xx - 5.0) * dx + (yy - 30.0) * dy) / (dx * dx + dy * dy), 0, 1)
+    cov = np.clip(2.5 + 0.5 - np.hypot(xx - 5.0 - s * dx, yy - 30.0 - s * dy), 0, 1)
+    want = disc + cov * (0.5 - disc)
+    np.testing.assert_allclose(img, want, atol=1e-6)
+    draw_disc(img, -50.0, -50.0, 3.0, 1.0)  # off the image: nothing drawn, no error
+    np.testing.assert_allclose(img, want, atol=1e-6)
+
+
+def test_changed_pixels_get_the_log_level_and_time_constant_of_set_frame():
+    cam = EventCamera("evk4", shape=(4, 4), seed=0)
+    cam.set_frame(np.full((4, 4), 0.1, np.float32), 0.0)
+    cam.advance(0.001)
+    img = np.linspace(0.0, 1.0, 16, dtype=np.float32).reshape(4, 4)
+    cam.set_frame(img, 0.001)
+    dn = np.clip(img.ravel(), 0.0, None) * 255.0
+    np.testing.assert_array_equal(cam.Y, lin_log(dn))
+    np.testing.assert_array_equal(cam.tau, 1.0 / (2.0 * math.pi * 300.0) / np.clip((dn + 20.0) / 275.0, 1e-3, 1.0))
+
+
+@pytest.mark.parametrize("polarity, shape", [("both", (128, 128)), ("both", (100,)), ("positive", (64, 64)),
+                                             ("negative", (64, 64)), ("channels", (2, 32, 32))])
+@pytest.mark.parametrize("dt", [1.0, 0.1, 0.3])
+def test_compiled_spike_keys_match_the_numpy_path(monkeypatch, polarity, shape, dt):
+    rng = np.random.default_rng(1)
+    pop = Population("in", shape, SpikeSource(polarity=polarity))
+    h, w = (1, shape[0]) if len(shape) == 1 else shape[-2:]
+    ev = make_events(rng.integers(0, w, 4000), rng.integers(0, h, 4000), rng.integers(0, 30_000, 4000),
+                     rng.integers(0, 2, 4000))
+    fast = program.source_spikes(ev, pop, dt)
+    monkeypatch.setattr(program, "_spike_keys", None)
+    slow = program.source_spikes(ev, pop, dt)
+    assert len(fast[0]) > 1000
+    for a, b in zip(fast, slow):
+        assert a.dtype == b.dtype and (a == b).all()
+
+
+def test_an_event_outside_the_source_is_named_by_both_paths(monkeypatch):
+    pop = Population("in", (16, 16), SpikeSource())
+    ev = make_events([1, 3, 40], [2, 2, 3], [0, 5, 9], [1, 0, 1])
+    with pytest.raises(program.InputError, match=r"event 2 at \(x=40, y=3\) lies outside population 'in'"):
+        program.source_spikes(ev, pop, 1.0)
+    monkeypatch.setattr(program, "_spike_keys", None)
+    with pytest.raises(program.InputError, match=r"event 2 at \(x=40, y=3\) lies outside population 'in'"):
+        program.source_spikes(ev, pop, 1.0)
+
+
+def test_split_by_population_keeps_each_populations_order():
+    rng = np.random.default_rng(2)
+    pop_off = np.array([0, 10, 10, 35, 60])  # an empty population among them
+    times = np.sort(rng.integers(0, 50, 400))
+    gidx = rng.integers(0, 60, 400)
+    order = np.lexsort((gidx, times))
+    times, gidx = times[order], gidx[order]
+    t, i, cuts = split_by_population(times, gidx, pop_off)
+    for k in range(4):
+        sel = (gidx >= pop_off[k]) & (gidx < pop_off[k + 1])
+        assert (t[cuts[k]:cuts[k + 1]] == times[sel]).all()
+        assert (i[cuts[k]:cuts[k + 1]] == gidx[sel] - pop_off[k]).all()
+    assert cuts[-1] == 400 and cuts[2] == cuts[1]
