@@ -81,12 +81,37 @@ def ball_cells(rec: Recording, width: int = 64, min_spikes: int = 1,
     ox = (idx % width).astype(np.float64)
     oy = (idx // width).astype(np.float64)
     if cluster_radius_cells is not None and len(idx) > 1:
-        near = (ox[:, None] - ox[None, :]) ** 2 + (oy[:, None] - oy[None, :]) ** 2 <= cluster_radius_cells ** 2
-        keep = near[int(np.argmax(near.sum(axis=1)))]
+        keep = _densest_cluster(ox, oy, float(cluster_radius_cells) ** 2)
         if keep.sum() < max(min_spikes, 1):
             return None
         ox, oy, steps = ox[keep], oy[keep], steps[keep]
     return ox, oy, steps
+
+
+def _densest_cluster(ox, oy, r2):
+    """The spikes within sqrt(r2) of the spike with the most such neighbours (the first on ties)."""
+    n = ox.shape[0]
+    best, best_count = 0, -1
+    for i in range(n):
+        c = 0
+        for j in range(n):
+            dx, dy = ox[i] - ox[j], oy[i] - oy[j]
+            c += dx * dx + dy * dy <= r2
+        if c > best_count:
+            best, best_count = i, c
+    keep = np.empty(n, np.bool_)
+    for j in range(n):
+        dx, dy = ox[best] - ox[j], oy[best] - oy[j]
+        keep[j] = dx * dx + dy * dy <= r2
+    return keep
+
+
+try:
+    from numba import njit
+
+    _densest_cluster = njit(cache=True, nogil=True)(_densest_cluster)
+except ImportError:  # plain Python: the same loops
+    pass
 
 
 def ball_position(rec: Recording, window: tuple[int, int] | None = None, width: int = 64,

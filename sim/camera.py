@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from snn_graph.program import EVENT_DTYPE
+from snn_graph.radix import stable_order
 
 try:
     from numba import njit
@@ -217,37 +218,9 @@ def _update_pixels(dn, dn_old, Y, tau, lin_dn, log_lin_dn, lowpass, c):
 _NO_PIX, _NO_T, _NO_POL = np.zeros(0, np.int64), np.zeros(0, np.float64), np.zeros(0, np.int8)
 
 
-def _stable_order(keys):
-    """The stable sorting permutation of int64 ``keys``: an LSD radix sort, one 8-bit pass per byte
-    of ``keys - keys.min()`` (a camera call spans at most a display frame, so mostly 2 passes)."""
-    n = keys.shape[0]
-    order = np.arange(n)
-    if n < 2:
-        return order
-    lo, hi = keys.min(), keys.max()
-    span = hi - lo
-    tmp = np.empty(n, np.int64)
-    counts = np.empty(257, np.int64)
-    shift = 0
-    while span >> shift:
-        counts[:] = 0
-        for k in range(n):
-            counts[((keys[order[k]] - lo) >> shift & 255) + 1] += 1
-        for b in range(256):
-            counts[b + 1] += counts[b]
-        for k in range(n):
-            o = order[k]
-            b = (keys[o] - lo) >> shift & 255
-            tmp[counts[b]] = o
-            counts[b] += 1
-        order, tmp = tmp, order
-        shift += 8
-    return order
-
-
 def _sorted_events(e_pix, e_t, count, nidx, tn, npol, cols):
     """The pixel pass's events (rows ON, OFF, leak), then the shot-noise events, as (x, y, t µs,
-    p) sorted stably by the time rounded to µs (the order ``make_events`` gives)."""
+    p) sorted stably by the time rounded to µs (the order ``make_events`` gives; a radix sort)."""
     n = count[0] + count[1] + count[2] + nidx.shape[0]
     pix = np.empty(n, np.int64)
     t_us = np.empty(n, np.int64)
@@ -264,7 +237,7 @@ def _sorted_events(e_pix, e_t, count, nidx, tn, npol, cols):
         t_us[j] = np.int64(np.rint(tn[q] * 1e6))
         pol[j] = npol[q]
         j += 1
-    order = _stable_order(t_us)
+    order = stable_order(t_us)
     x = np.empty(n, np.int16)
     y = np.empty(n, np.int16)
     t_out = np.empty(n, np.int64)
@@ -365,7 +338,6 @@ def _pixel_pass(L, M, Y, tau, theta_on, theta_off, leak, last, t0, t1, refr, low
 
 
 if njit is not None:
-    _stable_order = njit(cache=True, nogil=True)(_stable_order)
     _sorted_events = njit(cache=True, nogil=True)(_sorted_events)
     _update_pixels = njit(cache=True, nogil=True)(_update_pixels)
     _pixel_pass = njit(cache=True, nogil=True, error_model="numpy")(_pixel_pass)

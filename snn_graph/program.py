@@ -127,17 +127,13 @@ def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size):
             idx += h * w
         key[n] = step * size + idx
         n += 1
-    key = np.sort(key[:n])
-    m = 0
-    for k in range(n):
-        if m == 0 or key[k] != key[m - 1]:
-            key[m] = key[k]
-            m += 1
-    return key[:m], -1
+    return sorted_unique(key[:n]), -1
 
 
 try:
     from numba import njit
+
+    from .radix import sorted_unique
 
     _spike_keys = njit(cache=True, nogil=True)(_spike_keys_py)
 except ImportError:  # the numpy path serves every input

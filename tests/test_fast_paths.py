@@ -1,6 +1,6 @@
 """The compiled fast paths of the world and of a program's step (issue 14) against what they replace:
-the camera's pixel pass against the closed form of one pixel and across resumed buffers, its radix
-sort against numpy's stable sort, the numba drawing against the coverage formula, the spike keys
+the camera's pixel pass against the closed form of one pixel and across resumed buffers, the radix
+sorts against numpy's stable sort and unique, the numba drawing against the coverage formula, the spike keys
 of a source against the numpy path, and the engine's split of spikes by population."""
 
 import math
@@ -16,6 +16,7 @@ from sim.minimal import MinimalSim
 from sim.pipeline import record
 from sim.render import draw_capsule, draw_disc
 from snn_graph import Population, SpikeSource, make_events
+from snn_graph.radix import sorted_unique, stable_order
 
 
 def test_one_pixel_crossings_follow_the_closed_form_with_refractory_pushback():
@@ -54,11 +55,12 @@ def test_pixel_pass_resumes_with_grown_buffers_to_the_same_events():
 
 
 @pytest.mark.parametrize("n, span", [(0, 1), (1, 1), (7, 1), (500, 300), (3000, 17_000), (1000, 2 ** 40)])
-def test_radix_order_is_numpys_stable_order(n, span):
+def test_radix_sorts_are_numpys_stable_sort_and_unique(n, span):
     rng = np.random.default_rng(n)
     keys = rng.integers(0, span, n) + 10 ** 9
     keys[: n // 3] = keys[0] if n else 0  # many ties: stability matters
-    assert (camera._stable_order(keys) == np.argsort(keys, kind="stable")).all()
+    assert (stable_order(keys) == np.argsort(keys, kind="stable")).all()
+    assert (sorted_unique(keys) == np.unique(keys)).all()
 
 
 def test_drawn_shapes_follow_the_coverage_formula():
@@ -127,3 +129,16 @@ def test_split_by_population_keeps_each_populations_order():
         assert (t[cuts[k]:cuts[k + 1]] == times[sel]).all()
         assert (i[cuts[k]:cuts[k + 1]] == gidx[sel] - pop_off[k]).all()
     assert cuts[-1] == 400 and cuts[2] == cuts[1]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_densest_cluster_is_the_neighbour_count_argmax(seed):
+    from pinball_model.decode import _densest_cluster
+
+    rng = np.random.default_rng(seed)
+    ox = np.concatenate([rng.integers(20, 26, 40), rng.integers(0, 64, 30)]).astype(np.float64)
+    oy = np.concatenate([rng.integers(30, 36, 40), rng.integers(0, 64, 30)]).astype(np.float64)
+    near = (ox[:, None] - ox[None, :]) ** 2 + (oy[:, None] - oy[None, :]) ** 2 <= 25.0
+    want = near[int(np.argmax(near.sum(axis=1)))]
+    got = _densest_cluster(ox, oy, 25.0)
+    assert (got == want).all() and got[:40].mean() > 0.9 and got[40:].mean() < 0.5

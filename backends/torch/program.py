@@ -268,6 +268,12 @@ class TorchProgram(Program):
 
         net = self.net
         offsets = net.offsets
+        if self.batch == 1 and n_steps <= ENGINE_PIECE and len(spikes[0]) == 1:
+            # a closed loop's package: one compiled call, no bar, no pieces
+            (name, (steps, idx)), = spikes[0].items()
+            ot, oi = self.streams[0].advance(self.t, n_steps, steps.astype(np.int64, copy=False),
+                                             (idx + offsets[name]).astype(np.int64, copy=False))
+            return [self._engine_recording(ot, oi, n_steps)]
         src = []
         for sp in spikes:  # source spikes in the global index space, sorted by step then index
             if len(sp) == 1:  # one source: already sorted so

@@ -1,0 +1,79 @@
+"""LSD radix sorts of int64 keys, compiled by numba when it is installed.
+
+Event streams and per-package spike keys span a small range (a package's steps
+times a population's size, a camera call's microseconds), so one 8-bit pass
+per byte of ``max - min`` beats a comparison sort: two or three passes over a
+few thousand keys. Both sorts are stable and match numpy's ``kind="stable"``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    from numba import njit
+except ImportError:  # the same loops run as plain Python
+    njit = None
+
+
+def stable_order(keys):
+    """The stable sorting permutation of int64 ``keys`` (``np.argsort(keys, kind="stable")``)."""
+    n = keys.shape[0]
+    order = np.arange(n)
+    if n < 2:
+        return order
+    lo = keys.min()
+    span = keys.max() - lo
+    tmp = np.empty(n, np.int64)
+    counts = np.empty(257, np.int64)
+    shift = 0
+    while span >> shift:
+        counts[:] = 0
+        for k in range(n):
+            counts[((keys[order[k]] - lo) >> shift & 255) + 1] += 1
+        for b in range(256):
+            counts[b + 1] += counts[b]
+        for k in range(n):
+            o = order[k]
+            b = (keys[o] - lo) >> shift & 255
+            tmp[counts[b]] = o
+            counts[b] += 1
+        order, tmp = tmp, order
+        shift += 8
+    return order
+
+
+def sorted_unique(keys):
+    """The distinct values of int64 ``keys``, ascending (``np.unique(keys)``)."""
+    n = keys.shape[0]
+    a = keys.copy()
+    if n < 2:
+        return a
+    lo = a.min()
+    span = a.max() - lo
+    tmp = np.empty(n, np.int64)
+    counts = np.empty(257, np.int64)
+    shift = 0
+    while span >> shift:
+        counts[:] = 0
+        for k in range(n):
+            counts[((a[k] - lo) >> shift & 255) + 1] += 1
+        for b in range(256):
+            counts[b + 1] += counts[b]
+        for k in range(n):
+            b = (a[k] - lo) >> shift & 255
+            tmp[counts[b]] = a[k]
+            counts[b] += 1
+        a, tmp = tmp, a
+        shift += 8
+    m = 1
+    for k in range(1, n):
+        if a[k] != a[m - 1]:
+            a[m] = a[k]
+            m += 1
+    return a[:m]
+
+
+if njit is not None:
+    stable_order = njit(cache=True, nogil=True)(stable_order)
+    sorted_unique = njit(cache=True, nogil=True)(sorted_unique)
