@@ -11,6 +11,9 @@ wall time). Torch runs on one thread (one core) unless --threads says more.
 On the CPU the torch target runs its exact event-driven engine (``kernel="engine"``,
 the default) and, for comparison in the same run, the fused window kernel it
 replaced (``kernel="cpu"``). Batched engine streams run on threads (all cores).
+The single-stream engine also runs the same input as the closed loop feeds it:
+``step()`` once per 14 ms package, the packages cut before the timing (the
+loop hands over a package's events).
 
 Brian2 runtime (numpy) runs the 8 inputs one after the other; Brian2
 cpp_standalone runs them as one batch of 8 streams in one binary: timed as a
@@ -40,6 +43,24 @@ def timed(fn):
     t0 = time.perf_counter()
     out = fn()
     return out, time.perf_counter() - t0
+
+
+#: the closed loop's package length (AECP packages of the paper's game average 12-17 ms)
+PACKAGE_MS = 14
+
+
+def _packages(events, duration_ms, package_ms):
+    """``events`` cut into consecutive packages of ``package_ms``: [(events, duration_ms), ...]."""
+    cuts = np.searchsorted(events["t"], np.arange(0, int(duration_ms) + package_ms, package_ms) * 1000)
+    return [(events[cuts[k]:cuts[k + 1]], float(min(package_ms, int(duration_ms) - t0)))
+            for k, t0 in enumerate(range(0, int(duration_ms), package_ms))]
+
+
+def _in_packages(prog, packages):
+    """A run as the closed loop does it: reset, then one ``step()`` per package."""
+    prog.reset()
+    for events, n in packages:
+        prog.step(events, n)
 
 
 def main():
@@ -91,6 +112,12 @@ def main():
                     name = {"engine": " engine", "cpu": " window kernel (before)", "torch": ""}[kernel]
                     label = f"torch {device}{name} {dtype}" + ("" if B == 1 else f", batch {B} (aggregate)")
                     rows.append((label, B, total, wall))
+                    if B == 1 and kernel == "engine":  # the closed loop's way: step() per 14 ms package
+                        cut = [_packages(e, d, PACKAGE_MS) for e, d in inputs]
+                        pk = lambda: [_in_packages(prog, c) for c in cut]  # noqa: E731
+                        pk()
+                        _, wall = timed(pk)
+                        rows.append((f"{label}, step() per {PACKAGE_MS} ms package", 1, sim_ms, wall))
 
     if not args.no_brian2:
         try:
