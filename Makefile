@@ -45,6 +45,8 @@ test: $(STAMP) lava-env
 bench: $(STAMP)
 	$(PY) benchmarks/speed.py --json benchmarks/results/speed.json
 	$(PY) benchmarks/scaling.py --out benchmarks/results/scaling
+	$(PY) benchmarks/sim_speed.py --seconds 20
+	$(PY) benchmarks/loop_profile.py --out benchmarks/results/loop_profile.md
 
 # Mutation testing of the modules that carry the semantics ([tool.mutmut] in pyproject.toml names them and
 # the fast tests), not part of CI. All ~5,900 mutants take hours on 2 cores; SAMPLE=30 runs a seeded random

@@ -178,3 +178,19 @@ def test_every_exact_backend_gives_the_experiments_the_same_numbers(parallel, tm
         assert mine.keys() == torch_.keys() and len(mine) >= 4, exp
         for cell in mine:
             assert mine[cell] == torch_[cell], (exp, cell)
+
+
+def test_a_resumed_reproduce_removes_only_the_temporaries_of_dead_writers(tmp_path):
+    from snn_compile.reproduce_command import remove_stale_temporaries
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (tmp_path / "binary_gate").mkdir()
+    stale = tmp_path / "binary_gate" / f".binary_gate_economy.tmp-{dead.pid}.png"
+    live = tmp_path / f".report.tmp-{os.getpid()}.md"
+    keep = [tmp_path / "binary_gate" / "binary_gate_economy.png", tmp_path / ".notes.md"]
+    for f in [stale, live] + keep:
+        f.write_text("x")
+    assert remove_stale_temporaries(tmp_path) == [stale]
+    assert not stale.exists() and live.exists() and all(f.exists() for f in keep)
+    assert remove_stale_temporaries(tmp_path / "missing") == []
