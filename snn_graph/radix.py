@@ -45,33 +45,15 @@ def stable_order(keys):
 
 def sorted_unique(keys):
     """The distinct values of int64 ``keys``, ascending (``np.unique(keys)``)."""
-    n = keys.shape[0]
-    a = keys.copy()
-    if n < 2:
-        return a
-    lo = a.min()
-    span = a.max() - lo
-    tmp = np.empty(n, np.int64)
-    counts = np.empty(257, np.int64)
-    shift = 0
-    while span >> shift:
-        counts[:] = 0
-        for k in range(n):
-            counts[((a[k] - lo) >> shift & 255) + 1] += 1
-        for b in range(256):
-            counts[b + 1] += counts[b]
-        for k in range(n):
-            b = (a[k] - lo) >> shift & 255
-            tmp[counts[b]] = a[k]
-            counts[b] += 1
-        a, tmp = tmp, a
-        shift += 8
-    m = 1
-    for k in range(1, n):
-        if a[k] != a[m - 1]:
-            a[m] = a[k]
+    order = stable_order(keys)
+    out = np.empty(keys.shape[0], np.int64)
+    m = 0
+    for k in range(keys.shape[0]):
+        v = keys[order[k]]
+        if m == 0 or v != out[m - 1]:
+            out[m] = v
             m += 1
-    return a[:m]
+    return out[:m]
 
 
 if njit is not None:
