@@ -25,7 +25,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from snn_graph.atomic import write_text
+from snn_graph.atomic import remove_stale, write_text
 from snn_graph.cache import source_fingerprint
 
 from .base import EXPERIMENTS, cell_key
@@ -184,6 +184,9 @@ def run(names, out_dir, quick: bool = False, backend: str = "torch", workers: in
             raise GraphError(f"unknown experiment {n!r}", fix=f"known: {', '.join(exps)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    litter = remove_stale(out)
+    if litter:
+        log(f"removed {len(litter)} temporary file(s) that an interrupted run left in {out}")
     fp = source_fingerprint()
     todo, done, stale = [], {}, 0
     for n in names:

@@ -123,8 +123,9 @@ class EventCamera:
         self.leak = p.leak_rate_hz * np.maximum(self.rng.normal(1.0, p.sigma_leak, n), 0.0) * self.theta_on
         self._phase = self.rng.uniform(0.0, 1.0, n)  # leak phases, spread so leaks are not synchronous
         self._ev_pix = np.empty((3, 4 * _PER_PIXEL), np.int64)  # event buffers of the pixel pass
-        self._busy = np.zeros(n, np.bool_)
         self._ev_t = np.empty((3, 4 * _PER_PIXEL), np.float64)
+        self._busy = np.zeros(n, np.bool_)  # its scratch: the pixels that may emit
+        self._consts = None  # set_frame's time-constant constants, in the frames' dtype
         self.L = None
         self.t = None
 
@@ -136,31 +137,27 @@ class EventCamera:
             raise ValueError(f"display image has shape {img.shape}, the camera ROI is {self.shape}")
         dn = np.clip(img.ravel(), 0.0, None) * p.white_dn
         if self.L is None:  # at rest on the first image; memorised level a random fraction below
-            self.Y = lin_log(dn, p.lin_log_dn)
+            self.Y, self.tau = np.empty(len(dn)), np.zeros(len(dn))
+            self._dn = np.full(len(dn), np.nan, dn.dtype)  # equal to no level: every pixel is set
+            self._set_levels(dn)
             self.L = self.Y.copy()
             self.M = self.L - self._phase * self.theta_on
             self.last = np.full(self.L.shape, -1.0)
             self.t = float(t_s)
-            self._set_tau(dn, np.arange(len(dn)))
             return
         if t_s > self.t + 1e-12:
             raise ValueError("set_frame: advance the camera to the frame's time first")
-        # the pixels whose level changed get their new log level and time constant (one compiled pass;
-        # the same float32 / float64 steps as lin_log and _set_tau)
-        tau0 = 1.0 / (2.0 * math.pi * p.cutoff_hz) if p.cutoff_hz else 0.0
-        _update_pixels(dn, self._dn, self.Y, self.tau, p.lin_log_dn, math.log(p.lin_log_dn),
-                       p.cutoff_hz is not None, np.array([20.0, 275.0, 1e-3, 1.0, tau0], dn.dtype))
+        self._set_levels(dn)
 
-    def _set_tau(self, dn, idx):
+    def _set_levels(self, dn):
+        """The pixels whose level changed get their log level ``lin_log(dn)`` and time constant
+        (v2e: darker pixels are slower), in one compiled pass, computed in the frame's precision."""
         p = self.params
-        if not hasattr(self, "tau"):
-            self.tau = np.zeros(len(dn))
-            self._dn = dn.copy()
-        self._dn[idx] = dn[idx]
-        if p.cutoff_hz is None:
-            return
-        i01 = np.clip((dn[idx] + 20.0) / 275.0, 1e-3, 1.0)  # v2e: darker pixels are slower
-        self.tau[idx] = 1.0 / (2.0 * math.pi * p.cutoff_hz) / i01
+        if self._consts is None or self._consts.dtype != dn.dtype:
+            tau0 = 1.0 / (2.0 * math.pi * p.cutoff_hz) if p.cutoff_hz else 0.0
+            self._consts = np.array([20.0, 275.0, 1e-3, 1.0, tau0], dn.dtype)
+        _update_pixels(dn, self._dn, self.Y, self.tau, p.lin_log_dn, math.log(p.lin_log_dn),
+                       p.cutoff_hz is not None, self._consts)
 
     # -- events ------------------------------------------------------------
     def advance(self, t_s: float) -> np.ndarray:
@@ -200,9 +197,9 @@ class EventCamera:
 
 
 def _update_pixels(dn, dn_old, Y, tau, lin_dn, log_lin_dn, lowpass, c):
-    """``set_frame`` for the pixels whose display level ``dn`` differs from ``dn_old``; ``c``: the
-    constants 20, 275, 1e-3, 1 and tau0 of the time constant, in ``dn``'s type (numpy computes it
-    in the frame's precision)."""
+    """``_set_levels`` for the pixels whose display level ``dn`` differs from ``dn_old``; ``c``: the
+    constants 20, 275, 1e-3, 1 and tau0 of the time constant, in ``dn``'s type (the precision numpy
+    gives ``(dn + 20) / 275`` on the frame)."""
     for i in range(dn.shape[0]):
         d = dn[i]
         if d == dn_old[i]:

@@ -63,7 +63,7 @@ class View:
 
 
 def _bounds(h, w, x0, y0, x1, y1):
-    """The pixel rows ``i0..i1`` and columns ``j0..j1`` of ``img`` that the box may cover."""
+    """The pixel rows ``i0..i1`` and columns ``j0..j1`` of an ``h`` x ``w`` image that the box may cover."""
     j0, j1 = max(int(np.floor(x0)), 0), min(int(np.ceil(x1)) + 1, w)
     i0, i1 = max(int(np.floor(y0)), 0), min(int(np.ceil(y1)) + 1, h)
     return i0, i1, j0, j1

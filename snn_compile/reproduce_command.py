@@ -2,38 +2,7 @@
 
 from __future__ import annotations
 
-import os
-import re
 import time
-from pathlib import Path
-
-#: a temporary file of ``snn_graph.atomic.atomic_path``: ``.<stem>.tmp-<pid><suffix>`` beside its target
-_TEMPORARY = re.compile(r"^\..+\.tmp-(\d+)(\.[^.]*)?$")
-
-
-def remove_stale_temporaries(folder) -> list[Path]:
-    """Remove the temporary files that writers killed mid-write (SIGKILL, a lost machine) left in
-    ``folder``: those whose process no longer runs. A resumed run would never read them (the target was
-    never replaced), but they are litter in a results folder. Returns what was removed."""
-    removed = []
-    folder = Path(folder)
-    if not folder.is_dir():
-        return removed
-    for f in folder.rglob(".*.tmp-*"):
-        m = _TEMPORARY.match(f.name)
-        if not m or not f.is_file():
-            continue
-        pid = int(m.group(1))
-        try:
-            os.kill(pid, 0)
-            continue  # its writer still runs
-        except ProcessLookupError:
-            pass
-        except PermissionError:
-            continue  # another user's live process
-        f.unlink(missing_ok=True)
-        removed.append(f)
-    return removed
 
 
 def reproduce(args) -> int:
@@ -44,9 +13,6 @@ def reproduce(args) -> int:
             print(f"{name:<22} {exp.title}")
         return 0
     names = [n for n in (args.only or "").split(",") if n]
-    stale = remove_stale_temporaries(args.out)
-    if stale:
-        print(f"removed {len(stale)} temporary file(s) that an interrupted run left in {args.out}")
     t0 = time.perf_counter()
     report = run(names, args.out, quick=args.quick, backend=args.backend, workers=args.workers,
                  cluster=args.cluster, progress=not args.no_progress)

@@ -123,7 +123,7 @@ def test_split_by_population_keeps_each_populations_order():
     gidx = rng.integers(0, 60, 400)
     order = np.lexsort((gidx, times))
     times, gidx = times[order], gidx[order]
-    t, i, cuts = split_by_population(times, gidx, pop_off)
+    t, i, cuts = split_by_population(times, gidx, np.repeat(np.arange(4), np.diff(pop_off)), pop_off)
     for k in range(4):
         sel = (gidx >= pop_off[k]) & (gidx < pop_off[k + 1])
         assert (t[cuts[k]:cuts[k + 1]] == times[sel]).all()

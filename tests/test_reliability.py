@@ -181,7 +181,7 @@ def test_every_exact_backend_gives_the_experiments_the_same_numbers(parallel, tm
 
 
 def test_a_resumed_reproduce_removes_only_the_temporaries_of_dead_writers(tmp_path):
-    from snn_compile.reproduce_command import remove_stale_temporaries
+    from snn_graph.atomic import remove_stale
 
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
@@ -191,6 +191,6 @@ def test_a_resumed_reproduce_removes_only_the_temporaries_of_dead_writers(tmp_pa
     keep = [tmp_path / "binary_gate" / "binary_gate_economy.png", tmp_path / ".notes.md"]
     for f in [stale, live] + keep:
         f.write_text("x")
-    assert remove_stale_temporaries(tmp_path) == [stale]
+    assert remove_stale(tmp_path) == [stale]
     assert not stale.exists() and live.exists() and all(f.exists() for f in keep)
-    assert remove_stale_temporaries(tmp_path / "missing") == []
+    assert remove_stale(tmp_path / "missing") == []

@@ -442,24 +442,22 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
     return out_t[:n_out], out_i[:n_out]
 
 
-def split_by_population(times, gidx, pop_off):
+def split_by_population(times, gidx, pop_of, pop_off):
     """Spikes (step, global index), sorted by step then index, split by population: the steps
     and local indices grouped by population (each group still sorted), and the cuts between
-    the groups (a counting sort; ``pop_off``: the populations' first global indices)."""
+    the groups (a counting sort; ``pop_of``: each global index's population, ``pop_off``: the
+    populations' first global indices)."""
     n_pop = pop_off.shape[0] - 1
     cuts = np.zeros(n_pop + 1, np.int64)
-    pop = np.empty(gidx.shape[0], np.int64)
     for k in range(gidx.shape[0]):
-        p = np.searchsorted(pop_off, gidx[k], side="right") - 1
-        pop[k] = p
-        cuts[p + 1] += 1
+        cuts[pop_of[gidx[k]] + 1] += 1
     for p in range(n_pop):
         cuts[p + 1] += cuts[p]
     pos = cuts[:-1].copy()
     t_out = np.empty(gidx.shape[0], np.int64)
     i_out = np.empty(gidx.shape[0], np.int64)
     for k in range(gidx.shape[0]):
-        p = pop[k]
+        p = pop_of[gidx[k]]
         t_out[pos[p]] = times[k]
         i_out[pos[p]] = gidx[k] - pop_off[p]
         pos[p] += 1

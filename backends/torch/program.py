@@ -317,7 +317,7 @@ class TorchProgram(Program):
 
     def _engine_recording(self, times, gidx, n_steps):
         net = self.net
-        t_out, i_out, cuts = engine.split_by_population(times, gidx, net.pop_off)
+        t_out, i_out, cuts = engine.split_by_population(times, gidx, net.pop_of, net.pop_off)
         spikes = {n: (t_out[cuts[k]:cuts[k + 1]], i_out[cuts[k]:cuts[k + 1]]) for k, n in enumerate(net.names)}
         return Recording(self.dt, self.t, n_steps, spikes)
 
