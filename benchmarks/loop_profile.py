@@ -42,8 +42,8 @@ STAGES = [
     (loop, "retime", "retime to steps", 0),
     (program.Program, "step", "program.step", 0),
     (program.Program, "_source_spikes", "source spikes", 1),
-    (engine.Stream, "advance", "engine (compiled)", 1),
-    (torch_program.TorchProgram, "_engine_recording", "split by population", 1),
+    (engine.Stream, "advance_split", "engine and split by population (compiled)", 1),
+    (torch_program.TorchProgram, "_split_recording", "recording", 1),
     (decoder.LoopDecoder, "decode", "decoder", 0),
     (policy.StrikePolicy, "act", "policy", 0),
 ]

@@ -4,7 +4,8 @@ One process run, the same input for every backend: a ball (radius 15 px)
 crossing the 128x128 input at 500 px/s, once in each of the 8 directions
 (3.5 s of simulated time). Batched torch runs B streams at once, stream b
 seeing direction b mod 8; their figure is aggregate (B x simulated time per
-wall time). Torch runs on one thread (one core) unless --threads says more.
+wall time), and each batched engine row is also set against one stream
+running the same B streams one after another (the same work). Torch runs on one thread (one core) unless --threads says more.
 
     .venv/bin/python benchmarks/speed.py [--batches 1 2 16] [--threads 1] [--no-brian2] [--cython] [--json OUT.json]
 
@@ -70,12 +71,16 @@ def main():
     ap.add_argument("--no-brian2", action="store_true", help="leave Brian2 out")
     ap.add_argument("--cython", action="store_true", help="also Brian2 runtime with cython (compiles for minutes)")
     ap.add_argument("--json", metavar="OUT.json", help="also write the rows as JSON, to compare across commits")
+    ap.add_argument("--repeat", type=int, default=5,
+                    help="time each torch engine row this many times and keep the fastest (default 5; a row "
+                         "takes tens of ms, so one timing is mostly the machine's noise)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     graph = load_pinball()
     inputs = [moving_disc(a, 500) for a in DIRECTIONS]
     sim_ms = sum(d for _, d in inputs)
     rows = []
+    same_work = []  # (batched row, its speed over one stream's on the same streams one after another)
 
     ref = ReferenceProgram(graph, progress=False)
     _, wall = timed(lambda: [ref.run(e, d) for e, d in inputs])
@@ -108,15 +113,21 @@ def main():
                     run()  # warm-up (allocations, CUDA context)
                     if device == "cuda":
                         torch.cuda.synchronize()
-                    _, wall = timed(run)
+                    wall = min(timed(run)[1] for _ in range(args.repeat if kernel == "engine" else 1))
                     name = {"engine": " engine", "cpu": " window kernel (before)", "torch": ""}[kernel]
                     label = f"torch {device}{name} {dtype}" + ("" if B == 1 else f", batch {B} (aggregate)")
                     rows.append((label, B, total, wall))
+                    if B > 1 and kernel == "engine":  # against one stream running the same streams in turn
+                        one = TorchProgram(graph, dtype=dtype, device=device, progress=False, kernel=kernel)
+                        turn = lambda: [one.run(e, dur) for e in streams]  # noqa: E731
+                        turn()
+                        alone = min(timed(turn)[1] for _ in range(args.repeat))
+                        same_work.append((label, alone / wall))
                     if B == 1 and kernel == "engine":  # the closed loop's way: step() per 14 ms package
                         cut = [_packages(e, d, PACKAGE_MS) for e, d in inputs]
                         pk = lambda: [_in_packages(prog, c) for c in cut]  # noqa: E731
                         pk()
-                        _, wall = timed(pk)
+                        wall = min(timed(pk)[1] for _ in range(args.repeat))
                         rows.append((f"{label}, step() per {PACKAGE_MS} ms package", 1, sim_ms, wall))
 
     if not args.no_brian2:
@@ -148,13 +159,17 @@ def main():
     for label, _, total, wall in rows:
         speed = total / wall
         print(f"{label:<56}{total:>9.0f}{wall:>9.2f}{speed / 1000:>13.2f}{speed / base:>13.2f}x")
+    for label, ratio in same_work:
+        print(f"{label}: {ratio:.2f}x one stream running the same {label.split('batch ')[1].split(' ')[0]} "
+              f"streams one after another")
     if args.json:
         import json
 
         out = {"machine": platform.machine(), "numpy": np.__version__, "threads": args.threads,
                "rows": [{"backend": label, "streams": B, "sim_ms": total, "wall_s": wall,
                          "x_real_time": total / wall / 1000, "vs_reference": total / wall / base}
-                        for label, B, total, wall in rows]}
+                        for label, B, total, wall in rows],
+               "batch_vs_one_stream_same_work": dict(same_work)}
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)
         print(f"wrote {args.json}")

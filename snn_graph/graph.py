@@ -40,7 +40,7 @@ class Population:
 
     @property
     def size(self) -> int:
-        return int(np.prod(self.shape))
+        return math.prod(self.shape)  # not np.prod: a closed loop asks once per package, and numpy costs µs
 
     @property
     def params(self) -> dict:

@@ -6,6 +6,7 @@ fields ``x``, ``y``, ``t`` (microseconds) and ``p`` (polarity, 1 = ON).
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,17 +69,20 @@ def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.nd
     """Events -> (step, neuron) spikes of a SpikeSource: step = floor(t / dt),
     neuron = y * width + x (plus height * width for ON events of a ``channels``
     source), at most one spike per neuron per step, sorted by step then neuron."""
-    events = check_events(events, f"input of {pop.name!r}")
     pol = pop.model.polarity
     h, w = (1, pop.shape[0]) if len(pop.shape) == 1 else pop.shape[-2:]
     dt_us = dt * 1000.0
     whole = dt_us == int(dt_us)  # exact integer arithmetic for whole-µs steps
-    x, y, t, p = (events[f] for f in ("x", "y", "t", "p"))
-    if _spike_keys is not None and all(a.dtype.kind in "iu" for a in (x, y, t, p)):
-        key, bad = _spike_keys(x, y, t, p, _POLARITY_CODE[pol], w, h, whole, int(dt_us) if whole else 1,
-                               dt_us, pop.size)
+    if _spike_keys is not None and isinstance(events, np.ndarray) and events.ndim == 1 \
+            and _integer_fields(events.dtype):
+        # one compiled pass; it stops at the first event that is not fine (outside the population, or
+        # before t = 0), and the plain path below then says what is wrong with it
+        steps, idx, bad = _spike_keys(events["x"], events["y"], events["t"], events["p"], _POLARITY_CODE[pol], w, h,
+                                      whole, int(dt_us) if whole else 1, dt_us, pop.size)
         if bad < 0:
-            return key // pop.size, key % pop.size
+            return steps, idx
+    events = check_events(events, f"input of {pop.name!r}")
+    x, y, t, p = (events[f] for f in ("x", "y", "t", "p"))
     # the plain path: any field types, and the error that names the first event outside the population
     if pol in ("positive", "negative"):  # filter the fields, not the records (cheaper per package)
         keep = p > 0 if pol == "positive" else p <= 0
@@ -109,25 +113,42 @@ def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.nd
 _POLARITY_CODE = {"both": 0, "positive": 1, "negative": 2, "channels": 3}
 
 
+@functools.lru_cache(maxsize=64)
+def _integer_fields(dtype: np.dtype) -> bool:
+    """Whether an event dtype has scalar integer fields x, y, t, p (what the compiled pass reads; the
+    answer depends on the dtype only, so a closed loop asks once, not per package)."""
+    names = dtype.names or ()
+    return all(f in names and dtype[f].shape == () and dtype[f].kind in "iu" for f in ("x", "y", "t", "p"))
+
+
 def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size):
-    """The sorted unique keys ``step * size + neuron`` of integer-typed events in one pass;
-    ``bad`` >= 0 when an event (kept by the polarity) lies outside the population."""
+    """(steps, neurons) of integer-typed events, sorted by step then neuron, each pair once: the sorted
+    unique keys ``step * size + neuron``, in one pass. ``bad`` >= 0 when event ``bad`` has a negative time
+    or (kept by the polarity) lies outside the population."""
     key = np.empty(len(t), np.int64)
     n = 0
     for k in range(len(t)):
+        if t[k] < 0:
+            return key[:0], key[:0], k
         on = p[k] > 0
         if (pol == 1 and not on) or (pol == 2 and on):
             continue
         xk, yk = np.int64(x[k]), np.int64(y[k])
         if xk < 0 or xk >= w or yk < 0 or yk >= h:
-            return key[:0], k
+            return key[:0], key[:0], k
         step = np.int64(t[k]) // dt_int if whole else np.int64(np.floor(t[k] / dt_us))
         idx = yk * w + xk
         if pol == 3 and on:
             idx += h * w
         key[n] = step * size + idx
         n += 1
-    return sorted_unique(key[:n]), -1
+    key = sorted_unique(key[:n])
+    steps = np.empty(key.shape[0], np.int64)
+    neurons = np.empty(key.shape[0], np.int64)
+    for k in range(key.shape[0]):
+        steps[k] = key[k] // size
+        neurons[k] = key[k] - steps[k] * size
+    return steps, neurons, -1
 
 
 try:
@@ -262,7 +283,7 @@ class Program(ABC):
                 f"this program runs {self.batch} stream(s) but got {len(streams)} input(s)",
                 fix=f"pass a list of {self.batch} event arrays" if self.batch > 1 else "pass one event array",
             )
-        spikes = [self._source_spikes(e) for e in streams]
+        spikes = self._map(self._source_spikes, streams)
         if duration_ms is None:
             last = max((int(s[0].max()) for sp in spikes for s in sp.values() if len(s[0])), default=self.t - 1)
             n_steps = max(last + 1 - self.t, 0)
@@ -285,6 +306,10 @@ class Program(ABC):
         recs = self._advance(spikes, n_steps)
         self.t = end
         return recs if batched else recs[0]
+
+    def _map(self, fn, items) -> list:
+        """``[fn(x) for x in items]``, one item per stream; a target with threads runs them on those."""
+        return [fn(x) for x in items]
 
     def _source_spikes(self, events) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         sources = self._sources

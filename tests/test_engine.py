@@ -137,3 +137,57 @@ def test_a_recurrent_wta_and_batched_streams_equal_the_reference():
     for ev, got in zip(streams, batched):
         want = ReferenceProgram(g).run(ev, 300.0)
         assert got.same_spikes(want) and len(want.times("wta")) > 10
+
+
+
+def test_all_to_all_blocks_sum_as_the_reference_does():
+    """An all-to-all projection is delivered a spike's whole row at once (as the DS populations
+    reach the angle readout; a population-to-one too, the DS
+    populations reaching the WTA). Two all-to-all routes share a receptor (each summed apart, then added in
+    route order), a third has its receptor alone, a one-to-one route is no block: spikes and
+    membranes equal the reference's."""
+    from snn_graph import AllToAll, PopulationToOne
+
+    lif = LIF(**{**LIF_PARAMS, "tau_syn_E": 7.0, "tau_syn_I": 3.0})
+    pops = {"a": Population("a", (3,), SpikeSource()), "b": Population("b", (2,), SpikeSource()),
+            "c": Population("c", (5,), SpikeSource()), "out": Population("out", (5,), lif)}
+    projs = [Projection("a", "out", AllToAll(), "excitatory", 0.1, 1.0),
+             Projection("b", "out", AllToAll(), "excitatory", 0.7 / 3, 2.0),
+             Projection("a", "out", AllToAll(), "inhibitory", 0.3, 1.0),
+             Projection("c", "out", OneToOne(), "inhibitory", 0.2, 1.0),
+             Projection("c", "out", PopulationToOne(target=3), "excitatory", 0.15, 1.0)]
+    g = Graph(pops, projs)
+    prog = engine(g)
+    assert [tuple(b) for b in prog.net.r_block] == [(0, 5), (0, 5), (0, 5), (-1, 0), (3, 1)]
+    rng = np.random.default_rng(3)
+    ev = {n: events_at([(int(s), int(x)) for s, x in zip(np.sort(rng.integers(0, 200, 60)),
+                                                          rng.integers(0, pops[n].size, 60))], width=pops[n].size)
+          for n in ("a", "b", "c")}
+    want, got = same_as_reference(g, ev, 300)
+    assert len(want.times("out")) > 10
+
+
+def test_a_reset_forgets_parked_states_and_wakes_only_what_moves():
+    """A reset rewrites nothing per neuron: it starts a new epoch, and a neuron woken after it
+    starts from v_init, not from the state it was parked in before. Neurons whose first update
+    from v_init moves them (here: v_init off rest) start active; the resting ones parked."""
+    from snn_graph import AllToAll
+
+    lif = LIF(**LIF_PARAMS)
+    pops = {"src": Population("src", (1,), SpikeSource()), "n": Population("n", (1,), lif),
+            "off": Population("off", (2,), LIF(**LIF_PARAMS, v_init=-70.0))}
+    g = Graph(pops, [Projection("src", "n", OneToOne(), "excitatory", 2.0, 1.0),
+                     Projection("n", "off", AllToAll(), "excitatory", 0.01, 1.0)])
+    prog = engine(g)
+    net, st = prog.net, prog.streams[0]
+    j = net.offsets["n"]
+    assert list(net.awake) == [net.offsets["off"], net.offsets["off"] + 1]
+    prog.run({"src": events_at([(5, 0)])}, 800)  # fires, creeps back to rest, parks
+    assert st.slot_of[j] < 0 and st.store[j, 0] != net.v_init[j]  # parked off v_init: a stale state to forget
+    prog.reset()
+    assert st.active == 2
+    prog.step({"src": events_at([(3, 0)])}, 10.0)
+    ref = ReferenceProgram(g, record_v=["n", "off"]).run({"src": events_at([(3, 0)])}, 10.0)
+    assert st.slot[0, st.slot_of[j]] == ref.v["n"][9, 0]
+    for k in range(2):
+        assert st.slot[0, st.slot_of[net.offsets["off"] + k]] == ref.v["off"][9, k]

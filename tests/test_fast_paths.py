@@ -116,6 +116,16 @@ def test_an_event_outside_the_source_is_named_by_both_paths(monkeypatch):
         program.source_spikes(ev, pop, 1.0)
 
 
+def test_a_negative_timestamp_is_refused_by_both_paths(monkeypatch):
+    pop = Population("in", (16, 16), SpikeSource(polarity="positive"))
+    ev = make_events([1, 3, 4], [2, 2, 3], [0, 5, 9], [1, 0, 1])
+    ev["t"][1] = -5  # on an event the polarity drops: still refused, as check_events refuses it
+    for keys in (program._spike_keys, None):
+        monkeypatch.setattr(program, "_spike_keys", keys)
+        with pytest.raises(program.InputError, match="negative timestamps"):
+            program.source_spikes(ev, pop, 1.0)
+
+
 def test_split_by_population_keeps_each_populations_order():
     rng = np.random.default_rng(2)
     pop_off = np.array([0, 10, 10, 35, 60])  # an empty population among them

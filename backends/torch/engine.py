@@ -8,23 +8,26 @@ one stream by a whole package or run. Per step it
    neurons ascending, synapses in expansion (CSR) order — straight into the
    post neurons' receptor inputs: no dense per-window input arrays. A
    receptor fed by several routes sums each route apart first, as the
-   reference does;
+   reference does. A route whose every row reaches the same contiguous posts
+   (all-to-all, population-to-one) adds each spike's row over that range at
+   once, a vectorised add;
 2. updates only the *active* neurons. A neuron becomes active when input
    reaches it and leaves the set once a step without input left its whole
    state (v, refractory timer, currents, TDE latch) unchanged: the no-input
    update is then a fixed point, and skipping it is exact. Exact rest is one
    such point; a membrane stuck a few ulps from rest (where
-   ``alpha - exp_tc * (alpha - v)`` rounds back to v) is another;
-3. sorts the step's spikes (few, so an insertion sort) so that the next
-   delivery visits them in ascending order, and keeps the last ``max_delay``
-   steps' spikes in a ring.
+   ``alpha - exp_tc * (alpha - v)`` rounds back to v) is another. The few
+   slots that fired or reached a fixed point are found 8 flags at a time;
+3. sorts each population's spikes (few, so mostly an insertion sort) so that
+   the next delivery visits them in ascending order, and keeps the last
+   ``max_delay`` steps' spikes in a ring.
 
 Neurons are indexed over all populations (sources included, so one index
 space serves delivery and recording). Each population's active neurons sit
 in contiguous *slots* within its own index range, updated in one branch-free
 pass with the population's constants as scalars, which the compiler
-vectorises; parked neurons keep their state in a per-neuron store. Float32
-runs the same code on float32 arrays (close, not exact).
+vectorises; parked neurons keep their state in a per-neuron store, one cache
+line each. Float32 runs the same code on float32 arrays (close, not exact).
 """
 
 from __future__ import annotations
@@ -84,10 +87,17 @@ class Network:
             self.v_init[self.pop_off[k]:self.pop_off[k + 1]] = c.v_init
         self.stateful = np.flatnonzero(self.kind[self.pop_of] > 0).astype(np.int64)
         self._routes(graph)
+        # the neurons whose first update (no input can arrive in step 0) changes their state: the others
+        # start parked, which is exact (skipping a fixed point's update) and makes a reset cheap
+        self.awake = self.stateful
+        probe = Stream(self)
+        probe.advance(0, 1, np.zeros(0, np.int64), np.zeros(0, np.int64))
+        self.awake = np.sort(np.concatenate([probe.slot_neuron[self.pop_off[p]:self.pop_off[p] + probe.n_act[p]]
+                                             for p in range(P)] + [np.zeros(0, np.int64)]))
 
     def _routes(self, graph: Graph):
         index = {n: k for k, n in enumerate(self.names)}
-        pre_pop, post_off, rec, delay, indptr_off, syn_off = [], [], [], [], [], []
+        pre_pop, post_off, rec, delay, indptr_off, syn_off, block = [], [], [], [], [], [], []
         indptrs, posts, weights = [], [], []
         n_ind = n_syn = 0
         feeds: dict = {}
@@ -105,6 +115,7 @@ class Network:
                 indptr_off.append(n_ind)
                 syn_off.append(n_syn)
                 indptrs.append(ip)
+                block.append(_block(ip, np.asarray(post, np.int64)))
                 posts.append(np.asarray(post, np.int64))
                 weights.append(np.asarray(w, np.float64))
                 n_ind += len(ip)
@@ -116,10 +127,22 @@ class Network:
         self.r_pre_pop, self.r_post_off, self.r_rec, self.r_delay = i64(pre_pop), i64(post_off), i64(rec), i64(delay)
         self.r_indptr_off, self.r_syn_off = i64(indptr_off), i64(syn_off)
         self.r_shared = np.asarray(shared, np.bool_)
+        self.r_block = np.array(block, np.int64).reshape(-1, 2)  # (first post, count), or (-1, 0)
         self.indptr = np.concatenate(indptrs) if indptrs else np.zeros(1, np.int64)
         self.syn_post = np.concatenate(posts) if posts else np.zeros(0, np.int64)
         self.syn_w = (np.concatenate(weights) if weights else np.zeros(0)).astype(self.dtype)
         self.max_delay = max(delay, default=1)
+
+
+def _block(indptr: np.ndarray, post: np.ndarray) -> tuple[int, int]:
+    """(first, count) when every pre neuron with synapses reaches the same posts first .. first + count - 1,
+    in that order (an all-to-all block: the DS populations into the angle readout); (-1, 0) otherwise."""
+    lengths = np.diff(indptr)
+    n = int(lengths.max(initial=0))
+    if n == 0 or np.any(lengths[lengths > 0] != n):
+        return -1, 0
+    rows = post.reshape(-1, n)
+    return (int(rows[0, 0]), n) if np.all(rows == rows[0, 0] + np.arange(n)) else (-1, 0)
 
 
 class Stream:
@@ -131,14 +154,20 @@ class Stream:
     def __init__(self, net: Network):
         self.net = net
         f, N, L = net.dtype, net.n, net.max_delay + 1
-        self.store = np.empty((6, N), f)  # parked v, I0, I1, I2, m, trig_old
-        self.store_refract = np.empty(N, np.int64)
-        self.slot = np.empty((9, N), f)  # per slot: v, I0, I1, I2, m, trig_old, input 0, 1, 2
+        # parked v, I0, I1, I2, m, trig_old, refractory timer: one neuron's in one cache line, valid where
+        # its stamp is the stream's epoch (the last entry; a reset starts a new one, so every neuron's
+        # parked state is then v_init and zeros, with nothing rewritten)
+        self.store = np.empty((N, 8), f)
+        self.stamp = np.full(N + 1, -1, np.int64)
+        self.stamp[N] = 0
+        self.slot = np.zeros((9, N), f)  # per slot: v, I0, I1, I2, m, trig_old, input 0, 1, 2 (a free slot's are 0)
         self.slot_refract = np.empty(N, np.int64)
-        self.slot_flags = np.zeros(N, np.int64)  # 1: fired this step, 2: at a fixed point
+        # per slot, 1: fired this step, 2: at a fixed point; bytes, read 8 at a time (padded to whole words)
+        self.slot_flags = np.zeros(-(-N // 8) * 8, np.uint8)
+        self.flagged = np.empty(N, np.int64)
         self.slot_neuron = np.empty(N, np.int64)
-        self.slot_of = np.empty(N, np.int64)
-        self.n_act = np.empty(len(net.names), np.int64)
+        self.slot_of = np.full(N, -1, np.int64)
+        self.n_act = np.zeros(len(net.names), np.int64)
         self.tmp = np.zeros(N, f)  # zero between routes
         self.touched = np.zeros(N, np.bool_)
         self.touch = np.empty(N, np.int64)
@@ -150,53 +179,65 @@ class Stream:
 
     def reset(self):
         net = self.net
-        _reset(net.v_init, self.bounds, self.work, net.stateful, net.pop_of, net.pop_off, *self._state())
+        _reset(net.awake, self.bounds, self.work, net.pop_of, net.pop_off, *self._state())
 
     def _state(self):
-        return (self.store, self.store_refract, self.slot, self.slot_refract, self.slot_neuron, self.slot_of,
-                self.n_act)
+        return (self.store, self.stamp, self.net.v_init, self.slot, self.slot_refract, self.slot_neuron,
+                self.slot_of, self.n_act)
 
     def advance(self, t0: int, n_steps: int, src_steps: np.ndarray, src_idx: np.ndarray):
         """Steps t0 .. t0 + n_steps - 1; source spikes as (step, global index) sorted by step then index.
         Returns the spikes of every population as (step, global index), sorted the same way."""
+        return _advance(t0, n_steps, src_steps, src_idx, *self._args())
+
+    def advance_split(self, t0: int, n_steps: int, src_steps: np.ndarray, src_idx: np.ndarray):
+        """``advance`` and then ``split_by_population`` in one compiled call (a closed loop's package)."""
+        return _advance_split(t0, n_steps, src_steps, src_idx, *self._args())
+
+    def _args(self):
         n = self.net
-        return _advance(t0, n_steps, src_steps, src_idx, n.pop_off, n.pop_of, n.kind, n.const, n.T_refract,
-                        n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay, n.r_indptr_off, n.r_syn_off, n.r_shared,
-                        n.indptr, n.syn_post, n.syn_w, self.tmp, self.touched, self.touch, self.ring, self.bounds,
-                        self.spk, self.work, self.slot_flags, *self._state())
+        return (n.pop_off, n.pop_of, n.kind, n.const, n.T_refract, n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay,
+                n.r_indptr_off, n.r_syn_off, n.r_shared, n.r_block, n.indptr, n.syn_post, n.syn_w, self.tmp,
+                self.touched, self.touch, self.ring, self.bounds, self.spk, self.work, self.slot_flags, self.flagged,
+                *self._state())
 
     @property
     def active(self) -> int:
         return int(self.n_act.sum())
 
 
-def _activate(j, pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron, slot_of, n_act):
+def _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot_neuron, slot_of, n_act):
     """Give neuron j the next slot of its population, with its parked state (a free slot's inputs are 0)."""
     p = pop_of[j]
     s = pop_off[p] + n_act[p]
     n_act[p] += 1
     slot_of[j] = s
-    for r in range(6):
-        slot[r, s] = store[r, j]
-    slot_refract[s] = store_refract[j]
+    if stamp[j] == stamp[stamp.shape[0] - 1]:
+        for r in range(6):
+            slot[r, s] = store[j, r]
+        slot_refract[s] = np.int64(store[j, 6])
+    else:  # not parked since the last reset
+        slot[0, s] = v_init[j]
+        for r in range(1, 6):
+            slot[r, s] = 0.0
+        slot_refract[s] = 0
     slot_neuron[s] = j
     return s
 
 
-def _reset(v_init, bounds, work, stateful, pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron,
+def _reset(awake, bounds, work, pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot_neuron,
            slot_of, n_act):
-    """Every neuron at v_init with zero currents; every stateful one active for its first update
-    (it leaves at once if that is a fixed point). One compiled call, so streams reset in parallel."""
-    store[0, :] = v_init
-    store[1:, :] = 0.0
-    store_refract[:] = 0
-    slot[6:, :] = 0.0  # a free slot's inputs are 0
-    slot_of[:] = -1
-    n_act[:] = 0
+    """Every neuron at v_init with zero currents, the ``awake`` ones active; the work is the
+    active slots', not the network's (a new epoch makes every parked state stale at once)."""
+    for p in range(n_act.shape[0]):
+        for s in range(pop_off[p], pop_off[p] + n_act[p]):  # their inputs are 0: the last update cleared them
+            slot_of[slot_neuron[s]] = -1
+        n_act[p] = 0
+    stamp[stamp.shape[0] - 1] += 1
     bounds[:, :] = 0
     work[:] = 0
-    for u in range(stateful.shape[0]):
-        _activate(stateful[u], pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron, slot_of, n_act)
+    for u in range(awake.shape[0]):
+        _activate(awake[u], pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot_neuron, slot_of, n_act)
 
 
 def _membrane(current, v, refract, R, v_rest, exp_tc, v_thresh, v_reset, T_refract):
@@ -298,12 +339,14 @@ def _insertion_sort(a, n):
 
 
 def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_refract,
-             r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared, indptr, syn_post, syn_w,
-             tmp, touched, touch, ring, bounds, spk, work, flags,
-             store, store_refract, slot, slot_refract, slot_neuron, slot_of, n_act):
+             r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
+             r_block, indptr, syn_post, syn_w,
+             tmp, touched, touch, ring, bounds, spk, work, flags, flagged,
+             store, stamp, v_init, slot, slot_refract, slot_neuron, slot_of, n_act):
     L = ring.shape[0]
     P = pop_off.shape[0] - 1
     n_routes = r_pre_pop.shape[0]
+    words = flags.view(np.uint64)
     cap = 1024 + 4 * src_idx.shape[0]
     out_t = np.empty(cap, np.int64)
     out_i = np.empty(cap, np.int64)
@@ -328,6 +371,30 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
             so = r_syn_off[q]
             pre0 = pop_off[p]
             shared = r_shared[q]
+            if r_block[q, 1] > 0:
+                # an all-to-all block: each spike's row added over the posts' range at once (vectorised),
+                # summed apart from the other routes and then added, as a shared receptor's routes are
+                j0 = post0 + r_block[q, 0]
+                nb = r_block[q, 1]
+                hit = False
+                for u in range(a, b):
+                    i = ring[rs, u] - pre0
+                    s0 = so + indptr[io + i]
+                    if indptr[io + i + 1] == indptr[io + i]:
+                        continue
+                    hit = True
+                    work[1] += nb
+                    for e in range(nb):
+                        tmp[j0 + e] += syn_w[s0 + e]
+                if hit:
+                    for j in range(j0, j0 + nb):
+                        x = slot_of[j]
+                        if x < 0:
+                            x = _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract,
+                                          slot_neuron, slot_of, n_act)
+                        inp[np.uint64(x)] += tmp[j]
+                        tmp[j] = 0.0
+                continue
             n_touch = 0
             for u in range(a, b):
                 i = ring[rs, u] - pre0
@@ -347,7 +414,7 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
                         j = post0 + syn_post[s]
                         x = slot_of[j]
                         if x < 0:
-                            x = _activate(j, pop_of, pop_off, store, store_refract, slot, slot_refract,
+                            x = _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract,
                                           slot_neuron, slot_of, n_act)
                         inp[np.uint64(x)] += syn_w[s]
             if shared:  # this route summed apart, then added, as the reference adds route by route
@@ -355,7 +422,7 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
                     j = touch[u]
                     x = slot_of[j]
                     if x < 0:
-                        x = _activate(j, pop_of, pop_off, store, store_refract, slot, slot_refract, slot_neuron,
+                        x = _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot_neuron,
                                       slot_of, n_act)
                     inp[np.uint64(x)] += tmp[j]
                     tmp[j] = 0.0
@@ -375,21 +442,28 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
             else:
                 _update_lif(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[6, lo:hi],
                             slot[7, lo:hi], slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
-            s = lo
-            while s < hi:
-                fl = flags[s]
-                if fl == 0:
-                    s += 1
+            # the flagged slots, found 8 flags at a time (few are flagged: the spikes and the parked)
+            n_fl = 0
+            for wd in range(lo >> 3, (hi + 7) >> 3):
+                if words[wd] == 0:
                     continue
-                if fl & 1:
+                for s in range(max(wd << 3, lo), min((wd << 3) + 8, hi)):  # bytes outside lo..hi are stale
+                    if flags[s] != 0:
+                        flagged[n_fl] = s
+                        n_fl += 1
+            # descending, so the last slot, moved into a parked one's place, is never still to be seen
+            sp0 = n_spk
+            for u in range(n_fl - 1, -1, -1):
+                s = flagged[u]
+                if flags[s] & 1:
                     spk[n_spk] = slot_neuron[s]
                     n_spk += 1
-                    s += 1
                     continue
                 j = slot_neuron[s]  # at a fixed point: park it, move the last slot here
                 for r in range(6):
-                    store[r, j] = slot[r, s]
-                store_refract[j] = slot_refract[s]
+                    store[j, r] = slot[r, s]
+                store[j, 6] = slot_refract[s]
+                stamp[j] = stamp[stamp.shape[0] - 1]
                 slot_of[j] = -1
                 hi -= 1
                 if s < hi:
@@ -399,12 +473,13 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
                     flags[s] = flags[hi]
                     slot_neuron[s] = slot_neuron[hi]
                     slot_of[slot_neuron[s]] = s
+            # this population's spikes ascending (populations come in index order, so the step's are too)
+            if n_spk - sp0 < 32:
+                _insertion_sort(spk[sp0:n_spk], n_spk - sp0)
+            else:
+                spk[sp0:n_spk].sort()
             n_act[p] = hi - lo
-        # 3. this step's spikes, ascending, merged with the sources', into the ring
-        if n_spk < 48:
-            _insertion_sort(spk, n_spk)
-        else:
-            spk[:n_spk] = np.sort(spk[:n_spk])
+        # 3. this step's spikes (ascending) merged with the sources', into the ring
         q_end = q_src
         while q_end < src_steps.shape[0] and src_steps[q_end] == t:
             q_end += 1
@@ -442,6 +517,11 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
     return out_t[:n_out], out_i[:n_out]
 
 
+def _advance_split(t0, n_steps, src_steps, src_idx, pop_off, pop_of, *rest):
+    times, gidx = _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, *rest)
+    return split_by_population(times, gidx, pop_of, pop_off)
+
+
 def split_by_population(times, gidx, pop_of, pop_off):
     """Spikes (step, global index), sorted by step then index, split by population: the steps
     and local indices grouped by population (each group still sorted), and the cuts between
@@ -475,3 +555,4 @@ if njit is not None:
     _update_tde = njit(cache=True, nogil=True, inline="always")(_update_tde)
     _update_lif = njit(cache=True, nogil=True, inline="always")(_update_lif)
     _advance = njit(cache=True, nogil=True)(_advance)
+    _advance_split = njit(cache=True, nogil=True)(_advance_split)

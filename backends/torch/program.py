@@ -23,6 +23,7 @@ windows and streaming packages of any length give identical results.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -271,9 +272,9 @@ class TorchProgram(Program):
         if self.batch == 1 and n_steps <= ENGINE_PIECE and len(spikes[0]) == 1:
             # a closed loop's package: one compiled call, no bar, no pieces
             (name, (steps, idx)), = spikes[0].items()
-            ot, oi = self.streams[0].advance(self.t, n_steps, steps.astype(np.int64, copy=False),
-                                             (idx + offsets[name]).astype(np.int64, copy=False))
-            return [self._engine_recording(ot, oi, n_steps)]
+            split = self.streams[0].advance_split(self.t, n_steps, steps.astype(np.int64, copy=False),
+                                                  (idx + offsets[name]).astype(np.int64, copy=False))
+            return [self._split_recording(*split, n_steps)]
         src = []
         for sp in spikes:  # source spikes in the global index space, sorted by step then index
             if len(sp) == 1:  # one source: already sorted so
@@ -289,36 +290,41 @@ class TorchProgram(Program):
         bar = None if quiet else tqdm(total=n_steps, desc="torch engine", unit="step", leave=False, disable=None)
         outs = [([], []) for _ in range(self.batch)]
 
-        def piece(b, t0, n):
+        def piece(b, t0, n, last):
             s, i = src[b]
             lo, hi = np.searchsorted(s, [t0, t0 + n])
             ot, oi = self.streams[b].advance(t0, n, s[lo:hi], i[lo:hi])
             outs[b][0].append(ot)
             outs[b][1].append(oi)
+            if last:  # the stream's recording, in the same task (one hand-over per piece, none more)
+                ts, ix = outs[b]
+                return self._engine_recording(np.concatenate(ts), np.concatenate(ix), n_steps)
 
-        pool = _pool(self.batch)
-        for t0 in range(self.t, self.t + n_steps, ENGINE_PIECE):
+        recs = None
+        starts = list(range(self.t, self.t + n_steps, ENGINE_PIECE)) or [self.t]  # 0 steps: one empty piece
+        for t0 in starts:
             n = min(ENGINE_PIECE, self.t + n_steps - t0)
-            if pool is None:
-                piece(0, t0, n)
-            else:
-                list(pool.map(lambda b: piece(b, t0, n), range(self.batch)))
+            last = t0 == starts[-1]
+            recs = _parallel(lambda b: piece(b, t0, n, last), self.batch)
             if bar is not None:
                 bar.update(n)
         if bar is not None:
             bar.close()
+        return recs
 
-        def recording(b):
-            ts, ix = outs[b]
-            return self._engine_recording(np.concatenate(ts or [np.zeros(0, np.int64)]),
-                                          np.concatenate(ix or [np.zeros(0, np.int64)]), n_steps)
-
-        return [recording(0)] if pool is None else list(pool.map(recording, range(self.batch)))
+    def _map(self, fn, items):
+        """The streams' source spikes on the engine's threads (a batch's conversion is per stream too)."""
+        if self.kernel != "engine":
+            return [fn(x) for x in items]
+        return _parallel(lambda b: fn(items[b]), len(items))
 
     def _engine_recording(self, times, gidx, n_steps):
         net = self.net
-        t_out, i_out, cuts = engine.split_by_population(times, gidx, net.pop_of, net.pop_off)
-        spikes = {n: (t_out[cuts[k]:cuts[k + 1]], i_out[cuts[k]:cuts[k + 1]]) for k, n in enumerate(net.names)}
+        return self._split_recording(*engine.split_by_population(times, gidx, net.pop_of, net.pop_off), n_steps)
+
+    def _split_recording(self, t_out, i_out, cuts, n_steps):
+        c = cuts.tolist()  # Python ints slice faster than numpy's
+        spikes = {n: (t_out[c[k]:c[k + 1]], i_out[c[k]:c[k + 1]]) for k, n in enumerate(self.net.names)}
         return Recording(self.dt, self.t, n_steps, spikes)
 
     def _window(self, spikes, start, T):
@@ -487,17 +493,26 @@ class TorchProgram(Program):
 ENGINE_PIECE = 2048  # steps per compiled engine call
 
 
-def _pool(batch: int):
-    """Threads for the engine's streams (None for one stream): one per core, shared by the programs."""
+def _parallel(fn, n: int) -> list:
+    """``[fn(b) for b in range(n)]`` on all cores: the streams cut into one contiguous share per core, the
+    calling thread running the first share and the pool's threads the others. Shares, not a queue of
+    streams: a queue lets a thread that woke first take a second stream while a core sits idle."""
     global _POOL
-    if batch == 1:
-        return None
+    cores = os.cpu_count() or 1
+    if n == 1 or cores == 1:
+        return [fn(b) for b in range(n)]
     if _POOL is None:
-        import os
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOL = ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="snn-engine")
-    return _POOL
+        _POOL = ThreadPoolExecutor(max_workers=cores - 1, thread_name_prefix="snn-engine")
+    k = min(cores, n)
+    cuts = [n * c // k for c in range(k + 1)]
+    share = lambda c: [fn(b) for b in range(cuts[c], cuts[c + 1])]  # noqa: E731
+    futures = [_POOL.submit(share, c) for c in range(1, k)]
+    out = share(0)
+    for f in futures:
+        out += f.result()
+    return out
 
 
 _POOL = None
