@@ -313,6 +313,8 @@ class Program(ABC):
 
     def _source_spikes(self, events) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         sources = self._sources
+        if len(sources) == 1 and isinstance(events, np.ndarray):  # one source, one array: a closed loop's package
+            return {sources[0].name: source_spikes(events, sources[0], self.dt)}
         if events is None:
             events = {}
         if isinstance(events, np.ndarray):

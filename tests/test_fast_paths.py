@@ -152,3 +152,24 @@ def test_densest_cluster_is_the_neighbour_count_argmax(seed):
     want = near[int(np.argmax(near.sum(axis=1)))]
     got = _densest_cluster(ox, oy, 25.0)
     assert (got == want).all() and got[:40].mean() > 0.9 and got[40:].mean() < 0.5
+
+
+@pytest.mark.parametrize("dt", [1.0, 0.1, 0.3])
+def test_compiled_retime_matches_the_numpy_path(monkeypatch, dt):
+    from closed_loop import loop
+
+    rng = np.random.default_rng(4)
+    for _ in range(40):
+        n = int(rng.integers(1, 600))
+        ts = int(rng.integers(0, 10**9))
+        te = ts + int(rng.integers(0, 40_000))
+        ev = make_events(rng.integers(0, 128, n), rng.integers(0, 128, n), np.sort(rng.integers(ts, te + 1, n)),
+                         rng.integers(0, 2, n))
+        step0, d = int(rng.integers(0, 10**6)), int(rng.integers(1, 30))
+        fast = loop.retime(ev, ts, te, step0, d, dt)
+        with monkeypatch.context() as m:
+            m.setattr(loop, "_retime_t", None)
+            slow = loop.retime(ev, ts, te, step0, d, dt)
+        assert fast.dtype == slow.dtype and (fast == slow).all()
+        lo = step0 * dt * 1000.0
+        assert (fast["t"] >= np.floor(lo)).all() and (fast["t"] <= lo + d * dt * 1000.0 - 1).all()

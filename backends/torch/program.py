@@ -498,7 +498,7 @@ def _parallel(fn, n: int) -> list:
     calling thread running the first share and the pool's threads the others. Shares, not a queue of
     streams: a queue lets a thread that woke first take a second stream while a core sits idle."""
     global _POOL
-    cores = os.cpu_count() or 1
+    cores = _CORES
     if n == 1 or cores == 1:
         return [fn(b) for b in range(n)]
     if _POOL is None:
@@ -516,6 +516,7 @@ def _parallel(fn, n: int) -> list:
 
 
 _POOL = None
+_CORES = os.cpu_count() or 1  # asked once: the call reads /sys, ~3 µs, and a closed loop steps per package
 
 
 def compile_torch(graph: Graph, **options) -> TorchProgram:
