@@ -292,6 +292,8 @@ class TorchProgram(Program):
 
         def piece(b, t0, n, last):
             s, i = src[b]
+            if last and not outs[b][0]:  # the whole call in one piece: the engine splits the spikes too
+                return self._split_recording(*self.streams[b].advance_split(t0, n, s, i), n_steps)
             lo, hi = np.searchsorted(s, [t0, t0 + n])
             ot, oi = self.streams[b].advance(t0, n, s[lo:hi], i[lo:hi])
             outs[b][0].append(ot)
