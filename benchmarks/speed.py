@@ -5,9 +5,11 @@ crossing the 128x128 input at 500 px/s, once in each of the 8 directions
 (3.5 s of simulated time). Batched torch runs B streams at once, stream b
 seeing direction b mod 8; their figure is aggregate (B x simulated time per
 wall time), and each batched engine row is also set against one stream
-running the same B streams one after another (the same work). Torch runs on one thread (one core) unless --threads says more.
+running the same B streams one after another (the same work). Torch runs on
+one thread (one core) unless --threads says more.
 
-    .venv/bin/python benchmarks/speed.py [--batches 1 2 16] [--threads 1] [--no-brian2] [--cython] [--json OUT.json]
+    .venv/bin/python benchmarks/speed.py [--batches 1 2 16] [--threads 1] [--repeat 5] [--no-brian2] [--cython]
+        [--json OUT.json]
 
 On the CPU the torch target runs its exact event-driven engine (``kernel="engine"``,
 the default) and, for comparison in the same run, the fused window kernel it

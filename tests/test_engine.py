@@ -143,28 +143,31 @@ def test_a_recurrent_wta_and_batched_streams_equal_the_reference():
 def test_all_to_all_blocks_sum_as_the_reference_does():
     """An all-to-all projection is delivered a spike's whole row at once (as the DS populations
     reach the angle readout; a population-to-one too, the DS
-    populations reaching the WTA). Two all-to-all routes share a receptor (each summed apart, then added in
-    route order), a third has its receptor alone, a one-to-one route is no block: spikes and
-    membranes equal the reference's."""
+    populations reaching the WTA). Routes that share a receptor are each summed apart, then added in
+    route order; one block has its receptor alone; a one-to-one route is no block. The spikes
+    equal the reference's."""
     from snn_graph import AllToAll, PopulationToOne
 
     lif = LIF(**{**LIF_PARAMS, "tau_syn_E": 7.0, "tau_syn_I": 3.0})
     pops = {"a": Population("a", (3,), SpikeSource()), "b": Population("b", (2,), SpikeSource()),
-            "c": Population("c", (5,), SpikeSource()), "out": Population("out", (5,), lif)}
+            "c": Population("c", (5,), SpikeSource()), "out": Population("out", (5,), lif),
+            "alone": Population("alone", (3,), lif)}
     projs = [Projection("a", "out", AllToAll(), "excitatory", 0.1, 1.0),
              Projection("b", "out", AllToAll(), "excitatory", 0.7 / 3, 2.0),
              Projection("a", "out", AllToAll(), "inhibitory", 0.3, 1.0),
              Projection("c", "out", OneToOne(), "inhibitory", 0.2, 1.0),
-             Projection("c", "out", PopulationToOne(target=3), "excitatory", 0.15, 1.0)]
+             Projection("c", "out", PopulationToOne(target=3), "excitatory", 0.15, 1.0),
+             Projection("b", "alone", AllToAll(), "excitatory", 1.3, 1.0)]  # a block with its receptor alone
     g = Graph(pops, projs)
     prog = engine(g)
-    assert [tuple(b) for b in prog.net.r_block] == [(0, 5), (0, 5), (0, 5), (-1, 0), (3, 1)]
+    assert [tuple(b) for b in prog.net.r_block] == [(0, 5), (0, 5), (0, 5), (-1, 0), (3, 1), (0, 3)]
+    assert list(prog.net.r_shared) == [True, True, True, True, True, False]
     rng = np.random.default_rng(3)
     ev = {n: events_at([(int(s), int(x)) for s, x in zip(np.sort(rng.integers(0, 200, 60)),
                                                           rng.integers(0, pops[n].size, 60))], width=pops[n].size)
           for n in ("a", "b", "c")}
     want, got = same_as_reference(g, ev, 300)
-    assert len(want.times("out")) > 10
+    assert len(want.times("out")) > 10 and len(want.times("alone")) > 3
 
 
 def test_a_reset_forgets_parked_states_and_wakes_only_what_moves():
