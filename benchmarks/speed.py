@@ -48,6 +48,15 @@ def timed(fn):
     return out, time.perf_counter() - t0
 
 
+def fastest(fn, repeat: int, min_s: float = 1.0) -> float:
+    """The fastest of at least ``repeat`` timings of ``fn``, timed until ``min_s`` has passed too (a
+    batch-2 row lasts ~5 ms: a few timings can all land on a moment the other core is busy)."""
+    walls, t0 = [], time.perf_counter()
+    while len(walls) < repeat or (time.perf_counter() - t0 < min_s and len(walls) < 1000):
+        walls.append(timed(fn)[1])
+    return min(walls)
+
+
 #: the closed loop's package length (AECP packages of the paper's game average 12-17 ms)
 PACKAGE_MS = 14
 
@@ -74,8 +83,9 @@ def main():
     ap.add_argument("--cython", action="store_true", help="also Brian2 runtime with cython (compiles for minutes)")
     ap.add_argument("--json", metavar="OUT.json", help="also write the rows as JSON, to compare across commits")
     ap.add_argument("--repeat", type=int, default=5,
-                    help="time each torch engine row this many times and keep the fastest (default 5; a row "
-                         "takes tens of ms, so one timing is mostly the machine's noise)")
+                    help="time each torch engine row at least this many times, and for at least 1 s, and keep "
+                         "the fastest (default 5; a row takes a few to tens of ms, so one timing is mostly the "
+                         "machine's noise)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     graph = load_pinball()
@@ -115,7 +125,7 @@ def main():
                     run()  # warm-up (allocations, CUDA context)
                     if device == "cuda":
                         torch.cuda.synchronize()
-                    wall = min(timed(run)[1] for _ in range(args.repeat if kernel == "engine" else 1))
+                    wall = fastest(run, args.repeat) if kernel == "engine" else timed(run)[1]
                     name = {"engine": " engine", "cpu": " window kernel (before)", "torch": ""}[kernel]
                     label = f"torch {device}{name} {dtype}" + ("" if B == 1 else f", batch {B} (aggregate)")
                     rows.append((label, B, total, wall))
@@ -123,13 +133,13 @@ def main():
                         one = TorchProgram(graph, dtype=dtype, device=device, progress=False, kernel=kernel)
                         turn = lambda: [one.run(e, dur) for e in streams]  # noqa: E731
                         turn()
-                        alone = min(timed(turn)[1] for _ in range(args.repeat))
+                        alone = fastest(turn, args.repeat)
                         same_work.append((label, alone / wall))
                     if B == 1 and kernel == "engine":  # the closed loop's way: step() per 14 ms package
                         cut = [_packages(e, d, PACKAGE_MS) for e, d in inputs]
                         pk = lambda: [_in_packages(prog, c) for c in cut]  # noqa: E731
                         pk()
-                        wall = min(timed(pk)[1] for _ in range(args.repeat))
+                        wall = fastest(pk, args.repeat)
                         rows.append((f"{label}, step() per {PACKAGE_MS} ms package", 1, sim_ms, wall))
 
     if not args.no_brian2:
