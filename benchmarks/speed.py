@@ -5,8 +5,9 @@ crossing the 128x128 input at 500 px/s, once in each of the 8 directions
 (3.5 s of simulated time). Batched torch runs B streams at once, stream b
 seeing direction b mod 8; their figure is aggregate (B x simulated time per
 wall time), and each batched engine row is also set against one stream
-running the same B streams one after another (the same work). Torch runs on
-one thread (one core) unless --threads says more.
+running the same B streams one after another (the same work), beside the
+most that splitting those streams over the cores allows. Torch runs on one
+thread (one core) unless --threads says more.
 
     .venv/bin/python benchmarks/speed.py [--batches 1 2 16] [--threads 1] [--repeat 5] [--no-brian2] [--cython]
         [--json OUT.json]
@@ -57,6 +58,19 @@ def fastest(fn, repeat: int, min_s: float = 1.0) -> float:
     return min(walls)
 
 
+def _split_limit(one, inputs, dur, B, repeat) -> float:
+    """The most B streams split over the cores as the engine splits them (one contiguous share per core)
+    can gain on one stream, from each stream's time alone: the streams' total over the slowest share.
+    Streams of unequal work cap it below the core count (B = 2 here: a 0 and a 45 degree ball)."""
+    import os
+
+    alone = [fastest(lambda e=e: one.run(e, dur), repeat, min_s=0.2) for e, _ in inputs]
+    times = [alone[b % len(inputs)] for b in range(B)]
+    k = min(os.cpu_count() or 1, B)
+    cuts = [B * c // k for c in range(k + 1)]
+    return sum(times) / max(sum(times[cuts[c]:cuts[c + 1]]) for c in range(k))
+
+
 #: the closed loop's package length (AECP packages of the paper's game average 12-17 ms)
 PACKAGE_MS = 14
 
@@ -92,7 +106,9 @@ def main():
     inputs = [moving_disc(a, 500) for a in DIRECTIONS]
     sim_ms = sum(d for _, d in inputs)
     rows = []
-    same_work = []  # (batched row, its speed over one stream's on the same streams one after another)
+    # (batched row, its speed over one stream's on the same streams one after another, the best that
+    # splitting those streams over the cores could give)
+    same_work = []
 
     ref = ReferenceProgram(graph, progress=False)
     _, wall = timed(lambda: [ref.run(e, d) for e, d in inputs])
@@ -134,7 +150,7 @@ def main():
                         turn = lambda: [one.run(e, dur) for e in streams]  # noqa: E731
                         turn()
                         alone = fastest(turn, args.repeat)
-                        same_work.append((label, alone / wall))
+                        same_work.append((label, alone / wall, _split_limit(one, inputs, dur, B, args.repeat)))
                     if B == 1 and kernel == "engine":  # the closed loop's way: step() per 14 ms package
                         cut = [_packages(e, d, PACKAGE_MS) for e, d in inputs]
                         pk = lambda: [_in_packages(prog, c) for c in cut]  # noqa: E731
@@ -171,9 +187,9 @@ def main():
     for label, _, total, wall in rows:
         speed = total / wall
         print(f"{label:<56}{total:>9.0f}{wall:>9.2f}{speed / 1000:>13.2f}{speed / base:>13.2f}x")
-    for label, ratio in same_work:
+    for label, ratio, limit in same_work:
         print(f"{label}: {ratio:.2f}x one stream running the same {label.split('batch ')[1].split(' ')[0]} "
-              f"streams one after another")
+              f"streams one after another (the split over the cores allows at most {limit:.2f}x)")
     if args.json:
         import json
 
@@ -181,7 +197,8 @@ def main():
                "rows": [{"backend": label, "streams": B, "sim_ms": total, "wall_s": wall,
                          "x_real_time": total / wall / 1000, "vs_reference": total / wall / base}
                         for label, B, total, wall in rows],
-               "batch_vs_one_stream_same_work": dict(same_work)}
+               "batch_vs_one_stream_same_work": {label: r for label, r, _ in same_work},
+               "batch_split_limit": {label: lim for label, _, lim in same_work}}
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)
         print(f"wrote {args.json}")
