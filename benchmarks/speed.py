@@ -59,16 +59,14 @@ def fastest(fn, repeat: int, min_s: float = 1.0) -> float:
 
 
 def _split_limit(one, inputs, dur, B, repeat) -> float:
-    """The most B streams split over the cores as the engine splits them (one contiguous share per core)
-    can gain on one stream, from each stream's time alone: the streams' total over the slowest share.
-    Streams of unequal work cap it below the core count (B = 2 here: a 0 and a 45 degree ball)."""
-    import os
+    """The most B streams split over the cores as the engine splits them (``stream_shares``) can gain on
+    one stream, from each stream's time alone: the streams' total over the slowest share. Streams of
+    unequal work cap it below the core count (B = 2 here: a 0 and a 45 degree ball)."""
+    from backends.torch.program import stream_shares
 
     alone = [fastest(lambda e=e: one.run(e, dur), repeat, min_s=0.2) for e, _ in inputs]
     times = [alone[b % len(inputs)] for b in range(B)]
-    k = min(os.cpu_count() or 1, B)
-    cuts = [B * c // k for c in range(k + 1)]
-    return sum(times) / max(sum(times[cuts[c]:cuts[c + 1]]) for c in range(k))
+    return sum(times) / max(sum(times[b] for b in share) for share in stream_shares(B))
 
 
 #: the closed loop's package length (AECP packages of the paper's game average 12-17 ms)

@@ -313,16 +313,14 @@ class Program(ABC):
 
     def _source_spikes(self, events) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         sources = self._sources
-        if len(sources) == 1 and isinstance(events, np.ndarray):  # one source, one array: a closed loop's package
-            return {sources[0].name: source_spikes(events, sources[0], self.dt)}
         if events is None:
             events = {}
         if isinstance(events, np.ndarray):
             if len(sources) != 1:
                 raise InputError(f"the network has {len(sources)} SpikeSource populations; pass a mapping "
                                  f"{{name: events}}", fix=f"sources: {', '.join(p.name for p in sources)}")
-            events = {sources[0].name: events}
-        elif not isinstance(events, dict):
+            return {sources[0].name: source_spikes(events, sources[0], self.dt)}
+        if not isinstance(events, dict):
             check_events(events)  # says what an event array must be
         for k in events:
             if not any(k == p.name for p in sources):

@@ -194,3 +194,19 @@ def test_a_reset_forgets_parked_states_and_wakes_only_what_moves():
     assert st.slot[0, st.slot_of[j]] == ref.v["n"][9, 0]
     for k in range(2):
         assert st.slot[0, st.slot_of[net.offsets["off"] + k]] == ref.v["off"][9, k]
+
+
+def test_a_call_cut_into_pieces_equals_one_call(monkeypatch):
+    """A run longer than one compiled call (ENGINE_PIECE steps) goes piece by piece, each stream's
+    spikes joined at the end; one stream and two threaded ones equal the reference either way."""
+    import backends.torch.program as torch_program
+
+    g = one_lif(weight=2.0)
+    ev = [events_at([(5, 0), (40, 0), (41, 0), (300, 0)]), events_at([(17, 0), (260, 0)])]
+    want = [ReferenceProgram(g).run({"src": e}, 400) for e in ev]
+    monkeypatch.setattr(torch_program, "ENGINE_PIECE", 37)  # 11 pieces, the last one short
+    got = TorchProgram(g, batch=2).run([{"src": e} for e in ev], 400)
+    alone = TorchProgram(g).run({"src": ev[0]}, 400)
+    assert all(r.n_steps == 400 for r in got) and alone.n_steps == 400
+    assert got[0].same_spikes(want[0]) and got[1].same_spikes(want[1]) and alone.same_spikes(want[0])
+    assert len(want[0].times("n")) == 4  # spikes in several pieces (7, 42, 49, 302)

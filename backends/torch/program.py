@@ -264,36 +264,31 @@ class TorchProgram(Program):
 
     def _advance_engine(self, spikes, n_steps):
         """One compiled call per stream and piece of up to ENGINE_PIECE steps (the progress bar's
-        granularity); streams run on threads (the engine releases the GIL)."""
-        from tqdm import tqdm
-
-        net = self.net
-        offsets = net.offsets
-        if self.batch == 1 and n_steps <= ENGINE_PIECE and len(spikes[0]) == 1:
-            # a closed loop's package: one compiled call, no bar, no pieces
-            (name, (steps, idx)), = spikes[0].items()
-            split = self.streams[0].advance_split(self.t, n_steps, steps.astype(np.int64, copy=False),
-                                                  (idx + offsets[name]).astype(np.int64, copy=False))
-            return [self._split_recording(*split, n_steps)]
+        granularity); streams run on threads (the engine releases the GIL). A call of one piece (a closed
+        loop's package) is one compiled call per stream that also splits the spikes by population."""
+        offsets = self.net.offsets
         src = []
         for sp in spikes:  # source spikes in the global index space, sorted by step then index
             if len(sp) == 1:  # one source: already sorted so
                 (name, (steps, idx)), = sp.items()
-                src.append((steps.astype(np.int64, copy=False), (idx + offsets[name]).astype(np.int64)))
+                src.append((steps.astype(np.int64, copy=False), (idx + offsets[name]).astype(np.int64, copy=False)))
                 continue
             steps = np.concatenate([s for s, _ in sp.values()] + [np.zeros(0, np.int64)]).astype(np.int64)
             idx = np.concatenate([i + offsets[n] for n, (_, i) in sp.items()] + [np.zeros(0, np.int64)])
             order = np.lexsort((idx, steps))
             src.append((steps[order], idx[order].astype(np.int64)))
-        # a short package (the closed loop's) makes no bar at all: building one costs as much as the package
+        if n_steps <= ENGINE_PIECE:  # one piece (a closed loop's package): one compiled call per stream
+            return _parallel(lambda b: self._split_recording(
+                *self.streams[b].advance_split(self.t, n_steps, *src[b]), n_steps), self.batch)
+        # a short call makes no bar at all: building one costs as much as a package
         quiet = self.progress is False or (self.progress is None and n_steps < 2000)
+        if not quiet:
+            from tqdm import tqdm
         bar = None if quiet else tqdm(total=n_steps, desc="torch engine", unit="step", leave=False, disable=None)
         outs = [([], []) for _ in range(self.batch)]
 
         def piece(b, t0, n, last):
             s, i = src[b]
-            if last and not outs[b][0]:  # the whole call in one piece: the engine splits the spikes too
-                return self._split_recording(*self.streams[b].advance_split(t0, n, s, i), n_steps)
             lo, hi = np.searchsorted(s, [t0, t0 + n])
             ot, oi = self.streams[b].advance(t0, n, s[lo:hi], i[lo:hi])
             outs[b][0].append(ot)
@@ -302,12 +297,10 @@ class TorchProgram(Program):
                 ts, ix = outs[b]
                 return self._engine_recording(np.concatenate(ts), np.concatenate(ix), n_steps)
 
-        recs = None
-        starts = list(range(self.t, self.t + n_steps, ENGINE_PIECE)) or [self.t]  # 0 steps: one empty piece
+        starts = range(self.t, self.t + n_steps, ENGINE_PIECE)
         for t0 in starts:
             n = min(ENGINE_PIECE, self.t + n_steps - t0)
-            last = t0 == starts[-1]
-            recs = _parallel(lambda b: piece(b, t0, n, last), self.batch)
+            recs = _parallel(lambda b: piece(b, t0, n, t0 == starts[-1]), self.batch)
             if bar is not None:
                 bar.update(n)
         if bar is not None:
@@ -495,22 +488,26 @@ class TorchProgram(Program):
 ENGINE_PIECE = 2048  # steps per compiled engine call
 
 
+def stream_shares(n: int) -> list[range]:
+    """How batched engine runs split ``n`` streams over the cores: one contiguous share per core."""
+    k = min(_CORES, n) or 1
+    return [range(n * c // k, n * (c + 1) // k) for c in range(k)]
+
+
 def _parallel(fn, n: int) -> list:
     """``[fn(b) for b in range(n)]`` on all cores: the streams cut into one contiguous share per core, the
     calling thread running the first share and the pool's threads the others. Shares, not a queue of
     streams: a queue lets a thread that woke first take a second stream while a core sits idle."""
     global _POOL
-    cores = _CORES
-    if n == 1 or cores == 1:
+    parts = stream_shares(n) if n > 1 else [range(n)]  # n = 1: a closed loop's package, every package
+    if len(parts) == 1:
         return [fn(b) for b in range(n)]
     if _POOL is None:
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOL = ThreadPoolExecutor(max_workers=cores - 1, thread_name_prefix="snn-engine")
-    k = min(cores, n)
-    cuts = [n * c // k for c in range(k + 1)]
-    share = lambda c: [fn(b) for b in range(cuts[c], cuts[c + 1])]  # noqa: E731
-    futures = [_POOL.submit(share, c) for c in range(1, k)]
+        _POOL = ThreadPoolExecutor(max_workers=_CORES - 1, thread_name_prefix="snn-engine")
+    share = lambda c: [fn(b) for b in parts[c]]  # noqa: E731
+    futures = [_POOL.submit(share, c) for c in range(1, len(parts))]
     out = share(0)
     for f in futures:
         out += f.result()
