@@ -35,9 +35,9 @@ def _direction(rows: list[dict], net: str, key: str) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
-def _angle(rows: list[dict], net: str, key: str, speed: float = 1000.0) -> float | None:
+def _angle(rows: list[dict], net: str, key: str, speed: float = 1000.0, display: str = "60 Hz") -> float | None:
     vals = [r[key] for r in rows if _net(r) == net and int(r["rf"]) == 3 and float(r["sigma"]) == 30.0
-            and float(r["speed"]) == speed and r.get(key) is not None]
+            and float(r["speed"]) == speed and r.get("display", "60 Hz") == display and r.get(key) is not None]
     return float(np.mean(vals)) if vals else None
 
 
@@ -82,6 +82,10 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
     acc_ds = {n: _direction(da, n, "accuracy_ds") for n in ("paper", "lowlatency")}
     err = {n: _angle(ar, n, "mae_deg") for n in ("paper", "lowlatency")}
     lag = {n: _angle(ar, n, "lag_ms") for n in ("paper", "lowlatency")}
+    lag_fine = {n: _angle(ar, n, "lag_fine_ms") for n in ("paper", "lowlatency")}
+    floor = {n: _angle(ar, n, "floor_mae_deg") for n in ("paper", "lowlatency")}
+    ideal = {n: _angle(ar, n, "mae_deg", display="ideal") for n in ("paper", "lowlatency")}
+    ideal_floor = {n: _angle(ar, n, "floor_mae_deg", display="ideal") for n in ("paper", "lowlatency")}
     from .characterisation_paper import DIRECTION_ACCURACY
 
     paper_acc = DIRECTION_ACCURACY[16.7][3]
@@ -113,8 +117,16 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
         ("DS-population argmax, same windows (%)", "", _fmt(acc_ds["paper"]), _fmt(acc_ds["lowlatency"]), "", ""),
         ("angle error at 1000 px/s, no lag correction (deg)", "", _fmt(err["paper"]), _fmt(err["lowlatency"]),
          f"<= {GOALS['angle_error_deg']:g}", _verdict(err["lowlatency"], GOALS["angle_error_deg"], False)),
-        ("direction lag at 1000 px/s (ms, the lag minimising the error)", "", _fmt(lag["paper"], 0),
+        ("… an ideal estimator through the same display (deg; no network can do better)", "",
+         _fmt(floor["paper"]), _fmt(floor["lowlatency"]), "", ""),
+        ("angle error at 1000 px/s on an ideal, continuous display (deg)", "", _fmt(ideal["paper"]),
+         _fmt(ideal["lowlatency"]), "", ""),
+        ("… an ideal estimator through the ideal display (deg)", "", _fmt(ideal_floor["paper"]),
+         _fmt(ideal_floor["lowlatency"]), "", ""),
+        ("direction lag at 1000 px/s (ms, the lag minimising the error, 5 ms steps)", "", _fmt(lag["paper"], 0),
          _fmt(lag["lowlatency"], 0), f"<= {GOALS['lag_ms']:g}", _verdict(lag["lowlatency"], GOALS["lag_ms"], False)),
+        ("… the same lag in 1 ms steps", "", _fmt(lag_fine["paper"], 0), _fmt(lag_fine["lowlatency"], 0),
+         f"<= {GOALS['lag_ms']:g}", _verdict(lag_fine["lowlatency"], GOALS["lag_ms"], False)),
     ]
     lines = ["## Beyond the paper", "",
              "The same architecture and neuron counts with the timing chosen by `snn-pinball tune` "
@@ -132,6 +144,14 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
                      "docs/closed_loop.md) takes the ball's velocity from a least-squares line through the network's "
                      "last positions instead of the readout's angle and a two-point speed, strikes once per approach "
                      "and predicts until the command acts; its settings were searched on seeds these runs do not use.")
+    if floor["lowlatency"] is not None:
+        lines.append(f"\nThe angle-error goal lies below what the paper's 60 Hz monitor lets through: an estimator that "
+                     f"knows the displayed ball exactly, with the network's shortest input-to-readout delay, errs by "
+                     f"{floor['lowlatency']:.1f}° on the same windows (the angle readout section: \"What the display "
+                     "allows\"). On an ideal display that floor falls"
+                     + (f" to {ideal_floor['lowlatency']:.1f}°, and the low-latency network's error to "
+                        f"{ideal['lowlatency']:.1f}°: what remains is the network's own lag."
+                        if ideal_floor["lowlatency"] is not None and ideal["lowlatency"] is not None else "."))
     changes = parameter_changes()
     lines += ["", "**What changed** (`PinballParams`, paper's preset vs low-latency preset):", ""]
     if changes:

@@ -354,11 +354,63 @@ def report_speed(rows: list[dict], out_dir: Path) -> str:
 
 
 # ====================================================================== angle readout
+#: displays the angle readout also runs on (RF 3x3, σ 30, full grid) besides the paper's 60 Hz monitor, to
+#: separate what the display costs from what the network costs (None: the ideal, continuous display)
+FLOOR_DISPLAYS = (120.0, None)
+
+
 def _angle_cells(quick: bool, backend: str) -> list[dict]:
     sigmas, rfs, dur = ([30.0], [3, 5], 1.5) if quick else (list(P.SIGMAS), [3, 5], 3.0)
-    return [{"rf": rf, "sigma": s, "rotation": rot, "speed": 1000.0, "duration_s": dur, "dt_ms": 16.7,
-             "backend": backend or "torch", "seed": 0, "network": n}
-            for n in _networks(quick) for rf in rfs for s in sigmas for rot in ("cw", "ccw")]
+    base = {"speed": 1000.0, "duration_s": dur, "dt_ms": 16.7, "backend": backend or "torch", "seed": 0}
+    cells = [{"rf": rf, "sigma": s, "rotation": rot, **base, "network": n}
+             for n in _networks(quick) for rf in rfs for s in sigmas for rot in ("cw", "ccw")]
+    if not quick:
+        cells += [{"rf": 3, "sigma": 30.0, "rotation": rot, **base, "network": n, "refresh_hz": hz}
+                  for n in _networks(quick) for hz in FLOOR_DISPLAYS for rot in ("cw", "ccw")]
+    return cells
+
+
+def display_label(refresh_hz) -> str:
+    return "ideal" if refresh_hz is None else f"{float(refresh_hz):g} Hz"
+
+
+def shortest_delay_ms(graph, target: str = "angle_readout") -> float:
+    """Smallest sum of synaptic delays from the input to ``target`` (recurrent projections left out): no
+    spike of ``target`` can reflect input delivered less than this long before it."""
+    best: dict[str, float] = {"input": 0.0}
+    for name in graph.layer_order():
+        for p in graph.projections:
+            if p.recurrent or p.post != name or p.pre not in best:
+                continue
+            d = best[p.pre] + float(np.min(graph.expand(p).delay)) * graph.dt
+            best[name] = min(best.get(name, d), d)
+    return best[target]
+
+
+def displayed_direction(x_ms: np.ndarray, y_ms: np.ndarray, t_ms: np.ndarray, period_ms: float) -> np.ndarray:
+    """Direction of motion (deg, y up) that a display refreshed every ``period_ms`` shows at times ``t_ms``:
+    from the ball's position at the refresh before the last one to its position at the last refresh at or
+    before ``t``. ``x_ms``, ``y_ms``: the ball centre every ms. The most any observer of the screen can know."""
+    t = np.asarray(t_ms, np.float64)
+    last = np.floor(t / period_ms + 1e-9) * period_ms
+    grid = np.arange(len(x_ms), dtype=np.float64)
+
+    def at(tt):
+        return np.interp(tt, grid, x_ms), np.interp(tt, grid, y_ms)
+
+    (x1, y1), (x0, y0) = at(last), at(last - period_ms)
+    return np.rad2deg(np.arctan2(-(y1 - y0), x1 - x0)) % 360.0
+
+
+def display_floor(w: dict, period_ms: float, path_ms: float, transient_ms: float = TRANSIENT_MS) -> float:
+    """Mean zero-lag error (deg) of an ideal estimator scored like the readout (``angle_metrics``): for each
+    window, the displayed direction (``displayed_direction``) at the window's last step minus ``path_ms``,
+    the newest motion on the screen that a readout spike inside the window can carry. A lower bound on
+    ``mae_deg`` for any network whose input reaches the readout in ``path_ms``."""
+    use = (w["p0"] >= transient_ms) & (w["w1"] > w["w0"])
+    t = w["w1"][use] - 1.0 - float(path_ms)
+    est = displayed_direction(w["gt_x_ms"], w["gt_y_ms"], t, float(period_ms))
+    return float(ang_diff(est, w["gt_dir"][use]).mean()) if use.any() else float("nan")
 
 
 def run_angle_cell(cell: dict) -> dict:
@@ -368,20 +420,32 @@ def run_angle_cell(cell: dict) -> dict:
     Keys: mae_deg (mean |error|, deg, windows after the first 100 ms with a
     non-silent readout), median_deg, silent (%), coarse_mae_deg (ds_wta
     direction), lag_ms and mae_at_lag_deg (error against the true direction
-    ``lag_ms`` earlier, the lag that minimises it: the estimate's delay),
-    active_neurons (mean number of readout neurons firing per window: the
+    ``lag_ms`` earlier, the lag that minimises it in 5 ms steps: the estimate's
+    delay), lag_fine_ms and mae_at_lag_fine_deg (the same in 1 ms steps),
+    display ("60 Hz", "ideal": the cell's ``refresh_hz``, default 60),
+    floor_mae_deg (``display_floor``: the zero-lag error of an ideal estimator
+    through the same display, with the network's shortest input-to-readout
+    delay ``path_ms``), active_neurons (mean number of readout neurons firing per window: the
     breadth of the response), raster (readout spikes, first second:
     [[step, neuron], ...]) and gt_dir (true direction every 5 ms)."""
+    from sim.display import Display
+
     traj = {"trajectory": "circle", "rotation": cell["rotation"], "speed": float(cell["speed"]),
             "duration_s": float(cell["duration_s"])}
+    hz = cell.get("refresh_hz", 60.0)
+    net = cell.get("network", "paper")
     w = simulate_windows(traj, int(cell["rf"]), float(cell.get("dt_ms", 16.7)), cell.get("backend", "torch"),
                          float(cell["sigma"]), int(cell.get("n_evt", 500)), int(cell.get("seed", 0)),
-                         keep_raster=True, network=cell.get("network", "paper"))
+                         keep_raster=True, network=net, refresh_hz=hz)
+    path = shortest_delay_ms(build_pinball(network_params(net), rf_size=int(cell["rf"]),
+                                           sigma_deg=float(cell["sigma"])))
+    floor = display_floor(w, Display(hz).period_s * 1000.0, path)
     rt, ri = w["raster_t"], w["raster_i"]
     keep = rt < 1000
     return {"rf": int(cell["rf"]), "sigma": float(cell["sigma"]), "rotation": cell["rotation"],
             "speed": float(cell["speed"]), **({"network": cell["network"]} if "network" in cell else {}),
-            **angle_metrics(w), "readout_spikes": int(len(rt)),
+            "display": display_label(hz), **angle_metrics(w), "floor_mae_deg": _f(floor, 2), "path_ms": path,
+            "readout_spikes": int(len(rt)),
             "raster": [[int(a), int(b)] for a, b in zip(rt[keep], ri[keep])],
             "gt_dir": [round(float(a), 1) for a in w["gt_dir_ms"][:1000:5]]}
 
@@ -389,8 +453,8 @@ def run_angle_cell(cell: dict) -> dict:
 def angle_metrics(w: dict, transient_ms: float = TRANSIENT_MS, max_lag_ms: int = 200) -> dict:
     """Angle errors of one run's package windows (``simulate_windows`` with ``keep_raster``, or any dict with
     ``readout``, ``wta``, ``ds``, ``p0``, ``p1``, ``w0``, ``w1``, ``gt_dir`` per window and ``gt_dir_ms``
-    every ms): mae_deg, median_deg, silent, coarse_mae_deg, lag_ms, mae_at_lag_deg, active_neurons,
-    n_windows (see ``run_angle_cell``)."""
+    every ms): mae_deg, median_deg, silent, coarse_mae_deg, lag_ms, mae_at_lag_deg, lag_fine_ms,
+    mae_at_lag_fine_deg, active_neurons, n_windows (see ``run_angle_cell``)."""
     ang = readout_angles(w["readout"])
     use = (w["p0"] >= transient_ms) & (w["w1"] > w["w0"])
     have = use & np.isfinite(ang)
@@ -400,17 +464,22 @@ def angle_metrics(w: dict, transient_ms: float = TRANSIENT_MS, max_lag_ms: int =
     cerr = ang_diff(coarse[cu], w["gt_dir"][cu])
     gd = w["gt_dir_ms"]
     mid = ((w["p0"] + w["p1"]) / 2.0).astype(np.int64)
-    best = (0, float(err.mean()) if len(err) else float("nan"))
-    for lag in range(0, max_lag_ms + 1, 5):
-        j = np.clip(mid[have] - lag, 0, len(gd) - 1)
-        e = float(ang_diff(ang[have], gd[j]).mean()) if have.any() else float("nan")
-        if np.isfinite(e) and (not np.isfinite(best[1]) or e < best[1]):
-            best = (lag, e)
+    def best_lag(step: int) -> tuple[int, float]:
+        best = (0, float(err.mean()) if len(err) else float("nan"))
+        for lag in range(0, max_lag_ms + 1, step):
+            j = np.clip(mid[have] - lag, 0, len(gd) - 1)
+            e = float(ang_diff(ang[have], gd[j]).mean()) if have.any() else float("nan")
+            if np.isfinite(e) and (not np.isfinite(best[1]) or e < best[1]):
+                best = (lag, e)
+        return best
+
+    best, fine = best_lag(5), best_lag(1)
     return {"mae_deg": _f(err.mean() if len(err) else float("nan"), 2),
             "median_deg": _f(np.median(err) if len(err) else float("nan"), 2),
             "silent": _f(100.0 * (1 - have.sum() / max(use.sum(), 1)), 2),
             "coarse_mae_deg": _f(cerr.mean() if len(cerr) else float("nan"), 2),
             "lag_ms": int(best[0]), "mae_at_lag_deg": _f(best[1], 2),
+            "lag_fine_ms": int(fine[0]), "mae_at_lag_fine_deg": _f(fine[1], 2),
             "active_neurons": _f(((w["readout"][use] > 0).sum(axis=1)).mean() if use.any() else float("nan"), 2),
             "n_windows": int(use.sum())}
 
@@ -418,15 +487,18 @@ def angle_metrics(w: dict, transient_ms: float = TRANSIENT_MS, max_lag_ms: int =
 def report_angle(rows: list[dict], out_dir: Path) -> str:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = sorted(rows, key=lambda r: (r["rf"], r["sigma"], r["rotation"]))
+    displays = [r for r in rows if r.get("display", "60 Hz") != "60 Hz"]
+    rows = sorted([r for r in rows if r.get("display", "60 Hz") == "60 Hz"],
+                  key=lambda r: (r["rf"], r["sigma"], r["rotation"]))
     # raw error first; the lag-corrected one is labelled as such (its lag is chosen per cell on the same data)
-    cols = ["rf", "sigma", "rotation", "mae_raw_deg", "median_raw_deg", "coarse_mae_deg", "lag_ms",
-            "mae_lag_corrected_deg", "active_neurons", "silent", "n_windows"]
-    table = [{**{k: r[k] for k in ("rf", "sigma", "rotation", "coarse_mae_deg", "lag_ms", "active_neurons",
-                                   "silent", "n_windows")},
+    cols = ["rf", "sigma", "rotation", "mae_raw_deg", "floor_mae_deg", "median_raw_deg", "coarse_mae_deg", "lag_ms",
+            "lag_fine_ms", "mae_lag_corrected_deg", "active_neurons", "silent", "n_windows"]
+    table = [{**{k: r.get(k) for k in ("rf", "sigma", "rotation", "coarse_mae_deg", "lag_ms", "lag_fine_ms",
+                                       "floor_mae_deg", "active_neurons", "silent", "n_windows")},
               "mae_raw_deg": r["mae_deg"], "median_raw_deg": r["median_deg"],
               "mae_lag_corrected_deg": r["mae_at_lag_deg"]} for r in rows]
     md = write_table(table, out_dir / "angle_readout", cols)
+    floor_md = _report_display_floor(rows, displays, out_dir)
     plt = _plt()
     rfs = sorted({r["rf"] for r in rows})
     sigmas = sorted({r["sigma"] for r in rows})
@@ -492,7 +564,45 @@ def report_angle(rows: list[dict], out_dir: Path) -> str:
         "",
         "Raster: readout neurons (preferred angle) over the first second; red: true direction of motion.",
         "",
+        *floor_md,
     ])
+
+
+def _report_display_floor(rows: list[dict], displays: list[dict], out_dir: Path) -> list[str]:
+    """What the display costs: RF 3x3, σ 30 on the 60 Hz monitor and the other displays, each beside the
+    ideal estimator through the same display (``display_floor``)."""
+    pick = [r for r in rows if r["rf"] == 3 and r["sigma"] == 30.0 and r.get("floor_mae_deg") is not None]
+    pick += [r for r in displays if r.get("floor_mae_deg") is not None]
+    if not pick:
+        return []
+    def rank(r):  # the paper's 60 Hz first, then faster displays, the ideal one last
+        d = r.get("display", "60 Hz")
+        return (d != "60 Hz", d == "ideal", float(d.split()[0]) if d != "ideal" else 0.0, r["rotation"])
+
+    pick = sorted(pick, key=rank)
+    table = [{"display": r.get("display", "60 Hz"), "rotation": r["rotation"], "mae_raw_deg": r["mae_deg"],
+              "floor_mae_deg": r["floor_mae_deg"], "lag_ms": r["lag_ms"], "lag_fine_ms": r.get("lag_fine_ms"),
+              "mae_at_lag_fine_deg": r.get("mae_at_lag_fine_deg")} for r in pick]
+    md = write_table(table, out_dir / "angle_display_floor", ["display", "rotation", "mae_raw_deg", "floor_mae_deg",
+                                                              "lag_ms", "lag_fine_ms", "mae_at_lag_fine_deg"])
+    at60 = [r["floor_mae_deg"] for r in pick if r.get("display", "60 Hz") == "60 Hz"]
+    path = sorted({r.get("path_ms") for r in pick if r.get("path_ms") is not None})
+    lines = ["#### What the display allows: the zero-lag error of an ideal estimator", "",
+             "`floor_mae_deg` scores, on the same windows and against the same truth as `mae_raw_deg`, an estimator "
+             "that knows the displayed ball exactly: for each window, the direction from the ball's position at the "
+             "refresh before last to its position at the last refresh, taken at the window's last step minus the "
+             f"network's shortest input-to-readout delay ({'/'.join(f'{p:g}' for p in path)} ms), the newest motion "
+             "on the screen that a readout spike inside the window can carry "
+             "(`experiments.characterisation.display_floor`). No network with that delay, watching that screen, "
+             "does better without predicting. The other displays rerun RF 3x3, σ 30 with the refresh rate changed "
+             "and nothing else (`ideal`: a continuous display).", ""]
+    if at60:
+        span = f"{min(at60):.1f}°" if f"{min(at60):.1f}" == f"{max(at60):.1f}" else f"{min(at60):.1f}–{max(at60):.1f}°"
+        lines += [f"**Through the paper's 60 Hz monitor the ideal estimator's error is {span}** at 1000 px/s: the monitor holds each frame for 16.7 ms, so the "
+                  "newest motion on the screen is on average half a frame old when it appears and up to a frame "
+                  "older before the next one.", ""]
+    lines += [md, ""]
+    return lines
 
 
 # ====================================================================== network tables

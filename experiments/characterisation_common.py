@@ -132,7 +132,8 @@ def truth_over(gt: np.ndarray, a_ms, b_ms) -> dict:
 
 def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "torch", sigma_deg: float = 30.0,
                      n_evt: int = 500, seed: int = 0, keep_raster: bool = False,
-                     mfr_bin_ms: float | None = None, network: str = "paper", program=None) -> dict:
+                     mfr_bin_ms: float | None = None, network: str = "paper", program=None,
+                     refresh_hz: float | None = 60.0) -> dict:
     """Run one trajectory through the network and cut it into package windows.
 
     Returns numpy arrays, one entry per package (see the module docstring):
@@ -147,13 +148,15 @@ def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "tor
     interval's end, input px); ``ds_sizes``, ``counts`` (total spikes per
     population), ``duration_ms``; with ``mfr_bin_ms`` the 8 DS MFRs in
     fixed bins (``mfr_bins`` B x 8, ``bin_speed``); with ``keep_raster`` the
-    angle-readout spikes (``raster_t``, ``raster_i``) and the ground-truth
-    direction every ms (``gt_dir_ms``). ``network`` names the network
+    angle-readout spikes (``raster_t``, ``raster_i``), the ground-truth
+    direction every ms (``gt_dir_ms``) and the ball centre every ms
+    (``gt_x_ms``, ``gt_y_ms``, input px). ``network`` names the network
     (``program_for``); ``program`` (a compiled RF-``rf_size`` network) overrides it.
+    ``refresh_hz``: the display's refresh rate (None: the ideal, continuous display).
     """
     from events.packaging import AECP, delivered, package
 
-    ev, gt, dur_s = record_events(traj, seed)
+    ev, gt, dur_s = record_events(traj, seed, refresh_hz)
     dur_us = int(round(dur_s * 1e6))
     pk = package(ev, AECP(int(n_evt), float(dt_ms)), 0, dur_us)
     pk = [p for p in pk if p.t_end_us <= dur_us]
@@ -217,6 +220,7 @@ def simulate_windows(traj: dict, rf_size: int, dt_ms: float, backend: str = "tor
     if keep_raster:
         out["raster_t"], out["raster_i"] = ro_t, ro_i
         out["gt_dir_ms"] = np.rad2deg(np.arctan2(-gt["vy"], gt["vx"])) % 360.0
+        out["gt_x_ms"], out["gt_y_ms"] = gt["x"] * SCALE - 0.5, gt["y"] * SCALE - 0.5
     out["recording"] = rec
     return out
 

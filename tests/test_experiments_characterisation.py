@@ -57,6 +57,12 @@ def test_registered_with_json_cells():
     assert len(full) == 8 * 5 * 3 and {c["dt_ms"] for c in full} == {16.7, 40.0, 100.0}
     assert {c["rf"] for c in full} == {3, 5, 7, 9, 11} and all(c["profile"] is None for c in full)
     ang = EXPERIMENTS["angle_readout"].cells(False, "torch")
+    shown = [c for c in ang if "refresh_hz" in c]  # the same circle on other displays, RF 3 / σ 30 only
+    assert {(c["refresh_hz"], c["rf"], c["sigma"], c["rotation"], c["network"]) for c in shown} == {
+        (hz, 3, 30.0, r, n) for hz in C.FLOOR_DISPLAYS for r in ("cw", "ccw") for n in ("paper", "lowlatency")}
+    assert None in C.FLOOR_DISPLAYS and not any("refresh_hz" in c for c in EXPERIMENTS["angle_readout"].cells(
+        True, "torch"))
+    ang = [c for c in ang if "refresh_hz" not in c]
     assert {(c["sigma"], c["rf"], c["rotation"], c["network"]) for c in ang} == {
         (s, rf, r, n) for s in (10.0, 30.0, 50.0, 150.0) for rf in (3, 5) for r in ("cw", "ccw")
         for n in ("paper", "lowlatency")}
@@ -129,9 +135,14 @@ def test_angle_cell(rows):
     for r in rows["angle_readout"]:
         json.dumps(r)
         for k in ("mae_deg", "median_deg", "silent", "coarse_mae_deg", "lag_ms", "mae_at_lag_deg",
-                  "active_neurons", "raster", "gt_dir"):
+                  "lag_fine_ms", "mae_at_lag_fine_deg", "floor_mae_deg", "active_neurons", "raster", "gt_dir"):
             assert k in r
         assert 0 <= r["mae_deg"] <= 180 and r["mae_at_lag_deg"] <= r["mae_deg"]
+        # 1 ms steps include the 5 ms ones: never a worse minimum, and a lag within a step of the coarse one
+        assert r["mae_at_lag_fine_deg"] <= r["mae_at_lag_deg"] and abs(r["lag_fine_ms"] - r["lag_ms"]) < 5
+        # the ideal estimator through the same 60 Hz display (4 ms path) errs less than the network, and far
+        # more than nothing: the monitor's hold alone costs degrees at 1000 px/s
+        assert r["display"] == "60 Hz" and r["path_ms"] == 4.0 and 5.0 < r["floor_mae_deg"] < r["mae_deg"]
         assert r["mae_at_lag_deg"] < 30  # the readout tracks the turning direction (with a lag)
         assert 0 <= r["lag_ms"] <= 200 and 1 <= r["active_neurons"] <= 36
         assert len(r["raster"]) > 10 and all(0 <= i < 36 for _, i in r["raster"])
@@ -204,3 +215,56 @@ def test_network_report_labels_configured_latency(rows, tmp_path):
     lines = (tmp_path / "latency.md").read_text().splitlines()[2:]
     assert lines[0].startswith("| measured:")  # the measurement first
     assert all(("configured" in x) for x in lines if "latency" in x and "measured" not in x)
+
+
+def test_displayed_direction_is_the_held_chord():
+    """On a straight line every chord is the direction; on a circle the screen shows the chord between the
+    last two refreshes, which points along the tangent at their mid-time, whatever the time asked."""
+    t = np.arange(400, dtype=np.float64)
+    x, y = 10.0 + 0.6 * t, 50.0 - 0.8 * t  # y down: 53.13° of motion, y up
+    for period in (16.667, 8.333, 0.5):
+        d = C.displayed_direction(x, y, np.array([40.0, 123.4, 250.0]), period)
+        assert np.allclose(d, np.rad2deg(np.arctan2(0.8, 0.6)))
+    w = 2 * np.pi / 360.0  # one turn in 360 ms, counter-clockwise on screen
+    x, y = 60.0 + 40.0 * np.cos(w * t), 60.0 - 40.0 * np.sin(w * t)
+    period = 1000.0 / 60.0
+    for tq in (100.0, 108.0, 116.0):  # the same frame is on screen from 100.0 to 116.67 ms
+        last = np.floor(tq / period) * period
+        mid = last - period / 2.0
+        tangent = (np.rad2deg(w * mid) + 90.0) % 360.0
+        got = C.displayed_direction(x, y, np.array([tq]), period)[0]
+        assert C.ang_diff(got, tangent) < 0.05  # the interpolation of the 1 ms rows
+    # the held chord is the same for every time of one frame, and trails the true direction by up to a frame
+    assert np.ptp(C.displayed_direction(x, y, np.array([100.5, 108.0, 116.0]), period)) < 1e-9
+    true_116 = (np.rad2deg(w * 116.0) + 90.0) % 360.0
+    assert C.ang_diff(C.displayed_direction(x, y, np.array([116.0]), period)[0], true_116) > 20.0
+
+
+def test_display_floor_scores_the_windows_like_the_readout():
+    t = np.arange(1000, dtype=np.float64)
+    w_rad = 2 * np.pi / 500.0
+    x, y = 60.0 + 40.0 * np.cos(w_rad * t), 60.0 - 40.0 * np.sin(w_rad * t)
+    gt = (np.rad2deg(w_rad * t) + 90.0) % 360.0
+    edges = np.arange(0, 1001, 4)
+    p0, p1 = edges[:-1].astype(float), edges[1:].astype(float)
+    win = {"w0": edges[1:-1], "w1": edges[2:], "p0": p0[:-1], "p1": p1[:-1],
+           "gt_dir": gt[((p0[:-1] + p1[:-1]) / 2).astype(int)], "gt_x_ms": x, "gt_y_ms": y}
+    fine = C.display_floor(win, 0.5, 0.0)
+    held = C.display_floor(win, 1000.0 / 60.0, 0.0)
+    slow = C.display_floor(win, 1000.0 / 60.0, 4.0)
+    per_ms = np.rad2deg(w_rad)  # 0.72° per ms, the 1000 px/s circle's turn rate
+    # ideal display: the chord ending at the window's last step (interpolated in the 1 ms rows: the chord of
+    # that step's millisecond) points 4.5 ms past the package's mid-point, where the truth is taken
+    assert abs(fine - 4.5 * per_ms) < 0.01
+    assert 6 * per_ms < held < slow  # the monitor's hold costs more, the path more again
+    assert np.isnan(C.display_floor({**win, "p0": win["p0"] * 0.0}, 0.5, 0.0))  # all in the transient
+
+
+def test_shortest_delay_to_the_readout_follows_the_trigger_path():
+    from dataclasses import replace
+
+    from pinball_model import PAPER, build_pinball
+
+    assert C.shortest_delay_ms(build_pinball(PAPER, rf_size=3)) == 4.0  # filter, segment, trigger, readout
+    assert C.shortest_delay_ms(build_pinball(replace(PAPER, delay_trigger=3.0), rf_size=3)) == 5.0  # facilitation
+    assert C.shortest_delay_ms(build_pinball(replace(PAPER, delay_readout=2.0), rf_size=3)) == 5.0

@@ -80,6 +80,26 @@ def test_beyond_section_is_computed_from_the_rows():
     assert line["binary-gate hit rate, tracked loop (%)"][2:5] == ["80.0", ">= 70", "met"]
 
 
+def test_beyond_section_keeps_the_displays_apart_and_judges_the_fine_lag():
+    cell = {"network": "lowlatency", "rf": 3, "sigma": 30.0, "speed": 1000.0}
+    rows = {"angle_readout": [{**cell, "mae_deg": 20.0, "lag_ms": 25, "lag_fine_ms": 27, "floor_mae_deg": 11.0},
+                              {**cell, "display": "ideal", "mae_deg": 12.0, "lag_ms": 15, "lag_fine_ms": 17,
+                               "floor_mae_deg": 4.0},
+                              {**cell, "display": "120 Hz", "mae_deg": 2.0, "lag_ms": 0, "lag_fine_ms": 0,
+                               "floor_mae_deg": 1.0}]}
+    md = beyond_section(rows)
+    line = {r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]] for r in md.splitlines()
+            if r.startswith("| ") and not r.startswith("| quantity")}
+    # the 60 Hz goal rows read the 60 Hz cells only: the other displays do not lower them
+    assert line["angle error at 1000 px/s, no lag correction (deg)"][2:5] == ["20.0", "<= 10", "not met"]
+    assert line["… an ideal estimator through the same display (deg; no network can do better)"][2] == "11.0"
+    assert line["angle error at 1000 px/s on an ideal, continuous display (deg)"][2] == "12.0"
+    assert line["… an ideal estimator through the ideal display (deg)"][2] == "4.0"
+    assert line["direction lag at 1000 px/s (ms, the lag minimising the error, 5 ms steps)"][2:5] == ["25", "<= 25", "met"]
+    assert line["… the same lag in 1 ms steps"][2:5] == ["27", "<= 25", "not met"]
+    assert "errs by 11.0°" in md and "falls to 4.0°" in md and "error to 12.0°" in md
+
+
 def test_the_low_latency_preset_differs_in_timing_only():
     changed = {c["parameter"] for c in parameter_changes()}
     assert "tde.tau_syn_E2" in changed and "readout.tau_syn_E" in changed
