@@ -164,7 +164,10 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
               "deaf until its trigger current has flushed, so the DS populations and the angle readout report "
               "where the ball was going a hundred milliseconds ago. Shorter synaptic time constants on the "
               "segment, trigger and readout paths shorten both phases; the search keeps the direction accuracy "
-              "and every-direction-wins property while it shortens them. The WTA's winner had been the first "
+              "and every-direction-wins property while it shortens them. A third round shortens the filter "
+              "map's synaptic current and the readout's membrane and synaptic time constants (weights raised to "
+              "keep their drive), so the readout follows the DS populations within a few milliseconds; its "
+              "response is broader for it (docs/tuning.md). The WTA's winner had been the first "
               "unit to reach threshold, not the one with the most DS spikes; its parameters were searched so that "
               "it agrees with the DS populations' own argmax.", ""]
     return "\n".join(lines)

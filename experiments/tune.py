@@ -3,15 +3,19 @@ network (``pinball_model.LOW_LATENCY``, ``pinball_lowlatency.yaml``). ``snn-pinb
 
 Two stages, each a declared grid (no randomness; a rerun gives the same table):
 
-1. **Timing** (``TIMING_GRID``): segment-map tau_syn_E, TDE facilitation tau (tau_syn_E) and trigger tau
-   (tau_syn_E2), facilitation/trigger weights, angle-readout tau_syn_E and gain. Every candidate network
+1. **Timing** (``TIMING_GRID``): the filter map's synaptic time constant and weight, the segment map's,
+   the TDE facilitation tau (tau_syn_E) and trigger tau (tau_syn_E2) and trigger weight, the angle readout's
+   membrane and synaptic time constants, inhibition and gain. Every candidate network
    runs circles at 500 and 1000 px/s (cw and ccw) through the 60 Hz display and the EVK4 camera, AECP
    (N_evt 500, ΔT 16.7 ms), and the Prophesee spinning dot fitted to 1000 px/s; scores per run
-   (``experiments.characterisation.angle_metrics``): ``lag_ms`` (the lag minimising the mean angle error),
-   ``mae_at_lag_deg`` and ``mae_deg`` (no lag correction). It also runs the 8 directions of a short line
+   (``experiments.characterisation.angle_metrics``): ``lag_ms`` and ``lag_fine_ms`` (the lag minimising the
+   mean angle error, in 5 ms and in 1 ms steps), ``mae_at_lag_deg`` and ``mae_deg`` (no lag correction). It
+   also runs the 8 directions of a short line
    profile (``SCREEN_PROFILE``) and scores the DS populations' own argmax (the WTA is tuned afterwards on
-   whatever the DS layer gives). Feasible: lag <= ``MAX_LAG_MS`` on every circle and the DS argmax
-   accuracy >= ``MIN_DS_ACCURACY`` and at most ``MAX_SILENT`` % silent readout windows on any circle. Winner:
+   whatever the DS layer gives). Feasible: lag in 1 ms steps <= ``MAX_LAG_MS`` on every circle and on the
+   dot, the DS argmax accuracy >= ``MIN_DS_ACCURACY``, at most ``MAX_SILENT`` % silent readout windows on
+   any run, and (checked on the candidates that meet the rest) the right DS population winning in every case
+   of the acceptance property (``acceptance``: 8 directions x 200/500/1000 px/s). Winner:
    the feasible candidate with the smallest mean zero-lag error (circles and dot); when none is feasible,
    the candidate that keeps the DS accuracy and the readout's response with the smallest worst lag, then
    the smallest zero-lag error (``_timing_key``).
@@ -58,7 +62,25 @@ DOT_SPEEDS = (1000.0,)
 DOT_PATH = Path(__file__).resolve().parents[2] / "shared" / "data" / "prophesee_gen3_spinning_dot_evt2.raw"
 
 # Stage 1: every combination (keys are PinballParams fields, or "<field>.<param>" for a neuron's parameter).
+# The third round (docs/tuning.md): the second round's winner for the segment and TDE timing, with the
+# filter map's synaptic time constant and weight and the angle readout's membrane and synaptic time
+# constants and gain searched.
 TIMING_GRID: dict[str, list] = {
+    "filter_map.tau_syn_E": [2.0, 5.0],
+    "filter_weight": [1.5, 3.0, 4.5],
+    "segment_map.tau_syn_E": [5.0],
+    "segment_weight": [1.8],
+    "tde.tau_syn_E": [20.0],
+    "tde.tau_syn_E2": [5.0],
+    "trigger_weight": [0.2],
+    "readout.tau_m": [2.0, 5.0, 10.0],
+    "readout.tau_syn_E": [1.0, 2.0],
+    "readout.tau_syn_I": [2.0],
+    "readout_inhibition": [0.3],
+    "readout_gain": [300.0, 600.0, 1200.0, 2400.0, 4800.0],
+}
+#: the earlier rounds' grids, kept for the record (docs/tuning.md says what each found)
+TIMING_GRID_ROUND2: dict[str, list] = {
     "segment_map.tau_syn_E": [5.0, 10.0],
     "segment_weight": [0.9, 1.8],
     "tde.tau_syn_E": [10.0, 20.0],
@@ -70,7 +92,7 @@ TIMING_GRID: dict[str, list] = {
     "readout_gain": [100.0, 300.0],
 }
 TIMING_GRID_QUICK: dict[str, list] = {"tde.tau_syn_E2": [5.0, 20.0]}
-MAX_SILENT = 25.0  # % of a circle's windows with a silent angle readout
+MAX_SILENT = 25.0  # % of a run's windows (each circle, the dot) with a silent angle readout
 
 # Stage 2 (ds_wta): every combination.
 WTA_GRID: dict[str, list] = {
@@ -168,7 +190,7 @@ _DOT: dict = {}
 
 def _angle_row(w) -> dict:
     m = angle_metrics(w)
-    return {k: m[k] for k in ("lag_ms", "mae_at_lag_deg", "mae_deg", "silent")}
+    return {k: m[k] for k in ("lag_ms", "lag_fine_ms", "mae_at_lag_deg", "mae_deg", "silent")}
 
 
 def evaluate_timing(params: PinballParams, circle_s: float = 1.5, screen: bool = True, dot: bool = True,
@@ -194,11 +216,12 @@ def evaluate_timing(params: PinballParams, circle_s: float = 1.5, screen: bool =
             accs.append(direction_metrics(w, d)["accuracy_ds"])
         row["screen_ds_accuracy"] = round(float(np.mean(accs)), 2)
         row["screen_ds_accuracy_min"] = round(float(np.min(accs)), 2)
-    lags = [row[f"circle{s:g}{r}_lag_ms"] for s, r in CIRCLES]
-    zero = [row[f"circle{s:g}{r}_mae_deg"] for s, r in CIRCLES] + \
-        [row[k] for k in row if k.startswith("dot") and k.endswith("_mae_deg")]
+    runs = [f"circle{s:g}{r}" for s, r in CIRCLES] + [k[:-len("_lag_ms")] for k in row
+                                                       if k.startswith("dot") and k.endswith("_lag_ms")]
+    lags = [row[f"{k}_lag_fine_ms"] for k in runs]  # the lag in 1 ms steps, on every circle and the dot
+    zero = [row[f"{k}_mae_deg"] for k in runs]
     row["max_lag_ms"] = max(lags)
-    row["max_silent"] = max(row[f"circle{s:g}{r}_silent"] for s, r in CIRCLES)
+    row["max_silent"] = max(row[f"{k}_silent"] for k in runs)
     row["mean_lag_ms"] = round(float(np.mean(lags)), 1)
     row["mean_mae0_deg"] = round(float(np.mean([z for z in zero if z is not None])), 2)
     row["feasible"] = bool(row["max_lag_ms"] <= MAX_LAG_MS and row["max_silent"] <= MAX_SILENT
@@ -208,7 +231,8 @@ def evaluate_timing(params: PinballParams, circle_s: float = 1.5, screen: bool =
 
 def _timing_key(r):
     """Feasible first; then candidates that keep the DS accuracy and a responsive readout (the lag bound is the
-    one constraint given up when none meets all), by their worst lag; then the zero-lag error."""
+    one constraint given up when none meets all), by their worst lag (1 ms steps, circles and the dot); then
+    the zero-lag error."""
     works = r["max_silent"] <= MAX_SILENT and r.get("screen_ds_accuracy", 100.0) >= MIN_DS_ACCURACY
     return (not r["feasible"], not works, r["max_lag_ms"], r["mean_mae0_deg"], r["mean_lag_ms"])
 
@@ -430,6 +454,13 @@ def acceptance(params: PinballParams, backend: str = "torch", speeds=(200, 500, 
     return {"passed": n - len(fails), "total": n, "failures": fails}
 
 
+def ds_wins(acc: dict) -> dict:
+    """Of an ``acceptance`` result: the cases whose winning DS population is the true direction
+    (``ds_wins`` of ``ds_cases``) and the cases that pass the whole property (``acceptance_passed``)."""
+    wrong = sum(1 for f in acc["failures"] if f["winner"] != f["direction"])
+    return {"ds_wins": acc["total"] - wrong, "ds_cases": acc["total"], "acceptance_passed": acc["passed"]}
+
+
 # ------------------------------------------------------------------ the whole search
 def run_search(out_dir: Path, quick: bool = False, base: PinballParams = PAPER, stages=("timing", "wta"),
                progress: bool = True, log=print) -> dict:
@@ -454,6 +485,11 @@ def run_search(out_dir: Path, quick: bool = False, base: PinballParams = PAPER, 
             rows.append(row)
             bar.update(1)
         bar.close()
+        if not quick:
+            for row in rows:  # the acceptance property's first half, on the candidates feasible so far
+                if row["feasible"]:
+                    row.update(ds_wins(acceptance(apply(base, {k: row[k] for k in spec}))))
+                    row["feasible"] = row["ds_wins"] == row["ds_cases"]
         rows.sort(key=_timing_key)
         write_table(rows, out_dir / "timing")
         result["timing_grid"] = spec

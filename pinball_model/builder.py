@@ -128,17 +128,20 @@ def build_pinball(params: PinballParams | None = None, **overrides) -> Graph:
 PAPER = PinballParams()
 
 #: The low-latency network (pinball_lowlatency.yaml): same architecture and neuron counts, timing and
-#: WTA parameters chosen by ``snn-pinball tune`` (experiments/tune.py; docs/tuning.md): faster segment
-#: and trigger currents (tau_syn_E 5, tau_syn_E2 5; segment weight x4 to keep a burst per passage),
-#: a fast angle readout (tau_syn_E 2, tau_syn_I 2, gain 300) and its own WTA weights.
+#: WTA parameters chosen by ``snn-pinball tune`` (experiments/tune.py; docs/tuning.md): a faster filter
+#: map (tau_syn_E 2, weight x3 to keep its drive), faster segment and trigger currents (tau_syn_E 5,
+#: tau_syn_E2 5; segment weight x4 to keep a burst per passage), a fast angle readout (tau_m 5,
+#: tau_syn_E 1, tau_syn_I 2, gain 2400) and its own WTA weights.
 LOW_LATENCY = replace(
     PAPER,
+    filter_map=replace(PAPER.filter_map, tau_syn_E=2.0),
+    filter_weight=4.5,
     segment_map=replace(PAPER.segment_map, tau_syn_E=5.0),
     segment_weight=1.8,
     tde=replace(PAPER.tde, tau_syn_E=20.0, tau_syn_E2=5.0),
-    readout=replace(PAPER.readout, tau_syn_E=2.0, tau_syn_I=2.0),
+    readout=replace(PAPER.readout, tau_m=5.0, tau_syn_E=1.0, tau_syn_I=2.0),
     readout_inhibition=0.3,
-    readout_gain=300.0,
+    readout_gain=2400.0,
     wta=replace(PAPER.wta, tau_m=1000.0, tau_syn_E=20.0, tau_syn_I=1.0),
     wta_weight=0.05,
     wta_inhibition=5.0,

@@ -28,7 +28,7 @@ populations:
       v_reset: -85.0
       v_thresh: -50.0
       tau_refrac: 1.0
-      tau_syn_E: 5.0
+      tau_syn_E: 2.0
       tau_syn_I: 20.0
       i_offset: 0.0
   segment_map:
@@ -181,13 +181,13 @@ populations:
     shape: [36]
     model: LIF
     params:
-      tau_m: 10.0
+      tau_m: 5.0
       cm: 0.25
       v_rest: -60.0
       v_reset: -60.0
       v_thresh: -50.0
       tau_refrac: 1.0
-      tau_syn_E: 2.0
+      tau_syn_E: 1.0
       tau_syn_I: 2.0
       i_offset: 0.0
 projections:
@@ -203,7 +203,7 @@ projections:
         sigma: 0.8
     stride: [2, 2]
     padding: [1, 1, 1, 1]
-  weight: 1.5
+  weight: 4.5
   delay: 1.0
 - name: filter_map->segment_map
   pre: filter_map
@@ -393,7 +393,7 @@ projections:
     sigma_deg: 30.0
     pre_angle_deg: 0.0
     n_directions: 8
-  weight: 300.0
+  weight: 2400.0
   delay: 1.0
 - name: ds_45->ds_wta
   pre: ds_45
@@ -413,7 +413,7 @@ projections:
     sigma_deg: 30.0
     pre_angle_deg: 45.0
     n_directions: 8
-  weight: 300.0
+  weight: 2400.0
   delay: 1.0
 - name: ds_90->ds_wta
   pre: ds_90
@@ -433,7 +433,7 @@ projections:
     sigma_deg: 30.0
     pre_angle_deg: 90.0
     n_directions: 8
-  weight: 300.0
+  weight: 2400.0
   delay: 1.0
 - name: ds_135->ds_wta
   pre: ds_135
@@ -453,7 +453,7 @@ projections:
     sigma_deg: 30.0
     pre_angle_deg: 135.0
     n_directions: 8
-  weight: 300.0
+  weight: 2400.0
   delay: 1.0
 - name: ds_180->ds_wta
   pre: ds_180
@@ -473,7 +473,7 @@ projections:
     sigma_deg: 30.0
     pre_angle_deg: 180.0
     n_directions: 8
-  weight: 300.0
+  weight: 2400.0
   delay: 1.0
 - name: ds_225->ds_wta
   pre: ds_225
@@ -493,7 +493,7 @@ projections:
     sigma_deg: 30.0
     pre_angle_deg: 225.0
     n_directions: 8
-  weight: 300.0
+  weight: 2400.0
   delay: 1.0
 - name: ds_270->ds_wta
   pre: ds_270
@@ -513,7 +513,7 @@ projections:
     sigma_deg: 30.0
     pre_angle_deg: 270.0
     n_directions: 8
-  weight: 300.0
+  weight: 2400.0
   delay: 1.0
 - name: ds_315->ds_wta
   pre: ds_315
@@ -533,7 +533,7 @@ projections:
     sigma_deg: 30.0
     pre_angle_deg: 315.0
     n_directions: 8
-  weight: 300.0
+  weight: 2400.0
   delay: 1.0
 - name: ds_wta:lateral_inhibition
   pre: ds_wta

@@ -13,10 +13,10 @@ from pinball_model.decode import WTA_DIRECTIONS
 from snn_graph import load
 
 SKIP_MS = 100.0  # windows before this: the network filling up
-# 1000 px/s circle, cw, 1.5 s: the paper's network trails by 100 ms (70 deg at zero lag), measured; the
-# low-latency one by 30 ms (~23 deg)
-LAG_BOUND_MS = 50
-MAE0_BOUND_DEG = 40.0
+# 1000 px/s circle, cw, 1.5 s, lag in 1 ms steps: the paper's network trails by 98 ms (70 deg at zero lag),
+# measured; the low-latency one by 24 ms (19 deg). The bound is the issue's goal.
+LAG_BOUND_MS = tune.MAX_LAG_MS
+MAE0_BOUND_DEG = 25.0
 AGREE_BOUND = 85.0  # % of windows where the ds_wta decision is the DS argmax
 # the ds_wta parameters before the retuning (the paper network's original choice)
 OLD_WTA = {"wta_weight": 0.05, "wta_inhibition": 0.5, "wta.tau_m": 10.0, "wta.tau_syn_E": 20.0, "wta.tau_syn_I": 20.0}
@@ -51,8 +51,24 @@ def _circle_lag(params):
 def test_lowlatency_lag_on_a_circle_is_short_and_the_papers_is_not():
     ll, paper = _circle_lag(LOW_LATENCY), _circle_lag(PAPER)
     print("lowlatency", ll, "paper", paper)
-    assert ll["lag_ms"] <= LAG_BOUND_MS and ll["mae_deg"] <= MAE0_BOUND_DEG
-    assert paper["lag_ms"] > LAG_BOUND_MS and paper["mae_deg"] > MAE0_BOUND_DEG
+    assert ll["lag_fine_ms"] <= LAG_BOUND_MS and ll["mae_deg"] <= MAE0_BOUND_DEG
+    assert paper["lag_fine_ms"] > LAG_BOUND_MS and paper["mae_deg"] > MAE0_BOUND_DEG
+
+
+def test_timing_scores_judge_the_dot_and_the_circles_in_1_ms_steps():
+    """evaluate_timing's worst lag and silence cover the spinning dot as well as the circles, in 1 ms steps."""
+    row = tune.evaluate_timing(LOW_LATENCY, circle_s=1.0, screen=False, dot=True)
+    runs = [f"circle{s:g}{r}" for s, r in tune.CIRCLES] + (["dot1000"] if "dot1000_lag_ms" in row else [])
+    assert row["max_lag_ms"] == max(row[f"{k}_lag_fine_ms"] for k in runs)
+    assert row["max_silent"] == max(row[f"{k}_silent"] for k in runs)
+    assert all(abs(row[f"{k}_lag_fine_ms"] - row[f"{k}_lag_ms"]) < 5 for k in runs)
+    assert row["feasible"] == (row["max_lag_ms"] <= tune.MAX_LAG_MS and row["max_silent"] <= tune.MAX_SILENT)
+
+
+def test_ds_wins_counts_the_right_winners_only():
+    acc = {"passed": 20, "total": 24, "failures": [{"direction": 0, "winner": 0}, {"direction": 45, "winner": 90},
+                                                   {"direction": 90, "winner": 90}, {"direction": 135, "winner": 0}]}
+    assert tune.ds_wins(acc) == {"ds_wins": 22, "ds_cases": 24, "acceptance_passed": 20}
 
 
 def _agreement(params, speed, directions=(45, 135, 225, 315)):
@@ -115,3 +131,6 @@ def test_lowlatency_preset_is_the_documented_search_winner():
     res = json.loads((Path(__file__).resolve().parents[1] / "docs" / "tuning" / "result_lowlatency.json").read_text())
     assert res["params"] == json.loads(json.dumps(asdict(LOW_LATENCY)))
     assert res["timing_winner"]["feasible"] and res["confirmed"]["accuracy"] >= tune.MIN_WTA_ACCURACY
+    win = res["timing_winner"]
+    assert win["max_lag_ms"] <= tune.MAX_LAG_MS and win["dot1000_lag_fine_ms"] <= tune.MAX_LAG_MS
+    assert win["ds_wins"] == win["ds_cases"] == 24
