@@ -402,15 +402,25 @@ def displayed_direction(x_ms: np.ndarray, y_ms: np.ndarray, t_ms: np.ndarray, pe
     return np.rad2deg(np.arctan2(-(y1 - y0), x1 - x0)) % 360.0
 
 
-def display_floor(w: dict, period_ms: float, path_ms: float, transient_ms: float = TRANSIENT_MS) -> float:
-    """Mean zero-lag error (deg) of an ideal estimator scored like the readout (``angle_metrics``): for each
-    window, the displayed direction (``displayed_direction``) at the window's last step minus ``path_ms``,
-    the newest motion on the screen that a readout spike inside the window can carry. A lower bound on
-    ``mae_deg`` for any network whose input reaches the readout in ``path_ms``."""
+def display_floor(w: dict, period_ms: float, path_ms: float, transient_ms: float = TRANSIENT_MS,
+                  max_extra_ms: int = 20) -> tuple[float, int]:
+    """(mean zero-lag error in deg, delay in ms) of the best ideal estimator scored like the readout
+    (``angle_metrics``): for each window it reports the displayed direction (``displayed_direction``) at the
+    window's last step minus a fixed delay, at least ``path_ms`` (the newest motion on the screen that a
+    readout spike inside the window can carry) and up to ``max_extra_ms`` more, the delay that scores best.
+    It knows the displayed ball exactly; what it cannot do is pick a different delay for each window, which
+    is the lag correction that ``mae_deg`` excludes."""
     use = (w["p0"] >= transient_ms) & (w["w1"] > w["w0"])
-    t = w["w1"][use] - 1.0 - float(path_ms)
-    est = displayed_direction(w["gt_x_ms"], w["gt_y_ms"], t, float(period_ms))
-    return float(ang_diff(est, w["gt_dir"][use]).mean()) if use.any() else float("nan")
+    if not use.any():
+        return float("nan"), int(path_ms)
+    best = (float("inf"), int(path_ms))
+    for extra in range(max_extra_ms + 1):
+        t = w["w1"][use] - 1.0 - float(path_ms) - extra
+        est = displayed_direction(w["gt_x_ms"], w["gt_y_ms"], t, float(period_ms))
+        e = float(ang_diff(est, w["gt_dir"][use]).mean())
+        if e < best[0]:
+            best = (e, int(path_ms) + extra)
+    return best
 
 
 def run_angle_cell(cell: dict) -> dict:
@@ -423,9 +433,9 @@ def run_angle_cell(cell: dict) -> dict:
     ``lag_ms`` earlier, the lag that minimises it in 5 ms steps: the estimate's
     delay), lag_fine_ms and mae_at_lag_fine_deg (the same in 1 ms steps),
     display ("60 Hz", "ideal": the cell's ``refresh_hz``, default 60),
-    floor_mae_deg (``display_floor``: the zero-lag error of an ideal estimator
-    through the same display, with the network's shortest input-to-readout
-    delay ``path_ms``), active_neurons (mean number of readout neurons firing per window: the
+    floor_mae_deg and floor_delay_ms (``display_floor``: the zero-lag error of
+    the best ideal estimator through the same display, and its delay, at least
+    the network's shortest input-to-readout delay ``path_ms``), active_neurons (mean number of readout neurons firing per window: the
     breadth of the response), raster (readout spikes, first second:
     [[step, neuron], ...]) and gt_dir (true direction every 5 ms)."""
     from sim.display import Display
@@ -439,12 +449,13 @@ def run_angle_cell(cell: dict) -> dict:
                          keep_raster=True, network=net, refresh_hz=hz)
     path = shortest_delay_ms(build_pinball(network_params(net), rf_size=int(cell["rf"]),
                                            sigma_deg=float(cell["sigma"])))
-    floor = display_floor(w, Display(hz).period_s * 1000.0, path)
+    floor, floor_delay = display_floor(w, Display(hz).period_s * 1000.0, path)
     rt, ri = w["raster_t"], w["raster_i"]
     keep = rt < 1000
     return {"rf": int(cell["rf"]), "sigma": float(cell["sigma"]), "rotation": cell["rotation"],
             "speed": float(cell["speed"]), **({"network": cell["network"]} if "network" in cell else {}),
-            "display": display_label(hz), **angle_metrics(w), "floor_mae_deg": _f(floor, 2), "path_ms": path,
+            "display": display_label(hz), **angle_metrics(w), "floor_mae_deg": _f(floor, 2), "floor_delay_ms": floor_delay,
+            "path_ms": path,
             "readout_spikes": int(len(rt)),
             "raster": [[int(a), int(b)] for a, b in zip(rt[keep], ri[keep])],
             "gt_dir": [round(float(a), 1) for a in w["gt_dir_ms"][:1000:5]]}
@@ -581,26 +592,31 @@ def _report_display_floor(rows: list[dict], displays: list[dict], out_dir: Path)
 
     pick = sorted(pick, key=rank)
     table = [{"display": r.get("display", "60 Hz"), "rotation": r["rotation"], "mae_raw_deg": r["mae_deg"],
-              "floor_mae_deg": r["floor_mae_deg"], "lag_ms": r["lag_ms"], "lag_fine_ms": r.get("lag_fine_ms"),
-              "mae_at_lag_fine_deg": r.get("mae_at_lag_fine_deg")} for r in pick]
+              "floor_mae_deg": r["floor_mae_deg"], "floor_delay_ms": r.get("floor_delay_ms"), "lag_ms": r["lag_ms"],
+              "lag_fine_ms": r.get("lag_fine_ms"), "mae_at_lag_fine_deg": r.get("mae_at_lag_fine_deg")} for r in pick]
     md = write_table(table, out_dir / "angle_display_floor", ["display", "rotation", "mae_raw_deg", "floor_mae_deg",
-                                                              "lag_ms", "lag_fine_ms", "mae_at_lag_fine_deg"])
+                                                              "floor_delay_ms", "lag_ms", "lag_fine_ms",
+                                                              "mae_at_lag_fine_deg"])
     at60 = [r["floor_mae_deg"] for r in pick if r.get("display", "60 Hz") == "60 Hz"]
     path = sorted({r.get("path_ms") for r in pick if r.get("path_ms") is not None})
     lines = ["#### What the display allows: the zero-lag error of an ideal estimator", "",
              "`floor_mae_deg` scores, on the same windows and against the same truth as `mae_raw_deg`, an estimator "
              "that knows the displayed ball exactly: for each window, the direction from the ball's position at the "
-             "refresh before last to its position at the last refresh, taken at the window's last step minus the "
-             f"network's shortest input-to-readout delay ({'/'.join(f'{p:g}' for p in path)} ms), the newest motion "
-             "on the screen that a readout spike inside the window can carry "
-             "(`experiments.characterisation.display_floor`). No network with that delay, watching that screen, "
-             "does better without predicting. The other displays rerun RF 3x3, σ 30 with the refresh rate changed "
-             "and nothing else (`ideal`: a continuous display).", ""]
+             "refresh before last to its position at the last refresh, taken at the window's last step minus a "
+             "fixed delay (`floor_delay_ms`), the one of "
+             f"{'/'.join(f'{p:g}' for p in path)}–{max(path) + 20:g} ms that scores best; "
+             f"{'/'.join(f'{p:g}' for p in path)} ms is the network's shortest input-to-readout delay, so the "
+             "newest motion on the screen that a readout spike inside the window can carry "
+             "(`experiments.characterisation.display_floor`). A network that reports the motion it was shown, "
+             "with no prediction and no delay chosen window by window after the fact (the lag correction "
+             "`mae_raw_deg` excludes), does no better. The other displays rerun RF 3x3, σ 30 with the refresh "
+             "rate changed and nothing else (`ideal`: a continuous display).", ""]
     if at60:
-        span = f"{min(at60):.1f}°" if f"{min(at60):.1f}" == f"{max(at60):.1f}" else f"{min(at60):.1f}–{max(at60):.1f}°"
-        lines += [f"**Through the paper's 60 Hz monitor the ideal estimator's error is {span}** at 1000 px/s: the monitor holds each frame for 16.7 ms, so the "
-                  "newest motion on the screen is on average half a frame old when it appears and up to a frame "
-                  "older before the next one.", ""]
+        span = (f"{min(at60):.1f}°" if f"{min(at60):.1f}" == f"{max(at60):.1f}"
+                else f"{min(at60):.1f}–{max(at60):.1f}°")
+        lines += [f"**Through the paper's 60 Hz monitor the ideal estimator's error is {span}** at 1000 px/s: the "
+                  "monitor holds each frame for 16.7 ms, so the newest motion on the screen is on average half a "
+                  "frame old when it appears and up to a frame older before the next one.", ""]
     lines += [md, ""]
     return lines
 

@@ -249,15 +249,18 @@ def test_display_floor_scores_the_windows_like_the_readout():
     p0, p1 = edges[:-1].astype(float), edges[1:].astype(float)
     win = {"w0": edges[1:-1], "w1": edges[2:], "p0": p0[:-1], "p1": p1[:-1],
            "gt_dir": gt[((p0[:-1] + p1[:-1]) / 2).astype(int)], "gt_x_ms": x, "gt_y_ms": y}
-    fine = C.display_floor(win, 0.5, 0.0)
-    held = C.display_floor(win, 1000.0 / 60.0, 0.0)
-    slow = C.display_floor(win, 1000.0 / 60.0, 4.0)
     per_ms = np.rad2deg(w_rad)  # 0.72° per ms, the 1000 px/s circle's turn rate
-    # ideal display: the chord ending at the window's last step (interpolated in the 1 ms rows: the chord of
-    # that step's millisecond) points 4.5 ms past the package's mid-point, where the truth is taken
-    assert abs(fine - 4.5 * per_ms) < 0.01
-    assert 6 * per_ms < held < slow  # the monitor's hold costs more, the path more again
-    assert np.isnan(C.display_floor({**win, "p0": win["p0"] * 0.0}, 0.5, 0.0))  # all in the transient
+    # ideal display, no extra delay allowed: the chord ending at the window's last step (interpolated in the
+    # 1 ms rows: the chord of that step's millisecond) points 4.5 ms past the package's mid-point (the truth)
+    fine, d = C.display_floor(win, 0.5, 0.0, max_extra_ms=0)
+    assert abs(fine - 4.5 * per_ms) < 0.01 and d == 0
+    # with a delay to choose, the best fixed one lands the chord on the truth: 4 or 5 ms, half a step off
+    best, d = C.display_floor(win, 0.5, 0.0)
+    assert d in (4, 5) and abs(best - 0.5 * per_ms) < 0.01
+    held, d_held = C.display_floor(win, 1000.0 / 60.0, 0.0)
+    slow, d_slow = C.display_floor(win, 1000.0 / 60.0, 4.0)
+    assert 6 * per_ms < held <= slow and d_slow >= 4  # the monitor's hold costs more; the path can only add
+    assert np.isnan(C.display_floor({**win, "p0": win["p0"] * 0.0}, 0.5, 0.0)[0])  # all in the transient
 
 
 def test_shortest_delay_to_the_readout_follows_the_trigger_path():
