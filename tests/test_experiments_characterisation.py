@@ -257,6 +257,10 @@ def test_display_floor_scores_the_windows_like_the_readout():
     # with a delay to choose, the best fixed one lands the chord on the truth: 4 or 5 ms, half a step off
     best, d = C.display_floor(win, 0.5, 0.0)
     assert d in (4, 5) and abs(best - 0.5 * per_ms) < 0.01
+    # the path is a floor on the delay: 4 ms lands the chord 0.5 ms past the truth; 6 ms is the best allowed
+    assert abs(C.display_floor(win, 0.5, 4.0, max_extra_ms=0)[0] - 0.5 * per_ms) < 0.01
+    late, d_late = C.display_floor(win, 0.5, 6.0)
+    assert d_late == 6 and abs(late - 1.5 * per_ms) < 0.01
     held, d_held = C.display_floor(win, 1000.0 / 60.0, 0.0)
     slow, d_slow = C.display_floor(win, 1000.0 / 60.0, 4.0)
     assert 6 * per_ms < held <= slow and d_slow >= 4  # the monitor's hold costs more; the path can only add

@@ -57,10 +57,12 @@ def test_lowlatency_lag_on_a_circle_is_short_and_the_papers_is_not():
 
 def test_timing_scores_judge_the_dot_and_the_circles_in_1_ms_steps():
     """evaluate_timing's worst lag and silence cover the spinning dot as well as the circles, in 1 ms steps."""
-    row = tune.evaluate_timing(LOW_LATENCY, circle_s=1.0, screen=False, dot=True)
+    row = tune.evaluate_timing(PAPER, circle_s=1.0, screen=False, dot=True)
     runs = [f"circle{s:g}{r}" for s, r in tune.CIRCLES] + (["dot1000"] if "dot1000_lag_ms" in row else [])
     assert row["max_lag_ms"] == max(row[f"{k}_lag_fine_ms"] for k in runs)
     assert row["max_silent"] == max(row[f"{k}_silent"] for k in runs)
+    if "dot1000_silent" in row:  # the paper network's readout is silent in ~40 % of the dot's windows only
+        assert row["max_silent"] == row["dot1000_silent"] > max(row[f"circle{s:g}{r}_silent"] for s, r in tune.CIRCLES)
     assert all(abs(row[f"{k}_lag_fine_ms"] - row[f"{k}_lag_ms"]) < 5 for k in runs)
     assert row["feasible"] == (row["max_lag_ms"] <= tune.MAX_LAG_MS and row["max_silent"] <= tune.MAX_SILENT)
 
