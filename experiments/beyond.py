@@ -117,7 +117,8 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
         ("DS-population argmax, same windows (%)", "", _fmt(acc_ds["paper"]), _fmt(acc_ds["lowlatency"]), "", ""),
         ("angle error at 1000 px/s, no lag correction (deg)", "", _fmt(err["paper"]), _fmt(err["lowlatency"]),
          f"<= {GOALS['angle_error_deg']:g}", _verdict(err["lowlatency"], GOALS["angle_error_deg"], False)),
-        ("… an ideal estimator through the same display (deg; no network can do better)", "",
+        ("… an ideal estimator through the same display (deg; no network that reports the motion it is "
+         "shown does better)", "",
          _fmt(floor["paper"]), _fmt(floor["lowlatency"]), "", ""),
         ("angle error at 1000 px/s on an ideal, continuous display (deg)", "", _fmt(ideal["paper"]),
          _fmt(ideal["lowlatency"]), "", ""),
@@ -146,8 +147,10 @@ def beyond_section(rows: dict[str, list[dict]]) -> str:
                      "and predicts until the command acts; its settings were searched on seeds these runs do not use.")
     if floor["lowlatency"] is not None:
         lines.append(f"\nThe angle-error goal lies below what the paper's 60 Hz monitor lets through: an estimator that "
-                     f"knows the displayed ball exactly, with the network's shortest input-to-readout delay, errs by "
-                     f"{floor['lowlatency']:.1f}° on the same windows (the angle readout section: \"What the display "
+                     "knows the displayed ball exactly and reports the motion on the screen with the best fixed delay "
+                     "no shorter than the network's shortest input-to-readout path errs by "
+                     f"{floor['lowlatency']:.1f}° on the same windows; only a delay chosen window by window after the "
+                     "fact, the excluded lag correction, does better (the angle readout section: \"What the display "
                      "allows\"). On an ideal display that floor falls"
                      + (f" to {ideal_floor['lowlatency']:.1f}°, and the low-latency network's error to "
                         f"{ideal['lowlatency']:.1f}°: what remains is the network's own lag."

@@ -374,17 +374,25 @@ def display_label(refresh_hz) -> str:
     return "ideal" if refresh_hz is None else f"{float(refresh_hz):g} Hz"
 
 
-def shortest_delay_ms(graph, target: str = "angle_readout") -> float:
-    """Smallest sum of synaptic delays from the input to ``target`` (recurrent projections left out): no
-    spike of ``target`` can reflect input delivered less than this long before it."""
-    best: dict[str, float] = {"input": 0.0}
+def path_delays(graph, longest: bool = True) -> dict[str, tuple[float, list[str]]]:
+    """Per population reachable from the input: the longest (or shortest) sum of synaptic delays from the
+    input to it, recurrent projections left out, and the populations on that path."""
+    pick, delay = (max, np.max) if longest else (min, np.min)
+    best: dict[str, tuple[float, list[str]]] = {"input": (0.0, ["input"])}
     for name in graph.layer_order():
         for p in graph.projections:
             if p.recurrent or p.post != name or p.pre not in best:
                 continue
-            d = best[p.pre] + float(np.min(graph.expand(p).delay)) * graph.dt
-            best[name] = min(best.get(name, d), d)
-    return best[target]
+            d = best[p.pre][0] + float(delay(graph.expand(p).delay)) * graph.dt
+            if name not in best or pick(d, best[name][0]) != best[name][0]:
+                best[name] = (d, best[p.pre][1] + [name])
+    return best
+
+
+def shortest_delay_ms(graph, target: str = "angle_readout") -> float:
+    """Smallest sum of synaptic delays from the input to ``target``: no spike of ``target`` can reflect input
+    delivered less than this long before it."""
+    return path_delays(graph, longest=False)[target][0]
 
 
 def displayed_direction(x_ms: np.ndarray, y_ms: np.ndarray, t_ms: np.ndarray, period_ms: float) -> np.ndarray:
@@ -586,6 +594,7 @@ def _report_display_floor(rows: list[dict], displays: list[dict], out_dir: Path)
     pick += [r for r in displays if r.get("floor_mae_deg") is not None]
     if not pick:
         return []
+
     def rank(r):  # the paper's 60 Hz first, then faster displays, the ideal one last
         d = r.get("display", "60 Hz")
         return (d != "60 Hz", d == "ideal", float(d.split()[0]) if d != "ideal" else 0.0, r["rotation"])
@@ -642,16 +651,9 @@ def _delay_table(graph) -> list[dict]:
 
 
 def _latency(graph) -> tuple[float, list[str]]:
-    """Longest sum of synaptic delays from the input to the readouts
-    (recurrent projections left out): the paper's network latency."""
-    best: dict[str, tuple[float, list[str]]] = {"input": (0.0, ["input"])}
-    for name in graph.layer_order():
-        for p in graph.projections:
-            if p.recurrent or p.post != name or p.pre not in best:
-                continue
-            d = best[p.pre][0] + float(np.max(graph.expand(p).delay)) * graph.dt
-            if name not in best or d > best[name][0]:
-                best[name] = (d, best[p.pre][1] + [name])
+    """Longest sum of synaptic delays from the input to the readouts (``path_delays``): the paper's
+    network latency."""
+    best = path_delays(graph)
     ends = [best[k] for k in ("ds_wta", "angle_readout") if k in best]
     return max(ends, key=lambda t: t[0])
 

@@ -79,7 +79,7 @@ TIMING_GRID: dict[str, list] = {
     "readout_inhibition": [0.3],
     "readout_gain": [300.0, 600.0, 1200.0, 2400.0, 4800.0],
 }
-#: the earlier rounds' grids, kept for the record (docs/tuning.md says what each found)
+#: the second round's grid, kept for the record (docs/tuning.md says what it and the first round found)
 TIMING_GRID_ROUND2: dict[str, list] = {
     "segment_map.tau_syn_E": [5.0, 10.0],
     "segment_weight": [0.9, 1.8],
@@ -198,16 +198,16 @@ def evaluate_timing(params: PinballParams, circle_s: float = 1.5, screen: bool =
     """Stage-1 scores of one parameter set (see the module docstring)."""
     prog = _compile(params, backend)
     row: dict = {}
+    runs = []  # the angle runs scored: every circle, and the dot where its recording is present
     for speed, rot in CIRCLES:
         traj = {"trajectory": "circle", "rotation": rot, "speed": speed, "duration_s": circle_s}
         w = simulate_windows(traj, params.rf_size, 16.7, backend, keep_raster=True, program=prog)
-        for k, v in _angle_row(w).items():
-            row[f"circle{speed:g}{rot}_{k}"] = v
-    if dot:
+        runs.append(f"circle{speed:g}{rot}")
+        row.update({f"{runs[-1]}_{k}": v for k, v in _angle_row(w).items()})
+    if dot and DOT_PATH.exists():
         for speed in DOT_SPEEDS:
-            if DOT_PATH.exists():
-                for k, v in _angle_row(dot_windows(prog, speed)).items():
-                    row[f"dot{speed:g}_{k}"] = v
+            runs.append(f"dot{speed:g}")
+            row.update({f"{runs[-1]}_{k}": v for k, v in _angle_row(dot_windows(prog, speed)).items()})
     if screen:
         accs = []
         for d in DIRECTIONS:
@@ -216,8 +216,6 @@ def evaluate_timing(params: PinballParams, circle_s: float = 1.5, screen: bool =
             accs.append(direction_metrics(w, d)["accuracy_ds"])
         row["screen_ds_accuracy"] = round(float(np.mean(accs)), 2)
         row["screen_ds_accuracy_min"] = round(float(np.min(accs)), 2)
-    runs = [f"circle{s:g}{r}" for s, r in CIRCLES] + [k[:-len("_lag_ms")] for k in row
-                                                       if k.startswith("dot") and k.endswith("_lag_ms")]
     lags = [row[f"{k}_lag_fine_ms"] for k in runs]  # the lag in 1 ms steps, on every circle and the dot
     zero = [row[f"{k}_mae_deg"] for k in runs]
     row["max_lag_ms"] = max(lags)

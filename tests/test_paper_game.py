@@ -92,7 +92,8 @@ def test_beyond_section_keeps_the_displays_apart_and_judges_the_fine_lag():
             if r.startswith("| ") and not r.startswith("| quantity")}
     # the 60 Hz goal rows read the 60 Hz cells only: the other displays do not lower them
     assert line["angle error at 1000 px/s, no lag correction (deg)"][2:5] == ["20.0", "<= 10", "not met"]
-    assert line["… an ideal estimator through the same display (deg; no network can do better)"][2] == "11.0"
+    assert line["… an ideal estimator through the same display (deg; no network that reports the motion it is "
+                "shown does better)"][2] == "11.0"
     assert line["angle error at 1000 px/s on an ideal, continuous display (deg)"][2] == "12.0"
     assert line["… an ideal estimator through the ideal display (deg)"][2] == "4.0"
     assert line["direction lag at 1000 px/s (ms, the lag minimising the error, 5 ms steps)"][2:5] == ["25", "<= 25", "met"]
