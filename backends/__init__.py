@@ -14,32 +14,76 @@ from snn_graph import Graph, GraphError, Program
 
 
 @dataclass(frozen=True)
+class Option:
+    """One option of a target's factory. ``values``: the values a command line may give (and the
+    ``--check`` variants ``target:value`` name); ``inexact``: those of them that give up spike identity
+    with the reference; ``flag``: the option is a flag of ``snn-compile`` (its help says what it does
+    on this target)."""
+
+    name: str
+    help: str = ""
+    values: tuple = ()
+    inexact: tuple = ()
+    flag: bool = False
+
+
+@dataclass(frozen=True)
 class Target:
     name: str
     module: str
     factory: str
     description: str
-    options: tuple = ()  # option names the factory accepts
+    options: tuple = ()  # the factory's options (Option)
+    #: spike-identical to the reference with its default options (an Option's ``inexact`` values give it up)
+    exact: bool = True
 
+    def option_names(self) -> tuple:
+        return tuple(o.name for o in self.options)
+
+    def claims_exact(self, options: dict) -> bool:
+        """Whether this target, with ``options``, must give the reference's spikes bit for bit."""
+        return self.exact and not any(options.get(o.name) in o.inexact for o in self.options if o.inexact)
+
+    def variant(self, value: str) -> dict:
+        """The options a ``--check`` variant ``name:value`` stands for, or {} where no option takes it."""
+        return next(({o.name: value} for o in self.options if value in o.values), {})
+
+
+_PROGRESS = Option("progress", "show a progress bar (None: on a terminal, for runs of 2000 steps or more)")
 
 TARGETS: dict[str, Target] = {
     t.name: t
     for t in (
         Target("reference", "backends.reference", "compile_reference",
                "executable specification: numpy float64, step by step (CPU); precision=fixed follows "
-               "sPyNNaker's S16.15 arithmetic", ("progress", "record_v", "precision", "ring_buffer_shifts")),
+               "sPyNNaker's S16.15 arithmetic",
+               (_PROGRESS, Option("record_v", "populations whose membrane potential is recorded"),
+                Option("precision", "float64 (the specification, default) or fixed (sPyNNaker's S16.15 arithmetic "
+                                    "and 16-bit weights: predicts a SpiNNaker board run)",
+                       ("float64", "fixed"), ("fixed",), flag=True),
+                Option("ring_buffer_shifts", "precision fixed: the board's weight shift per population and receptor"))),
         Target("torch", "backends.torch", "compile_torch",
                "PyTorch tensors, CPU or CUDA, float64 (exact) or float32, batched",
-               ("dtype", "device", "batch", "connectivity", "kernel", "progress", "chunk_elements")),
+               (Option("dtype", "float64 (exact, default) or float32", ("float64", "float32"), ("float32",), flag=True),
+                Option("device", "cpu (default) or cuda", ("cpu", "cuda"), ("cuda",), flag=True),
+                Option("batch", "independent streams run side by side"),
+                Option("connectivity", "auto, event or structured (dense per window)"),
+                Option("kernel", "auto, engine, cpu or torch"), _PROGRESS,
+                Option("chunk_elements", "elements per window of the tensor path"))),
         Target("brian2", "backends.brian2", "compile_brian2",
                "Brian2 NeuronGroups/Synapses: device runtime (numpy, cython) or cpp_standalone",
-               ("device", "codegen", "batch", "progress")),
+               (Option("device", "runtime (default) or cpp_standalone", ("runtime", "cpp_standalone"), flag=True),
+                Option("codegen", "runtime code generation: numpy (default) or cython (compiles for minutes, once)",
+                       ("numpy", "cython"), flag=True),
+                Option("batch", "independent streams run side by side"), _PROGRESS)),
         Target("lava", "backends.lava", "compile_lava",
                "Lava (lava-nc 0.10.0) processes, one per population, float64 models stepping with the "
-               "reference's operations; runs in .venv-lava (Python 3.10)", ("progress", "timeout_s")),
+               "reference's operations; runs in .venv-lava (Python 3.10)",
+               (_PROGRESS, Option("timeout_s", "seconds the Lava runner may take to answer"))),
         Target("spinnaker", "backends.spinnaker", "compile_spinnaker",
                "PyNN script for sPyNNaker: -o DIR writes a deployment, --map maps it on a virtual SpiNN-5 "
-               "board; executing needs a configured board", ("source_file",)),
+               "board; executing needs a configured board",
+               (Option("source_file", "the network file named in the deployment"),), exact=False),
     )
 }
 
@@ -50,12 +94,12 @@ def compile(graph: Graph, target: str = "reference", **options) -> Program:  # n
         known = "\n".join(f"  {t.name:<10} {t.description}" for t in TARGETS.values())
         raise GraphError(f"unknown target {target!r}", fix=f"use one of the known targets:\n{known}")
     t = TARGETS[target]
-    unknown = [k for k in options if k not in t.options]
+    unknown = [k for k in options if k not in t.option_names()]
     if unknown:
         raise GraphError(f"target {target!r} has no option {unknown[0]!r}",
-                         fix=f"its options are: {', '.join(t.options) or 'none'}")
+                         fix=f"its options are: {', '.join(t.option_names()) or 'none'}")
     factory = getattr(importlib.import_module(t.module), t.factory)
     return factory(graph, **options)
 
 
-__all__ = ["TARGETS", "Target", "compile"]
+__all__ = ["TARGETS", "Option", "Target", "compile"]

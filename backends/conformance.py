@@ -5,7 +5,8 @@ pass/fail table. A case is a graph, its input and a duration, chosen to exercise
 DESIGN.md where ports go wrong: every connector, per-synapse delays, recurrence across models,
 the TDE latch (arming, no recapture, deafness until the flush, re-arming), neurons bursting
 every step at threshold drive, refractory edges (fractional tau_refrac, inputs arriving during
-it), currents decaying to the flush, DeltaLIF jumps, polarity channels and Sparse weights.
+it), currents decaying to the flush, DeltaLIF jumps, polarity channels and Sparse weights, the
+Izhikevich regimes.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from typing import Callable
 
 import numpy as np
 
-from snn_graph import (LIF, TDE, AllToAll, Conv2d, DeltaLIF, FromList, GaussianAngular, Graph, LateralInhibition,
+from snn_graph import (LIF, TDE, AllToAll, Conv2d, DeltaLIF, FromList, GaussianAngular, Graph, Izhikevich,
+                       LateralInhibition,
                        Neighbour, OneToOne, Population, PopulationToOne, Projection, Sparse, SpikeSource, SumPool2d,
                        make_events)
 
@@ -165,6 +167,28 @@ def delta_channels_sparse() -> tuple[Graph, np.ndarray, float]:
     return Graph(pops, projs, 1.0, "delta_channels_sparse"), noise(300.0, 300.0, 4, 4, 3), 300.0
 
 
+def izhikevich_regimes() -> tuple[Graph, np.ndarray, float]:
+    """Izhikevich's regular spiking, intrinsically bursting, chattering, fast spiking and low-threshold
+    regimes (bursts make the 1.85 dt steps after spikes), driven by bias and noise through both
+    receptors; Izhikevich -> LIF -> Izhikevich and a recurrent inhibition."""
+    regimes = {"rs": (0.02, 0.2, -65.0, 8.0), "ib": (0.02, 0.2, -55.0, 4.0), "ch": (0.02, 0.2, -50.0, 2.0),
+               "fs": (0.1, 0.2, -65.0, 2.0), "lts": (0.02, 0.25, -65.0, 2.0)}
+    pops = {"input": Population("input", (6,), SpikeSource())}
+    projs = []
+    for k, (name, (a, b, c, d)) in enumerate(regimes.items()):
+        pops[name] = Population(name, (3,), Izhikevich(a=a, b=b, c=c, d=d, i_offset=(0.0, 4.0, 10.0)[k % 3],
+                                                       tau_syn_E=3.0, tau_syn_I=6.0,
+                                                       v_init=-70.0 + 2 * k, u_init=-14.0 + k))
+        projs.append(Projection("input", name, AllToAll(), "excitatory", 4.0 + k, 1.0))
+        projs.append(Projection("input", name, PopulationToOne(2) if k % 2 else AllToAll(), "inhibitory", 1.5, 2.0 + k))
+    pops["lif"] = Population("lif", (3,), LIF(**BASE, tau_syn_E=5.0, tau_syn_I=5.0))
+    projs += [Projection("rs", "lif", AllToAll(), "excitatory", 0.6, 1.0),
+              Projection("lif", "fs", AllToAll(), "excitatory", 6.0, 2.0),
+              Projection("fs", "ch", AllToAll(), "inhibitory", 2.0, 1.0),
+              Projection("ch", "ch", LateralInhibition(), "inhibitory", 1.0, 1.0, recurrent=True)]
+    return Graph(pops, projs, 1.0, "izhikevich_regimes"), noise(80.0, 400.0, 6, 1, 7), 400.0
+
+
 @dataclass(frozen=True)
 class Case:
     name: str
@@ -179,6 +203,8 @@ CASES = (
     Case("bursts_refractory", "threshold drive, spikes every step, fractional and long refractory", _bursts_and_refractory),
     Case("flush_delays", "decay to the 2^-15 flush, delays up to 16 steps, dt 0.5 ms", _flush_and_long_delays),
     Case("delta_channels_sparse", "DeltaLIF jumps, polarity channels, Sparse weights", delta_channels_sparse),
+    Case("izhikevich_regimes", "Izhikevich RS/IB/CH/FS/LTS, bursts, both receptors, a LIF between",
+         izhikevich_regimes),
 )
 
 

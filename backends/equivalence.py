@@ -5,7 +5,8 @@ prints whether each target's spike trains are identical to the first
 target's (same step, same neuron), the spike counts, and the cosine
 similarity of time-averaged activity (spike count per neuron; the measure of
 the NIR paper). Targets that should be exact (float64 torch, brian2) and are
-not make the command exit 1.
+not make the command exit 1; which targets and variants claim exactness is the
+registry's word (``Target.exact``, ``Option.inexact``).
 """
 
 from __future__ import annotations
@@ -19,34 +20,22 @@ from snn_graph import GraphError
 from . import TARGETS, compile
 
 def claims_exact(name: str, options: dict) -> bool:
-    """Whether a target with these options claims spike identity with the reference (README's table):
-    every target and variant does except float32 torch, torch on CUDA (atomic sums in no fixed
-    order), sPyNNaker's fixed-point reference and the spinnaker target (no board here)."""
-    if name == "spinnaker":
-        return False
-    if options.get("dtype") == "float32" or options.get("precision") == "fixed":
-        return False
-    return not (name == "torch" and options.get("device") == "cuda")
+    """Whether a target with these options claims spike identity with the reference: the registry's
+    ``Target.exact`` and its options' ``inexact`` values (backends/__init__.py) say so."""
+    return TARGETS[name].claims_exact(options)
 
 
 def parse_spec(spec: str):
-    """'torch', 'torch:float32', 'brian2:cpp_standalone', 'torch:cuda' -> (label, target, options)."""
+    """'torch', 'torch:float32', 'brian2:cpp_standalone', 'torch:cuda' -> (label, target, options); a
+    variant is a value one of the target's options takes (``Option.values`` in the registry)."""
     name, _, variant = spec.strip().partition(":")
     if name not in TARGETS:
         compile(None, name)  # the error that lists the known targets
-    options = {}
-    if variant:
-        if variant in ("float32", "float64"):
-            options["dtype"] = variant
-        elif variant in ("cpu", "cuda", "runtime", "cpp_standalone"):
-            options["device"] = variant
-        elif variant in ("numpy", "cython"):
-            options["codegen"] = variant
-        elif variant == "fixed":
-            options["precision"] = variant
-        else:
-            raise GraphError(f"unknown variant {variant!r} of target {name!r}",
-                             fix="use e.g. torch:float32, torch:cuda, brian2:cpp_standalone, brian2:cython, reference:fixed")
+    options = TARGETS[name].variant(variant) if variant else {}
+    if variant and not options:
+        known = [f"{t.name}:{v}" for t in TARGETS.values() for o in t.options for v in o.values]
+        raise GraphError(f"unknown variant {variant!r} of target {name!r}",
+                         fix=f"use one of {', '.join(known)}")
     return spec.strip(), name, options
 
 
@@ -76,7 +65,7 @@ def check_targets(graph, specs, events, duration_ms: float, what: str = "the giv
     for label, name, options in targets:
         t0 = time.perf_counter()
         opts = dict(options)
-        if "progress" in TARGETS[name].options:
+        if "progress" in TARGETS[name].option_names():
             opts["progress"] = progress
         recs[label] = compile(graph, name, **opts).run(events, duration_ms)
         print(f"  ran {label:<24} {time.perf_counter() - t0:7.2f} s")

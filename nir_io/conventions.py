@@ -33,6 +33,8 @@ import numpy as np
 
 from snn_graph.errors import GraphError
 
+#: NIR's spiking neuron nodes, the ones this module maps (``cubalif_to_lif``, ``lif_to_delta``, ``if_to_delta``)
+NEURON_TYPES = ("CubaLIF", "LIF", "IF")
 SPIKE_CONVENTIONS = ("dirac", "per-step")
 PROFILES = ("exact", "snntorch", "norse")
 #: snnTorch's importer and exporter hard-code one step = 1e-4 s.

@@ -15,6 +15,9 @@ A file we wrote carries ``snn_compile`` metadata (JSON) on its nodes: the popula
 exact parameters and the projections' structured connectors, restored when the weights
 in the file still match them. NIR says backends must not rely on metadata; without it the
 file imports from its weights and parameters alone.
+
+The file itself is read by :mod:`nir_io.hdf5` (checked before ``nir.read`` sees it); each
+linear node's matrix comes from the table ``LAYERS`` of :mod:`nir_io.layers`.
 """
 
 from __future__ import annotations
@@ -26,18 +29,17 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from snn_graph import limits
 from snn_graph.connectors import Sparse, make_connector
 from snn_graph.errors import GraphError, Location
 from snn_graph.graph import Graph, Population, Projection
 from snn_graph.models import LIF, DeltaLIF, SpikeSource, make_model
 
-from .conventions import (IF_TAU_MS, SPIKE_CONVENTIONS, NIRError, cubalif_to_lif, if_to_delta, lif_to_delta,
-                          uniform)
+from . import hdf5
+from .conventions import (IF_TAU_MS, NEURON_TYPES, SPIKE_CONVENTIONS, NIRError, cubalif_to_lif, if_to_delta,
+                          lif_to_delta, uniform)
+from .layers import LAYERS, layer, shape_of, size, unsupported
 
 META = "snn_compile"
-NEURON_TYPES = ("CubaLIF", "LIF", "IF")
-LINEAR_TYPES = ("Affine", "Linear", "Scale", "Flatten", "Conv2d", "SumPool2d", "AvgPool2d", "Delay", "Identity")
 UNSUPPORTED = {
     "LI": "a leaky integrator that never spikes (a readout layer); the IR has spiking neurons only",
     "CubaLI": "a current-based leaky integrator that never spikes; the IR has spiking neurons only",
@@ -46,18 +48,9 @@ UNSUPPORTED = {
     "Conv1d": "a 1-D convolution; write it as a Conv2d of height 1",
 }
 RESETS = ("zero", "subtract")
-
-
-def _known_types() -> set[str]:
-    import nir
-
-    out, todo = set(), [nir.NIRNode]
-    while todo:
-        c = todo.pop()
-        for s in c.__subclasses__():
-            out.add(s.__name__)
-            todo.append(s)
-    return out
+#: caps on the child process that reads a file first (:mod:`nir_io.hdf5`); tests shrink them
+PROBE_TIMEOUT_S = 30.0
+PROBE_MEMORY_BYTES = 4 * 2 ** 30
 
 
 def _meta(node) -> dict:
@@ -72,141 +65,6 @@ def _meta(node) -> dict:
     except ValueError:
         return {}
     return d if isinstance(d, dict) else {}
-
-
-# --------------------------------------------------------------------------- reading the file
-
-def _type_of(group) -> str:
-    t = group["type"][()] if "type" in group else b"?"
-    return t.decode() if isinstance(t, bytes) else str(t)
-
-
-# Reads every dataset of an HDF5 file, in a child process (see _probe_hdf5). Its exit code says how it went.
-_PROBE = """
-import sys
-import h5py
-try:
-    with h5py.File(sys.argv[1], "r") as f:
-        f.visititems(lambda name, obj: obj[()] if isinstance(obj, h5py.Dataset) else None)
-except MemoryError:
-    sys.exit(3)
-except Exception:
-    sys.exit(2)
-"""
-PROBE_TIMEOUT_S = 30.0
-PROBE_MEMORY_BYTES = 4 * 2 ** 30
-
-
-def _probe_hdf5(path: Path) -> None:
-    """Read the whole file once in a child process capped in time and memory. libhdf5, given a corrupt
-    heap or chunk index, can spin or allocate gigabytes in native code, where no Python exception or
-    timeout reaches it; the child takes that instead. A file the child reads in time reads the same way
-    here. Other errors (exit 2) are left to the checks below, which say what is wrong."""
-    import subprocess
-    import sys
-
-    def cap():  # runs in the child before Python starts
-        import resource
-
-        resource.setrlimit(resource.RLIMIT_AS, (PROBE_MEMORY_BYTES, PROBE_MEMORY_BYTES))
-
-    import os
-
-    # one BLAS thread: thread pools reserve address space per core, which the cap would count
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    try:
-        done = subprocess.run([sys.executable, "-c", _PROBE, str(path)], capture_output=True, env=env,
-                              timeout=PROBE_TIMEOUT_S, preexec_fn=cap)
-    except subprocess.TimeoutExpired:
-        raise NIRError(f"reading the file's HDF5 data did not finish in {PROBE_TIMEOUT_S:g} s (libhdf5 loops on "
-                       "corrupt data)", Location(str(path)), "the file is corrupt; export it again") from None
-    if done.returncode == 3 or done.returncode < 0 or b"MemoryError" in done.stderr:
-        raise NIRError(f"reading the file's HDF5 data needs more than {PROBE_MEMORY_BYTES / 2 ** 30:g} GiB "
-                       "(a corrupt size in the file)", Location(str(path)), "the file is corrupt; export it again")
-
-
-def _prescan(path: Path) -> list[str]:
-    """Check with h5py what ``nir.read`` only asserts: every type known, every edge's nodes present.
-    Returns the neuron nodes the file gives no ``v_reset`` (files older than NIR 1.0)."""
-    import h5py
-
-    file = str(path)
-    _probe_hdf5(path)
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise NIRError(f"not a NIR file: HDF5 cannot open it ({e})", Location(file),
-                       "give a .nir file written by nir.write") from None
-    known = _known_types()
-    no_reset = []
-    with f:
-        try:
-            has_node = "node" in f
-        except (RuntimeError, OSError) as e:
-            raise NIRError(f"not a readable NIR file: its HDF5 structure is damaged ({e})", Location(file),
-                           "the file is corrupt; export it again") from None
-        if not has_node:
-            raise NIRError("not a NIR file: it has no 'node' group", Location(file), "give a .nir file written by nir.write")
-
-        def scan(g, prefix: str):
-            nodes = g["nodes"] if "nodes" in g else {}
-            names = list(nodes)
-            where = f" in subgraph {prefix[:-1]!r}" if prefix else ""
-            for n in names:
-                t = _type_of(nodes[n])
-                if t in NEURON_TYPES and "v_reset" not in nodes[n]:
-                    no_reset.append(prefix + n)
-                if t not in known:
-                    raise NIRError(f"node {prefix + n!r} has type {t!r}, which NIR does not know", Location(file),
-                                   f"use NIR node types ({', '.join(sorted(known))})")
-                if t == "NIRGraph":
-                    scan(nodes[n], prefix + n + ".")
-            edges = g["edges"][()] if "edges" in g else []
-            if len(np.shape(edges)) != 2 or (len(edges) and np.shape(edges)[1] != 2):
-                raise NIRError(f"the edge list{where} has shape {list(np.shape(edges))}, not a list of (source, "
-                               "destination) pairs", Location(file), "fix the edge list of the exporting framework's graph")
-            for e in edges:
-                a, b = (x.decode(errors="replace") if isinstance(x, bytes) else str(x) for x in e)
-                for end, x in (("source", a), ("destination", b)):
-                    if x not in names:
-                        raise NIRError(f"edge ({a!r}, {b!r}){where} names {end} node {x!r}, which does not exist "
-                                       f"(nodes there: {', '.join(names)})", Location(file),
-                                       "fix the edge list of the exporting framework's graph")
-
-        try:
-            big = []  # a dataset's size is in its header: refuse a huge one before nir.read loads it
-
-            def visit(name, obj):
-                if isinstance(obj, h5py.Dataset):
-                    chunk = int(np.prod(obj.chunks, dtype=object)) if obj.chunks else 0
-                    if max(obj.size, chunk) > limits.limit("synapses"):
-                        big.append((name, obj.shape if obj.size >= chunk else obj.chunks))
-
-            f.visititems(visit)
-            if big:
-                name, shape = big[0]
-                raise NIRError(f"dataset {name!r} holds {list(shape)} values, more than the limit of "
-                               f"{limits.limit('synapses'):,} (a corrupt header, or a model larger than the limits)",
-                               Location(file), limits.how_to_raise("synapses"))
-            scan(f["node"], "")
-        except (RuntimeError, OSError, KeyError, ValueError, TypeError) as e:  # h5py on a damaged file
-            raise NIRError(f"not a readable NIR file: its HDF5 structure is damaged ({type(e).__name__}: "
-                           f"{str(e)[:120]})", Location(file), "the file is corrupt; export it again") from None
-    return no_reset
-
-
-def _load(path: Path):
-    import nir
-
-    try:
-        return nir.read(path), None
-    except Exception as first:  # nir asserts and raises many types; our own checks came first
-        try:
-            return nir.read(path, type_check=False), str(first).splitlines()[0]
-        except Exception as e:
-            msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-            raise NIRError(f"nir could not read it: {msg}", Location(str(path)),
-                           "check the file with nir.read; re-export it with nir 1.0") from None
 
 
 def _flatten(graph, prefix: str = ""):
@@ -236,188 +94,6 @@ def _flatten(graph, prefix: str = ""):
     return nodes, edges, passthrough
 
 
-# --------------------------------------------------------------------------- linear maps
-
-def _ints(v, what: str, node: str, file, lo: int = 0) -> list[int]:
-    """Whole numbers >= ``lo`` from a NIR field, refused clearly when they are not (NaN, text, 1e30)."""
-    try:
-        a = np.atleast_1d(np.asarray(v)).ravel()
-        ok = a.size < 64 and np.issubdtype(a.dtype, np.number) and np.all(np.isfinite(a)) and np.all(a == np.round(a))
-    except (TypeError, ValueError):
-        ok = False
-    if not ok or np.any(a < lo) or np.any(np.abs(a) > 2 ** 31):
-        shown = v.tolist() if hasattr(v, "tolist") else v
-        raise NIRError(f"node {node!r}: {what} must be whole numbers >= {lo}, got {shown!r}", Location(file),
-                       "re-export the graph; its shapes and sizes are not integers")
-    return [int(x) for x in a]
-
-
-def _shape_of(v, node: str, file) -> tuple[int, ...]:
-    """A layer's shape: positive whole numbers, within the neuron limit."""
-    shape = tuple(_ints(v, "shape", node, file, lo=1))
-    n = int(np.prod(shape, dtype=object)) if shape else 1
-    if limits.over("neurons", n):
-        raise NIRError(f"node {node!r}: shape {list(shape)} is {n:,} neurons, more than the limit of "
-                       f"{limits.limit('neurons'):,}", Location(file), limits.how_to_raise("neurons"))
-    return shape
-
-
-def _matrix_limit(n: int, node: str, file) -> None:
-    if limits.over("synapses", n):
-        raise NIRError(f"node {node!r} would make {n:,} connections, more than the limit of "
-                       f"{limits.limit('synapses'):,}", Location(file), limits.how_to_raise("synapses"))
-
-
-def _pair(v, name: str, node: str, file):
-    a = np.asarray(_ints(v, name, node, file, lo=0 if name == "padding" else 1), dtype=np.int64)
-    if a.size == 1:
-        return int(a[0]), int(a[0])
-    if a.size == 2:
-        return int(a[0]), int(a[1])
-    raise NIRError(f"node {node!r}: {name} {a.tolist()} has {a.size} entries; NIR's Conv2d and pooling take one or "
-                   f"two (symmetric)", Location(file),
-                   "write symmetric padding (ph, pw); nir 1.0.8 misreads a 4-element padding")
-
-
-def _chw(shape, node: str, file, need_c=None, hw=None):
-    shape = _shape_of(shape, node, file)
-    if len(shape) == 3:
-        return shape
-    if len(shape) == 2:
-        return (1,) + shape
-    if hw is not None and need_c is not None and len(shape) == 1 and shape[0] == need_c * hw[0] * hw[1]:
-        return (need_c, int(hw[0]), int(hw[1]))
-    raise NIRError(f"node {node!r} takes channels x height x width, but its input has shape {list(shape)}",
-                   Location(file), "check the shapes of the layers before it")
-
-
-def _window(n, k, s, p0, p1, d, what, node, file):
-    out = (n + p0 + p1 - d * (k - 1) - 1) // s + 1
-    if out < 1:
-        raise NIRError(f"node {node!r}: a {what} window of {k} does not fit an input of {n} (padding {p0}+{p1})",
-                       Location(file), "check kernel size, padding and the input shape")
-    return out
-
-
-def _conv_matrix(node, name, in_shape, file):
-    W = np.asarray(node.weight, dtype=np.float64)
-    if W.ndim != 4:
-        raise NIRError(f"node {name!r}: Conv2d weight must be (out, in, kh, kw), got shape {list(W.shape)}",
-                       Location(file), "export a 2-D convolution")
-    groups = int(np.asarray(node.groups).ravel()[0]) if node.groups is not None else 1
-    if groups != 1:
-        raise NIRError(f"node {name!r}: grouped convolution (groups={groups}) is not supported", Location(file),
-                       "export it with groups=1 (a dense kernel with zeros), or as separate Conv2d nodes")
-    Cout, Cin, kh, kw = W.shape
-    hw = np.atleast_1d(np.asarray(node.input_shape)).tolist() if getattr(node, "input_shape", None) is not None \
-        else None
-    C, H, Wd = _chw(in_shape, name, file, Cin, hw)
-    if C != Cin:
-        raise NIRError(f"node {name!r}: Conv2d takes {Cin} input channels, but its input has {C} "
-                       f"(shape {list(in_shape)})", Location(file), "check the layer before it")
-    sy, sx = _pair(node.stride, "stride", name, file)
-    dy, dx = _pair(node.dilation, "dilation", name, file)
-    pad = node.padding
-    if isinstance(pad, (str, bytes)):
-        pad = pad.decode() if isinstance(pad, bytes) else pad
-        if pad == "valid":
-            pt = pb = pl = pr = 0
-        elif pad == "same":
-            if (sy, sx) != (1, 1):
-                raise NIRError(f"node {name!r}: padding 'same' with stride {[sy, sx]} is undefined (nir ignores the "
-                               f"stride there)", Location(file), "write the padding as numbers")
-            ty, tx = dy * (kh - 1), dx * (kw - 1)
-            pt, pb, pl, pr = ty // 2, ty - ty // 2, tx // 2, tx - tx // 2
-        else:
-            raise NIRError(f"node {name!r}: unknown padding {pad!r}", Location(file), "use numbers, 'same' or 'valid'")
-    else:
-        ph, pw = _pair(pad, "padding", name, file)
-        pt = pb = ph
-        pl = pr = pw
-    Ho = _window(H, kh, sy, pt, pb, dy, "Conv2d", name, file)
-    Wo = _window(Wd, kw, sx, pl, pr, dx, "Conv2d", name, file)
-    _matrix_limit(Cout * Cin * kh * kw * Ho * Wo, name, file)
-    co, ci, ky, kx, oy, ox = np.meshgrid(np.arange(Cout), np.arange(Cin), np.arange(kh), np.arange(kw),
-                                         np.arange(Ho), np.arange(Wo), indexing="ij", sparse=True)
-    iy = oy * sy + ky * dy - pt
-    ix = ox * sx + kx * dx - pl
-    w = np.broadcast_to(W[co, ci, ky, kx], np.broadcast_shapes(co.shape, ci.shape, ky.shape, kx.shape, oy.shape,
-                                                                ox.shape))
-    ok = (iy >= 0) & (iy < H) & (ix >= 0) & (ix < Wd) & (w != 0)
-    rows = np.broadcast_to((co * Ho + oy) * Wo + ox, ok.shape)[ok]
-    cols = np.broadcast_to((ci * H + iy) * Wd + ix, ok.shape)[ok]
-    M = sp.csr_matrix((w[ok], (rows, cols)), shape=(Cout * Ho * Wo, C * H * Wd))
-    bias = None
-    if getattr(node, "bias", None) is not None and np.any(np.asarray(node.bias) != 0):
-        b = np.asarray(node.bias, dtype=np.float64).ravel()
-        bias = np.repeat(b, Ho * Wo) if b.size == Cout else np.broadcast_to(b, (Cout * Ho * Wo,)).copy()
-    return (Cout, Ho, Wo), M, bias
-
-
-def _pool_matrix(node, name, in_shape, file, average: bool):
-    C, H, Wd = _chw(in_shape, name, file)
-    kh, kw = _pair(node.kernel_size, "kernel_size", name, file)
-    sy, sx = _pair(node.stride if node.stride is not None else node.kernel_size, "stride", name, file)
-    ph, pw = _pair(node.padding if node.padding is not None else 0, "padding", name, file)
-    Ho = _window(H, kh, sy, ph, ph, 1, "pooling", name, file)
-    Wo = _window(Wd, kw, sx, pw, pw, 1, "pooling", name, file)
-    _matrix_limit(C * kh * kw * Ho * Wo, name, file)
-    c, ky, kx, oy, ox = np.meshgrid(np.arange(C), np.arange(kh), np.arange(kw), np.arange(Ho), np.arange(Wo),
-                                    indexing="ij", sparse=True)
-    iy = oy * sy + ky - ph
-    ix = ox * sx + kx - pw
-    shape = np.broadcast_shapes(c.shape, ky.shape, kx.shape, oy.shape, ox.shape)
-    ok = np.broadcast_to((iy >= 0) & (iy < H) & (ix >= 0) & (ix < Wd), shape)
-    rows = np.broadcast_to((c * Ho + oy) * Wo + ox, shape)[ok]
-    cols = np.broadcast_to((c * H + iy) * Wd + ix, shape)[ok]
-    w = np.full(len(rows), 1.0 / (kh * kw) if average else 1.0)
-    return (C, Ho, Wo), sp.csr_matrix((w, (rows, cols)), shape=(C * Ho * Wo, C * H * Wd)), None
-
-
-def _size(shape) -> int:
-    return int(np.prod(shape)) if len(shape) else 1
-
-
-def _dense(node, name, in_shape, file, with_bias: bool):
-    W = np.asarray(node.weight, dtype=np.float64)
-    if W.ndim != 2:
-        raise NIRError(f"node {name!r}: weight must be a matrix (out, in), got shape {list(W.shape)}", Location(file),
-                       "export a dense layer")
-    if W.shape[1] != _size(in_shape):
-        raise NIRError(f"node {name!r}: {type(node).__name__} takes {W.shape[1]} inputs, but its input has "
-                       f"{_size(in_shape)} (shape {list(in_shape)})", Location(file),
-                       "the shapes of the layers do not chain: check the layer before it")
-    bias = None
-    if with_bias and getattr(node, "bias", None) is not None and np.any(np.asarray(node.bias) != 0):
-        bias = np.broadcast_to(np.asarray(node.bias, dtype=np.float64).ravel(), (W.shape[0],)).copy()
-    return (W.shape[0],), sp.csr_matrix(W), bias
-
-
-def _linear_op(node, name, in_shape, file, passthrough: bool):
-    """(out shape, matrix or None for a delay, bias or None, per-element delays in s or None)."""
-    t = type(node).__name__
-    n = _size(in_shape)
-    if passthrough or t in ("Identity", "Input", "Output"):
-        return tuple(in_shape), sp.identity(n, format="csr"), None, None
-    if t == "Affine":
-        return (*_dense(node, name, in_shape, file, True), None)
-    if t == "Linear":
-        return (*_dense(node, name, in_shape, file, False), None)
-    if t == "Conv2d":
-        return (*_conv_matrix(node, name, in_shape, file), None)
-    if t in ("SumPool2d", "AvgPool2d"):
-        return (*_pool_matrix(node, name, in_shape, file, t == "AvgPool2d"), None)
-    if t == "Scale":
-        s = np.broadcast_to(np.asarray(node.scale, dtype=np.float64).ravel(), (n,))
-        return tuple(in_shape), sp.diags(s, format="csr"), None, None
-    if t == "Flatten":
-        return (n,), sp.identity(n, format="csr"), None, None
-    if t == "Delay":
-        d = np.broadcast_to(np.asarray(node.delay, dtype=np.float64).ravel(), (n,))
-        return tuple(in_shape), None, None, d
-    raise NIRError(f"node {name!r}: type {t} is not a linear map", Location(file), "report this file")
-
-
 # --------------------------------------------------------------------------- the importer
 
 class _Import:
@@ -441,14 +117,11 @@ class _Import:
     def run(self) -> Graph:
         import nir
 
-        if not self.path.exists():
-            raise NIRError("no such NIR file", self.where(), "check the path")
-        no_reset = _prescan(self.path)
+        g, no_reset, relaxed = hdf5.read(self.path, PROBE_TIMEOUT_S, PROBE_MEMORY_BYTES)
         if no_reset and self.reset is None:
             self.notes.append(f"{', '.join(no_reset)}: the file (older than NIR 1.0) does not say how the neurons "
                               f"reset; assumed reset to 0 (if the model resets by subtraction, say --nir-reset "
                               f"subtract and the import will refuse it)")
-        g, relaxed = _load(self.path)
         if relaxed:
             self.notes.append(f"read without nir's type check ({relaxed}); shapes checked here instead")
         gmeta = _meta(g)
@@ -478,11 +151,10 @@ class _Import:
                 pops[name] = self._source(name, node)
             elif t in NEURON_TYPES or (isinstance(node, nir.NIRGraph) and _meta(node).get("model") == "TDE"):
                 pops[name] = self._neurons(name, node)
-            elif t == "Output" or t in LINEAR_TYPES:
+            elif t == "Output" or t in LAYERS:
                 continue
             else:
-                raise NIRError(f"node {name!r}: type {t} has no IR equivalent", self.where(),
-                               "use the node types docs/nir.md lists")
+                raise unsupported(name, t, self.file)
         if not any(p.is_source for p in pops.values()):
             raise NIRError("the graph has no Input node", self.where(), "give it an Input node feeding its first layer")
         if not any(not p.is_source for p in pops.values()):
@@ -493,7 +165,7 @@ class _Import:
         return self._graph(gmeta, projections, biases)
 
     def _source(self, name, node) -> Population:
-        shape = _shape_of(node.input_type["input"], name, self.path)
+        shape = shape_of(node.input_type["input"], name, self.path)
         meta = _meta(node)
         if meta.get("model") == "SpikeSource":
             return Population(meta.get("population", name), tuple(meta["shape"]),
@@ -564,7 +236,7 @@ class _Import:
             model = cls(**values)
         except GraphError as e:
             raise NIRError(f"node {name!r}: {e.what}", self.where(), e.fix) from None
-        n = _size(shape)
+        n = size(shape)
         self.weight_scale[name] = np.broadcast_to(w, (n,)).astype(np.float64)
         self.bias_scale[name] = np.broadcast_to(b, (n,)).astype(np.float64)
         return Population(name, shape, model)
@@ -582,10 +254,10 @@ class _Import:
         it = getattr(node, "input_type", None) or {}
         shape = None
         if "input" in it and it["input"] is not None and np.size(it["input"]):
-            shape = _shape_of(it["input"], name, self.path)
+            shape = shape_of(it["input"], name, self.path)
         if not shape:
             arr = np.asarray(getattr(node, "v_threshold"))
-            shape = _shape_of(arr.shape, name, self.path) if arr.shape else (1,)
+            shape = shape_of(arr.shape, name, self.path) if arr.shape else (1,)
         if len(shape) > 3:
             raise NIRError(f"node {name!r} has shape {list(shape)}; the IR takes up to 3 dimensions", self.where(),
                            "flatten the layer")
@@ -605,9 +277,9 @@ class _Import:
                 name, state, shape, via = stack.pop()
                 if name in self.pops:
                     n_post = self.pops[name].size
-                    if _size(shape) != n_post and name not in self.receptor_rows:
+                    if size(shape) != n_post and name not in self.receptor_rows:
                         raise NIRError(f"node {name!r} has {n_post} neurons (shape {list(self.pops[name].shape)}), "
-                                       f"but the path {' -> '.join(via + (name,))} delivers {_size(shape)} values "
+                                       f"but the path {' -> '.join(via + (name,))} delivers {size(shape)} values "
                                        f"(shape {list(shape)})", self.where(),
                                        "the shapes of the layers do not chain: check the node before it")
                     records.append((pre, name, state, via[1:]))
@@ -649,7 +321,7 @@ class _Import:
         """A linear node's (out shape, matrix, bias, delays) for one input shape, built once."""
         key = (name, tuple(shape))
         if key not in self.ops:
-            self.ops[key] = _linear_op(self.nodes[name], name, shape, self.file, name in self.passthrough)
+            self.ops[key] = layer(self.nodes[name], name, shape, self.file, name in self.passthrough)
         return self.ops[key]
 
     def _biases(self) -> dict:

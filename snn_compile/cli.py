@@ -37,6 +37,19 @@ def _targets_help() -> str:
     return "targets: " + "; ".join(f"{t.name} ({t.description})" for t in TARGETS.values())
 
 
+def target_flags() -> dict[str, tuple[list, str]]:
+    """The targets' command-line options (``Option.flag`` in backends/__init__.py): flag name -> (the values
+    any target takes, help naming each target's meaning)."""
+    flags: dict[str, tuple[list, list]] = {}
+    for t in TARGETS.values():
+        for o in t.options:
+            if o.flag:
+                values, texts = flags.setdefault(o.name, ([], []))
+                values += [v for v in o.values if v not in values]
+                texts.append(f"{t.name}: {o.help}")
+    return {name: (values, "; ".join(texts)) for name, (values, texts) in flags.items()}
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="snn-compile",
@@ -61,15 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", metavar="SPIKES.npz",
                     help="write spikes: arrays P.times (step) and P.indices for every population P")
     ap.add_argument("--dump", metavar="FILE.yaml", help="write the validated network back as YAML")
-    ap.add_argument("--device", help="torch: cpu (default) or cuda; brian2: runtime (default) or cpp_standalone")
-    ap.add_argument("--codegen", choices=["numpy", "cython"], help="brian2 runtime: code generation (default numpy)")
     ap.add_argument("--check", metavar="T1,T2,...",
                     help="run every named target on the same input and compare them per population "
                          "(identical spike trains, counts, cosine similarity); exit 1 if exact targets differ")
-    ap.add_argument("--dtype", choices=["float64", "float32"], help="torch: float64 (exact, default) or float32")
-    ap.add_argument("--precision", choices=["float64", "fixed"],
-                    help="reference: float64 (the specification, default) or fixed (sPyNNaker's S16.15 "
-                         "arithmetic and 16-bit weights: predicts a SpiNNaker board run)")
+    for name, (values, text) in target_flags().items():
+        ap.add_argument(f"--{name}", choices=values, help=text)
     ap.add_argument("-o", "--output-dir", metavar="DIR",
                     help="spinnaker: write the deployment (PyNN script, connection lists, config template, "
                          "README) into DIR")
@@ -187,7 +196,7 @@ def _main(args, ap) -> int:
     if args.target == "spinnaker":
         options["source_file"] = args.file
         options.pop("progress", None)
-    for key in ("device", "dtype", "codegen", "precision"):
+    for key in target_flags():  # one the target lacks: compile() names the options it has
         if getattr(args, key) is not None:
             options[key] = getattr(args, key)
     program = compile(graph, args.target, **options)

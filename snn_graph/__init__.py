@@ -9,7 +9,7 @@ from .connectors import (CONNECTORS, AllToAll, Conv2d, Expansion, FromList, Gaus
                          LateralInhibition, Neighbour, OneToOne, PopulationToOne, Sparse, SumPool2d, angular_weights)
 from .errors import ConnectorError, GraphError, InputError, Location
 from .graph import Graph, Population, Projection, Synapses
-from .models import FLUSH_THRESHOLD, LATCH_THRESHOLD, LIF, MODELS, TDE, Constants, DeltaLIF, SpikeSource
+from .models import *  # noqa: F403 - every model class (models.__all__), so a new model is one file
 from .program import EVENT_DTYPE, Program, Recording, check_events, load_events, make_events
 from .yaml_io import dump, dumps, load, loads, to_dict
 

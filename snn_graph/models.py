@@ -45,6 +45,11 @@ class Constants:
     v_init: float
     i_offset: float
     scaling_factor: float = 0.0
+    # Izhikevich: recovery rate and sensitivity, its jump at a spike, its initial value
+    a: float = 0.0
+    b: float = 0.0
+    d: float = 0.0
+    u_init: float = 0.0
 
 
 def _exp_receptor(tau: float, dt: float) -> tuple[float, float]:
@@ -229,8 +234,66 @@ class DeltaLIF:
         )
 
 
+@dataclass(frozen=True)
+class Izhikevich:
+    """PyNN ``Izhikevich`` as sPyNNaker runs it (``IZK_curr_exp``): exponential current synapses.
+
+    ``dv/dt = 0.04 v^2 + 5 v + 140 - u + I``, ``du/dt = a (b v - u)``, ``I = I_exc - I_inh + i_offset``,
+    integrated by sPyNNaker's midpoint step (``neuron_model_izh_impl.h``, ``rk2_kernel_midpoint``) of
+    length ``h``::
+
+        pre = 140 + I - u;  alpha = pre + (5 + 0.04 v) v;  eta = v + (h alpha) / 2
+        beta = (h (b v - u) a) / 2
+        v <- v + h (pre - beta + (5 + 0.04 eta) eta);  u <- u + (a h) (-u - beta + b eta)
+
+    ``h`` is dt, except in the step after a spike: ``1.85 dt`` (the board's ``SIMPLE_TQ_OFFSET``).
+    ``v >= 30`` (sPyNNaker's fixed threshold) -> spike, ``v = c``, ``u += d``; no refractory period.
+    Currents arrive, decay and flush as the LIF's. Units: mV, ms, nA as in PyNN (``I`` enters dv/dt
+    as mV/ms).
+    """
+
+    a: float = 0.02
+    b: float = 0.2
+    c: float = -65.0
+    d: float = 2.0
+    i_offset: float = 0.0
+    v_init: float = -70.0
+    u_init: float = -14.0
+    tau_syn_E: float = 5.0
+    tau_syn_I: float = 5.0
+
+    kind: ClassVar[str] = "Izhikevich"
+    receptors: ClassVar[tuple[str, ...]] = ("excitatory", "inhibitory")
+    RECEPTOR_TAU: ClassVar[dict] = LIF.RECEPTOR_TAU
+    POSITIVE: ClassVar[tuple[str, ...]] = ("tau_syn_E", "tau_syn_I")
+    #: sPyNNaker's IZK_curr_exp threshold (``ThresholdTypeStatic(30.0)``), not a parameter there either
+    V_THRESH: ClassVar[float] = 30.0
+    #: the step after a spike is this many dt long (``SIMPLE_TQ_OFFSET`` of neuron_model_izh_impl.h)
+    TQ_OFFSET: ClassVar[float] = 1.85
+
+    def __post_init__(self):
+        for name in self.POSITIVE:
+            if not getattr(self, name) > 0:
+                raise GraphError(f"{self.kind} parameter {name} must be > 0, got {getattr(self, name)}",
+                                 fix=f"give {name} a positive value")
+        if self.c >= self.V_THRESH:
+            raise GraphError(f"Izhikevich c ({self.c}) >= the threshold {self.V_THRESH:g} mV: the neuron would "
+                             "fire every step", fix="set c below 30 mV")
+
+    tau = LIF.tau
+    to_dict = LIF.to_dict
+
+    def constants(self, dt: float) -> Constants:
+        decay, init = {}, {}
+        for r in self.receptors:
+            decay[r], init[r] = _exp_receptor(self.tau(r), dt)
+        return Constants(dt=dt, decay=decay, init=init, exp_tc=0.0, R=0.0, T_refract=0, v_rest=0.0,
+                         v_reset=self.c, v_thresh=self.V_THRESH, v_init=self.v_init, i_offset=self.i_offset,
+                         a=self.a, b=self.b, d=self.d, u_init=self.u_init)
+
+
 #: Model name in YAML -> class. Backends dispatch on ``kind``.
-MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE, DeltaLIF)}
+MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE, DeltaLIF, Izhikevich)}
 
 
 def make_model(kind: str, params: dict):
@@ -264,3 +327,7 @@ def make_model(kind: str, params: dict):
 
 
 ALL_RECEPTORS = ("excitatory", "inhibitory", "facilitation", "trigger")
+
+#: the names ``snn_graph`` exports: the constants, ``Constants``, every model class, the table and its builder
+__all__ = ["FLUSH_THRESHOLD", "LATCH_THRESHOLD", "Constants", "MODELS", "make_model", "ALL_RECEPTORS",
+           *(m.__name__ for m in MODELS.values())]

@@ -31,7 +31,7 @@ def test_tde_latch_case_spikes_only_when_facilitation_arrives_first_or_with_the_
 @pytest.mark.parametrize("target", ["torch", "brian2"])
 def test_exact_targets_conform(target, capsys):
     assert main(["--conformance", target]) == 0
-    assert f"5 of 5 cases pass: {target} conforms" in capsys.readouterr().out
+    assert f"6 of 6 cases pass: {target} conforms" in capsys.readouterr().out
 
 
 @pytest.mark.skipif(lava_python() is None, reason="no .venv-lava: run make lava-env where a Python 3.10 is installed")
@@ -41,13 +41,15 @@ def test_lava_conforms(capsys):
 
 def test_a_target_that_computes_otherwise_fails(capsys):
     """The board's arithmetic moves spikes on three of the graphs (docs/spinnaker.md says why) and
-    leaves the refractory bursts and the delta jumps exact."""
+    leaves the refractory bursts and the delta jumps exact; it has no Izhikevich (refused)."""
     assert main(["--conformance", "reference:fixed"]) == 1
     out = capsys.readouterr().out
-    verdicts = {line.split()[0]: line.split()[4] for line in out.splitlines()[2:-1]}
+    verdicts = {line.split()[0]: line.split()[3] if "refused" in line.split() else line.split()[4]
+                for line in out.splitlines()[2:-1]}
     assert verdicts == {"every_connector": "FAIL", "tde_latch": "FAIL", "bursts_refractory": "pass",
-                        "flush_delays": "FAIL", "delta_channels_sparse": "pass"}, out
-    assert "2 of 5 cases pass" in out and "conforms" not in out
+                        "flush_delays": "FAIL", "delta_channels_sparse": "pass",
+                        "izhikevich_regimes": "refused"}, out
+    assert "2 of 6 cases pass" in out and "conforms" not in out
 
 
 def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
@@ -64,7 +66,7 @@ def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
     monkeypatch.setattr(conformance, "compile", refusing)
     assert main(["--conformance", "torch"]) == 1
     out = capsys.readouterr().out
-    assert "refused" in out and "4 of 5 cases pass" in out and "conforms" not in out
+    assert "refused" in out and "5 of 6 cases pass" in out and "conforms" not in out
 
 
 @pytest.mark.parametrize("kernel", ["engine", "cpu", "torch"])

@@ -186,7 +186,7 @@ def test_a_reset_forgets_parked_states_and_wakes_only_what_moves():
     j = net.offsets["n"]
     assert list(net.awake) == [net.offsets["off"], net.offsets["off"] + 1]
     prog.run({"src": events_at([(5, 0)])}, 800)  # fires, creeps back to rest, parks
-    assert st.slot_of[j] < 0 and st.store[j, 0] != net.v_init[j]  # parked off v_init: a stale state to forget
+    assert st.slot_of[j] < 0 and st.store[j, 0] != net.init[0, j]  # parked off v_init: a stale state to forget
     prog.reset()
     assert st.active == 2
     prog.step({"src": events_at([(3, 0)])}, 10.0)

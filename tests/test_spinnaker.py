@@ -353,6 +353,6 @@ def test_a_model_without_translation_is_a_clear_error():
     from backends.spinnaker.translation import CELL_TYPES, cell_type
 
     with pytest.raises(GraphError) as e:
-        cell_type("Izhikevich")
-    assert "model 'Izhikevich' has no SpiNNaker translation" in e.value.what
+        cell_type("HH_cond_exp")
+    assert "model 'HH_cond_exp' has no SpiNNaker translation" in e.value.what
     assert e.value.fix == f"add it to backends/spinnaker/translation.py (known: {', '.join(CELL_TYPES)})"

@@ -72,7 +72,7 @@ def test_pinball_yaml_equals_the_builder_and_round_trips():
     # unknown model key, pointing at the key's own line
     (lambda t: t.replace("tau_m: 10.0", "tau_mem: 10.0"), "tau_mem", "unknown LIF parameter 'tau_mem'"),
     # unknown model
-    (lambda t: t.replace("model: TDE", "model: Izhikevich"), "model: Izhikevich", "unknown model 'Izhikevich'"),
+    (lambda t: t.replace("model: TDE", "model: HH_cond_exp"), "model: HH_cond_exp", "unknown model 'HH_cond_exp'"),
     # unknown population in a projection
     (lambda t: t.replace("post: layer", "post: layr"), "post: layr", "unknown post population 'layr'"),
     # a connector whose shapes do not fit: 2x2 blocks do not tile a 7-wide input

@@ -36,23 +36,11 @@ import numpy as np
 from snn_graph.cache import build_cache_dir
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph
-from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD
+from snn_graph.models import FLUSH_THRESHOLD
 from snn_graph.program import Program, Recording
 
-#: Declarative translation: Brian2 variable -> (what it holds, from snn_graph Constants). All dimensionless,
-#: in PyNN units, so the values are the reference's float64 numbers.
-NEURON_CONSTANTS = {
-    "R": ("membrane resistance tau_m/cm (MOhm)", lambda c: c.R),
-    "exp_tc": ("exp(-dt/tau_m)", lambda c: c.exp_tc),
-    "v_rest": ("resting potential (mV)", lambda c: c.v_rest),
-    "v_reset": ("reset potential (mV)", lambda c: c.v_reset),
-    "v_thresh": ("threshold (mV)", lambda c: c.v_thresh),
-    "i_offset": ("bias current (nA)", lambda c: c.i_offset),
-    "scaling_factor": ("sEMD output scaling", lambda c: c.scaling_factor),
-}
-INTEGER_CONSTANTS = {"T_refract": ("refractory steps ceil(tau_refrac/dt)", lambda c: c.T_refract)}
-#: our receptor -> Brian2 current variable
-RECEPTOR_VARIABLE = {"excitatory": "I_exc", "inhibitory": "I_inh", "facilitation": "I_fac", "trigger": "I_trig"}
+from .models import RECEPTOR_VARIABLE, model_of
+
 DEVICES = ("runtime", "cpp_standalone")
 CODEGEN = ("numpy", "cython")
 #: no fast-math, no FMA contraction: the same IEEE operations as numpy
@@ -73,8 +61,9 @@ def _routes(graph: Graph):
     return out
 
 
-def _update_code(kind: str, receptors: tuple, acc: dict) -> str:
-    """The discrete-time update of DESIGN.md as Brian2 abstract code, one binary operation per statement."""
+def _update_code(row, receptors: tuple, acc: dict) -> str:
+    """The discrete-time update of DESIGN.md as Brian2 abstract code, one binary operation per statement:
+    the arrival (step 1), the model's row (step 2: backends/brian2/models.py), the decay and flush (step 3)."""
     lines = []
     for r in receptors:
         var = RECEPTOR_VARIABLE[r]
@@ -87,41 +76,7 @@ def _update_code(kind: str, receptors: tuple, acc: dict) -> str:
         for a in names:
             lines.append(f"{a} = 0")
         lines += [f"tw_{var} = w_{var} * init_{var}", f"{var} = {var} + tw_{var}"]
-    if kind == "TDE":
-        lines += [
-            f"arm = int(I_trig >= {LATCH_THRESHOLD!r}) * int(m == 0) * int(trig_old == 0)",
-            "m_keep = m * (1 - arm)",
-            "m_new = I_fac * arm",
-            "m = m_keep + m_new",
-            f"m = m * int(I_trig >= {LATCH_THRESHOLD!r})",
-            # a copy, not an alias: numpy code generation reads variables as views, and I_trig is
-            # written back after its decay
-            "trig_old = clip(I_trig, -inf, inf)",
-            "tm = I_trig * m",
-            "drive = tm * scaling_factor",
-        ]
-    else:
-        lines.append("drive = I_exc")
-    lines += [
-        "t_in = drive - I_inh",
-        "current = t_in + i_offset",
-        "t_ir = current * R",
-        "alpha = t_ir + v_rest",
-        "active = int(refract <= 0)",
-        "t_gap = alpha - v",
-        "t_leak = exp_tc * t_gap",
-        "v_new = alpha - t_leak",
-        "t_a = v_new * active",
-        "t_b = v * (1 - active)",
-        "v = t_a + t_b",
-        "refract = refract - (1 - active)",
-        "spiked = v >= v_thresh",
-        "fired = int(spiked)",
-        "t_r = v_reset * fired",
-        "t_k = v * (1 - fired)",
-        "v = t_r + t_k",
-        "refract = T_refract * fired + refract * (1 - fired)",
-    ]
+    lines += list(row.code)
     for r in receptors:
         var = RECEPTOR_VARIABLE[r]
         lines += [f"{var} = {var} * decay_{var}", f"{var} = {var} * int(abs({var}) >= {FLUSH_THRESHOLD!r})"]
@@ -181,24 +136,24 @@ class Brian2Program(Program):
                 grp = b2.SpikeGeneratorGroup(n, idx, times * b2.ms, name=ident)
             else:
                 c = pop.constants(self.dt)
+                row = model_of(pop)
                 model = ["v : 1", "refract : integer", "spiked : boolean"]
                 model += [f"{RECEPTOR_VARIABLE[r]} : 1" for r in pop.model.receptors]
                 model += [f"init_{RECEPTOR_VARIABLE[r]} : 1 (constant)" for r in pop.model.receptors]
                 model += [f"decay_{RECEPTOR_VARIABLE[r]} : 1 (constant)" for r in pop.model.receptors]
-                model += [f"{k} : 1 (constant)" for k in NEURON_CONSTANTS]
-                model += [f"{k} : integer (constant)" for k in INTEGER_CONSTANTS]
-                if pop.model.kind == "TDE":
-                    model += ["m : 1", "trig_old : 1"]
+                model += [f"{k} : {'integer' if k in row.integers else '1'} (constant)" for k in row.constants]
+                model += [f"{k} : 1" for k in row.state]
                 model += [f"{a} : 1" for names in acc.get(name, {}).values() for a in names]
                 grp = b2.NeuronGroup(n, "\n".join(model), threshold="spiked", reset="", name=ident)
                 for r in pop.model.receptors:
                     setattr(grp, f"init_{RECEPTOR_VARIABLE[r]}", c.init[r])
                     setattr(grp, f"decay_{RECEPTOR_VARIABLE[r]}", c.decay[r])
-                for k, (_, get) in {**NEURON_CONSTANTS, **INTEGER_CONSTANTS}.items():
+                for k, (_, get) in row.constants.items():
+                    setattr(grp, k, get(c))
+                for k, get in row.state.items():
                     setattr(grp, k, get(c))
                 grp.v = c.v_init
-                objects.append(grp.run_regularly(_update_code(pop.model.kind, pop.model.receptors,
-                                                              acc.get(name, {})),
+                objects.append(grp.run_regularly(_update_code(row, pop.model.receptors, acc.get(name, {})),
                                                  when="before_thresholds", name=f"{ident}_update"))
             groups[name] = grp
             monitors[name] = b2.SpikeMonitor(grp, record=True, name=f"{ident}_spikes")

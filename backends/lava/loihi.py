@@ -32,13 +32,22 @@ import numpy as np
 
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, Population, Projection
-from snn_graph.models import LIF, TDE, DeltaLIF, SpikeSource
+from snn_graph.models import LIF, SpikeSource
 from snn_graph.program import make_events
 
 from .program import SETUP, lava_python
 
 RUNNER = Path(__file__).with_name("loihi_runner.py")
 VTH = 2**12  # the 17-bit threshold register; v and u then have 2**11 thresholds of head room in 24 bits
+
+
+#: The Loihi column of the Lava target's table of models: kind -> (Lava's fixed-point process that can
+#: take it, or None, and then what it lacks); a kind without a row has none
+LOIHI = {
+    "LIF": ("LIF (fixed_pt)", ""),
+    "DeltaLIF": ("LIF (fixed_pt), u for one step", ""),
+    "TDE": (None, "the sEMD latch has no Lava process"),
+}
 
 
 def changes_needed(pop, graph: Graph) -> list[str]:
@@ -153,12 +162,12 @@ def loihi_report(graph: Graph, events, duration_ms: float, timeout_s: float = 90
         if pop.is_source:
             row.update(process="io source (RingBuffer / injector)", changes=[])
             continue
-        if isinstance(pop.model, TDE):
-            row.update(process="none: a custom model", changes=["the sEMD latch has no Lava process"])
+        process, missing = LOIHI.get(pop.model.kind, (None, f"Lava has no fixed-point {pop.model.kind} process"))
+        if process is None:
+            row.update(process="none: a custom model", changes=[missing])
             continue
         lagged = [p for p in graph.projections if p.post == name and p.pre == name and p.delay != graph.dt]
-        row.update(process="LIF (fixed_pt)" + (", u for one step" if isinstance(pop.model, DeltaLIF) else ""),
-                   changes=changes_needed(pop, graph))
+        row.update(process=process, changes=changes_needed(pop, graph))
         if lagged or any(len(graph.populations[p.pre].shape) > 2 for p in graph.projections if p.post == name):
             row["note"] = "not measured: a recurrent delay > 1 step or a 3-D pre population"
             continue

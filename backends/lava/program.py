@@ -14,6 +14,8 @@ ended after every run, failure or timeout, so no Lava process outlives its progr
 from __future__ import annotations
 
 import atexit
+import dataclasses
+import importlib.util
 import json
 import os
 import select
@@ -28,7 +30,6 @@ import numpy as np
 
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, csr_indptr
-from snn_graph.models import TDE
 from snn_graph.program import Program, Recording
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -36,6 +37,21 @@ RUNNER = Path(__file__).with_name("runner.py")
 MAX_INPUTS = 16  # = models/lava_models.py
 SETUP = ("make lava-env (Python 3.10 and lava-nc 0.10.0 in .venv-lava), or: python3.10 -m venv .venv-lava && "
          ".venv-lava/bin/pip install lava-nc==0.10.0; SNN_COMPILE_LAVA_PYTHON may name another interpreter")
+
+
+#: The reference's step rules, which the Lava processes run (read by path: a target imports no other's)
+SEMANTICS = Path(__file__).resolve().parents[1] / "reference" / "semantics.py"
+
+
+def models() -> tuple[str, ...]:
+    """The Lava target's table of models: every kind with a rule in ``RULES`` of
+    backends/reference/semantics.py runs in the floating-point ``Population`` process of
+    models/lava_models.py, which steps that rule; a new model's rule is its Lava row. (The
+    fixed-point, Loihi column is loihi.py's ``LOIHI``.)"""
+    spec = importlib.util.spec_from_file_location("snn_compile_semantics", SEMANTICS)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return tuple(mod.RULES)
 
 
 def lava_python() -> Path | None:
@@ -61,6 +77,7 @@ def lowered(graph: Graph) -> tuple[dict, dict]:
             arrays[f"{key}.weights"] = weight.astype(np.float64)
             routes_of[proj.post].append((proj.pre, proj.receptor, int(d), key))
     pops = []
+    kinds = models()
     for n in names:
         p = graph.populations[n]
         d = {"name": n, "ident": ident[n], "n": p.size, "source": p.is_source}
@@ -71,13 +88,15 @@ def lowered(graph: Graph) -> tuple[dict, dict]:
                                  f"takes {MAX_INPUTS}", fix="merge pre populations, or raise MAX_INPUTS in "
                                                             "backends/lava/models/lava_models.py and program.py")
             c = p.constants(graph.dt)
-            d.update(tde=isinstance(p.model, TDE), receptors=list(p.model.receptors),
+            if p.model.kind not in kinds:
+                raise GraphError(f"population {n!r}: model {p.model.kind!r} has no Lava lowering",
+                                 fix="add its step to RULES in backends/reference/semantics.py, which the Lava "
+                                     f"processes run (known: {', '.join(kinds)})")
+            d.update(kind=p.model.kind, receptors=list(p.model.receptors),
                      inputs=[{"ident": ident[q], "n": graph.populations[q].size} for q in pres],
                      routes=[{"port": pres.index(pre), "receptor": r, "delay": dl, "key": key}
                              for pre, r, dl, key in routes_of[n]],
-                     constants={k: getattr(c, k) for k in ("dt", "decay", "init", "exp_tc", "R", "T_refract",
-                                                          "v_rest", "v_reset", "v_thresh", "v_init", "i_offset",
-                                                          "scaling_factor")})
+                     constants=dataclasses.asdict(c))
         pops.append(d)
     import networkx as nx
 

@@ -60,7 +60,7 @@ def build(work: str):
         c = dict(p["constants"])
         constants = SimpleNamespace(**c)
         procs[p["ident"]] = lm.Population(n=p["n"], inputs=[q["n"] for q in p["inputs"]], routes=routes,
-                                          constants=constants, tde=p["tde"], receptors=tuple(p["receptors"]),
+                                          constants=constants, kind=p["kind"], receptors=tuple(p["receptors"]),
                                           work=work, ident=p["ident"], name=p["ident"])
     for p in net["populations"]:
         for k, q in enumerate(p.get("inputs", [])):

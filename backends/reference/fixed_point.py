@@ -44,6 +44,7 @@ from decimal import Decimal, localcontext
 
 import numpy as np
 
+from snn_graph.errors import GraphError
 from snn_graph.graph import Graph
 
 FRAC = 15
@@ -282,15 +283,26 @@ def closed_form(v: np.ndarray, current: np.ndarray, c: FixedConstants) -> np.nda
     return _wrap(alpha - mul(_wrap(alpha - v), c.exp_tc))
 
 
+#: Model kind -> the synapse type of the sPyNNaker core whose words this module computes (the membrane is
+#: the LIF's closed form for each; checked against the core's C in tests/test_board_oracle.py). A model
+#: without a row has no fixed-point prediction.
+FIXED_MODELS = {"LIF": "exponential", "DeltaLIF": "delta", "TDE": "semd"}
+
+
 class FixedNeurons:
-    """State of one LIF, DeltaLIF or TDE population in S16.15 words (same interface as the float one)."""
+    """State of one population of a :data:`FIXED_MODELS` model in S16.15 words (the float one's interface)."""
 
     def __init__(self, pop, dt: float, shifts: dict[str, int]):
+        if pop.model.kind not in FIXED_MODELS:
+            raise GraphError(f"population {pop.name!r}: model {pop.model.kind!r} has no fixed-point prediction",
+                             fix="run it with precision float64, or add its core's arithmetic to FIXED_MODELS "
+                                 f"in backends/reference/fixed_point.py (known: {', '.join(FIXED_MODELS)})")
+        synapse = FIXED_MODELS[pop.model.kind]
         self.name = pop.name
         self.n = pop.size
         self.c = fixed_constants(pop, dt)
-        self.tde = pop.model.kind == "TDE"
-        self.delta = pop.model.kind == "DeltaLIF"
+        self.tde = synapse == "semd"
+        self.delta = synapse == "delta"
         self.receptors = pop.model.receptors
         self.shifts = shifts
         self.reset()

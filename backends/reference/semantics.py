@@ -37,14 +37,15 @@ def add_input(acc: dict, receptor: str, w: np.ndarray) -> None:
 
 
 class Neurons:
-    """State of one LIF, DeltaLIF or TDE population. ``c`` has the fields of
-    ``snn_graph.models.Constants`` (``init`` and ``decay`` dicts by receptor)."""
+    """State of one population of a stateful model. ``c`` has the fields of ``snn_graph.models.Constants``
+    (``init`` and ``decay`` dicts by receptor); ``kind`` picks the model's row of :data:`RULES`."""
 
-    def __init__(self, name: str, n: int, c, tde: bool, receptors: tuple):
+    def __init__(self, name: str, n: int, c, kind: str, receptors: tuple):
         self.name = name
         self.n = n
         self.c = c
-        self.tde = tde
+        self.kind = kind
+        self.rule = rule(kind)
         self.receptors = tuple(receptors)
         self.reset()
 
@@ -53,35 +54,92 @@ class Neurons:
         self.v = np.full(n, self.c.v_init)
         self.refract = np.zeros(n, dtype=np.int64)
         self.I = {r: np.zeros(n) for r in self.receptors}
-        self.m = np.zeros(n)
-        self.trig_old = np.zeros(n)
+        for var, initial in self.rule.state.items():
+            setattr(self, var, np.full(n, initial(self.c)))
 
     def update(self, inputs: dict) -> np.ndarray:
+        """One step: this step's arriving weights (step 1), the model's drive and membrane (step 2),
+        the currents' decay and flush (step 3). Returns the indices that fired."""
         c = self.c
-        # 1. this step's arriving weights
         for r, w in inputs.items():
             self.I[r] += w * c.init[r]
-        # 2. drive (the sEMD latch for TDE), membrane, threshold
-        if self.tde:
-            trig = self.I["trigger"]
-            arm = (trig >= LATCH_THRESHOLD) & (self.m == 0.0) & (self.trig_old == 0.0)
-            self.m = np.where(arm, self.I["facilitation"], self.m)
-            self.m = np.where(trig < LATCH_THRESHOLD, 0.0, self.m)
-            self.trig_old = trig.copy()
-            drive = trig * self.m * c.scaling_factor
-        else:
-            drive = self.I["excitatory"]
-        current = drive - self.I["inhibitory"] + c.i_offset
-        alpha = current * c.R + c.v_rest
-        active = self.refract <= 0
-        self.v = np.where(active, alpha - c.exp_tc * (alpha - self.v), self.v)
-        self.refract = np.where(active, self.refract, self.refract - 1)
-        spiked = self.v >= c.v_thresh
-        self.v[spiked] = c.v_reset
-        self.refract[spiked] = c.T_refract
-        # 3. decay, then flush to zero below one S16.15 unit
+        spiked = self.rule.step(self, c)
         for r in self.receptors:
             I = self.I[r] * c.decay[r]
             I[np.abs(I) < FLUSH_THRESHOLD] = 0.0
             self.I[r] = I
         return np.flatnonzero(spiked)
+
+
+def _lif_membrane(n: Neurons, c, current: np.ndarray) -> np.ndarray:
+    """sPyNNaker's closed form outside the refractory period, threshold, reset (neuron_model_lif_impl.h)."""
+    alpha = current * c.R + c.v_rest
+    active = n.refract <= 0
+    n.v = np.where(active, alpha - c.exp_tc * (alpha - n.v), n.v)
+    n.refract = np.where(active, n.refract, n.refract - 1)
+    spiked = n.v >= c.v_thresh
+    n.v[spiked] = c.v_reset
+    n.refract[spiked] = c.T_refract
+    return spiked
+
+
+def lif_step(n: Neurons, c) -> np.ndarray:
+    """LIF and DeltaLIF: the excitatory current drives the membrane."""
+    return _lif_membrane(n, c, n.I["excitatory"] - n.I["inhibitory"] + c.i_offset)
+
+
+def tde_step(n: Neurons, c) -> np.ndarray:
+    """TDE: the sEMD latch (synapse_types_semd_impl.h) makes the drive, then the LIF membrane."""
+    trig = n.I["trigger"]
+    arm = (trig >= LATCH_THRESHOLD) & (n.m == 0.0) & (n.trig_old == 0.0)
+    n.m = np.where(arm, n.I["facilitation"], n.m)
+    n.m = np.where(trig < LATCH_THRESHOLD, 0.0, n.m)
+    n.trig_old = trig.copy()
+    drive = trig * n.m * c.scaling_factor
+    return _lif_membrane(n, c, drive - n.I["inhibitory"] + c.i_offset)
+
+
+def izh_step(n: Neurons, c) -> np.ndarray:
+    """Izhikevich: sPyNNaker's midpoint step of length h (neuron_model_izh_impl.h), threshold, reset; the
+    step after a spike is 1.85 dt long (snn_graph.models.Izhikevich)."""
+    current = n.I["excitatory"] - n.I["inhibitory"] + c.i_offset
+    v, u, h = n.v, n.u, n.h
+    pre = 140.0 + current - u
+    alpha = pre + (5.0 + 0.04 * v) * v
+    eta = v + h * alpha * 0.5
+    beta = h * (c.b * v - u) * c.a * 0.5
+    v = v + h * (pre - beta + (5.0 + 0.04 * eta) * eta)
+    u = u + c.a * h * (-u - beta + c.b * eta)
+    spiked = v >= c.v_thresh
+    n.v = np.where(spiked, c.v_reset, v)
+    n.u = np.where(spiked, u + c.d, u)
+    n.h = np.where(spiked, c.dt * IZH_TQ_OFFSET, c.dt)
+    return spiked
+
+
+class Rule:
+    """A model's row: its state beyond v, the refractory timer and the currents (name -> initial value
+    from the constants), and its step (drive and membrane: step 2 of DESIGN.md)."""
+
+    def __init__(self, step, **state):
+        self.step = step
+        self.state = state
+
+
+#: The board's ``SIMPLE_TQ_OFFSET`` (= ``snn_graph.models.Izhikevich.TQ_OFFSET``).
+IZH_TQ_OFFSET = 1.85
+
+#: Model kind -> its rule: the specification every target's own table cites.
+RULES = {
+    "LIF": Rule(lif_step),
+    "DeltaLIF": Rule(lif_step),
+    "TDE": Rule(tde_step, m=lambda c: 0.0, trig_old=lambda c: 0.0),
+    "Izhikevich": Rule(izh_step, u=lambda c: c.u_init, h=lambda c: c.dt),
+}
+
+
+def rule(kind: str) -> Rule:
+    if kind not in RULES:
+        raise ValueError(f"model {kind!r} has no rule in backends/reference/semantics.py (RULES: "
+                         f"{', '.join(RULES)}): add its step there first")
+    return RULES[kind]

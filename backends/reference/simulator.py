@@ -8,7 +8,8 @@ implementation (``neuron_impl_standard.h``, ``neuron_model_lif_impl.h``,
    step t - delay are summed (projections in declaration order, synapses in
    expansion order, as the board's ring buffer sums them), then
    ``I_r += sum * init_r``.
-2. TDE latch, then the LIF membrane update, threshold, reset, refractory.
+2. The model's step (``semantics.RULES``): the TDE latch and the LIF membrane update, threshold,
+   reset, refractory; the Izhikevich midpoint step, threshold, reset.
 3. ``I_r *= decay_r`` and currents below one S16.15 unit flush to exactly 0.
 
 Spikes of SpikeSource populations at step t are their input events of step t.
@@ -24,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from snn_graph.graph import Graph, csr_indptr
-from snn_graph.models import TDE
+from snn_graph.errors import GraphError
 from snn_graph.program import Program, Recording
 
-from .semantics import Neurons, add_input, route_input
+from .semantics import RULES, Neurons, add_input, route_input
 
 
 @dataclass
@@ -59,10 +60,13 @@ def _routes(graph: Graph) -> list[_Route]:
 
 
 class _Neurons(Neurons):
-    """State of one LIF, DeltaLIF or TDE population (the rules: :mod:`backends.reference.semantics`)."""
+    """State of one population (its model's rule: :data:`backends.reference.semantics.RULES`)."""
 
     def __init__(self, pop, dt: float):
-        super().__init__(pop.name, pop.size, pop.constants(dt), isinstance(pop.model, TDE), pop.model.receptors)
+        if pop.model.kind not in RULES:
+            raise GraphError(f"population {pop.name!r}: model {pop.model.kind!r} has no rule in the reference",
+                             fix=f"add its step to RULES in backends/reference/semantics.py (known: {', '.join(RULES)})")
+        super().__init__(pop.name, pop.size, pop.constants(dt), pop.model.kind, pop.model.receptors)
 
 
 class ReferenceProgram(Program):
@@ -76,8 +80,6 @@ class ReferenceProgram(Program):
                  ring_buffer_shifts: dict | None = None):
         super().__init__(graph)
         if precision not in self.PRECISIONS:
-            from snn_graph.errors import GraphError
-
             raise GraphError(f"unknown precision {precision!r} of the reference",
                              fix="use float64 (the specification) or fixed (sPyNNaker's S16.15 arithmetic)")
         self.precision = precision
@@ -96,7 +98,7 @@ class ReferenceProgram(Program):
         self.record_v = tuple(record_v)
         for name in self.record_v:
             if name not in self.neurons:
-                raise ValueError(f"cannot record v of {name!r}: not a LIF/TDE population")
+                raise ValueError(f"cannot record v of {name!r}: not a neuron population")
         self.progress = progress
         self.max_delay = max((r.delay for r in self.routes), default=1)
         self.reset()

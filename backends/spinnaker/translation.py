@@ -71,6 +71,15 @@ CELL_TYPES: dict[str, CellType] = {
         {"facilitation": "excitatory", "trigger": "excitatory2", "inhibitory": "inhibitory"},
         ("excitatory", "excitatory2", "inhibitory"),
     ),
+    "Izhikevich": CellType(  # sPyNNaker's IZK_curr_exp; its threshold is fixed at 30 mV there too
+        "Izhikevich",
+        {"a": Param("a", 1.0, "1/ms"), "b": Param("b", 1.0, ""), "c": Param("c", 1.0, "mV"),
+         "d": Param("d", 1.0, "mV/ms"), "i_offset": Param("i_offset", 1.0, "nA"),
+         "tau_syn_E": Param("tau_syn_E", 1.0, "ms"), "tau_syn_I": Param("tau_syn_I", 1.0, "ms")},
+        {"v_init": "v", "u_init": "u"},
+        {"excitatory": "excitatory", "inhibitory": "inhibitory"},
+        ("excitatory", "inhibitory"),
+    ),
 }
 
 #: sPyNNaker takes weight magnitudes for every receptor of current-based cells.

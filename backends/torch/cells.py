@@ -15,7 +15,9 @@ from typing import NamedTuple
 
 import torch
 
-from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD
+from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, Izhikevich
+
+IZH_TQ_OFFSET = Izhikevich.TQ_OFFSET
 
 
 class Params(NamedTuple):
@@ -31,6 +33,10 @@ class Params(NamedTuple):
     i_offset: torch.Tensor
     T_refract: torch.Tensor  # int64
     scaling_factor: torch.Tensor | None = None  # TDE only
+    a: torch.Tensor | None = None  # Izhikevich only: a, b, d and the step dt
+    b: torch.Tensor | None = None
+    d: torch.Tensor | None = None
+    dt: torch.Tensor | None = None
 
 
 class LIFState(NamedTuple):
@@ -45,6 +51,14 @@ class TDEState(NamedTuple):
     I: tuple  # (facilitation, trigger, inhibitory)
     m: torch.Tensor  # latched facilitation (the "multiplicator")
     trig_old: torch.Tensor
+
+
+class IzhState(NamedTuple):
+    v: torch.Tensor
+    refract: torch.Tensor  # stays 0: the model has no refractory period
+    I: tuple  # (excitatory, inhibitory)
+    u: torch.Tensor  # recovery variable
+    h: torch.Tensor  # this step's length (1.85 dt after a spike)
 
 
 def _arrive(I: tuple, inputs: tuple, init: tuple) -> tuple:
@@ -91,11 +105,36 @@ def tde_step(inputs: tuple, state: TDEState, p: Params):
     return spikes, TDEState(v, refract, _decay(I, p.decay), m, trig)
 
 
+def izh_step(inputs: tuple, state: IzhState, p: Params):
+    """PyNN Izhikevich as sPyNNaker's IZK_curr_exp: the midpoint step of length h, threshold, reset."""
+    I = _arrive(state.I, inputs, p.init)
+    current = I[0] - I[1] + p.i_offset
+    v, u, h = state.v, state.u, state.h
+    pre = 140.0 + current - u
+    alpha = pre + (5.0 + 0.04 * v) * v
+    eta = v + h * alpha * 0.5
+    beta = h * (p.b * v - u) * p.a * 0.5
+    v = v + h * (pre - beta + (5.0 + 0.04 * eta) * eta)
+    u = u + p.a * h * (-u - beta + p.b * eta)
+    spikes = v >= p.v_thresh
+    v = torch.where(spikes, p.v_reset, v)
+    u = torch.where(spikes, u + p.d, u)
+    h = torch.where(spikes, p.dt * IZH_TQ_OFFSET, p.dt).expand_as(v)
+    return spikes, IzhState(v, state.refract, _decay(I, p.decay), u, h)
+
+
 def lif_state(v_init, batch: int, n_receptors: int) -> LIFState:
     # Distinct tensors: the fused CPU kernel updates state in place.
     v = v_init.expand(batch, -1).clone()
     return LIFState(v, torch.zeros(v.shape, dtype=torch.int64, device=v.device),
                     tuple(torch.zeros_like(v) for _ in range(n_receptors)))
+
+
+def izh_state(p: Params, v_init, u_init, batch: int) -> IzhState:
+    v = v_init.expand(batch, -1).clone()
+    return IzhState(v, torch.zeros(v.shape, dtype=torch.int64, device=v.device),
+                    tuple(torch.zeros_like(v) for _ in range(2)), u_init.expand(batch, -1).clone(),
+                    p.dt.expand(batch, -1).clone())
 
 
 def tde_state(v_init, batch: int) -> TDEState:

@@ -35,12 +35,19 @@ from __future__ import annotations
 import numpy as np
 
 from snn_graph.graph import Graph, csr_indptr
-from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, TDE
+from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, Izhikevich
+
+from .models import model_of
 
 try:
     from numba import njit
 except ImportError:  # optional (cpu_kernel.available() says so): the torch cells are the fallback
     njit = None
+
+
+#: the engine's branches (the ``engine`` column of backends/torch/models.py); 0 is a source
+LIF, TDE, IZH = 1, 2, 3
+IZH_TQ_OFFSET = Izhikevich.TQ_OFFSET
 
 
 class Network:
@@ -50,7 +57,7 @@ class Network:
     included), ``pop_off[k]`` being population k's first index."""
 
     CONSTANTS = ("init0", "init1", "init2", "dec0", "dec1", "dec2", "R", "v_rest", "exp_tc", "v_thresh",
-                 "v_reset", "i_offset", "scaling")
+                 "v_reset", "i_offset", "scaling", "a", "b", "d", "dt")
 
     def __init__(self, graph: Graph, np_dtype):
         self.graph = graph
@@ -65,26 +72,30 @@ class Network:
         self.n = N
         self.offsets = {n: int(self.pop_off[k]) for k, n in enumerate(names)}
         self.pop_of = np.repeat(np.arange(P, dtype=np.int64), sizes)
-        self.kind = np.zeros(P, np.int64)  # 0 source, 1 LIF, 2 TDE
+        self.kind = np.zeros(P, np.int64)  # 0 source, else the model's branch (KINDS; backends/torch/models.py)
         self.const = np.zeros((len(self.CONSTANTS), P), self.dtype)  # rows: CONSTANTS
         self.const[3:6] = 1.0  # unused receptors keep a zero current
         self.T_refract = np.zeros(P, np.int64)
-        self.v_init = np.zeros(N, self.dtype)
+        self.init = np.zeros((6, N), self.dtype)  # per neuron the state slots' values at a reset (v first)
         for k, name in enumerate(names):
             pop = graph.populations[name]
             if pop.is_source:
                 continue
             c = pop.constants(graph.dt)
-            self.kind[k] = 2 if isinstance(pop.model, TDE) else 1
+            self.kind[k] = model_of(pop).engine
             for r, rec in enumerate(pop.model.receptors):
                 self.const[r, k] = c.init[rec]
                 self.const[3 + r, k] = c.decay[rec]
             for row, attr in enumerate(("R", "v_rest", "exp_tc", "v_thresh", "v_reset", "i_offset"), start=6):
                 self.const[row, k] = getattr(c, attr)
-            if isinstance(pop.model, TDE):
-                self.const[12, k] = c.scaling_factor
+            for row, attr in enumerate(("scaling_factor", "a", "b", "d", "dt"), start=12):
+                self.const[row, k] = getattr(c, attr)
             self.T_refract[k] = c.T_refract
-            self.v_init[self.pop_off[k]:self.pop_off[k + 1]] = c.v_init
+            own = slice(self.pop_off[k], self.pop_off[k + 1])
+            self.init[0, own] = c.v_init
+            if self.kind[k] == IZH:  # u and h in the slots of the TDE's m and trig_old
+                self.init[4, own] = c.u_init
+                self.init[5, own] = c.dt
         self.stateful = np.flatnonzero(self.kind[self.pop_of] > 0).astype(np.int64)
         self._routes(graph)
         # the neurons whose first update (no input can arrive in step 0) changes their state: the others
@@ -156,7 +167,7 @@ class Stream:
         f, N, L = net.dtype, net.n, net.max_delay + 1
         # parked v, I0, I1, I2, m, trig_old, refractory timer: one neuron's in one cache line, valid where
         # its stamp is the stream's epoch (the last entry; a reset starts a new one, so every neuron's
-        # parked state is then v_init and zeros, with nothing rewritten)
+        # parked state is then its initial one, with nothing rewritten)
         self.store = np.empty((N, 8), f)
         self.stamp = np.full(N + 1, -1, np.int64)
         self.stamp[N] = 0
@@ -182,7 +193,7 @@ class Stream:
         _reset(net.awake, self.bounds, self.work, net.pop_of, net.pop_off, *self._state())
 
     def _state(self):
-        return (self.store, self.stamp, self.net.v_init, self.slot, self.slot_refract, self.slot_neuron,
+        return (self.store, self.stamp, self.net.init, self.slot, self.slot_refract, self.slot_neuron,
                 self.slot_of, self.n_act)
 
     def advance(self, t0: int, n_steps: int, src_steps: np.ndarray, src_idx: np.ndarray):
@@ -206,7 +217,7 @@ class Stream:
         return int(self.n_act.sum())
 
 
-def _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot_neuron, slot_of, n_act):
+def _activate(j, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
     """Give neuron j the next slot of its population, with its parked state (a free slot's inputs are 0)."""
     p = pop_of[j]
     s = pop_off[p] + n_act[p]
@@ -217,17 +228,16 @@ def _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot
             slot[r, s] = store[j, r]
         slot_refract[s] = np.int64(store[j, 6])
     else:  # not parked since the last reset
-        slot[0, s] = v_init[j]
-        for r in range(1, 6):
-            slot[r, s] = 0.0
+        for r in range(6):
+            slot[r, s] = init[r, j]
         slot_refract[s] = 0
     slot_neuron[s] = j
     return s
 
 
-def _reset(awake, bounds, work, pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot_neuron,
+def _reset(awake, bounds, work, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron,
            slot_of, n_act):
-    """Every neuron at v_init with zero currents, the ``awake`` ones active; the work is the
+    """Every neuron at its initial state (v_init, zero currents), the ``awake`` ones active; the work is the
     active slots', not the network's (a new epoch makes every parked state stale at once)."""
     for p in range(n_act.shape[0]):
         for s in range(pop_off[p], pop_off[p] + n_act[p]):  # their inputs are 0: the last update cleared them
@@ -237,7 +247,7 @@ def _reset(awake, bounds, work, pop_of, pop_off, store, stamp, v_init, slot, slo
     bounds[:, :] = 0
     work[:] = 0
     for u in range(awake.shape[0]):
-        _activate(awake[u], pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot_neuron, slot_of, n_act)
+        _activate(awake[u], pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act)
 
 
 def _membrane(current, v, refract, R, v_rest, exp_tc, v_thresh, v_reset, T_refract):
@@ -328,6 +338,46 @@ def _update_lif(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract):
         flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
 
 
+def _update_izh(n, v, I0, I1, u, h, w0a, w1a, flags, c):
+    """One step of n Izhikevich slots (receptors: excitatory I0, inhibitory I1; u and h in the slots of the
+    TDE's m and trig_old): the midpoint step, threshold, reset, decay and flush; sliced as in _update_tde."""
+    init0, init1, dec0, dec1 = c[0], c[1], c[3], c[4]
+    v_thresh, v_reset, i_offset, a, b, d, dt = c[9], c[10], c[11], c[13], c[14], c[15], c[16]
+    for s in range(n):
+        w0 = w0a[s]
+        w1 = w1a[s]
+        o0 = I0[s]
+        o1 = I1[s]
+        ov = v[s]
+        ou = u[s]
+        oh = h[s]
+        i0 = o0 + w0 * init0
+        i1 = o1 + w1 * init1
+        current = i0 - i1 + i_offset
+        pre = 140.0 + current - ou
+        alpha = pre + (5.0 + 0.04 * ov) * ov
+        eta = ov + oh * alpha * 0.5
+        beta = oh * (b * ov - ou) * a * 0.5
+        vn = ov + oh * (pre - beta + (5.0 + 0.04 * eta) * eta)
+        un = ou + a * oh * (-ou - beta + b * eta)
+        fired = vn >= v_thresh
+        v2 = v_reset if fired else vn
+        u2 = un + d if fired else un
+        h2 = dt * IZH_TQ_OFFSET if fired else dt
+        d0 = _decayed(i0, dec0)
+        d1 = _decayed(i1, dec1)
+        quiet = (w0 == 0.0) & (w1 == 0.0)
+        same = (v2 == ov) & (u2 == ou) & (h2 == oh) & (d0 == o0) & (d1 == o1)
+        v[s] = v2
+        u[s] = u2
+        h[s] = h2
+        I0[s] = d0
+        I1[s] = d1
+        w0a[s] = 0.0
+        w1a[s] = 0.0
+        flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
+
+
 def _insertion_sort(a, n):
     for i in range(1, n):
         x = a[i]
@@ -342,7 +392,7 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
              r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
              r_block, indptr, syn_post, syn_w,
              tmp, touched, touch, ring, bounds, spk, work, flags, flagged,
-             store, stamp, v_init, slot, slot_refract, slot_neuron, slot_of, n_act):
+             store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
     L = ring.shape[0]
     P = pop_off.shape[0] - 1
     n_routes = r_pre_pop.shape[0]
@@ -390,7 +440,7 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
                     for j in range(j0, j0 + nb):
                         x = slot_of[j]
                         if x < 0:
-                            x = _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract,
+                            x = _activate(j, pop_of, pop_off, store, stamp, init, slot, slot_refract,
                                           slot_neuron, slot_of, n_act)
                         inp[np.uint64(x)] += tmp[j]
                         tmp[j] = 0.0
@@ -414,7 +464,7 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
                         j = post0 + syn_post[s]
                         x = slot_of[j]
                         if x < 0:
-                            x = _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract,
+                            x = _activate(j, pop_of, pop_off, store, stamp, init, slot, slot_refract,
                                           slot_neuron, slot_of, n_act)
                         inp[np.uint64(x)] += syn_w[s]
             if shared:  # this route summed apart, then added, as the reference adds route by route
@@ -422,7 +472,7 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
                     j = touch[u]
                     x = slot_of[j]
                     if x < 0:
-                        x = _activate(j, pop_of, pop_off, store, stamp, v_init, slot, slot_refract, slot_neuron,
+                        x = _activate(j, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron,
                                       slot_of, n_act)
                     inp[np.uint64(x)] += tmp[j]
                     tmp[j] = 0.0
@@ -435,7 +485,10 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
             lo = pop_off[p]
             hi = lo + n_act[p]
             work[0] += hi - lo
-            if kind[p] == 2:
+            if kind[p] == IZH:
+                _update_izh(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[4, lo:hi],
+                            slot[5, lo:hi], slot[6, lo:hi], slot[7, lo:hi], flags[lo:hi], const[:, p])
+            elif kind[p] == TDE:
                 _update_tde(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[3, lo:hi],
                             slot[4, lo:hi], slot[5, lo:hi], slot[6, lo:hi], slot[7, lo:hi], slot[8, lo:hi],
                             slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
@@ -554,5 +607,6 @@ if njit is not None:
     _decayed = njit(cache=True, nogil=True, inline="always")(_decayed)
     _update_tde = njit(cache=True, nogil=True, inline="always")(_update_tde)
     _update_lif = njit(cache=True, nogil=True, inline="always")(_update_lif)
+    _update_izh = njit(cache=True, nogil=True, inline="always")(_update_izh)
     _advance = njit(cache=True, nogil=True)(_advance)
     _advance_split = njit(cache=True, nogil=True)(_advance_split)

@@ -32,10 +32,10 @@ import torch
 
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph
-from snn_graph.models import TDE
 from snn_graph.program import Program, Recording
 
 from . import cells, cpu_kernel, engine
+from .models import model_of
 from .ops import SequentialDenseOp, lower
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
@@ -46,13 +46,14 @@ KERNELS = ("auto", "engine", "cpu", "torch")
 
 @dataclass
 class _Block:
-    kind: str  # "LIF" or "TDE"
+    kind: str  # the row name of its models (backends/torch/models.py)
     pops: list  # population names, in order
     slices: dict  # name -> slice in the block
     n: int
     params: object = None
     state: object = None
     receptors: tuple = ()
+    model: object = None  # its row (backends/torch/models.py)
 
 
 @dataclass
@@ -135,16 +136,18 @@ class TorchProgram(Program):
         self.stages = []
         for k, names in enumerate(_stages(g)):
             blocks = []
-            for kind in ("LIF", "TDE"):
-                pops = [n for n in names if not g.populations[n].is_source
-                        and ("TDE" if isinstance(g.populations[n].model, TDE) else "LIF") == kind]
-                if not pops:
-                    continue
+            rows = {}  # row name -> (row, its populations), in order of first appearance
+            for n in names:
+                if not g.populations[n].is_source:
+                    row = model_of(g.populations[n])
+                    rows.setdefault(row.name, (row, []))[1].append(n)
+            for kind, (row, pops) in rows.items():
                 slices, start = {}, 0
                 for n in pops:
                     slices[n] = slice(start, start + g.populations[n].size)
                     start += g.populations[n].size
                 block = _Block(kind, pops, slices, start)
+                block.model = row
                 block.receptors = g.populations[pops[0]].model.receptors
                 block.params = self._params(block)
                 blocks.append(block)
@@ -164,7 +167,8 @@ class TorchProgram(Program):
                 stage = self.stages[self.stage_of[p.post]]
                 (stage.rec if recurrent else stage.ff).append(entry)
         for stage in self.stages:
-            stage.fused = self.kernel == "cpu" and bool(stage.blocks) and (
+            stage.fused = self.kernel == "cpu" and bool(stage.blocks) and all(
+                b.model.kernel is not None for b in stage.blocks) and (
                 not stage.rec or (len(stage.blocks) == 1 and all(isinstance(e[0], SequentialDenseOp)
                                                                   for e in stage.rec)))
             for b in stage.blocks:
@@ -186,7 +190,8 @@ class TorchProgram(Program):
         n = block.n
         init = [t.numpy() for t in p.init] + [np.zeros(n, np_dtype)] * (3 - len(p.init))
         decay = [t.numpy() for t in p.decay] + [np.ones(n, np_dtype)] * (3 - len(p.decay))
-        scaling = p.scaling_factor.numpy() if block.kind == "TDE" else np.zeros(n, np_dtype)
+        tde = block.model.kernel == "TDE"
+        scaling = p.scaling_factor.numpy() if tde else np.zeros(n, np_dtype)
         R, v_rest, i_off, thr = p.R.numpy(), p.v_rest.numpy(), p.i_offset.numpy(), p.v_thresh.numpy()
         zero = np.zeros(n, np_dtype)
         rest = ((zero - zero) + i_off) * R + v_rest  # alpha with nothing arriving, in the working precision
@@ -219,9 +224,8 @@ class TorchProgram(Program):
             i_offset=vec(lambda c: c.i_offset), T_refract=vec(lambda c: c.T_refract, torch.int64),
         )
         block.v_init = vec(lambda c: c.v_init)
-        if block.kind == "TDE":
-            return cells.Params(**common, scaling_factor=vec(lambda c: c.scaling_factor))
-        return cells.Params(**common)
+        block.u_init = vec(lambda c: c.u_init)
+        return cells.Params(**common, **{k: vec(get) for k, get in block.model.params.items()})
 
     # ------------------------------------------------------------------ state
     def reset(self):
@@ -232,8 +236,7 @@ class TorchProgram(Program):
             return
         for stage in self.stages:
             for b in stage.blocks:
-                b.state = (cells.tde_state(b.v_init, self.batch) if b.kind == "TDE"
-                           else cells.lif_state(b.v_init, self.batch, len(b.receptors)))
+                b.state = b.model.initial(b, self.batch)
         M = self.max_delay
         self.tail = {n: torch.zeros(M, self.batch, p.size, dtype=self.dtype, device=self.device)
                      for n, p in self.graph.populations.items() if not p.is_source}
@@ -386,8 +389,7 @@ class TorchProgram(Program):
                     cur[r] = contrib.new_zeros(B, block.n) if cur[r] is None else cur[r].clone()
                     cur[r][:, block.slices[post]] += contrib
                 for b in stage.blocks:
-                    step = cells.tde_step if b.kind == "TDE" else cells.lif_step
-                    s, b.state = step(tuple(step_in[id(b)]), b.state, b.params)
+                    s, b.state = b.model.step(tuple(step_in[id(b)]), b.state, b.params)
                     s = s.to(self.dtype)
                     for n in b.pops:
                         hist[n][M + k] = s[:, b.slices[n]]
@@ -443,12 +445,13 @@ class TorchProgram(Program):
                 buf[:M, :, b.slices[n]] = self.tail[n]
             st, p = b.state, b.params
             I = [t.numpy() for t in st.I] + [np.zeros((B, b.n), a["rest"].dtype)] * (3 - len(st.I))
-            m = st.m.numpy() if b.kind == "TDE" else np.zeros((B, b.n), a["rest"].dtype)
-            trig_old = st.trig_old.numpy() if b.kind == "TDE" else m
+            tde = b.model.kernel == "TDE"
+            m = st.m.numpy() if tde else np.zeros((B, b.n), a["rest"].dtype)
+            trig_old = st.trig_old.numpy() if tde else m
             ins = [None if x is None else x.numpy() for x in inputs[id(b)]] + [None] * (3 - len(b.receptors))
             cpu_kernel.window_kernel(
                 buf.numpy(), M, *[a["dummy_in"] if x is None else x for x in ins], *[x is not None for x in ins],
-                b.kind == "TDE", st.v.numpy(), st.refract.numpy(), I[0], I[1], I[2], m, trig_old,
+                tde, st.v.numpy(), st.refract.numpy(), I[0], I[1], I[2], m, trig_old,
                 *a["init"], *a["decay"], p.R.numpy(), p.v_rest.numpy(), p.exp_tc.numpy(), p.v_thresh.numpy(),
                 p.v_reset.numpy(), p.i_offset.numpy(), p.T_refract.numpy(), a["scaling"], a["rest"],
                 a["rec_meta"], a["rec_w"])

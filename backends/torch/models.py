@@ -1,0 +1,55 @@
+"""The torch target's table of models: what each of its three paths needs of a model kind.
+
+One row per model kind of ``snn_graph.models``; each path finds a model here and nowhere else:
+
+- the Norse-style cells (:mod:`.cells`, ``kernel="torch"`` and CUDA): the step function, the initial
+  state of a block, and the per-neuron constants beyond the common ones (``Params`` fields);
+- the fused window kernel (:mod:`.cpu_kernel`, ``kernel="cpu"``): its branch, or None where it has
+  none (a stage with such a block is stepped by the cells instead, exactly as well);
+- the event-driven engine (:mod:`.engine`, the CPU default): its branch number (``engine.KINDS``).
+
+Each row's arithmetic is the rule of the same name in ``backends/reference/semantics.py``
+(``RULES``), operation for operation. Populations of kinds that share a row share blocks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from snn_graph.errors import GraphError
+
+from . import cells
+
+
+@dataclass(frozen=True)
+class TorchModel:
+    name: str  # the block kind: kinds with one row share blocks
+    step: Callable  # cells: (inputs per receptor, state, Params) -> (spikes, state)
+    initial: Callable  # cells: (block, batch) -> the block's state at a reset
+    params: dict  # Params field -> its constant (from snn_graph Constants), beyond the common ones
+    kernel: str | None  # the fused window kernel's branch ("LIF", "TDE"), None: no branch there
+    engine: int  # the engine's branch (engine.KINDS)
+
+
+_LIF = TorchModel("LIF", cells.lif_step, lambda b, batch: cells.lif_state(b.v_init, batch, len(b.receptors)),
+                  {}, "LIF", 1)
+
+MODELS: dict[str, TorchModel] = {
+    "LIF": _LIF,
+    "DeltaLIF": _LIF,  # the LIF step with one-step currents (its constants say so)
+    "TDE": TorchModel("TDE", cells.tde_step, lambda b, batch: cells.tde_state(b.v_init, batch),
+                      {"scaling_factor": lambda c: c.scaling_factor}, "TDE", 2),
+    "Izhikevich": TorchModel("Izhikevich", cells.izh_step,
+                             lambda b, batch: cells.izh_state(b.params, b.v_init, b.u_init, batch),
+                             {"a": lambda c: c.a, "b": lambda c: c.b, "d": lambda c: c.d, "dt": lambda c: c.dt},
+                             None, 3),
+}
+
+
+def model_of(pop) -> TorchModel:
+    """The row of ``pop``'s model, or a clear error naming this table."""
+    if pop.model.kind not in MODELS:
+        raise GraphError(f"population {pop.name!r}: model {pop.model.kind!r} has no torch lowering",
+                         fix=f"add a row to MODELS in backends/torch/models.py (known: {', '.join(MODELS)})")
+    return MODELS[pop.model.kind]
