@@ -12,7 +12,8 @@ from dataclasses import fields
 
 import numpy as np
 
-from .closed_loop import paper_reference, totals
+from .games import paper_reference
+from .metrics import totals
 
 #: the issue's goals for the low-latency network on the paper's game
 GOALS = {"hit_rate_pct": 70.0, "hits_per_episode": 0.8, "accuracy_pct": 90.0, "angle_error_deg": 10.0,

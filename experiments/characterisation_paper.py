@@ -66,6 +66,9 @@ ENERGY_TOTAL_NJ = 2472
 DYNAMIC_POWER_UW = 148.0
 NJ_PER_EVENT = 8.0
 ENERGY_SOURCE = "Table tab:energy_population_breakdown; Section System efficiency (dynamic power)"
+#: the paper's names of the 8 DS populations (Table tab:energy_population_breakdown), by preferred direction
+DIRECTION_NAMES = {0: "Rightward", 45: "Diagonal BL-TR", 90: "Upward", 135: "Diagonal BR-TL", 180: "Leftward",
+                   225: "Diagonal TR-BL", 270: "Downward", 315: "Diagonal TL-BR"}
 
 #: Section "Angle specificity" / Figure fig:circular: qualitative only (no numbers).
 ANGLE_SOURCE = ("Figure fig:circular (AR activity on circular trajectories at 1000 px/s, sigma 10/30/50/150, "

@@ -4,7 +4,7 @@ Two questions, each answered by measurements in cells of their own:
 
 - ``kind: "speed"`` -- why Pearson r of the winning DS population's MFR vs speed *falls* with ΔT
   (paper: rises). One line run per (direction, ΔT) through AECP (N_evt 500, ΔT_max = ΔT, released
-  packages, as :mod:`experiments.characterisation_common`), scored three ways on the *same* network
+  packages, as :mod:`experiments.package_windows`), scored three ways on the *same* network
   output: per package window (our current definition), per fixed ΔT bin (the paper's "spikes
   accumulated over each ΔT window") and per fixed 100 ms bin (its Figure fig:mfr_all), each also over
   speeds <= 700 px/s only; plus two more runs: the N_evt cap removed (pure ΔT packages) and the events
@@ -28,14 +28,15 @@ from pathlib import Path
 import numpy as np
 
 from pinball_model import ds_name
-from pinball_model.decode import WTA_DIRECTIONS, ds_sizes_for
-from snn_graph.atomic import savefig
+from pinball_model.decode import (WTA_DIRECTIONS, coarse_directions, ds_counts_by_window, ds_sizes_for,
+                                  winning_mfrs, wta_counts_by_window)
 
 from . import characterisation_paper as P
 from .base import Experiment, register, write_table
-from .characterisation_common import (FIELD, decoded_direction, program_for, record_events,
-                                      regression_metrics, truth_over, window_counts, winner_mfr,
-                                      zscore)
+from .metrics import regression_metrics, zscore
+from .package_windows import fixed_bins, network_run, program_for, release_edges
+from .recording import FIELD, record_events, truth_over
+from .reporting import finite_mean, pyplot, report_folder, rounded, save_figure
 
 FULL_PROFILE = {"step": 100.0, "top": 1000.0, "hold_s": 1.0, "cycles": 1}  # 0..1000..100 px/s, 20 s
 QUICK_PROFILE = {"step": 500.0, "top": 1000.0, "hold_s": 0.5, "cycles": 1}  # 0, 500, 1000, 500: 2 s
@@ -43,19 +44,6 @@ SATURATION_PX_S = 700.0
 OFFSETS_PX = [-4, -2, 0, 2, 4]  # lateral track offsets, input px (2 px = one filter-map cell)
 PAPER_SEGMENT_WEIGHT = 0.45
 _PROGRAMS: dict = {}
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _f(x, nd=4):
-    return None if x is None or not np.isfinite(float(x)) else round(float(x), nd)
 
 
 def _program(rf: int, backend: str, segment_weight: float | None):
@@ -78,8 +66,6 @@ def _shift_axis(direction: int) -> str:
 def _run(direction: int, profile, rf: int, dt_ms: float, backend: str = "torch", n_evt: int = 500,
          timing: str = "release", offset_px: int = 0, segment_weight: float | None = None, seed: int = 0) -> dict:
     """One line run: camera events (shifted ``offset_px`` across the track), AECP packages, the network."""
-    from events.packaging import AECP, delivered, package
-
     traj = {"trajectory": "line", "direction_deg": float(direction), "profile": profile}
     ev, gt, dur_s = record_events(traj, seed)
     if offset_px:
@@ -88,10 +74,7 @@ def _run(direction: int, profile, rf: int, dt_ms: float, backend: str = "torch",
         keep = (a >= 0) & (a < 128)
         ev = ev[keep].copy()
         ev[ax] = a[keep]
-    dur_us = int(round(dur_s * 1e6))
-    pk = [p for p in package(ev, AECP(int(n_evt), float(dt_ms)), 0, dur_us) if p.t_end_us <= dur_us]
-    n_steps = int(np.ceil(dur_s * 1000.0)) + 50
-    rec = _program(rf, backend, segment_weight).run(delivered(pk, timing), float(n_steps))
+    rec, pk, n_steps = network_run(ev, dur_s, _program(rf, backend, segment_weight), dt_ms, n_evt, timing)
     return {"rec": rec, "pk": pk, "gt": gt, "dur_ms": dur_s * 1000.0, "n_steps": n_steps, "rf": rf,
             "offset_px": int(offset_px), "direction": int(direction)}
 
@@ -105,9 +88,8 @@ def _package_windows(run: dict) -> dict:
     """Our current definition: one window per package, from its release to the next one's; truth over the
     package's own accumulation interval."""
     pk = run["pk"]
-    rel = np.array([p.t_end_us // 1000 for p in pk], np.int64)
-    edges = np.concatenate([rel, [run["n_steps"]]])
-    wta, ds = window_counts(run["rec"], edges)
+    edges = release_edges(pk, run["n_steps"])
+    wta, ds = wta_counts_by_window(run["rec"], edges), ds_counts_by_window(run["rec"], edges)
     tr = _truth_of(run["gt"], np.array([p.t_start_us / 1000.0 for p in pk]), np.array([p.t_end_us / 1000.0 for p in pk]))
     return {"wta": wta, "ds": ds, "len_ms": np.diff(edges).astype(np.float64), **tr,
             "pk_ms": np.array([p.duration_ms for p in pk]), "n_events": np.array([len(p) for p in pk])}
@@ -115,17 +97,16 @@ def _package_windows(run: dict) -> dict:
 
 def _fixed_windows(run: dict, bin_ms: float, lookback_ms: float) -> dict:
     """Fixed bins of ``bin_ms`` over the run; truth over [start - lookback, end) (the packages that feed the
-    bin were accumulated up to one ΔT before it)."""
-    edges = np.round(np.arange(0.0, run["dur_ms"] + 1e-9, bin_ms)).astype(np.int64)
-    wta, ds = window_counts(run["rec"], edges)
-    tr = _truth_of(run["gt"], np.maximum(edges[:-1] - lookback_ms, 0.0), edges[1:].astype(np.float64))
-    return {"wta": wta, "ds": ds, "len_ms": np.diff(edges).astype(np.float64), **tr}
+    bin were accumulated up to one ΔT before it): ``package_windows.fixed_bins``."""
+    b = fixed_bins(run["rec"], run["gt"], run["dur_ms"], bin_ms, lookback_ms)
+    return {"wta": b["wta"], "ds": b["ds"], "len_ms": (b["w1"] - b["w0"]).astype(np.float64), "speed": b["speed"],
+            "const": b["const"], "in_view": b["in_view"]}
 
 
 def _r(win: dict, rf: int, vmax: float | None = None) -> tuple[float, int, np.ndarray, np.ndarray]:
     """Pearson r (z-scored, as ``run_speed_cell``) of winner MFR vs speed over windows in view, speed
     constant, non-empty; optionally speeds <= ``vmax``."""
-    m = winner_mfr(win["wta"], win["ds"], ds_sizes_for(rf), np.zeros_like(win["len_ms"]), win["len_ms"])
+    m = winning_mfrs(win["wta"], win["ds"], ds_sizes_for(rf), np.zeros_like(win["len_ms"]), win["len_ms"])
     ok = win["in_view"] & win["const"] & (win["len_ms"] > 0)
     if vmax is not None:
         ok &= win["speed"] <= vmax + 1e-9
@@ -145,13 +126,13 @@ def run_speed_departure(cell: dict) -> dict:
                             ("fixed_dt", fw, None), ("fixed_dt_le700", fw, SATURATION_PX_S),
                             ("fixed_100ms", f100, None)):
         r, n, _, _ = _r(win, rf, vmax)
-        variants[name] = {"r": _f(r), "n": n}
+        variants[name] = {"r": rounded(r, 4), "n": n}
     for name, kw in (("no_cap", {"n_evt": 10 ** 9}), ("original_timing", {"timing": "original"})):
         run = _run(d, prof, rf, dt, be, **{"n_evt": int(cell.get("n_evt", 500)), **kw})
         r, n, _, _ = _r(_package_windows(run), rf)
         rf_, nf_, _, _ = _r(_fixed_windows(run, dt, dt), rf)
-        variants[name] = {"r": _f(r), "n": n}
-        variants[name + "_fixed_dt"] = {"r": _f(rf_), "n": nf_}
+        variants[name] = {"r": rounded(r, 4), "n": n}
+        variants[name + "_fixed_dt"] = {"r": rounded(rf_, 4), "n": nf_}
     # per speed: package length, count-closed share, packages/s, MFR per definition
     _, _, mp, vp = _r(pw, rf)
     _, _, mf, vf = _r(fw, rf)
@@ -162,14 +143,14 @@ def run_speed_departure(cell: dict) -> dict:
         span_s = float(pw["pk_ms"][sel].sum()) / 1000.0
         sp_ = np.round(vp, 1) == s
         sf_ = np.round(vf, 1) == s
-        per[f"{s:g}"] = {"pk_ms": _f(pw["pk_ms"][sel].mean(), 2),
-                         "count_closed": _f((pw["n_events"][sel] >= int(cell.get("n_evt", 500))).mean(), 3),
-                         "pk_per_s": _f(sel.sum() / span_s if span_s > 0 else float("nan"), 1),
+        per[f"{s:g}"] = {"pk_ms": rounded(pw["pk_ms"][sel].mean(), 2),
+                         "count_closed": rounded((pw["n_events"][sel] >= int(cell.get("n_evt", 500))).mean(), 3),
+                         "pk_per_s": rounded(sel.sum() / span_s if span_s > 0 else float("nan"), 1),
                          "n_pk": int(sel.sum()),
-                         "mfr_pkg": _f(mp[sp_].mean() if sp_.any() else float("nan"), 3),
-                         "mfr_fixed": _f(mf[sf_].mean() if sf_.any() else float("nan"), 3),
-                         "std_z_pkg": _f(zscore(mp)[sp_].std() if sp_.any() else float("nan"), 4),
-                         "std_z_fixed": _f(zscore(mf)[sf_].std() if sf_.any() else float("nan"), 4)}
+                         "mfr_pkg": rounded(mp[sp_].mean() if sp_.any() else float("nan"), 3),
+                         "mfr_fixed": rounded(mf[sf_].mean() if sf_.any() else float("nan"), 3),
+                         "std_z_pkg": rounded(zscore(mp)[sp_].std() if sp_.any() else float("nan"), 4),
+                         "std_z_fixed": rounded(zscore(mf)[sf_].std() if sf_.any() else float("nan"), 4)}
     return {"kind": "speed", "direction": d, "rf": rf, "dt_ms": dt, "variants": variants, "per_speed": per}
 
 
@@ -197,10 +178,10 @@ def _segment_profile(run: dict) -> dict | None:
     gt = run["gt"]
     inside = (gt["x"] >= 0) & (gt["x"] <= FIELD) & (gt["y"] >= 0) & (gt["y"] <= FIELD) & (gt["speed"] > 0)
     passages = int(np.sum(inside[1:] & ~inside[:-1]) + int(inside[0])) or 1
-    out = {"main_row": main, "passages": passages, "centre_in_cell": _f((centre_f + 0.5 + pb) / rf - main, 3)}
+    out = {"main_row": main, "passages": passages, "centre_in_cell": rounded((centre_f + 0.5 + pb) / rf - main, 3)}
     for name, k in (("minus", main - 1), ("main", main), ("plus", main + 1)):
-        out[f"filter_{name}"] = _f(np.sum(f_perp == k) / n_seg / passages, 3)
-        out[f"segment_{name}"] = _f(np.sum(s_perp == k) / n_seg / passages, 3)
+        out[f"filter_{name}"] = rounded(np.sum(f_perp == k) / n_seg / passages, 3)
+        out[f"segment_{name}"] = rounded(np.sum(s_perp == k) / n_seg / passages, 3)
     return out
 
 
@@ -211,12 +192,12 @@ def run_rf_departure(cell: dict) -> dict:
                offset_px=int(cell.get("offset_px", 0)), segment_weight=sw)
     w = _package_windows(run)
     scored = w["in_view"] & (w["speed"] > 0) & (w["len_ms"] > 0)
-    dec = decoded_direction(w["wta"], w["ds"])[scored]
+    dec = coarse_directions(w["wta"], w["ds"])[scored]
     n = int(scored.sum())
     delta = (dec - d) % 360
 
     def share(mask):
-        return _f(100.0 * mask.sum() / n if n else float("nan"), 2)
+        return rounded(100.0 * mask.sum() / n if n else float("nan"), 2)
 
     sp = np.round(w["speed"][scored] / 100.0) * 100.0
     per_speed = {f"{s:g}": [int((sp == s).sum()), int(((sp == s) & (dec == d)).sum())] for s in np.unique(sp)}
@@ -263,11 +244,6 @@ def cells(quick: bool, backend: str) -> list[dict]:
 
 
 # ====================================================================== report
-def _mean(v):
-    v = [x for x in v if x is not None and np.isfinite(x)]
-    return float(np.mean(v)) if v else float("nan")
-
-
 def _fmt(x, nd=3):
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.{nd}f}"
 
@@ -291,13 +267,17 @@ def _trend(vals: list[float]) -> str:
     return "rises" if vals[-1] > vals[0] else "falls"
 
 
-def _report_speed(rows: list[dict], out_dir: Path) -> list[str]:
-    if not rows:
-        return []
-    rf = rows[0]["rf"]
+def r_by_definition(rows: list[dict]) -> tuple[list[float], list[str], dict]:
+    """(ΔT values, the window definitions measured, {(ΔT, definition): mean over directions of r})."""
     dts = sorted({r["dt_ms"] for r in rows})
     names = [k for k in VARIANT_LABEL if k in rows[0]["variants"]]
-    r_by = {(dt, k): _mean([r["variants"][k]["r"] for r in rows if r["dt_ms"] == dt]) for dt in dts for k in names}
+    r_by = {(dt, k): finite_mean([r["variants"][k]["r"] for r in rows if r["dt_ms"] == dt])
+            for dt in dts for k in names}
+    return dts, names, r_by
+
+
+def r_table(rf: int, dts: list[float], names: list[str], r_by: dict) -> list[dict]:
+    """r per window definition and ΔT, with its trend, and the paper's row."""
     table = []
     for k in names:
         row = {"definition": VARIANT_LABEL[k]}
@@ -307,24 +287,32 @@ def _report_speed(rows: list[dict], out_dir: Path) -> list[str]:
         table.append(row)
     table.append({"definition": f"paper (RF {rf}x{rf})", **{f"r ΔT {dt:g}": P.paper_speed("r", rf, dt) for dt in dts},
                   "trend": _trend([P.paper_speed("r", rf, dt) or float("nan") for dt in dts])})
-    md_r = write_table(table, out_dir / "r_vs_dt", ["definition"] + [f"r ΔT {dt:g}" for dt in dts] + ["trend"])
-    # per speed: package length, count-closed share, packages/s, MFR
-    speeds = sorted({float(s) for r in rows for s in r["per_speed"]})
+    return table
+
+
+def _speeds(rows: list[dict]) -> list[float]:
+    return sorted({float(s) for r in rows for s in r["per_speed"]})
+
+
+def per_speed_table(rows: list[dict], dts: list[float]) -> list[dict]:
+    """Per ΔT and speed, over directions: package length, count-closed share, packages/s, MFR."""
     per = []
     for dt in dts:
         rs = [r for r in rows if r["dt_ms"] == dt]
-        for s in speeds:
+        for s in _speeds(rows):
             vals = [r["per_speed"].get(f"{s:g}") for r in rs]
             vals = [v for v in vals if v]
             if not vals:
                 continue
             per.append({"dt_ms": dt, "speed": s, "n_pk": int(sum(v["n_pk"] for v in vals)),
-                        **{k: round(_mean([v[k] for v in vals]), 3) for k in
+                        **{k: round(finite_mean([v[k] for v in vals]), 3) for k in
                            ("pk_ms", "count_closed", "pk_per_s", "mfr_pkg", "mfr_fixed", "std_z_pkg", "std_z_fixed")}})
-    md_per = write_table(per, out_dir / "windows_and_mfr_vs_speed",
-                         ["dt_ms", "speed", "n_pk", "pk_ms", "count_closed", "pk_per_s", "mfr_pkg", "mfr_fixed", "std_z_pkg",
-                          "std_z_fixed"])
-    plt = _plt()
+    return per
+
+
+def draw_windows_and_mfr(per: list[dict], dts: list[float], path: Path) -> None:
+    """``per_speed_table``'s package length, winner MFR and packages per second against speed, one line per ΔT."""
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
     for dt in dts:
         pr = [p for p in per if p["dt_ms"] == dt]
@@ -343,9 +331,22 @@ def _report_speed(rows: list[dict], out_dir: Path) -> list[str]:
         ax.set_xlabel("speed (px/s)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6)
-    fig.tight_layout()
-    savefig(fig, out_dir / "windows_and_mfr_vs_speed.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, 110)
+
+
+def _report_speed(rows: list[dict], out_dir: Path) -> list[str]:
+    if not rows:
+        return []
+    rf = rows[0]["rf"]
+    dts, names, r_by = r_by_definition(rows)
+    md_r = write_table(r_table(rf, dts, names, r_by), out_dir / "r_vs_dt",
+                       ["definition"] + [f"r ΔT {dt:g}" for dt in dts] + ["trend"])
+    speeds = _speeds(rows)
+    per = per_speed_table(rows, dts)
+    md_per = write_table(per, out_dir / "windows_and_mfr_vs_speed",
+                         ["dt_ms", "speed", "n_pk", "pk_ms", "count_closed", "pk_per_s", "mfr_pkg", "mfr_fixed",
+                          "std_z_pkg", "std_z_fixed"])
+    draw_windows_and_mfr(per, dts, out_dir / "windows_and_mfr_vs_speed.png")
     # the answer, from the numbers
     def at(dt, s, k):
         hit = [p[k] for p in per if p["dt_ms"] == dt and p["speed"] == s]
@@ -409,6 +410,107 @@ def _report_speed(rows: list[dict], out_dir: Path) -> list[str]:
             md_per, "", "![windows and MFR vs speed](windows_and_mfr_vs_speed.png)", "", answer, ""]
 
 
+def _accuracy(base: list[dict], rf: int, o=None, d=None) -> float:
+    """Mean accuracy of the RF-``rf`` rows, at offset ``o`` and direction ``d`` when given."""
+    return finite_mean([r["accuracy"] for r in base if r["rf"] == rf and (o is None or r["offset_px"] == o)
+                        and (d is None or r["direction"] == d)])
+
+
+def _classes(dirs: list[int]) -> tuple[tuple[str, list[int]], ...]:
+    return ("straight", [d for d in dirs if d % 90 == 0]), ("diagonal", [d for d in dirs if d % 90])
+
+
+def offset_table(base: list[dict], rfs: list[int], offs: list[int], dt: float) -> list[dict]:
+    """Accuracy per RF and lateral track offset, beside the paper's."""
+    t1 = []
+    for rf in rfs:
+        row = {"rf": f"{rf}x{rf}", **{f"offset {o:+d}": round(_accuracy(base, rf, o), 2) for o in offs}}
+        row["mean over offsets"] = round(_accuracy(base, rf), 2)
+        by_offset = [_accuracy(base, rf, o) for o in offs]
+        row["min–max"] = f"{min(by_offset):.1f}–{max(by_offset):.1f}"
+        row["paper"] = P.DIRECTION_ACCURACY.get(dt, {}).get(rf)
+        t1.append(row)
+    return t1
+
+
+CONFUSION_KEYS = ("accuracy", "perpendicular", "neighbour45", "opposite", "other", "silent")
+
+
+def confusion_split_table(base: list[dict], rfs: list[int], dirs: list[int]) -> list[dict]:
+    """Where the misses go, per RF x direction class (offset-averaged)."""
+    t2 = []
+    for rf in rfs:
+        for cls, ds_ in _classes(dirs):
+            rs = [r for r in base if r["rf"] == rf and r["direction"] in ds_]
+            if rs:
+                t2.append({"rf": f"{rf}x{rf}", "directions": cls,
+                           **{k: round(finite_mean([r[k] for r in rs]), 2) for k in CONFUSION_KEYS}})
+    return t2
+
+
+def segment_rows_table(base: list[dict], rfs: list[int], offs: list[int]) -> list[dict]:
+    """Segment drive per row (straight directions, per offset), and the asymmetries of drive and confusion."""
+    t3 = []
+    for rf in rfs:
+        for o in offs:
+            rs = [r for r in base if r["rf"] == rf and r["offset_px"] == o and r["profile_rows"]]
+            if not rs:
+                continue
+            pr = [r["profile_rows"] for r in rs]
+            fm, f0, fp = (finite_mean([p[f"filter_{k}"] for p in pr]) for k in ("minus", "main", "plus"))
+            sm, s0, sp_ = (finite_mean([p[f"segment_{k}"] for p in pr]) for k in ("minus", "main", "plus"))
+            asym = (fm - fp) / (fm + fp) if fm + fp > 0 else float("nan")
+            # +90 from 0 deg is up (minus row), from 90 deg left (minus column); from 180 / 270 it points to "plus"
+            cm_ = finite_mean([r["perp_plus90"] if r["direction"] in (0, 90) else r["perp_minus90"] for r in rs])
+            cp_ = finite_mean([r["perp_minus90"] if r["direction"] in (0, 90) else r["perp_plus90"] for r in rs])
+            casym = (cm_ - cp_) / (cm_ + cp_) if cm_ + cp_ > 0 else float("nan")
+            t3.append({"rf": f"{rf}x{rf}", "offset_px": o,
+                       "centre_in_cell": round(finite_mean([p["centre_in_cell"] for p in pr]), 2),
+                       "filter_minus": round(fm, 1), "filter_main": round(f0, 1), "filter_plus": round(fp, 1),
+                       "segment_minus": round(sm, 2), "segment_main": round(s0, 2), "segment_plus": round(sp_, 2),
+                       "drive_asym": round(asym, 3), "perp_confusion_%": round(cm_ + cp_, 2),
+                       "confusion_asym": round(casym, 3) if np.isfinite(casym) else None})
+    return t3
+
+
+def segment_weight_table(rows: list[dict], rfs: list[int]) -> list[dict]:
+    """Per (RF, segment weight): accuracy at offset 0 and averaged over the offsets run, and the split."""
+    t4 = []
+    for rf_ in rfs:
+        for sw in sorted({r["segment_weight"] for r in rows if r["rf"] == rf_}):
+            rs = [r for r in rows if r["rf"] == rf_ and abs(r["segment_weight"] - sw) < 1e-9]
+            r0 = [r for r in rs if r["offset_px"] == 0]
+            t4.append({"rf": f"{rf_}x{rf_}", "segment_weight": sw, "directions": len({r["direction"] for r in rs}),
+                       "offsets": len({r["offset_px"] for r in rs}),
+                       "accuracy_offset0": round(finite_mean([r["accuracy"] for r in r0]), 2),
+                       "accuracy_all_offsets": round(finite_mean([r["accuracy"] for r in rs]), 2),
+                       "straight": round(finite_mean([r["accuracy"] for r in rs if r["direction"] % 90 == 0]), 2),
+                       "diagonal": round(finite_mean([r["accuracy"] for r in rs if r["direction"] % 90]), 2),
+                       "perpendicular": round(finite_mean([r["perpendicular"] for r in rs]), 2),
+                       "neighbour45": round(finite_mean([r["neighbour45"] for r in rs]), 2),
+                       "segment_spikes": int(finite_mean([r["segment_spikes"] for r in r0 or rs]))})
+    return t4
+
+
+def accuracy_vs_offset(base: list[dict], rfs: list[int], offs: list[int], dirs: list[int]) -> list[tuple]:
+    """Per RF and direction class: (label, line style, the class's mean accuracy at each offset)."""
+    return [(f"RF {rf}, {cls}", "o-" if cls == "straight" else "x--",
+             [finite_mean([_accuracy(base, rf, o, d) for d in ds_]) for o in offs])
+            for rf in rfs for cls, ds_ in _classes(dirs) if ds_]
+
+
+def draw_accuracy_vs_offset(curves: list[tuple], offs: list[int], dt: float, path: Path) -> None:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    for label, style, ys in curves:
+        ax.plot(offs, ys, style, label=label)
+    ax.set_xlabel("lateral track offset (input px)")
+    ax.set_ylabel(f"direction accuracy (%), ΔT {dt:g} ms")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    save_figure(fig, path, 110)
+
+
 def _report_rf(rows: list[dict], out_dir: Path) -> list[str]:
     if not rows:
         return []
@@ -418,86 +520,23 @@ def _report_rf(rows: list[dict], out_dir: Path) -> list[str]:
     dirs = sorted({r["direction"] for r in base})
     dt = base[0]["dt_ms"]
 
-    def acc(rf, o=None, d=None, key="accuracy", rs=None):
-        rs = base if rs is None else rs
-        return _mean([r[key] for r in rs if r["rf"] == rf and (o is None or r["offset_px"] == o)
-                      and (d is None or r["direction"] == d)])
+    def acc(rf, o=None):
+        return _accuracy(base, rf, o)
 
-    # accuracy vs offset
-    t1 = []
-    for rf in rfs:
-        row = {"rf": f"{rf}x{rf}", **{f"offset {o:+d}": round(acc(rf, o), 2) for o in offs}}
-        row["mean over offsets"] = round(acc(rf), 2)
-        row["min–max"] = f"{min(acc(rf, o) for o in offs):.1f}–{max(acc(rf, o) for o in offs):.1f}"
-        row["paper"] = P.DIRECTION_ACCURACY.get(dt, {}).get(rf)
-        t1.append(row)
-    md1 = write_table(t1, out_dir / "rf_accuracy_vs_offset",
+    md1 = write_table(offset_table(base, rfs, offs, dt), out_dir / "rf_accuracy_vs_offset",
                       ["rf"] + [f"offset {o:+d}" for o in offs] + ["mean over offsets", "min–max", "paper"])
-    # confusion split per RF x direction class (offset-averaged)
-    t2 = []
-    keys = ("accuracy", "perpendicular", "neighbour45", "opposite", "other", "silent")
-    for rf in rfs:
-        for cls, ds_ in (("straight", [d for d in dirs if d % 90 == 0]), ("diagonal", [d for d in dirs if d % 90])):
-            rs = [r for r in base if r["rf"] == rf and r["direction"] in ds_]
-            if rs:
-                t2.append({"rf": f"{rf}x{rf}", "directions": cls, **{k: round(_mean([r[k] for r in rs]), 2) for k in keys}})
-    md2 = write_table(t2, out_dir / "rf_confusion_split", ["rf", "directions", *keys])
-    # segment drive per row (straight directions, per offset)
-    t3 = []
-    for rf in rfs:
-        for o in offs:
-            rs = [r for r in base if r["rf"] == rf and r["offset_px"] == o and r["profile_rows"]]
-            if not rs:
-                continue
-            pr = [r["profile_rows"] for r in rs]
-            fm, f0, fp = (_mean([p[f"filter_{k}"] for p in pr]) for k in ("minus", "main", "plus"))
-            sm, s0, sp_ = (_mean([p[f"segment_{k}"] for p in pr]) for k in ("minus", "main", "plus"))
-            asym = (fm - fp) / (fm + fp) if fm + fp > 0 else float("nan")
-            # +90 from 0 deg is up (minus row), from 90 deg left (minus column); from 180 / 270 it points to "plus"
-            cm_ = _mean([r["perp_plus90"] if r["direction"] in (0, 90) else r["perp_minus90"] for r in rs])
-            cp_ = _mean([r["perp_minus90"] if r["direction"] in (0, 90) else r["perp_plus90"] for r in rs])
-            casym = (cm_ - cp_) / (cm_ + cp_) if cm_ + cp_ > 0 else float("nan")
-            t3.append({"rf": f"{rf}x{rf}", "offset_px": o, "centre_in_cell": round(_mean([p["centre_in_cell"] for p in pr]), 2),
-                       "filter_minus": round(fm, 1), "filter_main": round(f0, 1), "filter_plus": round(fp, 1),
-                       "segment_minus": round(sm, 2), "segment_main": round(s0, 2), "segment_plus": round(sp_, 2),
-                       "drive_asym": round(asym, 3), "perp_confusion_%": round(cm_ + cp_, 2),
-                       "confusion_asym": round(casym, 3) if np.isfinite(casym) else None})
+    t2 = confusion_split_table(base, rfs, dirs)
+    md2 = write_table(t2, out_dir / "rf_confusion_split", ["rf", "directions", *CONFUSION_KEYS])
+    t3 = segment_rows_table(base, rfs, offs)
     md3 = write_table(t3, out_dir / "rf_segment_rows",
                       ["rf", "offset_px", "centre_in_cell", "filter_minus", "filter_main", "filter_plus",
                        "segment_minus", "segment_main", "segment_plus", "drive_asym", "perp_confusion_%",
                        "confusion_asym"])
-    # segment weight variants: per (RF, weight), at offset 0 and averaged over the offsets run
-    t4 = []
-    for rf_ in rfs:
-        for sw in sorted({r["segment_weight"] for r in rows if r["rf"] == rf_}):
-            rs = [r for r in rows if r["rf"] == rf_ and abs(r["segment_weight"] - sw) < 1e-9]
-            r0 = [r for r in rs if r["offset_px"] == 0]
-            t4.append({"rf": f"{rf_}x{rf_}", "segment_weight": sw, "directions": len({r["direction"] for r in rs}),
-                       "offsets": len({r["offset_px"] for r in rs}),
-                       "accuracy_offset0": round(_mean([r["accuracy"] for r in r0]), 2),
-                       "accuracy_all_offsets": round(_mean([r["accuracy"] for r in rs]), 2),
-                       "straight": round(_mean([r["accuracy"] for r in rs if r["direction"] % 90 == 0]), 2),
-                       "diagonal": round(_mean([r["accuracy"] for r in rs if r["direction"] % 90]), 2),
-                       "perpendicular": round(_mean([r["perpendicular"] for r in rs]), 2),
-                       "neighbour45": round(_mean([r["neighbour45"] for r in rs]), 2),
-                       "segment_spikes": int(_mean([r["segment_spikes"] for r in r0 or rs]))})
+    t4 = segment_weight_table(rows, rfs)
     md4 = write_table(t4, out_dir / "rf_segment_weight",
                       ["rf", "segment_weight", "directions", "offsets", "accuracy_offset0", "accuracy_all_offsets",
                        "straight", "diagonal", "perpendicular", "neighbour45", "segment_spikes"])
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 3.4))
-    for rf in rfs:
-        for cls, ds_ in (("straight", [d for d in dirs if d % 90 == 0]), ("diagonal", [d for d in dirs if d % 90])):
-            if ds_:
-                ax.plot(offs, [_mean([acc(rf, o, d) for d in ds_]) for o in offs], "o-" if cls == "straight" else "x--",
-                        label=f"RF {rf}, {cls}")
-    ax.set_xlabel("lateral track offset (input px)")
-    ax.set_ylabel(f"direction accuracy (%), ΔT {dt:g} ms")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    savefig(fig, out_dir / "rf_accuracy_vs_offset.png", dpi=110)
-    plt.close(fig)
+    draw_accuracy_vs_offset(accuracy_vs_offset(base, rfs, offs, dirs), offs, dt, out_dir / "rf_accuracy_vs_offset.png")
     # the answer, from the numbers
     big, small = max(rfs), min(rfs)
     st = {(rf, c): next((t for t in t2 if t["rf"] == f"{rf}x{rf}" and t["directions"] == c), None)
@@ -567,8 +606,7 @@ def _report_rf(rows: list[dict], out_dir: Path) -> list[str]:
 
 
 def report(rows: list[dict], out_dir: Path) -> str:
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = report_folder(out_dir)
     speed = [r for r in rows if r.get("kind") == "speed"]
     rf = [r for r in rows if r.get("kind") == "rf"]
     return "\n".join(["### Where we depart from the paper, and why", ""] + _report_speed(speed, out_dir)

@@ -11,15 +11,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from backends.equivalence import claims_exact, parse_spec
+
 from .base import Experiment, compiled, register, write_table
 
-VARIANTS = {  # label -> (target, options); exact ones must be spike-identical
-    "torch": ("torch", {}),
-    "torch:float32": ("torch", {"dtype": "float32"}),
-    "brian2": ("brian2", {}),
-    "reference:fixed": ("reference", {"precision": "fixed"}),
-}
-EXACT = {"torch", "brian2"}
+#: the variants compared with the reference (``--check`` names); which must be identical is the target
+#: registry's word (backends/__init__.py: ``Target.exact``, ``Option.inexact``)
+VARIANTS = ("torch", "torch:float32", "brian2", "reference:fixed")
+
+
+def exact(label: str) -> bool:
+    _, target, options = parse_spec(label)
+    return claims_exact(target, options)
 
 
 def _inputs(quick: bool):
@@ -39,7 +42,7 @@ def run_cell(cell: dict) -> dict:
     from events.synthetic import moving_disc
 
     events, duration = moving_disc(cell["angle"], cell["speed"])
-    target, options = VARIANTS[cell["variant"]]
+    _, target, options = parse_spec(cell["variant"])
     ref = _program("reference", {}).run(events, duration)
     rec = _program(target, options).run(events, duration)
     out = {"identical": bool(ref.same_spikes(rec)), "duration_ms": duration}
@@ -64,7 +67,7 @@ def report(rows: list[dict], out_dir: Path) -> str:
     table = write_table(rows, Path(out_dir) / "equivalence",
                         ["variant", "angle", "speed", "identical", "spikes_reference", "spikes_target",
                          "max_count_error", "min_cosine"])
-    bad = [r for r in rows if r["variant"] in EXACT and not r["identical"]]
+    bad = [r for r in rows if exact(r["variant"]) and not r["identical"]]
     verdict = ("Every exact backend produced the reference's spike trains on every input."
                if not bad else f"NOT EQUIVALENT: {len(bad)} exact runs differ from the reference.")
     return (f"{verdict} `max_count_error` is the largest relative spike-count difference of a "

@@ -19,6 +19,8 @@ import numpy as np
 
 from snn_graph.atomic import savefig
 
+from .reporting import pyplot
+
 
 def pseudo_frame(events: np.ndarray, shape=(128, 128), n_show: int | None = None) -> np.ndarray:
     """Count image of ``events``; ``n_show`` keeps that many, evenly spread over the package."""
@@ -102,10 +104,7 @@ def cti_vs_aecp_figure(path, speeds=(100.0, 200.0, 400.0, 1000.0), dt_ms: float 
     """The paper's CTI-vs-AECP figure: one column per ball speed, CTI (top) and
     AECP (bottom) pseudo-frames of ``n_show`` positive events around the ball
     as it crosses the centre. Returns the measures of each panel."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from sim.camera import EventCamera
     from sim.display import Display
@@ -153,10 +152,7 @@ def cti_vs_aecp_figure(path, speeds=(100.0, 200.0, 400.0, 1000.0), dt_ms: float 
 def playfield_figure(path, regime: str = "solid", seed: int = 3, frames: int = 150) -> None:
     """Snapshot: the whole table with the camera's field of view, the 128 x 128
     image the camera sees, and the positive/negative events of the last 20 ms."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from sim.pinball import PinballSim
     from sim.pipeline import EventPipeline
@@ -197,10 +193,7 @@ def draw_table_check(table, events: np.ndarray, path, window_ms: float = 50.0, a
     on the sensor with the table's ROI (left) and on the network's input with both flippers (lowered
     and raised) and their strike regions (right), so a user checks a ``TABLE.yaml`` by eye.
     ``at_ms``: where the window starts (default: the window with the most events). Returns ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from closed_loop.policy import Capsule, strike_region
 

@@ -21,6 +21,7 @@ from sim.render import FLIPPER, Renderer, Scene, View
 from snn_graph.atomic import atomic_open, savefig, write_text
 
 from .base import write_table
+from .reporting import pyplot
 
 ROW = ["backend", "regime", "size", "episodes", "hits", "misses", "actions", "bounces", "hit_rate", "miss_rate",
        "hits_per_episode", "actions_per_episode", "conversion_rate", "sim_s", "wall_s", "packages",
@@ -30,11 +31,8 @@ ROW = ["backend", "regime", "size", "episodes", "hits", "misses", "actions", "bo
 def game_picture(loop: ClosedLoop, path, window_s: float = 0.5) -> None:
     """The camera's field of view at the first strike (else the first command,
     else the end) with strike regions, true path, decoded and predicted positions."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
+    plt = pyplot()
 
     tr, sim = loop.trace, loop.sim
     x0, y0, size = sim.table.fov

@@ -25,7 +25,8 @@ from closed_loop.loop import LOOPS
 from snn_graph.atomic import write_text
 
 from .base import write_table
-from .closed_loop import MAX_EPISODE_S, totals
+from .games import MAX_EPISODE_S
+from .metrics import totals
 
 LOOP_GRID: dict[str, list] = {
     "phi_source": ["track"],

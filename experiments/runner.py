@@ -31,11 +31,16 @@ from snn_graph.cache import source_fingerprint
 from .base import EXPERIMENTS, cell_key
 
 
+#: the modules that register experiments, one per experiment, each named after it
+EXPERIMENT_MODULES = ("equivalence", "direction_accuracy", "speed_estimation", "angle_readout", "network_tables",
+                      "departures", "binary_gate", "solid_sweep")
+
+
 def _load_all():
     """Import every module that registers experiments."""
     import importlib
 
-    for mod in ("characterisation", "closed_loop", "equivalence", "departures"):
+    for mod in EXPERIMENT_MODULES:
         try:
             importlib.import_module(f"experiments.{mod}")
         except ModuleNotFoundError as e:  # a module not written yet must not hide the others

@@ -13,9 +13,11 @@ import time
 
 import numpy as np
 
+from pinball_model.decode import coarse_directions, winning_mfrs
 from pinball_model.speed import DEFAULT_PATH, SpeedModel, fit, quality
 
-from .characterisation_common import SCALE, decoded_direction, simulate_windows, winner_mfr
+from .package_windows import simulate_windows
+from .recording import SCALE
 
 
 def calibration_data(rf_size: int = 3, dt_max_ms: float = 16.7, n_evt: int = 500, sigma_deg: float = 30.0,
@@ -28,9 +30,9 @@ def calibration_data(rf_size: int = 3, dt_max_ms: float = 16.7, n_evt: int = 500
     ms, vs = [], []
     for k, d in enumerate(directions):
         traj = {"trajectory": "line", "direction_deg": float(d), "profile": profile}
-        w = simulate_windows(traj, rf_size, dt_max_ms, backend, sigma_deg, n_evt, seed + k)
-        dec = decoded_direction(w["wta"], w["ds"])
-        m = winner_mfr(w["wta"], w["ds"], w["ds_sizes"], w["w0"], w["w1"])
+        w = simulate_windows(traj, rf_size, dt_max_ms, backend, sigma_deg=sigma_deg, n_evt=n_evt, seed=seed + k)
+        dec = coarse_directions(w["wta"], w["ds"])
+        m = winning_mfrs(w["wta"], w["ds"], w["ds_sizes"], w["w0"], w["w1"])
         ok = w["in_view"] & w["speed_const"] & (w["speed"] > 0) & (dec >= 0) & (w["w1"] > w["w0"])
         ms.append(m[ok])
         vs.append(w["speed"][ok] * SCALE)

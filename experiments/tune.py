@@ -8,7 +8,7 @@ Two stages, each a declared grid (no randomness; a rerun gives the same table):
    membrane and synaptic time constants, inhibition and gain. Every candidate network
    runs circles at 500 and 1000 px/s (cw and ccw) through the 60 Hz display and the EVK4 camera, AECP
    (N_evt 500, ΔT 16.7 ms), and the Prophesee spinning dot fitted to 1000 px/s; scores per run
-   (``experiments.characterisation.angle_metrics``): ``lag_ms`` and ``lag_fine_ms`` (the lag minimising the
+   (``experiments.metrics.angle_metrics``): ``lag_ms`` and ``lag_fine_ms`` (the lag minimising the
    mean angle error, in 5 ms and in 1 ms steps), ``mae_at_lag_deg`` and ``mae_deg`` (no lag correction). It
    also runs the 8 directions of a short line
    profile (``SCREEN_PROFILE``) and scores the DS populations' own argmax (the WTA is tuned afterwards on
@@ -23,10 +23,10 @@ Two stages, each a declared grid (no randomness; a rerun gives the same table):
    0-1000 px/s profile (RF 3x3, ΔT 16.7 ms) are recorded once and only the WTA stage is re-simulated, with
    DESIGN.md's step rules, vectorised over all candidates (``simulate_wta``; checked spike for spike
    against the full network, tests/test_lowlatency.py). Constraint: the median onset (release -> first
-   ds_wta spike after WTA silence, as ``run_network_cell`` measures it) within the paper's reaction time,
-   ``MAX_WTA_ONSET_MS``; objective: the WTA's own accuracy (silent windows count as wrong, so a WTA that
-   never fires, leaving the decision to the DS fallback, cannot win), ties by the smallest per-direction
-   accuracy.
+   ds_wta spike after WTA silence, ``experiments.metrics.wta_onsets``, as ``run_network_cell`` measures it)
+   within the paper's reaction time, ``MAX_WTA_ONSET_MS``; objective: the WTA's own accuracy (silent windows
+   count as wrong, so a WTA that never fires, leaving the decision to the DS fallback, cannot win), ties by
+   the smallest per-direction accuracy.
 
 The winner is confirmed with the full pipeline (``run_direction_cell`` scoring) and the acceptance property
 of tests/test_pinball.py (every direction wins in its own DS population at 200/500/1000 px/s).
@@ -43,12 +43,13 @@ from pathlib import Path
 import numpy as np
 
 from pinball_model import DIRECTIONS, PAPER, PinballParams, build_pinball, ds_name
-from pinball_model.decode import WTA_DIRECTIONS
+from pinball_model.decode import (WTA_DIRECTIONS, coarse_directions, ds_counts_by_window, readout_counts_by_window,
+                                  winning_directions, wta_counts_by_window)
 from snn_graph import FLUSH_THRESHOLD
 from snn_graph.atomic import write_text
 
-from .characterisation import angle_metrics, direction_metrics
-from .characterisation_common import simulate_windows
+from .metrics import angle_metrics, direction_metrics, wta_onsets
+from .package_windows import release_edges, simulate_windows
 
 MAX_LAG_MS = 25
 MIN_DS_ACCURACY = 90.0
@@ -165,8 +166,7 @@ def dot_windows(program, speed_px_s: float, dt_ms: float = 16.7, n_evt: int = 50
     pk = [p for p in package(ev, AECP(int(n_evt), float(dt_ms)), 0, dur_us) if p.t_end_us <= dur_us]
     n_steps = int(fitted.duration_ms) + 50
     rec = program.run(delivered(pk, "release"), float(n_steps))
-    rel = np.array([p.t_end_us // 1000 for p in pk], np.int64)
-    edges = np.concatenate([rel, [n_steps]])
+    edges = release_edges(pk, n_steps)
     cx, cy = tr.centre
     theta = np.unwrap(np.arctan2(-(tr.path_xy[:, 1] - cy), tr.path_xy[:, 0] - cx))  # y up
     t_ms = np.arange(n_steps, dtype=np.float64)
@@ -175,14 +175,9 @@ def dot_windows(program, speed_px_s: float, dt_ms: float = 16.7, n_evt: int = 50
     p0 = np.array([p.t_start_us / 1000.0 for p in pk])
     p1 = np.array([p.t_end_us / 1000.0 for p in pk])
     mid = np.clip(((p0 + p1) / 2).astype(np.int64), 0, n_steps - 1)
-    from .characterisation_common import _per_neuron_by_window, _hist_by_window
-
-    ro_t, ro_i = rec.spikes["angle_readout"]
-    wt, wi = rec.spikes["ds_wta"]
     return {"w0": edges[:-1], "w1": edges[1:], "p0": p0, "p1": p1, "gt_dir": gt_ms[mid], "gt_dir_ms": gt_ms,
-            "readout": _per_neuron_by_window(ro_t, ro_i, edges, 36),
-            "wta": _per_neuron_by_window(wt, wi, edges, 8),
-            "ds": np.stack([_hist_by_window(rec.times(ds_name(a)), edges) for a in WTA_DIRECTIONS], axis=1)}
+            "readout": readout_counts_by_window(rec, edges), "wta": wta_counts_by_window(rec, edges),
+            "ds": ds_counts_by_window(rec, edges)}
 
 
 _DOT: dict = {}
@@ -353,31 +348,16 @@ def simulate_wta(traces: list[dict], cands: list[dict], base: PinballParams = PA
     return out, times
 
 
-def wta_onsets(trace: dict, wta_steps: np.ndarray, quiet_ms: int = 50, within_ms: int = 100) -> list[int]:
-    """Release -> first ds_wta spike delays (ms) of one trace, as ``run_network_cell`` measures them: a
-    package showing the moving ball (>= 20 events), released into a WTA silent for ``quiet_ms``."""
-    moving = trace["in_view"] & (trace["speed"] > 0) & (trace["w1"] > trace["w0"]) & (trace["n_events"] >= 20)
-    out = []
-    for a in trace["w0"][moving]:
-        k = np.searchsorted(wta_steps, a)
-        if (k == 0 or wta_steps[k - 1] < a - quiet_ms) and k < len(wta_steps) and wta_steps[k] < a + within_ms:
-            out.append(int(wta_steps[k] - a))
-    return out
-
-
 def wta_scores(traces: list[dict], wta_counts, wta_steps=None) -> dict:
     """Per candidate row of ``simulate_wta``: the WTA's own accuracy (silent = wrong), run_direction_cell's
     accuracy (DS fallback where silent), the agreement with the DS argmax, the smallest per-direction
     accuracy and the silent share, all in % of the scored windows, mean over directions; with ``wta_steps``
     (``simulate_wta(..., spike_steps=True)``) the median onset delay over all traces (``wta_onsets``)."""
-    dirs = np.array(WTA_DIRECTIONS)
     own, full, agree, silent = [], [], [], []
     for t, wta in zip(traces, wta_counts):
         scored = t["in_view"] & (t["speed"] > 0) & (t["w1"] > t["w0"])
         fired = wta.max(axis=1) > 0
-        dec_own = np.where(fired, dirs[np.argmax(wta, axis=1)], -1)
-        ds_dec = np.where(t["ds"].max(axis=1) > 0, dirs[np.argmax(t["ds"], axis=1)], -1)
-        dec_full = np.where(fired, dec_own, ds_dec)
+        dec_own, ds_dec, dec_full = coarse_directions(wta), winning_directions(t["ds"]), coarse_directions(wta, t["ds"])
         n = max(int(scored.sum()), 1)
         own.append(100.0 * (dec_own[scored] == t["direction"]).sum() / n)
         full.append(100.0 * (dec_full[scored] == t["direction"]).sum() / n)

@@ -39,6 +39,8 @@ import numpy as np
 from snn_graph.atomic import atomic_path
 from snn_graph.errors import InputError
 
+from .reporting import pyplot
+
 SUFFIXES = (".gif", ".mp4")
 HIGHLIGHT = "#ffe000"  # a flipper a command acts on
 ON_RGB, OFF_RGB = (0.1, 0.95, 0.1), (1.0, 0.15, 0.15)
@@ -181,13 +183,10 @@ class _Painter:
     markers, the bars and the text line."""
 
     def __init__(self, loop, plan):
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
         from matplotlib.collections import PolyCollection
         from matplotlib.lines import Line2D
         from matplotlib.patches import Patch, Polygon, Rectangle
+        plt = pyplot()
 
         from pinball_model.builder import DIRECTIONS
         from sim.render import Renderer, View
@@ -396,8 +395,7 @@ def write_video(loop, path, fps: float = 30.0, progress: bool = False) -> VideoI
     (``Trace(video_s=...)``) to ``path`` (``.gif`` or ``.mp4``). Returns what it wrote."""
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     path = check_video_path(path)
     tr = loop.trace

@@ -1,4 +1,10 @@
-"""Reading the ball's direction out of the sP network's spikes."""
+"""Reading the ball's direction, position and speed out of the sP network's spikes.
+
+Each decoder of one recording (``coarse_direction(rec)``, ...) has a twin for many windows of one run
+(``coarse_directions(wta, ds)``, ...), beside it: the twin reads per-window spike counts
+(``*_counts_by_window(rec, edges)``, window k = steps [edges[k], edges[k+1])) and answers what the decoder
+would answer on ``rec.window(edges[k], edges[k+1])``, -1 or nan where the decoder answers None.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +24,25 @@ def ds_counts(rec: Recording) -> dict[int, int]:
     return {a: int(len(rec.times(ds_name(a)))) for a in DIRECTIONS}
 
 
+def ds_counts_by_window(rec: Recording, edges: np.ndarray) -> np.ndarray:
+    """``ds_counts`` of each window: windows x 8, columns in ``DIRECTIONS`` order."""
+    return np.stack([_counts_by_window(rec.times(ds_name(a)), edges) for a in DIRECTIONS], axis=1)
+
+
+def _counts_by_window(steps: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Spikes per window [edges[k], edges[k+1]) of sorted spike ``steps``."""
+    return np.diff(np.searchsorted(steps, edges, side="left"))
+
+
+def _per_neuron_by_window(steps: np.ndarray, idx: np.ndarray, edges: np.ndarray, n: int) -> np.ndarray:
+    """Spikes of each of ``n`` neurons per window [edges[k], edges[k+1]): windows x n."""
+    w = np.searchsorted(edges, steps, side="right") - 1
+    ok = (w >= 0) & (w < len(edges) - 1)
+    out = np.zeros((max(len(edges) - 1, 0), n), np.int64)
+    np.add.at(out, (w[ok], idx[ok]), 1)
+    return out
+
+
 def winning_direction(rec: Recording) -> int | None:
     """Preferred direction of the most active DS population (None if all silent)."""
     counts = ds_counts(rec)
@@ -25,8 +50,19 @@ def winning_direction(rec: Recording) -> int | None:
     return best if counts[best] > 0 else None
 
 
+def winning_directions(ds: np.ndarray) -> np.ndarray:
+    """``winning_direction`` of each window from ``ds_counts_by_window``'s counts; -1 where all are silent."""
+    return np.where(ds.max(axis=1) > 0, np.array(list(DIRECTIONS))[np.argmax(ds, axis=1)], -1)
+
+
 def readout_counts(rec: Recording) -> np.ndarray:
     return rec.per_neuron("angle_readout", N_READOUT)
+
+
+def readout_counts_by_window(rec: Recording, edges: np.ndarray) -> np.ndarray:
+    """``readout_counts`` of each window: windows x 36."""
+    t, i = rec.spikes["angle_readout"]
+    return _per_neuron_by_window(t, i, edges, N_READOUT)
 
 
 def readout_peaks(rec: Recording) -> list[float]:
@@ -44,6 +80,14 @@ def readout_angle(rec: Recording) -> float | None:
         return None
     phi = np.deg2rad(np.arange(N_READOUT) * 360.0 / N_READOUT)
     return float(np.rad2deg(np.arctan2((c * np.sin(phi)).sum(), (c * np.cos(phi)).sum())) % 360.0)
+
+
+def readout_angles(readout: np.ndarray) -> np.ndarray:
+    """``readout_angle`` of each window from ``readout_counts_by_window``'s counts; nan where silent."""
+    phi = np.deg2rad(np.arange(N_READOUT) * 360.0 / N_READOUT)
+    s, c = readout @ np.sin(phi), readout @ np.cos(phi)
+    ang = np.rad2deg(np.arctan2(s, c)) % 360.0
+    return np.where(readout.sum(axis=1) > 0, ang, np.nan)
 
 
 def angle_error(a: float, b: float) -> float:
@@ -128,9 +172,29 @@ def ball_position(rec: Recording, window: tuple[int, int] | None = None, width: 
     return float(FILTER_STRIDE * ox.mean()), float(FILTER_STRIDE * oy.mean())
 
 
+def ball_positions(rec: Recording, edges: np.ndarray, width: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``ball_position`` (all filter-map spikes, no cluster) of each window: ``(x, y, n)``, the centroid in
+    input-pixel indices (nan where the filter map is silent) and the filter-map spikes counted."""
+    ft, fi = rec.spikes["filter_map"]
+    k = len(edges) - 1
+    fw = np.searchsorted(edges, ft, side="right") - 1
+    ok = (fw >= 0) & (fw < k)
+    fn = np.bincount(fw[ok], minlength=k).astype(np.float64)
+    sx = np.bincount(fw[ok], weights=float(FILTER_STRIDE) * (fi[ok] % width), minlength=k)
+    sy = np.bincount(fw[ok], weights=float(FILTER_STRIDE) * (fi[ok] // width), minlength=k)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return sx / fn, sy / fn, fn.astype(np.int64)
+
+
 def wta_counts(rec: Recording) -> np.ndarray:
     """Spike count of each ``ds_wta`` neuron (ordered as ``WTA_DIRECTIONS``)."""
     return rec.per_neuron("ds_wta", len(WTA_DIRECTIONS))
+
+
+def wta_counts_by_window(rec: Recording, edges: np.ndarray) -> np.ndarray:
+    """``wta_counts`` of each window: windows x 8."""
+    t, i = rec.spikes["ds_wta"]
+    return _per_neuron_by_window(t, i, edges, len(WTA_DIRECTIONS))
 
 
 def coarse_direction(rec: Recording, fallback_ds: bool = True) -> int | None:
@@ -141,6 +205,13 @@ def coarse_direction(rec: Recording, fallback_ds: bool = True) -> int | None:
     if c.max() > 0:
         return WTA_DIRECTIONS[int(np.argmax(c))]
     return winning_direction(rec) if fallback_ds else None
+
+
+def coarse_directions(wta: np.ndarray, ds: np.ndarray | None = None) -> np.ndarray:
+    """``coarse_direction`` of each window from ``wta_counts_by_window``'s counts, falling back on
+    ``ds_counts_by_window``'s when ``ds`` is given (``fallback_ds``); -1 where all are silent."""
+    fallback = winning_directions(ds) if ds is not None else -1
+    return np.where(wta.max(axis=1) > 0, np.array(WTA_DIRECTIONS)[np.argmax(wta, axis=1)], fallback)
 
 
 def fine_angle(rec: Recording) -> float | None:
@@ -174,6 +245,18 @@ def winning_mfr(rec: Recording, ds_sizes: dict[int, int], duration_ms: float | N
     if d is None:
         return 0.0
     return ds_mfr(rec, ds_sizes, duration_ms)[d]
+
+
+def winning_mfrs(wta: np.ndarray, ds: np.ndarray, ds_sizes: dict[int, int], w0: np.ndarray,
+                 w1: np.ndarray) -> np.ndarray:
+    """``winning_mfr`` of each window [w0, w1) (steps of 1 ms) from its ``wta`` and ``ds`` counts; 0.0 where
+    the network is silent."""
+    dec = coarse_directions(wta, ds)
+    col = np.array([WTA_DIRECTIONS.index(int(d)) if d >= 0 else 0 for d in dec], np.int64)
+    sizes = np.array([ds_sizes[a] for a in WTA_DIRECTIONS], np.float64)
+    dur_s = np.maximum(w1 - w0, 1) / 1000.0
+    m = ds[np.arange(len(ds)), col] / sizes[col] / dur_s if len(ds) else np.zeros(0)
+    return np.where(dec >= 0, m, 0.0)
 
 
 def window_steps(package_window, dt: float = 1.0) -> tuple[int, int] | None:

@@ -18,7 +18,7 @@ MFR: spikes of the winning DS population (most active ``ds_wta`` neuron,
 else most active DS population) in one package's decision window, per
 neuron of that population, per second of the window (spikes/neuron/s); the
 window is the network's activity from a package's release to the next one's
-(see :mod:`experiments.characterisation_common`). Windows with a silent
+(see :mod:`experiments.package_windows`). Windows with a silent
 DS layer carry no speed (``decode_state`` gives ``v = None``) and are left
 out of the fit.
 """

@@ -20,7 +20,7 @@ from __future__ import annotations
 from closed_loop.decoder import PHI_SOURCES
 from closed_loop.loop import DECODERS, HORIZONS, LOOPS, ClosedLoop, loop_settings
 from closed_loop.policy import REGIMES, parse_size
-from experiments.closed_loop import MAX_EPISODE_S
+from experiments.games import MAX_EPISODE_S
 from pinball_model import NETWORKS
 from sim.table import TABLES
 

@@ -147,7 +147,7 @@ def test_every_cache_lives_in_the_project(monkeypatch, tmp_path):
     """A moved module must not move its cache out of the project (the characterisation cache once did)."""
     from backends.brian2.program import cache_root
     from backends.spinnaker.virtual import cache_dir as spinnaker_cache
-    from experiments.characterisation_common import cache_dir as characterisation_cache
+    from experiments.line_runs import cache_dir as characterisation_cache
 
     from snn_graph.cache import cache_dir
 

@@ -103,39 +103,39 @@ def test_network_loop_on_torch_plays_better_than_chance_near_its_level_and_is_de
 
 def test_experiments_registered_cells_run_and_report(tmp_path):
     from experiments import EXPERIMENTS
-    from experiments import closed_loop as cl
+    from experiments import binary_gate, games, solid_sweep
     from experiments.base import cell_key
 
     assert {"binary_gate", "solid_sweep"} <= set(EXPERIMENTS)
-    full = cl.binary_cells(False, "torch")
+    full = binary_gate.binary_cells(False, "torch")
     paper_game = [c for c in full if c["table"] == "upstream"]
     assert {c["network"] for c in paper_game} == {"paper", "lowlatency"}
     for net, loop in (("paper", "paper"), ("lowlatency", "paper"), ("lowlatency", "tracked")):
         # the paper's 10 runs of 100 balls on its own game, on each network; the tracked loop on the low-latency one
         runs = [c for c in paper_game if c["network"] == net and c.get("loop", "paper") == loop]
         assert len(runs) == 10 and {c["episodes"] for c in runs} == {100} and len({c["seed"] for c in runs}) == 10
-    assert {(c["table"], c["network"]) for c in full} == {(t, n) for t in cl.TABLES for n in cl.NETWORKS}
+    assert {(c["table"], c["network"]) for c in full} == {(t, n) for t in games.TABLES for n in games.NETWORKS}
     assert {c.get("loop", "paper") for c in full if c["table"] == "pinballsim"} == {"paper"}
-    sweep = cl.solid_cells(False, "torch")
+    sweep = solid_sweep.solid_cells(False, "torch")
     one = [c for c in sweep if (c["table"], c["network"]) == ("upstream", "paper")]
     assert [c["size"] for c in one] == list(range(1, 10)) and {c["episodes"] for c in one} == {30}
-    assert len(sweep) == 9 * len(cl.TABLES) * len(cl.NETWORKS)
-    assert [c["size"] for c in cl.solid_cells(True, "torch")] == [1, 5, 9]
+    assert len(sweep) == 9 * len(games.TABLES) * len(games.NETWORKS)
+    assert [c["size"] for c in solid_sweep.solid_cells(True, "torch")] == [1, 5, 9]
     for c in full + sweep:
         json.dumps(c)
         cell_key(c)
-    row = cl.run_cell({"run": 0, "seed": 2, "episodes": 1, "regime": "binary", "decoder": "oracle",
-                       "max_episode_s": 5.0})
+    row = games.run_cell({"run": 0, "seed": 2, "episodes": 1, "regime": "binary", "decoder": "oracle",
+                          "max_episode_s": 5.0})
     json.dumps(row)
     assert row["episodes"] == 1 and row["run"] == 0 and "episode_table" not in row
     assert row["table"] == "upstream" and row["network"] == "paper"  # the paper's game is the default
     other = {**row, "run": 0, "table": "pinballsim", "hits": 0, "actions": 4, "episodes": 1,
              "hits_per_episode": 0.0, "actions_per_episode": 4.0, "hit_rate": 0.0}
-    tracked = cl.run_cell({"run": 0, "seed": 2, "episodes": 1, "regime": "binary", "decoder": "oracle",
-                           "max_episode_s": 5.0, "loop": "tracked"})
+    tracked = games.run_cell({"run": 0, "seed": 2, "episodes": 1, "regime": "binary", "decoder": "oracle",
+                              "max_episode_s": 5.0, "loop": "tracked"})
     assert tracked["loop"] == "tracked" and row["loop"] == "paper"
     assert tracked["horizon"] == "apply" and tracked["size"] == 4  # the preset's settings reached ClosedLoop
-    md = cl.binary_report([row, {**row, "run": 1}, other, tracked], tmp_path / "bg")
+    md = binary_gate.binary_report([row, {**row, "run": 1}, other, tracked], tmp_path / "bg")
     for f in ("binary_gate_runs.csv", "binary_gate_vs_humans.csv", "binary_gate_vs_humans.md",
               "binary_gate_spread.csv", "binary_gate_economy.png"):
         assert (tmp_path / "bg" / f).stat().st_size > 0, f
@@ -144,22 +144,22 @@ def test_experiments_registered_cells_run_and_report(tmp_path):
     assert "upstream table, paper network, 2 run(s), 2 episodes" in md
     assert "pinballsim table, paper network, 1 run(s), 1 episodes" in md
     assert "upstream table, paper network, tracked loop, 1 run(s), 1 episodes" in md
-    from experiments.closed_loop import return_pct
+    from experiments.metrics import return_pct
 
     assert return_pct(64, 100) == pytest.approx(39.02, abs=0.01)  # the paper's nPA: 0.64 hits per ball, all drain
     assert return_pct(0, 0) == 0.0
     spread = (tmp_path / "bg" / "binary_gate_spread.csv").read_text().splitlines()
     assert len(spread) == 4 and spread[1].startswith("upstream,paper,paper,2,")
     assert spread[2].startswith("upstream,paper,tracked,1,") and spread[3].startswith("pinballsim,")
-    rows = [cl.run_cell({"size": s, "seed": 1, "episodes": 1, "regime": "solid", "decoder": "oracle",
-                         "max_episode_s": 4.0}) for s in (1, 9)]
-    md = cl.solid_report(rows, tmp_path / "ss")
+    rows = [games.run_cell({"size": s, "seed": 1, "episodes": 1, "regime": "solid", "decoder": "oracle",
+                            "max_episode_s": 4.0}) for s in (1, 9)]
+    md = solid_sweep.solid_report(rows, tmp_path / "ss")
     assert (tmp_path / "ss" / "solid_sweep.png").stat().st_size > 0
     assert "s1" in md and "s9" in md and (tmp_path / "ss" / "solid_sweep.csv").exists()
 
 
 def test_paper_reference_table():
-    from experiments.closed_loop import paper_reference
+    from experiments.games import paper_reference
 
     ref = paper_reference()["binary_gate"]
     assert "tab:human_test" in ref["source"]
@@ -186,7 +186,8 @@ def test_cli_loop_writes_metrics_and_picture(tmp_path, capsys):
 
 
 def test_binary_gate_caveats_are_computed_from_the_runs():
-    from experiments.closed_loop import game_caveats, paper_reference
+    from experiments.binary_gate import game_caveats
+    from experiments.games import paper_reference
 
     npa = paper_reference()["binary_gate"]["npa"]
     rows = [{"episodes": 100, "drains": 76, "hits": 1430}, {"episodes": 50, "drains": 50, "hits": 700}]

@@ -35,7 +35,7 @@ def test_cap_binds_at_high_speed_from_real_packages(rows):
     """At 1000 px/s the 500-event cap closes packages well before ΔT = 100 ms; at rest ΔT closes them. Checked
     against packages cut here from the same recording."""
     from events.packaging import AECP, package
-    from experiments.characterisation_common import record_events
+    from experiments.recording import record_events
 
     r = _speed(rows, 100.0)
     top, rest = r["per_speed"]["1000"], r["per_speed"]["0"]

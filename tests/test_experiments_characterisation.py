@@ -7,8 +7,12 @@ import json
 import numpy as np
 import pytest
 
-import experiments.characterisation as C
 from experiments import EXPERIMENTS
+from experiments.angle_readout import FLOOR_DISPLAYS, display_floor, displayed_direction, run_angle_cell
+from experiments.direction_accuracy import run_direction_cell
+from experiments.metrics import ang_diff, shortest_delay_ms
+from experiments.network_tables import out_degrees, run_network_cell
+from experiments.speed_estimation import run_speed_cell
 from pinball_model.speed import SpeedModel
 
 TINY = {"step": 500.0, "top": 1000.0, "hold_s": 0.4, "cycles": 1}  # 0, 500, 1000, 500 px/s: 1.6 s
@@ -30,12 +34,12 @@ def rows():
 
     os.environ["SNN_PINBALL_CACHE"] = "off"
     out = {
-        "direction_accuracy": [C.run_direction_cell(line_cell(0)), C.run_direction_cell(line_cell(90))],
-        "speed_estimation": [C.run_speed_cell(line_cell(0)), C.run_speed_cell(line_cell(90))],
-        "angle_readout": [C.run_angle_cell({"rf": 3, "sigma": 30.0, "rotation": r, "speed": 1000.0,
+        "direction_accuracy": [run_direction_cell(line_cell(0)), run_direction_cell(line_cell(90))],
+        "speed_estimation": [run_speed_cell(line_cell(0)), run_speed_cell(line_cell(90))],
+        "angle_readout": [run_angle_cell({"rf": 3, "sigma": 30.0, "rotation": r, "speed": 1000.0,
                                             "duration_s": 0.8, "dt_ms": 16.7, "backend": "torch", "seed": 0})
                           for r in ("cw", "ccw")],
-        "network_tables": [C.run_network_cell({"rf": 3, "direction": 90, "dt_ms": 16.7, "profile": TINY,
+        "network_tables": [run_network_cell({"rf": 3, "direction": 90, "dt_ms": 16.7, "profile": TINY,
                                                "backend": "torch", "seed": 0})],
     }
     os.environ.pop("SNN_PINBALL_CACHE", None)
@@ -59,8 +63,8 @@ def test_registered_with_json_cells():
     ang = EXPERIMENTS["angle_readout"].cells(False, "torch")
     shown = [c for c in ang if "refresh_hz" in c]  # the same circle on other displays, RF 3 / σ 30 only
     assert {(c["refresh_hz"], c["rf"], c["sigma"], c["rotation"], c["network"]) for c in shown} == {
-        (hz, 3, 30.0, r, n) for hz in C.FLOOR_DISPLAYS for r in ("cw", "ccw") for n in ("paper", "lowlatency")}
-    assert None in C.FLOOR_DISPLAYS and not any("refresh_hz" in c for c in EXPERIMENTS["angle_readout"].cells(
+        (hz, 3, 30.0, r, n) for hz in FLOOR_DISPLAYS for r in ("cw", "ccw") for n in ("paper", "lowlatency")}
+    assert None in FLOOR_DISPLAYS and not any("refresh_hz" in c for c in EXPERIMENTS["angle_readout"].cells(
         True, "torch"))
     ang = [c for c in ang if "refresh_hz" not in c]
     assert {(c["sigma"], c["rf"], c["rotation"], c["network"]) for c in ang} == {
@@ -175,7 +179,7 @@ def test_out_degrees_match_expansion():
     from pinball_model import build_pinball
 
     g = build_pinball()
-    deg = C.out_degrees(g)
+    deg = out_degrees(g)
     total = sum(len(g.expand(p)) for p in g.projections)
     assert sum(int(v.sum()) for v in deg.values()) == total
     assert int(deg["ds_90"].max()) == 1 + 36  # its WTA unit and the 36 readout neurons
@@ -223,7 +227,7 @@ def test_displayed_direction_is_the_held_chord():
     t = np.arange(400, dtype=np.float64)
     x, y = 10.0 + 0.6 * t, 50.0 - 0.8 * t  # y down: 53.13° of motion, y up
     for period in (16.667, 8.333, 0.5):
-        d = C.displayed_direction(x, y, np.array([40.0, 123.4, 250.0]), period)
+        d = displayed_direction(x, y, np.array([40.0, 123.4, 250.0]), period)
         assert np.allclose(d, np.rad2deg(np.arctan2(0.8, 0.6)))
     w = 2 * np.pi / 360.0  # one turn in 360 ms, counter-clockwise on screen
     x, y = 60.0 + 40.0 * np.cos(w * t), 60.0 - 40.0 * np.sin(w * t)
@@ -232,12 +236,12 @@ def test_displayed_direction_is_the_held_chord():
         last = np.floor(tq / period) * period
         mid = last - period / 2.0
         tangent = (np.rad2deg(w * mid) + 90.0) % 360.0
-        got = C.displayed_direction(x, y, np.array([tq]), period)[0]
-        assert C.ang_diff(got, tangent) < 0.05  # the interpolation of the 1 ms rows
+        got = displayed_direction(x, y, np.array([tq]), period)[0]
+        assert ang_diff(got, tangent) < 0.05  # the interpolation of the 1 ms rows
     # the held chord is the same for every time of one frame, and trails the true direction by up to a frame
-    assert np.ptp(C.displayed_direction(x, y, np.array([100.5, 108.0, 116.0]), period)) < 1e-9
+    assert np.ptp(displayed_direction(x, y, np.array([100.5, 108.0, 116.0]), period)) < 1e-9
     true_116 = (np.rad2deg(w * 116.0) + 90.0) % 360.0
-    assert C.ang_diff(C.displayed_direction(x, y, np.array([116.0]), period)[0], true_116) > 20.0
+    assert ang_diff(displayed_direction(x, y, np.array([116.0]), period)[0], true_116) > 20.0
 
 
 def test_display_floor_scores_the_windows_like_the_readout():
@@ -252,19 +256,19 @@ def test_display_floor_scores_the_windows_like_the_readout():
     per_ms = np.rad2deg(w_rad)  # 0.72° per ms, the 1000 px/s circle's turn rate
     # ideal display, no extra delay allowed: the chord ending at the window's last step (interpolated in the
     # 1 ms rows: the chord of that step's millisecond) points 4.5 ms past the package's mid-point (the truth)
-    fine, d = C.display_floor(win, 0.5, 0.0, max_extra_ms=0)
+    fine, d = display_floor(win, 0.5, 0.0, max_extra_ms=0)
     assert abs(fine - 4.5 * per_ms) < 0.01 and d == 0
     # with a delay to choose, the best fixed one lands the chord on the truth: 4 or 5 ms, half a step off
-    best, d = C.display_floor(win, 0.5, 0.0)
+    best, d = display_floor(win, 0.5, 0.0)
     assert d in (4, 5) and abs(best - 0.5 * per_ms) < 0.01
     # the path is a floor on the delay: 4 ms lands the chord 0.5 ms past the truth; 6 ms is the best allowed
-    assert abs(C.display_floor(win, 0.5, 4.0, max_extra_ms=0)[0] - 0.5 * per_ms) < 0.01
-    late, d_late = C.display_floor(win, 0.5, 6.0)
+    assert abs(display_floor(win, 0.5, 4.0, max_extra_ms=0)[0] - 0.5 * per_ms) < 0.01
+    late, d_late = display_floor(win, 0.5, 6.0)
     assert d_late == 6 and abs(late - 1.5 * per_ms) < 0.01
-    held, d_held = C.display_floor(win, 1000.0 / 60.0, 0.0)
-    slow, d_slow = C.display_floor(win, 1000.0 / 60.0, 4.0)
+    held, d_held = display_floor(win, 1000.0 / 60.0, 0.0)
+    slow, d_slow = display_floor(win, 1000.0 / 60.0, 4.0)
     assert 6 * per_ms < held <= slow and d_slow >= 4  # the monitor's hold costs more; the path can only add
-    assert np.isnan(C.display_floor({**win, "p0": win["p0"] * 0.0}, 0.5, 0.0)[0])  # all in the transient
+    assert np.isnan(display_floor({**win, "p0": win["p0"] * 0.0}, 0.5, 0.0)[0])  # all in the transient
 
 
 def test_shortest_delay_to_the_readout_follows_the_trigger_path():
@@ -272,6 +276,6 @@ def test_shortest_delay_to_the_readout_follows_the_trigger_path():
 
     from pinball_model import PAPER, build_pinball
 
-    assert C.shortest_delay_ms(build_pinball(PAPER, rf_size=3)) == 4.0  # filter, segment, trigger, readout
-    assert C.shortest_delay_ms(build_pinball(replace(PAPER, delay_trigger=3.0), rf_size=3)) == 5.0  # facilitation
-    assert C.shortest_delay_ms(build_pinball(replace(PAPER, delay_readout=2.0), rf_size=3)) == 5.0
+    assert shortest_delay_ms(build_pinball(PAPER, rf_size=3)) == 4.0  # filter, segment, trigger, readout
+    assert shortest_delay_ms(build_pinball(replace(PAPER, delay_trigger=3.0), rf_size=3)) == 5.0  # facilitation
+    assert shortest_delay_ms(build_pinball(replace(PAPER, delay_readout=2.0), rf_size=3)) == 5.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from experiments import tune
-from experiments.characterisation_common import simulate_windows
+from experiments.package_windows import simulate_windows
 from pinball_model import (LOW_LATENCY, PAPER, PINBALL_LOWLATENCY_YAML, PinballParams, build_pinball, load_network,
                            load_pinball)
 from pinball_model.decode import WTA_DIRECTIONS

@@ -9,7 +9,7 @@ import json
 import pytest
 
 from experiments.beyond import beyond_section, parameter_changes
-from experiments.characterisation import per_network
+from experiments.networks import per_network
 
 
 def test_loop_cli_plays_the_chosen_table(tmp_path, capsys):

@@ -35,7 +35,7 @@ def _truth(frames):
 def main(argv=None) -> int:
     from backends import compile
     from closed_loop.loop import LOOPS, ClosedLoop, loop_settings
-    from experiments.closed_loop import MAX_EPISODE_S
+    from experiments.games import MAX_EPISODE_S
     from pinball_model import NETWORKS, load_network
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
