@@ -25,6 +25,7 @@ class Option:
     values: tuple = ()
     inexact: tuple = ()
     flag: bool = False
+    open: bool = False  # ``values`` are the usual ones, not all (a device index: cuda:1)
 
 
 @dataclass(frozen=True)
@@ -42,11 +43,16 @@ class Target:
 
     def claims_exact(self, options: dict) -> bool:
         """Whether this target, with ``options``, must give the reference's spikes bit for bit."""
-        return self.exact and not any(options.get(o.name) in o.inexact for o in self.options if o.inexact)
+        return self.exact and not any(_matches(options.get(o.name), o.inexact) for o in self.options if o.inexact)
 
     def variant(self, value: str) -> dict:
         """The options a ``--check`` variant ``name:value`` stands for, or {} where no option takes it."""
         return next(({o.name: value} for o in self.options if value in o.values), {})
+
+
+def _matches(value, values: tuple) -> bool:
+    """``value`` is one of ``values``, or one of them with an index (``cuda:1`` is ``cuda``)."""
+    return isinstance(value, str) and (value in values or value.partition(":")[0] in values)
 
 
 _PROGRESS = Option("progress", "show a progress bar (None: on a terminal, for runs of 2000 steps or more)")
@@ -65,7 +71,8 @@ TARGETS: dict[str, Target] = {
         Target("torch", "backends.torch", "compile_torch",
                "PyTorch tensors, CPU or CUDA, float64 (exact) or float32, batched",
                (Option("dtype", "float64 (exact, default) or float32", ("float64", "float32"), ("float32",), flag=True),
-                Option("device", "cpu (default) or cuda", ("cpu", "cuda"), ("cuda",), flag=True),
+                Option("device", "cpu (default) or cuda (cuda:N for another GPU)", ("cpu", "cuda"), ("cuda",),
+                       flag=True, open=True),
                 Option("batch", "independent streams run side by side"),
                 Option("connectivity", "auto, event or structured (dense per window)"),
                 Option("kernel", "auto, engine, cpu or torch"), _PROGRESS,

@@ -33,7 +33,7 @@ def parse_spec(spec: str):
         compile(None, name)  # the error that lists the known targets
     options = TARGETS[name].variant(variant) if variant else {}
     if variant and not options:
-        known = [f"{t.name}:{v}" for t in TARGETS.values() for o in t.options for v in o.values]
+        known = [f"{name}:{v}" for o in TARGETS[name].options for v in o.values]
         raise GraphError(f"unknown variant {variant!r} of target {name!r}",
                          fix=f"use one of {', '.join(known)}")
     return spec.strip(), name, options

@@ -39,15 +39,18 @@ def _targets_help() -> str:
 
 def target_flags() -> dict[str, tuple[list, str]]:
     """The targets' command-line options (``Option.flag`` in backends/__init__.py): flag name -> (the values
-    any target takes, help naming each target's meaning)."""
+    any target takes, or None where an option takes others too, help naming each target's meaning)."""
     flags: dict[str, tuple[list, list]] = {}
+    open_ = set()
     for t in TARGETS.values():
         for o in t.options:
             if o.flag:
                 values, texts = flags.setdefault(o.name, ([], []))
                 values += [v for v in o.values if v not in values]
                 texts.append(f"{t.name}: {o.help}")
-    return {name: (values, "; ".join(texts)) for name, (values, texts) in flags.items()}
+                if o.open:
+                    open_.add(o.name)
+    return {name: (None if name in open_ else values, "; ".join(texts)) for name, (values, texts) in flags.items()}
 
 
 def build_parser() -> argparse.ArgumentParser:

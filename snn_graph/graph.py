@@ -160,7 +160,7 @@ class Graph:
         post = self.populations[p.post]
         if post.is_source:
             raise GraphError(f"projection {p.label!r}: {p.post!r} is a SpikeSource and cannot receive synapses",
-                             where, "project onto a LIF or TDE population")
+                             where, "project onto a population of a neuron model")
         receptors = post.model.receptors
         if p.receptor not in receptors:
             raise GraphError(

@@ -250,6 +250,11 @@ class Izhikevich:
     ``v >= 30`` (sPyNNaker's fixed threshold) -> spike, ``v = c``, ``u += d``; no refractory period.
     Currents arrive, decay and flush as the LIF's. Units: mV, ms, nA as in PyNN (``I`` enters dv/dt
     as mV/ms).
+
+    As for every model, this float64 rule takes the board's scheme with the real numbers its literals
+    stand for: the core's ``MAGIC_MULTIPLIER`` (1311 / 2**15 = 0.040008544921875) and
+    ``SIMPLE_TQ_OFFSET`` (60620 / 2**15 = 1.8499755859375) are the S16.15 words of 0.04 and 1.85, as its
+    ``expk`` tables are the words of ``exp``; the board's own words are the fixed-point mode's business.
     """
 
     a: float = 0.02

@@ -4,7 +4,7 @@ target that computes differently."""
 import numpy as np
 import pytest
 
-from backends import compile
+from backends import TARGETS, compile
 from backends.conformance import CASES
 from backends.lava import lava_python
 from snn_compile.cli import main
@@ -28,15 +28,20 @@ def test_tde_latch_case_spikes_only_when_facilitation_arrives_first_or_with_the_
     assert per_neuron[-1] < per_neuron[6]
 
 
-@pytest.mark.parametrize("target", ["torch", "brian2"])
+#: the targets the registry says are exact (backends/__init__.py), but the reference itself
+EXACT = [t.name for t in TARGETS.values() if t.exact and t.name != "reference"]
+
+
+def test_the_registry_names_the_exact_targets():
+    assert EXACT == ["torch", "brian2", "lava"]
+
+
+@pytest.mark.parametrize("target", EXACT)
 def test_exact_targets_conform(target, capsys):
+    if target == "lava" and lava_python() is None:
+        pytest.skip("no .venv-lava: run make lava-env where a Python 3.10 is installed")
     assert main(["--conformance", target]) == 0
     assert f"6 of 6 cases pass: {target} conforms" in capsys.readouterr().out
-
-
-@pytest.mark.skipif(lava_python() is None, reason="no .venv-lava: run make lava-env where a Python 3.10 is installed")
-def test_lava_conforms(capsys):
-    assert main(["--conformance", "lava"]) == 0
 
 
 def test_a_target_that_computes_otherwise_fails(capsys):

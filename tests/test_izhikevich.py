@@ -14,7 +14,9 @@ from snn_graph import GraphError, Graph, Izhikevich, Population, Projection, All
 
 def _board_c_by_hand(a, b, c, d, i_offset, v, u, dt, steps):
     """``neuron_model_izh_impl.h`` read line by line, in Python floats: rk2_kernel_midpoint with
-    this_h, then threshold 30 (ThresholdTypeStatic), has_spiked: V = C, U += D, this_h = 1.85 * reset_h."""
+    this_h, then threshold 30 (ThresholdTypeStatic), has_spiked: V = C, U += D, this_h = 1.85 * reset_h.
+    The literals are the reals the core's S16.15 words encode (MAGIC_MULTIPLIER = 0.04 rounded to 2**-15,
+    SIMPLE_TQ_OFFSET = 1.85 truncated), as the float specification takes every constant."""
     h, spikes, trace = dt, [], []
     for t in range(steps):
         inp = 0.0 - 0.0 + i_offset  # total_exc - total_inh + I_offset (no synaptic input)
@@ -113,3 +115,57 @@ def test_the_defaults_threshold_and_names_are_spynnakers():
     assert izk_curr_exp_base._IZK_THRESHOLD == Izhikevich.V_THRESH
     params, initial = pynn_parameters(Population("n", (3,), Izhikevich(a=0.1, c=-60.0, v_init=-65.0, u_init=-13.0)))
     assert initial == {"v": -65.0, "u": -13.0} and params["a"] == 0.1 and params["c"] == -60.0
+
+
+def _engine_state(prog, name, r):
+    """Row ``r`` of the engine's state slots (0: v; 4: u) for every neuron of ``name``: in its slot when
+    active, else parked in the store (valid for this epoch), else the initial value."""
+    net, st = prog.net, prog.streams[0]
+    out = []
+    for j in range(net.offsets[name], net.offsets[name] + prog.graph.populations[name].size):
+        if st.slot_of[j] >= 0:
+            out.append(st.slot[r, st.slot_of[j]])
+        elif st.stamp[j] == st.stamp[-1]:
+            out.append(st.store[j, r])
+        else:
+            out.append(net.init[r, j])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("dt", [1.0, 0.1])
+@pytest.mark.parametrize("duration", [23.0, 61.0, 137.0, 400.0])
+def test_every_exact_path_ends_in_the_references_state(duration, dt):
+    """Spike times can hide a port that rounds differently: v and u of every Izhikevich neuron of the
+    conformance graph (bias, both receptors, bursts) are the reference's, bit for bit, after runs that
+    end mid-burst and at the end (at rest the dynamics contract, and a rounding slip can fade), at dt 1
+    and at dt 0.1 (where h is not 1, so products with h round)."""
+    from backends.conformance import izhikevich_regimes
+    from backends.reference.simulator import ReferenceProgram
+
+    graph, events, _ = izhikevich_regimes()
+    graph = Graph(graph.populations, graph.projections, dt, f"izhikevich_dt{dt:g}")
+    names = [n for n, p in graph.populations.items() if p.model.kind == "Izhikevich"]
+    ref = ReferenceProgram(graph)
+    ref.run(events, duration)
+    want = {n: (ref.neurons[n].v, ref.neurons[n].u) for n in names}
+    assert len(np.unique(np.concatenate([v for v, _ in want.values()]))) > 3  # not all at rest or at one state
+    cells = compile(graph, "torch", kernel="torch")
+    cells.run(events, duration)
+    eng = compile(graph, "torch", kernel="engine")
+    eng.run(events, duration)
+    b2 = compile(graph, "brian2")
+    b2.run(events, duration)
+    for n in names:
+        block = cells.block_of[n]
+        got = {"cells": (block.state.v[0, block.slices[n]].numpy(), block.state.u[0, block.slices[n]].numpy()),
+               "engine": (_engine_state(eng, n, 0), _engine_state(eng, n, 4)),
+               "brian2": (np.asarray(b2.groups[n].v[:]), np.asarray(b2.groups[n].u[:]))}
+        for path, (v, u) in got.items():
+            assert np.array_equal(v, want[n][0]) and np.array_equal(u, want[n][1]), (path, n)
+
+
+def test_the_step_after_a_spike_is_one_constant_everywhere():
+    from backends.reference import semantics
+    from backends.torch import cells
+
+    assert semantics.IZH_TQ_OFFSET == Izhikevich.TQ_OFFSET == cells.IZH_TQ_OFFSET == 1.85

@@ -32,7 +32,7 @@ import numpy as np
 
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, Population, Projection
-from snn_graph.models import LIF, SpikeSource
+from snn_graph.models import SpikeSource
 from snn_graph.program import make_events
 
 from .program import SETUP, lava_python
@@ -48,6 +48,8 @@ LOIHI = {
     "DeltaLIF": ("LIF (fixed_pt), u for one step", ""),
     "TDE": (None, "the sEMD latch has no Lava process"),
 }
+#: the kinds with two synaptic time constants, which Lava's one current u merges
+TWO_CURRENTS = ("LIF",)
 
 
 def changes_needed(pop, graph: Graph) -> list[str]:
@@ -61,7 +63,7 @@ def changes_needed(pop, graph: Graph) -> list[str]:
     if (m.v_init if m.v_init is not None else m.v_rest) != m.v_rest:
         out.append(f"v_init {m.v_init:g} -> v_rest")
     used = {p.receptor for p in graph.projections if p.post == pop.name}
-    if isinstance(m, LIF) and {"excitatory", "inhibitory"} <= used and m.tau_syn_E != m.tau_syn_I:
+    if m.kind in TWO_CURRENTS and {"excitatory", "inhibitory"} <= used and m.tau_syn_E != m.tau_syn_I:
         out.append(f"tau_syn_I {m.tau_syn_I:g} -> tau_syn_E {m.tau_syn_E:g} ms (one current u)")
     return out
 
@@ -70,7 +72,7 @@ def changed_model(pop, graph: Graph):
     m = pop.model
     repl = dict(v_reset=m.v_rest, tau_refrac=0.0, v_init=None)
     used = {p.receptor for p in graph.projections if p.post == pop.name}
-    if isinstance(m, LIF) and {"excitatory", "inhibitory"} <= used:
+    if m.kind in TWO_CURRENTS and {"excitatory", "inhibitory"} <= used:
         repl["tau_syn_I"] = m.tau_syn_E
     return dataclasses.replace(m, **repl)
 

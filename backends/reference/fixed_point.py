@@ -191,9 +191,10 @@ class FixedConstants:
 def fixed_constants(pop, dt: float) -> FixedConstants:
     """What ``neuron_model_initialise``, ``decay_and_init`` and ``input_type_initialise`` compute."""
     m = pop.model
+    delta = FIXED_MODELS[m.kind] == "delta"
     ts = kdivui(s1615(dt), 1)  # one step per timestep
     decay, init = {}, {}
-    if m.kind != "DeltaLIF":
+    if not delta:
         for r in m.receptors:
             tau = s1615(m.tau(r))
             d = expulr(-kdivk(ts, tau))
@@ -208,7 +209,7 @@ def fixed_constants(pop, dt: float) -> FixedConstants:
         v_rest=s1615(m.v_rest), v_reset=s1615(m.v_reset), v_thresh=s1615(m.v_thresh),
         v_init=s1615(m.v_rest if m.v_init is None else m.v_init), i_offset=s1615(m.i_offset),
         scaling_factor=s1615(getattr(m, "scaling_factor", 0.0)),
-        input_scale=kdivk(ONE, ts) if m.kind == "DeltaLIF" else 0,
+        input_scale=kdivk(ONE, ts) if delta else 0,
     )
 
 

@@ -16,6 +16,7 @@ from snn_graph.program import Program
 
 from .board import board_configured
 from .generate import write_deployment
+from .translation import cell_type
 
 
 NO_BOARD = GraphError(
@@ -31,6 +32,8 @@ class SpiNNakerProgram(Program):
 
     def __init__(self, graph: Graph, source_file: str | None = None):
         super().__init__(graph)
+        for name, pop in graph.populations.items():  # every model has a row (translation.py), or one clear error now
+            cell_type(pop.model.kind, name)
         self.source_file = source_file
         self._dir = None
 

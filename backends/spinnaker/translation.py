@@ -37,6 +37,7 @@ class CellType:
     receptors: dict = field(default_factory=dict)  # IR receptor -> PyNN receptor_type
     # receptor order of sPyNNaker's synapse type (ring buffer index)
     synapse_order: tuple = ()
+    delta: bool = False  # a delta synapse: the PyNN weight is nA ms (see weight_factor)
 
 
 _LIF_PARAMS = {
@@ -61,7 +62,7 @@ CELL_TYPES: dict[str, CellType] = {
     "DeltaLIF": CellType(
         "IF_curr_delta", {k: v for k, v in _LIF_PARAMS.items() if not k.startswith("tau_syn")}, {"v_init": "v"},
         {"excitatory": "excitatory", "inhibitory": "inhibitory"},
-        ("excitatory", "inhibitory"),
+        ("excitatory", "inhibitory"), delta=True,
     ),
     "TDE": CellType(
         "extra_models.IF_curr_exp_sEMD",
@@ -89,11 +90,12 @@ WEIGHT_SIGN: dict[str, int] = {"excitatory": 1, "inhibitory": 1, "facilitation":
 LIVE_SOURCE = "external_devices.SpikeInjector"
 
 
-def cell_type(kind: str) -> CellType:
+def cell_type(kind: str, population: str | None = None) -> CellType:
     if kind not in CELL_TYPES:
         from snn_graph.errors import GraphError
 
-        raise GraphError(f"model {kind!r} has no SpiNNaker translation",
+        raise GraphError((f"population {population!r}: " if population else "") +
+                         f"model {kind!r} has no SpiNNaker translation",
                          fix=f"add it to backends/spinnaker/translation.py (known: {', '.join(CELL_TYPES)})")
     return CELL_TYPES[kind]
 
@@ -117,7 +119,7 @@ def weight_factor(pop, dt: float) -> float:
     """IR weight -> PyNN weight of a projection onto ``pop``. 1 for current synapses (nA both sides).
     ``IF_curr_delta`` on sPyNNaker adds ``weight / dt`` to the closed-form membrane step, so an IR
     delta weight ``w`` (mV moved) is written as ``w * init * dt`` with the model's own ``init``."""
-    if pop.model.kind != "DeltaLIF":
+    if not cell_type(pop.model.kind).delta:
         return 1.0
     c = pop.constants(dt)
     return c.init["excitatory"] * dt

@@ -37,6 +37,7 @@ class Params(NamedTuple):
     b: torch.Tensor | None = None
     d: torch.Tensor | None = None
     dt: torch.Tensor | None = None
+    u_init: torch.Tensor | None = None
 
 
 class LIFState(NamedTuple):
@@ -130,10 +131,10 @@ def lif_state(v_init, batch: int, n_receptors: int) -> LIFState:
                     tuple(torch.zeros_like(v) for _ in range(n_receptors)))
 
 
-def izh_state(p: Params, v_init, u_init, batch: int) -> IzhState:
+def izh_state(p: Params, v_init, batch: int) -> IzhState:
     v = v_init.expand(batch, -1).clone()
     return IzhState(v, torch.zeros(v.shape, dtype=torch.int64, device=v.device),
-                    tuple(torch.zeros_like(v) for _ in range(2)), u_init.expand(batch, -1).clone(),
+                    tuple(torch.zeros_like(v) for _ in range(2)), p.u_init.expand(batch, -1).clone(),
                     p.dt.expand(batch, -1).clone())
 
 

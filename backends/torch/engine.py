@@ -37,7 +37,7 @@ import numpy as np
 from snn_graph.graph import Graph, csr_indptr
 from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, Izhikevich
 
-from .models import model_of
+from .models import ENGINE_BRANCHES, model_of
 
 try:
     from numba import njit
@@ -46,7 +46,7 @@ except ImportError:  # optional (cpu_kernel.available() says so): the torch cell
 
 
 #: the engine's branches (the ``engine`` column of backends/torch/models.py); 0 is a source
-LIF, TDE, IZH = 1, 2, 3
+LIF, TDE, IZH = (ENGINE_BRANCHES.index(k) for k in ("LIF", "TDE", "Izhikevich"))
 IZH_TQ_OFFSET = Izhikevich.TQ_OFFSET
 
 
@@ -72,7 +72,7 @@ class Network:
         self.n = N
         self.offsets = {n: int(self.pop_off[k]) for k, n in enumerate(names)}
         self.pop_of = np.repeat(np.arange(P, dtype=np.int64), sizes)
-        self.kind = np.zeros(P, np.int64)  # 0 source, else the model's branch (KINDS; backends/torch/models.py)
+        self.kind = np.zeros(P, np.int64)  # 0 source, else the model's branch (ENGINE_BRANCHES; torch/models.py)
         self.const = np.zeros((len(self.CONSTANTS), P), self.dtype)  # rows: CONSTANTS
         self.const[3:6] = 1.0  # unused receptors keep a zero current
         self.T_refract = np.zeros(P, np.int64)
@@ -82,7 +82,8 @@ class Network:
             if pop.is_source:
                 continue
             c = pop.constants(graph.dt)
-            self.kind[k] = model_of(pop).engine
+            model = model_of(pop)
+            self.kind[k] = model.engine_code
             for r, rec in enumerate(pop.model.receptors):
                 self.const[r, k] = c.init[rec]
                 self.const[3 + r, k] = c.decay[rec]
@@ -93,9 +94,8 @@ class Network:
             self.T_refract[k] = c.T_refract
             own = slice(self.pop_off[k], self.pop_off[k + 1])
             self.init[0, own] = c.v_init
-            if self.kind[k] == IZH:  # u and h in the slots of the TDE's m and trig_old
-                self.init[4, own] = c.u_init
-                self.init[5, own] = c.dt
+            for r, initial in (model.engine_state or {}).items():  # Izhikevich: u, h where the TDE keeps m, trig_old
+                self.init[r, own] = initial(c)
         self.stateful = np.flatnonzero(self.kind[self.pop_of] > 0).astype(np.int64)
         self._routes(graph)
         # the neurons whose first update (no input can arrive in step 0) changes their state: the others
@@ -492,7 +492,7 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
                 _update_tde(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[3, lo:hi],
                             slot[4, lo:hi], slot[5, lo:hi], slot[6, lo:hi], slot[7, lo:hi], slot[8, lo:hi],
                             slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
-            else:
+            elif kind[p] == LIF:
                 _update_lif(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[6, lo:hi],
                             slot[7, lo:hi], slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
             # the flagged slots, found 8 flags at a time (few are flagged: the spikes and the parked)

@@ -6,7 +6,8 @@ One row per model kind of ``snn_graph.models``; each path finds a model here and
   state of a block, and the per-neuron constants beyond the common ones (``Params`` fields);
 - the fused window kernel (:mod:`.cpu_kernel`, ``kernel="cpu"``): its branch, or None where it has
   none (a stage with such a block is stepped by the cells instead, exactly as well);
-- the event-driven engine (:mod:`.engine`, the CPU default): its branch number (``engine.KINDS``).
+- the event-driven engine (:mod:`.engine`, the CPU default): its branch (one of ``ENGINE_BRANCHES``)
+  and the initial values of the state slots it uses beyond v and the currents.
 
 Each row's arithmetic is the rule of the same name in ``backends/reference/semantics.py``
 (``RULES``), operation for operation. Populations of kinds that share a row share blocks.
@@ -22,6 +23,10 @@ from snn_graph.errors import GraphError
 from . import cells
 
 
+#: the engine's branches, in the order of its codes (0: a source); engine.py's loop has one per name
+ENGINE_BRANCHES = ("source", "LIF", "TDE", "Izhikevich")
+
+
 @dataclass(frozen=True)
 class TorchModel:
     name: str  # the block kind: kinds with one row share blocks
@@ -29,21 +34,27 @@ class TorchModel:
     initial: Callable  # cells: (block, batch) -> the block's state at a reset
     params: dict  # Params field -> its constant (from snn_graph Constants), beyond the common ones
     kernel: str | None  # the fused window kernel's branch ("LIF", "TDE"), None: no branch there
-    engine: int  # the engine's branch (engine.KINDS)
+    engine: str  # the engine's branch (ENGINE_BRANCHES)
+    engine_state: dict = None  # engine state slot (4, 5) -> its initial value from Constants (else 0)
+
+    @property
+    def engine_code(self) -> int:
+        return ENGINE_BRANCHES.index(self.engine)
 
 
 _LIF = TorchModel("LIF", cells.lif_step, lambda b, batch: cells.lif_state(b.v_init, batch, len(b.receptors)),
-                  {}, "LIF", 1)
+                  {}, "LIF", "LIF")
 
 MODELS: dict[str, TorchModel] = {
     "LIF": _LIF,
     "DeltaLIF": _LIF,  # the LIF step with one-step currents (its constants say so)
     "TDE": TorchModel("TDE", cells.tde_step, lambda b, batch: cells.tde_state(b.v_init, batch),
-                      {"scaling_factor": lambda c: c.scaling_factor}, "TDE", 2),
+                      {"scaling_factor": lambda c: c.scaling_factor}, "TDE", "TDE"),
     "Izhikevich": TorchModel("Izhikevich", cells.izh_step,
-                             lambda b, batch: cells.izh_state(b.params, b.v_init, b.u_init, batch),
-                             {"a": lambda c: c.a, "b": lambda c: c.b, "d": lambda c: c.d, "dt": lambda c: c.dt},
-                             None, 3),
+                             lambda b, batch: cells.izh_state(b.params, b.v_init, batch),
+                             {"a": lambda c: c.a, "b": lambda c: c.b, "d": lambda c: c.d, "dt": lambda c: c.dt,
+                              "u_init": lambda c: c.u_init},
+                             None, "Izhikevich", {4: lambda c: c.u_init, 5: lambda c: c.dt}),  # u, h
 }
 
 

@@ -224,7 +224,6 @@ class TorchProgram(Program):
             i_offset=vec(lambda c: c.i_offset), T_refract=vec(lambda c: c.T_refract, torch.int64),
         )
         block.v_init = vec(lambda c: c.v_init)
-        block.u_init = vec(lambda c: c.u_init)
         return cells.Params(**common, **{k: vec(get) for k, get in block.model.params.items()})
 
     # ------------------------------------------------------------------ state
