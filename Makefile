@@ -14,18 +14,24 @@ PY310  := $(shell for c in $$(ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.10*
 LAVA   := .venv-lava
 LAVA_STAMP := $(LAVA)/.installed
 
-.PHONY: demo test bench clean lava-env mutants fuzz oracle
+.PHONY: demo test bench clean lava-env mutants fuzz oracle fresh-venv
 
 $(STAMP): requirements.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet 'setuptools>=77'  # builds this package (PEP 639 licence metadata)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $@
 
 demo: $(STAMP)
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --summary
-	$(VENV)/bin/snn-pinball loop --backend torch --regime binary --episodes 5 --max-sim-s 90 --out demo_game \
-		--video demo_game/game.gif --video-s 6
+	@echo "== like for like: the paper's loop on the paper's network, the paper's game (binary gate) =="
+	$(VENV)/bin/snn-pinball loop --backend torch --regime binary --network paper --loop paper --episodes 5 \
+		--max-sim-s 90 --out demo_game/paper
+	@echo "== the project's best: the tracked loop on the low-latency network, the same game =="
+	$(VENV)/bin/snn-pinball loop --backend torch --regime binary --network lowlatency --loop tracked --episodes 5 \
+		--max-sim-s 90 --out demo_game/best --video demo_game/best/game.gif --video-s 6
+	$(PY) tools/demo_summary.py demo_game/paper demo_game/best
 	$(VENV)/bin/snn-pinball demo --speed 500 --plot demo_direction_selectivity.png
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --check reference,torch,torch:float32,brian2,reference:fixed --duration 300
 	$(VENV)/bin/snn-compile pinball_model/pinball.yaml --target spinnaker -o deploy/pinball_spinnaker --map
@@ -38,6 +44,11 @@ $(LAVA_STAMP): requirements-lava.txt
 	fi
 
 lava-env: $(LAVA_STAMP)
+
+# The wheel in empty environments: no extras (summary, reference, one-line errors for missing extras), then
+# [torch,nir] (tools/fresh_venv.py; the test suite runs it too)
+fresh-venv: $(STAMP)
+	$(PY) tools/fresh_venv.py
 
 test: $(STAMP) lava-env
 	$(PY) -m pytest -q

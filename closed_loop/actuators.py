@@ -29,7 +29,6 @@ import sys
 import time
 from urllib.parse import parse_qs, urlparse
 
-import serial  # pyserial: the serial:// actuator
 
 MAGIC = "SNN1"
 FLIPPERS = ("L", "R")
@@ -67,6 +66,14 @@ def decode(data: bytes) -> dict | None:
         return None
     return {"seq": seq, "flipper": parts[2], "action": parts[3], "hold_ms": hold}
 
+
+
+
+def _serial():
+    """pyserial (the live extra), imported when a serial:// actuator is used: nothing else needs it."""
+    import serial
+
+    return serial
 
 class Actuator:
     """Base: ``send(left, right)`` raises the named flippers (one UP each, the
@@ -327,6 +334,7 @@ class SerialActuator(Actuator):
         return f"serial://{self.url}"
 
     def _connect(self) -> None:
+        serial = _serial()
         try:
             self.port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0, write_timeout=0.05)
         except (serial.SerialException, ValueError) as e:
@@ -345,7 +353,7 @@ class SerialActuator(Actuator):
     def _write(self, data: bytes) -> None:
         try:
             self.port.write(data)
-        except serial.SerialException as e:
+        except _serial().SerialException as e:
             raise OSError(str(e)) from None
 
     def _read_acks(self) -> None:
@@ -353,7 +361,7 @@ class SerialActuator(Actuator):
             return
         try:
             data = self.port.read(4096)
-        except serial.SerialException as e:
+        except _serial().SerialException as e:
             self._down(e)
             return
         self._lines(data)

@@ -46,6 +46,7 @@ import numpy as np
 
 from events.packaging import AECP, Package, StreamPackager
 from snn_graph.atomic import atomic_open, write_text
+from snn_graph.cache import provenance
 
 from .decoder import LoopDecoder
 from .loop import network_latency_ms, retime
@@ -268,7 +269,7 @@ class LiveLoop:
         """``live_report.json``, ``live_report.md`` and ``live_packages.csv`` in ``out``, each written
         whole or not at all (``snn_graph.atomic``), so an interrupted write never leaves half a report."""
         self.out.mkdir(parents=True, exist_ok=True)
-        write_text(self.out / "live_report.json", json.dumps(report, indent=1) + "\n")
+        write_text(self.out / "live_report.json", json.dumps({**report, "written_by": provenance()}, indent=1) + "\n")
         write_text(self.out / "live_report.md", render_markdown(report))
         t0 = self.records[0].arrival_s if self.records else 0.0
         names = list(PackageRecord.__dataclass_fields__) + ["missed"]
@@ -317,6 +318,7 @@ def render_markdown(r: dict) -> str:
     if r.get("warnings"):
         lines += ["## Warnings", "", *[f"- {w}" for w in r["warnings"]], ""]
     lines += ["Latencies are wall-clock on this machine: arrival of a package's last event -> the network's",
-              "decision (or the command leaving for the actuator). A deadline is the next package's close.", ""]
+              "decision (or the command leaving for the actuator). A deadline is the next package's close.", "",
+              f"Written by {provenance()}.", ""]
     return "\n".join(lines)
 

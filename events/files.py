@@ -296,7 +296,7 @@ def _read_h5(path, everything: bool = False):
     try:
         import h5py
     except ImportError:
-        raise _err("reading HDF5 event files needs the h5py package", path, "pip install h5py==3.16.0") from None
+        raise _err("reading HDF5 event files needs the h5py package", path, "pip install 'snn-compile[events]'") from None
     try:
         import hdf5plugin  # noqa: F401  (DSEC files are Blosc-compressed; the plugin registers the filter)
     except ImportError:
@@ -351,7 +351,7 @@ def _read_aedat4(path):
     try:
         import aedat
     except ImportError:
-        raise _err("reading AEDAT 4 files needs the aedat package", path, "pip install aedat==2.3.0") from None
+        raise _err("reading AEDAT 4 files needs the aedat package", path, "pip install 'snn-compile[events]'") from None
     try:
         decoder = aedat.Decoder(str(path))
         streams = decoder.id_to_stream()

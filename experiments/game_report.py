@@ -19,6 +19,7 @@ from closed_loop.loop import ClosedLoop
 from closed_loop.policy import Capsule, Triangle
 from sim.render import FLIPPER, Renderer, Scene, View
 from snn_graph.atomic import atomic_open, savefig, write_text
+from snn_graph.cache import provenance
 
 from .base import write_table
 from .reporting import pyplot
@@ -59,15 +60,13 @@ def game_picture(loop: ClosedLoop, path, window_s: float = 0.5) -> None:
         elif isinstance(reg, Capsule):
             import numpy as np
 
-            th = np.linspace(0, 2 * np.pi, 64)
             (ax_, ay_), (bx_, by_) = reg.a, reg.b
-            pts = [(ax_ + reg.r * np.cos(t), ay_ + reg.r * np.sin(t)) for t in th] + \
-                  [(bx_ + reg.r * np.cos(t), by_ + reg.r * np.sin(t)) for t in th]
-            from scipy.spatial import ConvexHull
-
-            hull = ConvexHull(pts)
-            ax.add_patch(Polygon([pts[i] for i in hull.vertices], closed=True, fc="tab:orange", alpha=0.35,
-                                 ec="tab:orange", label=label))
+            # the capsule's outline: the half circle around b facing away from a, then the one around a
+            phi = np.arctan2(by_ - ay_, bx_ - ax_)
+            th = np.linspace(-np.pi / 2, np.pi / 2, 33)
+            pts = [(bx_ + reg.r * np.cos(phi + t), by_ + reg.r * np.sin(phi + t)) for t in th] + \
+                  [(ax_ + reg.r * np.cos(phi + np.pi + t), ay_ + reg.r * np.sin(phi + np.pi + t)) for t in th]
+            ax.add_patch(Polygon(pts, closed=True, fc="tab:orange", alpha=0.35, ec="tab:orange", label=label))
     sel = [(t, x, y) for e, t, x, y in tr.frames if e == ep and t0 - window_s <= t <= t0 + window_s]
     if sel:
         ax.plot([s[1] for s in sel], [s[2] for s in sel], "-", c="tab:cyan", lw=1.5, label="true ball path")
@@ -96,7 +95,7 @@ def write_game(loop: ClosedLoop, m: dict, out, video=None) -> None:
     m = dict(m)
     episodes = m.pop("episode_table", [])
     table = write_table([m], out / "loop_metrics", ROW)
-    write_text(out / "loop_metrics.json", json.dumps(m, indent=1))
+    write_text(out / "loop_metrics.json", json.dumps({**m, "written_by": provenance()}, indent=1))
     if episodes:
         with atomic_open(out / "loop_episodes.csv", "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(episodes[0]))
@@ -127,5 +126,5 @@ def _small_report(out: Path, m: dict, loop: ClosedLoop, table: str, video=None) 
                   "56.1 %, 0.64 hits and 1.14 actions per ball.", ""]
     lines += [f"Reaction (package + network delays, simulated): {m['reaction_ms_mean']:.1f} ms on average "
               "(paper: 21.7 ms); wall time per package: "
-              f"{m['loop_ms_per_package']:.1f} ms for the whole loop.", "", table, ""]
+              f"{m['loop_ms_per_package']:.1f} ms for the whole loop.", "", table, "", f"Written by {provenance()}.", ""]
     write_text(out / "report.md", "\n".join(lines))

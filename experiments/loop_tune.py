@@ -23,6 +23,7 @@ from pathlib import Path
 
 from closed_loop.loop import LOOPS
 from snn_graph.atomic import write_text
+from snn_graph.cache import provenance
 
 from .base import write_table
 from .games import MAX_EPISODE_S
@@ -133,4 +134,5 @@ def run_loop_search(out_dir: Path, quick: bool = False, network: str = "lowlaten
 
 
 def _write(out_dir: Path, res: dict) -> None:
-    write_text(Path(out_dir) / "result_loop.json", json.dumps(res, indent=1, default=float) + "\n")
+    write_text(Path(out_dir) / "result_loop.json", json.dumps({**res, "written_by": provenance()}, indent=1,
+                                                             default=float) + "\n")

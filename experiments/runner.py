@@ -26,7 +26,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from snn_graph.atomic import remove_stale, write_text
-from snn_graph.cache import source_fingerprint
+from snn_graph.cache import provenance, source_fingerprint
 
 from .base import EXPERIMENTS, cell_key
 
@@ -302,6 +302,7 @@ def write_report(names, out: Path, quick: bool, backend: str) -> Path:
     else:
         state = f"{grid_name}, complete ({sum(t for _, _, t in status)} of {sum(t for _, _, t in status)} cells)"
     head = (f"# Reproduction of \"Can Spiking Neural Networks play pinball?\"\n\n"
-            f"Backend `{backend}`, {state}; {wall / 60:.1f} CPU-minutes of cells; source fingerprint `{fp}`. "
+            f"Backend `{backend}`, {state}; {wall / 60:.1f} CPU-minutes of cells; source fingerprint `{fp}`; "
+            f"{provenance()}. "
             f"Every table is also a CSV beside its Markdown; the paper's figures are quoted with their source.\n")
     return write_text(out / "report.md", head + "\n" + "\n".join(sections))

@@ -47,6 +47,7 @@ from pinball_model.decode import (WTA_DIRECTIONS, coarse_directions, ds_counts_b
                                   winning_directions, wta_counts_by_window)
 from snn_graph import FLUSH_THRESHOLD
 from snn_graph.atomic import write_text
+from snn_graph.cache import provenance
 
 from .metrics import angle_metrics, direction_metrics, wta_onsets
 from .package_windows import release_edges, simulate_windows
@@ -497,7 +498,7 @@ def run_search(out_dir: Path, quick: bool = False, base: PinballParams = PAPER, 
         log(f"full pipeline: ds_wta accuracy {result['confirmed']['accuracy']} % (DS argmax "
             f"{result['confirmed']['accuracy_ds']} %), acceptance {result['acceptance']['passed']}/"
             f"{result['acceptance']['total']}")
-    write_text(out_dir / "result.json", json.dumps(result, indent=1, default=str) + "\n")
+    write_text(out_dir / "result.json", json.dumps({**result, "written_by": provenance()}, indent=1, default=str) + "\n")
     result["best"] = best
     return result
 

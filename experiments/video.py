@@ -82,7 +82,7 @@ def ffmpeg_exe() -> str:
             raise InputError("writing an .mp4 needs ffmpeg, and none was found (no imageio-ffmpeg package, "
                              "no ffmpeg on PATH)",
                              fix="write a .gif instead (--video game.gif), or install imageio-ffmpeg "
-                                 "(.venv/bin/pip install -r requirements.txt)") from None
+                                 "(pip install 'snn-compile[video]')") from None
         return exe
     return imageio_ffmpeg.get_ffmpeg_exe()
 

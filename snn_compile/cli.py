@@ -5,12 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from snn_graph import GraphError, Recording, limits, load
 from snn_graph.atomic import write_text
 
 from . import TARGETS, compile
+from .extras import VersionAction, run_command
+from snn_graph.cache import provenance
 
 
 def summary(graph) -> str:
@@ -59,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Compile a spiking network declared in YAML and run it on a backend.",
         epilog=_targets_help() + ".  Example: snn-compile pinball_model/pinball.yaml --summary",
     )
+    ap.add_argument("--version", action=VersionAction,
+                    help="print the version and the source fingerprint of the code that computes results, and exit")
     ap.add_argument("file", nargs="?",
                     help="network YAML file (e.g. pinball_model/pinball.yaml) or a NIR file (.nir) written by "
                          "snnTorch, Norse, Sinabs, Rockpool, Lava-DL or snn-compile")
@@ -74,6 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "(DSEC), Prophesee .raw (EVT 2/2.1/3) and .dat, .aedat4; they must fit the input "
                          "population (see docs/event_files.md to crop a real recording); without it the "
                          "network runs with no input")
+    ap.add_argument("--from-us", type=int, metavar="US",
+                    help="--input: start the run at this time of the recording, in µs (default: its first event, "
+                         "so a recording whose clock starts late still runs; 0 keeps the recording's own clock)")
+    ap.add_argument("--roi", metavar="X0,Y0,W,H",
+                    help="--input: the sensor region that becomes the input population, rescaled to its size "
+                         "(docs/event_files.md), e.g. 186,75,256,256")
     ap.add_argument("--out", metavar="SPIKES.npz",
                     help="write spikes: arrays P.times (step) and P.indices for every population P")
     ap.add_argument("--dump", metavar="FILE.yaml", help="write the validated network back as YAML")
@@ -145,14 +156,14 @@ def main(argv=None) -> int:
             if value < 1:
                 ap.error(f"--max-{kind} must be >= 1")
             limits.set_limit(kind, value)
-    try:
-        return _main(args, ap)
-    except GraphError as e:
-        print(f"snn-compile: error: {e}", file=sys.stderr)
-        return 2
+    return run_command("snn-compile", _main, args, ap)
 
 
 def _main(args, ap) -> int:
+    if (args.from_us is not None or args.roi) and not args.input:
+        ap.error("--from-us and --roi belong to --input")
+    if args.from_us is not None and args.from_us < 0:
+        ap.error("--from-us must be >= 0 (µs of the recording)")
     if args.conformance:
         from backends.conformance import run_conformance
 
@@ -192,9 +203,7 @@ def _main(args, ap) -> int:
                                                    if args.target == "spinnaker" else ""))
     events = None
     if args.input:
-        from events.files import read_events
-
-        events = read_events(args.input)
+        events = read_input(args, graph, args.duration)
     options = {"progress": False} if args.no_progress else {}
     if args.target == "spinnaker":
         options["source_file"] = args.file
@@ -204,8 +213,14 @@ def _main(args, ap) -> int:
             options[key] = getattr(args, key)
     program = compile(graph, args.target, **options)
     t0 = time.perf_counter()
-    rec: Recording = program.run(events, args.duration)
+    with warnings.catch_warnings(record=True) as caught:  # the run's own warnings, as one-line notes
+        warnings.simplefilter("ignore")
+        warnings.simplefilter("always", UserWarning)
+        rec: Recording = program.run(events, args.duration)
     wall = time.perf_counter() - t0
+    for w in caught:
+        if type(w.message) is UserWarning:  # a simulator's deprecation notices are not the user's business
+            print(f"snn-compile: note: {w.message}", file=sys.stderr)
     counts = rec.counts()
     print(f"ran {args.duration:g} ms on {args.target} in {wall:.2f} s "
           f"({args.duration / 1000 / max(wall, 1e-9):.1f}x real time)")
@@ -220,6 +235,53 @@ def _main(args, ap) -> int:
     return 0
 
 
+def read_input(args, graph, duration_ms):
+    """The events of ``--input`` as the run takes them: from ``--from-us`` on (default: the recording's
+    first event) with times counted from there, through ``--roi`` when given, and cut at the run's end;
+    prints one line saying how many were used and from when."""
+    from events.files import describe, fit_to_input, read_events
+
+    events = read_events(args.input)
+    total = len(events)
+    first = int(events["t"].min()) if total else 0
+    last = int(events["t"].max()) if total else 0
+    start = first if args.from_us is None else int(args.from_us)
+    if args.roi:
+        parts = args.roi.split(",")
+        if len(parts) != 4 or not all(p.strip().lstrip("-").isdigit() for p in parts):
+            raise GraphError(f"--roi {args.roi!r} is not X0,Y0,W,H", fix="give four integers, e.g. --roi 186,75,256,256")
+        roi = tuple(int(p) for p in parts)
+        sources = graph.sources()
+        if len(sources) != 1 or len(sources[0].shape) < 2 or sources[0].shape[-1] != sources[0].shape[-2]:
+            raise GraphError("--roi rescales a region to the one square 2-D input population; this network has "
+                             f"{len(sources)} input population(s) of shape(s) {[list(p.shape) for p in sources]}",
+                             fix="crop the events with events.files.fit_to_input in Python (docs/event_files.md)")
+        if total:
+            info = describe(args.input)
+            size = info.sensor_size or (last + 1, last + 1)
+            if info.size_source and info.size_source.startswith("inferred"):  # the events' extent, not a sensor
+                size = (max(size[0], roi[0] + roi[2]), max(size[1], roi[1] + roi[3]))
+            events = fit_to_input(events, size, roi, out_size=sources[0].shape[-1], t0_us=start)
+    else:
+        events = events[events["t"] >= start].copy()
+        events["t"] -= start
+    n = len(events)
+    if duration_ms is not None:
+        events = events[events["t"] < duration_ms * 1000]
+    clock = ""
+    if args.from_us is None and first > 0:
+        clock = (f"; the recording's clock starts at {first / 1e6:g} s, and the run at its first event "
+                 f"(--from-us 0 keeps the recording's clock)")
+    elif start:
+        clock = f"; the run starts at {start:,} µs of the recording"
+    if total and start > last:
+        clock += f" (after its last event, at {last:,} µs)"
+    late = f", {n - len(events):,} after the run's {duration_ms:g} ms left out" if n > len(events) else ""
+    early = f", {total - n:,} before the start or outside the region left out" if total > n else ""
+    print(f"input: {len(events):,} of {total:,} events of {args.input}{early}{late}{clock}")
+    return events
+
+
 def _check(graph, args) -> int:
     """--check: the events of --input (or a built-in moving ball) on every named target."""
     import numpy as np
@@ -229,9 +291,7 @@ def _check(graph, args) -> int:
     parse_specs(args.check.split(","))  # bad target names fail before any input is read
     duration_ms = args.duration
     if args.input:
-        from events.files import read_events
-
-        events = read_events(args.input)
+        events = read_input(args, graph, duration_ms)
         if duration_ms is None:
             duration_ms = float(np.ceil((int(events["t"].max()) + 1) / 1000.0)) if len(events) else 100.0
         what = f"events from {args.input}"
@@ -257,16 +317,14 @@ def _check(graph, args) -> int:
 def _loihi(graph, args) -> int:
     from backends.lava.loihi import format_report, loihi_report
 
+    duration = args.duration or 500.0
     if args.input:
-        from events.files import read_events
-
-        events, what = read_events(args.input), args.input
+        events, what = read_input(args, graph, duration), args.input
     else:
         from events.synthetic import moving_disc
 
         events, _ = moving_disc(45, 500)
         what = "the built-in ball (45 deg, 500 px/s)"
-    duration = args.duration or 500.0
     events = events[events["t"] < duration * 1000]
     print(f"running the reference, then Lava's fixed-point models per population on {what} ...", flush=True)
     print(format_report(loihi_report(graph, events, duration)))
@@ -293,7 +351,7 @@ def _spinnaker(graph, args) -> int:
         if args.output_dir:
             out = Path(args.output_dir)
             write_text(out / "mapping_report.txt", text + "\n")
-            slim = {k: v for k, v in report.items() if k != "projections"}
+            slim = {k: v for k, v in report.items() if k != "projections"} | {"written_by": provenance()}
             write_text(out / "mapping_report.json", json.dumps(slim, indent=1) + "\n")
         if not report["fits"]:
             return 1

@@ -11,10 +11,11 @@ import argparse
 import sys
 import time
 
-from snn_graph import GraphError, load
+from snn_graph import load
 from snn_graph.atomic import savefig
 
 from . import TARGETS, compile
+from .extras import VersionAction, run_command
 
 
 def demo(args) -> int:
@@ -89,6 +90,8 @@ def _plot(rows, graph, path, speed):
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="snn-pinball", description="The neuromorphic pinball study on snn-compile.")
+    ap.add_argument("--version", action=VersionAction,
+                    help="print the version and the source fingerprint of the code that computes results, and exit")
     sub = ap.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="direction selectivity of the sP network on a synthetic moving disc")
     d.add_argument("--speed", type=float, default=500.0, help="ball speed in px/s (default 500)")
@@ -122,11 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except GraphError as e:
-        print(f"snn-pinball: error: {e}", file=sys.stderr)
-        return 2
+    return run_command("snn-pinball", args.func, args)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Where the project keeps what is slow to build, and how cached results are tied to the code that made them.
 
-Two roots, both inside the project's own ``.cache`` folder, never in $HOME:
+Two roots, both inside a checkout's own ``.cache`` folder, never in $HOME (an installed copy, which has
+no checkout, uses the user's cache folder instead):
 
 - ``build_cache_dir``: compiled code (Brian2's generated C++ and Cython). Moved with
   ``SNN_COMPILE_BUILD_CACHE``.
@@ -24,14 +25,46 @@ RESULT_PACKAGES = ("snn_graph", "backends", "events", "pinball_model", "sim", "c
 _SUFFIXES = (".py", ".yaml", ".json", ".npz")
 
 
+def _default_root() -> Path:
+    """A checkout's ``.cache``; for an installed copy (no pyproject.toml beside the packages, e.g. in
+    site-packages) the user's cache, ``$XDG_CACHE_HOME/snn-compile`` or ``~/.cache/snn-compile``."""
+    if (PROJECT / "pyproject.toml").is_file():
+        return PROJECT / ".cache"
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    return (Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache") / "snn-compile"
+
+
 def cache_dir(name: str) -> Path:
     """``<result cache root>/<name>`` (not created)."""
-    return Path(os.environ.get("SNN_COMPILE_CACHE") or PROJECT / ".cache") / name
+    return Path(os.environ.get("SNN_COMPILE_CACHE") or _default_root()) / name
 
 
 def build_cache_dir(name: str) -> Path:
     """``<build cache root>/<name>`` (not created): compiled code, kept between runs and test sessions."""
-    return Path(os.environ.get("SNN_COMPILE_BUILD_CACHE") or PROJECT / ".cache") / name
+    return Path(os.environ.get("SNN_COMPILE_BUILD_CACHE") or _default_root()) / name
+
+
+def project_version() -> str:
+    """The installed distribution's version, else (a checkout not installed) pyproject.toml's."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    pyproject = PROJECT / "pyproject.toml"
+    if pyproject.is_file():  # a checkout: its own version, installed or not
+        import re
+
+        found = re.search(r'^version = "([^"]+)"', pyproject.read_text(), re.M)
+        if found:
+            return found.group(1)
+    try:
+        return version("snn-compile")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def provenance() -> str:
+    """``snn-compile VERSION (source fingerprint F)``: what ``--version`` prints and every report and
+    deployment carries."""
+    return f"snn-compile {project_version()} (source fingerprint {source_fingerprint()})"
 
 
 _FINGERPRINTS: dict = {}

@@ -95,7 +95,8 @@ def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.nd
         raise InputError(
             f"event {k} at (x={x[k]}, y={y[k]}) lies outside population {pop.name!r} of {w}x{h} "
             f"({int(bad.sum())} such events)",
-            fix=f"crop or rescale the events to x < {w}, y < {h} (e.g. a region of interest)",
+            fix=f"crop or rescale the events to x < {w}, y < {h}: a region of interest (snn-compile --roi X0,Y0,W,H; "
+                "events.files.fit_to_input; docs/event_files.md)",
         )
     if whole:
         steps = t.astype(np.int64) // int(dt_us)

@@ -178,3 +178,51 @@ def test_brian2_target_from_the_cli(tmp_path):
                      str(tmp_path / "ev.npy"), "--out", str(out), "--no-progress"]) == 0
         outs.append(Recording.from_npz(out))
     assert outs[0].same_spikes(outs[1]) and outs[1].counts()["ds_180"] > 0
+
+
+STREET = __import__("pathlib").Path(__file__).resolve().parents[1].parent / "shared" / "data" / \
+    "prophesee_evk3_street_evt3.raw"
+
+
+def _street_run(capsys, *flags):
+    import warnings
+
+    import pytest
+
+    if not STREET.is_file():
+        pytest.skip(f"{STREET} is not here")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a Python warning would be a traceback-like line, not the CLI's own
+        code = main([str(PINBALL_YAML), "--input", str(STREET), "--duration", "200", "--target", "reference",
+                     "--no-progress", *flags])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_a_real_recording_starts_at_its_first_event_and_says_so(capsys):
+    """The street recording's clock starts at 11.7 s: the run starts at its first event, says how many
+    events it used and from when; the 1280x720 events then meet the input's clear size error (exit 2)."""
+    code, out, err = _street_run(capsys)
+    assert "input: 219,596 of 219,596 events" in out and "clock starts at 11.7187 s" in out
+    assert code == 2 and "lies outside population 'input' of 128x128" in err and "--roi" in err
+    assert "Traceback" not in err and "UserWarning" not in err
+
+
+def test_a_real_recording_through_a_region_of_interest(capsys):
+    """--roi crops and rescales: the events used are those an independent decoder (expelliarmus) places in
+    the region (the recording lasts 8.8 ms, so all lie inside the 200 ms run)."""
+    import pytest
+
+    expelliarmus = pytest.importorskip("expelliarmus")
+    ref = expelliarmus.Wizard(encoding="evt3").read(str(STREET))
+    inside = int(((ref["x"] >= 576) & (ref["x"] < 704) & (ref["y"] >= 296) & (ref["y"] < 424)).sum())
+    code, out, err = _street_run(capsys, "--roi", "576,296,128,128")
+    assert code == 0 and f"input: {inside:,} of 219,596 events" in out and "ran 200 ms on reference" in out
+
+
+def test_a_real_recording_on_its_own_clock_uses_nothing_and_says_why(capsys):
+    code, out, err = _street_run(capsys, "--from-us", "0")
+    assert code == 0 and "input: 0 of 219,596 events" in out and "219,596 after the run's 200 ms left out" in out
+    import re
+
+    assert re.search(r"^\s+input\s+0 spikes$", out, re.M) and err == ""

@@ -37,6 +37,7 @@ import numpy as np
 from snn_graph.atomic import atomic_path
 from snn_graph.cache import PROJECT
 from snn_graph.cache import cache_dir as project_cache
+from snn_graph.cache import provenance
 
 from .translation import cell_type
 
@@ -72,6 +73,12 @@ def shifts_from_report(report: dict, graph) -> dict[str, dict[str, int]]:
 
 def map_deployment(deploy_dir, timeout: float = 1800.0) -> dict:
     """Run the mapping in a subprocess; returns the report dictionary (see module doc)."""
+    from snn_graph.errors import GraphError
+
+    missing = [m for m in ("spynnaker", "pyNN") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise GraphError(f"mapping on a virtual board needs {', '.join(missing)}, which is not installed; it comes "
+                         "with the spinnaker extra: pip install 'snn-compile[spinnaker]'")
     deploy_dir = Path(deploy_dir).resolve()
     out = deploy_dir / "virtual_map.npz"
     env = dict(os.environ, XDG_CONFIG_HOME=str(virtual_config()))
@@ -204,7 +211,7 @@ def _worker(deploy_dir: Path, out: Path) -> None:
 
 def format_report(r: dict) -> str:
     """The mapping report as plain-text tables."""
-    lines = [f"{r['network']} on a {r['machine']}: {r['n_app_cores']} application cores on "
+    lines = [f"{r['network']} on a {r['machine']} ({provenance()}): {r['n_app_cores']} application cores on "
              f"{len(r['chips_used'])} chips ({r['n_cores_total']} cores with sPyNNaker's system cores; "
              f"a board has {r['board_app_cores']} usable cores on {r['board_chips']} chips)", "",
              f"{'population':<16}{'neurons':>9}{'cores':>7}  neurons per core"]
