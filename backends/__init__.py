@@ -8,10 +8,10 @@ a target only when it is asked for, so ``import backends`` loads no simulator.
 from __future__ import annotations
 
 import importlib
-import importlib.util
 from dataclasses import dataclass
 
 from snn_graph import Graph, GraphError, Program
+from snn_graph.errors import require
 
 
 @dataclass(frozen=True)
@@ -38,9 +38,8 @@ class Target:
     options: tuple = ()  # the factory's options (Option)
     #: spike-identical to the reference with its default options (an Option's ``inexact`` values give it up)
     exact: bool = True
-    #: the modules it needs beyond the core install, and the extra of ``pip install snn-compile[...]`` that brings them
+    #: the modules it needs beyond the core install (their extras: snn_graph.errors.EXTRA_OF_MODULE)
     requires: tuple = ()
-    extra: str = ""
 
     def option_names(self) -> tuple:
         return tuple(o.name for o in self.options)
@@ -80,15 +79,13 @@ TARGETS: dict[str, Target] = {
                 Option("batch", "independent streams run side by side"),
                 Option("connectivity", "auto, event or structured (dense per window)"),
                 Option("kernel", "auto, engine, cpu or torch"), _PROGRESS,
-                Option("chunk_elements", "elements per window of the tensor path")), requires=("torch",),
-               extra="torch"),
+                Option("chunk_elements", "elements per window of the tensor path")), requires=("torch",)),
         Target("brian2", "backends.brian2", "compile_brian2",
                "Brian2 NeuronGroups/Synapses: device runtime (numpy, cython) or cpp_standalone",
                (Option("device", "runtime (default) or cpp_standalone", ("runtime", "cpp_standalone"), flag=True),
                 Option("codegen", "runtime code generation: numpy (default) or cython (compiles for minutes, once)",
                        ("numpy", "cython"), flag=True),
-                Option("batch", "independent streams run side by side"), _PROGRESS), requires=("brian2",),
-               extra="brian2"),
+                Option("batch", "independent streams run side by side"), _PROGRESS), requires=("brian2",)),
         Target("lava", "backends.lava", "compile_lava",
                "Lava (lava-nc 0.10.0) processes, one per population, float64 models stepping with the "
                "reference's operations; runs in .venv-lava (Python 3.10)",
@@ -111,10 +108,7 @@ def compile(graph: Graph, target: str = "reference", **options) -> Program:  # n
     if unknown:
         raise GraphError(f"target {target!r} has no option {unknown[0]!r}",
                          fix=f"its options are: {', '.join(t.option_names()) or 'none'}")
-    missing = [m for m in t.requires if importlib.util.find_spec(m) is None]
-    if missing:
-        raise GraphError(f"target {target!r} needs {', '.join(missing)}, which is not installed; it comes with the "
-                         f"{t.extra} extra: pip install 'snn-compile[{t.extra}]'")
+    require(t.requires, f"target {target!r}")
     factory = getattr(importlib.import_module(t.module), t.factory)
     return factory(graph, **options)
 

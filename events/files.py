@@ -478,6 +478,11 @@ def read_events(path, format: str | None = None, *, allow_truncated: bool = Fals
     return _load(path, format, allow_truncated, sensor_size)[0]
 
 
+def read_events_and_info(path, format: str | None = None) -> tuple[np.ndarray, EventFile]:
+    """``read_events`` and ``describe`` from one decoding of the file."""
+    return _load(path, format, False)
+
+
 def describe(path, format: str | None = None, *, allow_truncated: bool = False) -> EventFile:
     """Format, sensor size, event count, ON count and duration of a file."""
     return _load(path, format, allow_truncated)[1]

@@ -12,7 +12,7 @@ from .base import Experiment, register, write_table
 from .games import (MAX_EPISODE_S, METRICS, NETWORKS, TABLES, TIMING, by_game, game_key, game_label, game_order,
                     paper_reference, run_cell)
 from .metrics import return_pct, totals
-from .reporting import pyplot, report_folder, save_figure
+from .reporting import finite_mean, pyplot, report_folder, save_figure
 
 #: binary-gate runs of 100 balls per (table, network): the paper's 10 on its own game;
 #: 1 on our inlane table, whose balls last ~10x longer (kept for comparison with earlier reports)
@@ -37,11 +37,6 @@ def binary_cells(quick: bool, backend: str) -> list[dict]:
     return cells + [{"run": r, "seed": r, "episodes": 100, "backend": backend, "regime": "binary", "table": t,
                      "network": n, "loop": "tracked", "max_episode_s": MAX_EPISODE_S}
                     for r in range(BINARY_RUNS[t])]
-
-
-def _mean(rows, k):
-    vals = [r[k] for r in rows if isinstance(r.get(k), (int, float))]
-    return sum(vals) / len(vals) if vals else 0.0
 
 
 def _cap(rows: list[dict]) -> str:
@@ -188,9 +183,9 @@ def binary_report(rows: list[dict], out_dir: Path) -> str:
         "Spread over runs (the paper's nPA: one average over its 10 runs; its players' hit rates span "
         f"{ref['human_min']['hit_rate_pct']}-{ref['human_max']['hit_rate_pct']} %):", "", md_spread, "",
         *caveats,
-        f"Wall time per package (program.step): {_mean(rows, 'step_ms_mean'):.1f} ms mean, "
-        f"loop {_mean(rows, 'loop_ms_per_package'):.1f} ms per package; reaction "
-        f"{_mean(rows, 'reaction_ms_mean'):.1f} ms = measured mean package length + the configured network "
+        f"Wall time per package (program.step): {finite_mean([r.get('step_ms_mean') for r in rows]):.1f} ms mean, "
+        f"loop {finite_mean([r.get('loop_ms_per_package') for r in rows]):.1f} ms per package; reaction "
+        f"{finite_mean([r.get('reaction_ms_mean') for r in rows]):.1f} ms = measured mean package length + the configured network "
         "latency (summed synaptic delays; paper 21.7 ms).", "",
         f"![hits vs actions per episode]({fig.name})", "",
     ]

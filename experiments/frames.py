@@ -17,9 +17,8 @@ import math
 
 import numpy as np
 
-from snn_graph.atomic import savefig
 
-from .reporting import pyplot
+from .reporting import pyplot, save_figure
 
 
 def pseudo_frame(events: np.ndarray, shape=(128, 128), n_show: int | None = None) -> np.ndarray:
@@ -143,9 +142,7 @@ def cti_vs_aecp_figure(path, speeds=(100.0, 200.0, 400.0, 1000.0), dt_ms: float 
                 plt.imsave(os.path.join(frames_dir, f"{name.lower()}_{int(v)}.png"), img > 0, cmap="Greens_r")
     fig.suptitle(f"{n_show} positive events per pseudo-frame, {Display(refresh_hz).label} display: "
                  f"CTI dT={dt_ms:g} ms (top) vs AECP N={n_evt}, dTmax={dt_max_ms:g} ms (bottom)", fontsize=8)
-    fig.tight_layout()
-    savefig(fig, path, dpi=80)
-    plt.close(fig)
+    save_figure(fig, path, 80)
     return measures
 
 
@@ -183,9 +180,7 @@ def playfield_figure(path, regime: str = "solid", seed: int = 3, frames: int = 1
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.tight_layout()
-    savefig(fig, path, dpi=80)
-    plt.close(fig)
+    save_figure(fig, path, 80)
 
 
 def draw_table_check(table, events: np.ndarray, path, window_ms: float = 50.0, at_ms: float | None = None):
@@ -247,7 +242,5 @@ def draw_table_check(table, events: np.ndarray, path, window_ms: float = 50.0, a
     axes[1].set_title(f"input {n}x{n}: flippers lowered (dotted) and raised, {table.regime} strike regions "
                       f"s{table.size}", fontsize=8)
     fig.suptitle(f"table check: {table.name}", fontsize=9)
-    fig.tight_layout()
-    savefig(fig, path, dpi=90)
-    plt.close(fig)
+    save_figure(fig, path, 90)
     return path

@@ -18,11 +18,11 @@ from pathlib import Path
 from closed_loop.loop import ClosedLoop
 from closed_loop.policy import Capsule, Triangle
 from sim.render import FLIPPER, Renderer, Scene, View
-from snn_graph.atomic import atomic_open, savefig, write_text
+from snn_graph.atomic import atomic_open, write_text
 from snn_graph.cache import provenance
 
 from .base import write_table
-from .reporting import pyplot
+from .reporting import pyplot, save_figure
 
 ROW = ["backend", "regime", "size", "episodes", "hits", "misses", "actions", "bounces", "hit_rate", "miss_rate",
        "hits_per_episode", "actions_per_episode", "conversion_rate", "sim_s", "wall_s", "packages",
@@ -82,9 +82,7 @@ def game_picture(loop: ClosedLoop, path, window_s: float = 0.5) -> None:
     ax.set_ylim(y0 + size, y0)
     ax.set_title(f"{loop.regime} s{loop.size}, episode {ep}, t = {t0:.2f} s")
     ax.legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, 110)
 
 
 def write_game(loop: ClosedLoop, m: dict, out, video=None) -> None:

@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 
 from .base import compiled
+from .networks import NETWORK_NAMES as NETWORKS
 
 REFERENCE = Path(__file__).with_name("paper_reference.json")
 METRICS = ["hits", "misses", "actions", "bounces", "episodes", "hit_rate", "miss_rate", "hits_per_episode",
@@ -17,7 +18,6 @@ TIMING = ["sim_s", "wall_s", "packages", "step_ms_mean", "step_ms_p95", "loop_ms
           "command_delay_ms_mean", "seen_fraction", "geometric_hit_rate"]
 #: (table, network) pairs every closed-loop experiment runs; the paper's game first
 TABLES = ("upstream", "pinballsim")
-NETWORKS = ("paper", "lowlatency")
 #: game time after which a ball still in play ends as a timeout. The paper states none, and its balls drain
 #: after ~1.6 descents; ours are sent back up far more often, so without a limit a ball could stay in play
 #: indefinitely. 20 s keeps the full reproduction within its time budget (the binary gate on both networks).

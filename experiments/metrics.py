@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from snn_graph.connectors import wrap_deg
+
 from pinball_model.decode import WTA_DIRECTIONS, coarse_directions, readout_angles, winning_directions
 
 from .reporting import rounded
@@ -22,7 +24,7 @@ TRANSIENT_MS = 100.0  # angle readout: windows before this are the network filli
 # ------------------------------------------------------------------ statistics
 def ang_diff(a, b):
     """Unsigned angular distance (deg), elementwise."""
-    return np.abs((np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0)
+    return np.abs(wrap_deg(np.asarray(a) - np.asarray(b)))
 
 
 def zscore(a: np.ndarray) -> np.ndarray:

@@ -239,9 +239,9 @@ def read_input(args, graph, duration_ms):
     """The events of ``--input`` as the run takes them: from ``--from-us`` on (default: the recording's
     first event) with times counted from there, through ``--roi`` when given, and cut at the run's end;
     prints one line saying how many were used and from when."""
-    from events.files import describe, fit_to_input, read_events
+    from events.files import fit_to_input, read_events_and_info
 
-    events = read_events(args.input)
+    events, info = read_events_and_info(args.input)
     total = len(events)
     first = int(events["t"].min()) if total else 0
     last = int(events["t"].max()) if total else 0
@@ -257,7 +257,6 @@ def read_input(args, graph, duration_ms):
                              f"{len(sources)} input population(s) of shape(s) {[list(p.shape) for p in sources]}",
                              fix="crop the events with events.files.fit_to_input in Python (docs/event_files.md)")
         if total:
-            info = describe(args.input)
             size = info.sensor_size or (last + 1, last + 1)
             if info.size_source and info.size_source.startswith("inferred"):  # the events' extent, not a sensor
                 size = (max(size[0], roi[0] + roi[2]), max(size[1], roi[1] + roi[3]))

@@ -10,27 +10,12 @@ from __future__ import annotations
 
 import argparse
 
-#: top-level module -> the extra that installs it
-EXTRA_OF_MODULE = {
-    "torch": "torch", "numba": "torch", "llvmlite": "torch",
-    "brian2": "brian2", "Cython": "brian2",
-    "spynnaker": "spinnaker", "pyNN": "spinnaker",
-    "nir": "nir", "scipy": "nir",
-    "h5py": "events", "aedat": "events",
-    "serial": "live", "dv_processing": "live",
-    "dask": "sweeps", "distributed": "sweeps",
-    "pygame": "sim",
-    "imageio_ffmpeg": "video",
-}
-
+from snn_graph.errors import EXTRA_OF_MODULE, not_installed  # noqa: F401 - the table, re-exported
 
 def missing_extra(error: ModuleNotFoundError) -> str | None:
     """One line for a module of an extra that is not installed, or None for any other missing module."""
     top = (error.name or "").split(".")[0]
-    extra = EXTRA_OF_MODULE.get(top)
-    if extra is None:
-        return None
-    return f"{top} is not installed; it comes with the {extra} extra: pip install 'snn-compile[{extra}]'"
+    return f"{top} {not_installed(top)}" if top in EXTRA_OF_MODULE else None
 
 
 def version_line() -> str:

@@ -67,3 +67,32 @@ def suggest(word: str, choices) -> str:
     if close:
         return f"did you mean '{close[0]}'? Known: {known}"
     return f"known: {known}"
+
+
+#: top-level module -> the extra that installs it
+EXTRA_OF_MODULE = {
+    "torch": "torch", "numba": "torch", "llvmlite": "torch",
+    "brian2": "brian2", "Cython": "brian2",
+    "spynnaker": "spinnaker", "pyNN": "spinnaker",
+    "nir": "nir", "scipy": "nir",
+    "h5py": "events", "aedat": "events",
+    "serial": "live", "dv_processing": "live",
+    "dask": "sweeps", "distributed": "sweeps",
+    "pygame": "sim",
+    "imageio_ffmpeg": "video",
+}
+
+
+def not_installed(module: str) -> str:
+    """``is not installed; it comes with the X extra: pip install 'snn-compile[X]'`` for a module of an extra."""
+    extra = EXTRA_OF_MODULE[module]
+    return f"is not installed; it comes with the {extra} extra: pip install 'snn-compile[{extra}]'"
+
+
+def require(modules, what: str) -> None:
+    """A GraphError in one line when a module of an extra that ``what`` needs is not installed."""
+    import importlib.util
+
+    for m in modules:
+        if importlib.util.find_spec(m) is None:
+            raise GraphError(f"{what} needs {m}, which {not_installed(m)}")

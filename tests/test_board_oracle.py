@@ -215,8 +215,7 @@ def test_one_changed_rounding_in_the_mode_is_caught(monkeypatch, change):
     back in one place and the comparison with the board fails."""
     kind, name, replacement = CHANGES[change]
     monkeypatch.setattr(fp, name, replacement)
-    bad = [m for m in (compare_case(kind, seed) for seed in range(25)) if m]
-    assert bad, f"changing '{change}' went unnoticed"
+    assert any(compare_case(kind, seed) for seed in range(25)), f"changing '{change}' went unnoticed"
 
 
 def test_oracle_parameter_words_are_spynnakers_encoding():

@@ -14,18 +14,9 @@ from pinball_model.decode import (ball_position, ball_positions, coarse_directio
                                   winning_mfrs, wta_counts, wta_counts_by_window)
 from snn_graph import Recording
 
-POPS = ["input", "filter_map", "segment_map", "ds_0", "ds_45", "ds_90", "ds_135", "ds_180", "ds_225", "ds_270",
-        "ds_315", "ds_wta", "angle_readout"]
+from test_decoding import make_rec  # the sP network's populations with the given spikes
+
 SIZES = ds_sizes_for(3)
-
-
-def make_rec(spikes: dict, n_steps: int) -> Recording:
-    e = (np.zeros(0, np.int64), np.zeros(0, np.int64))
-    sp = {p: e for p in POPS}
-    for k, (t, i) in spikes.items():
-        order = np.lexsort((np.asarray(i), np.asarray(t)))
-        sp[k] = (np.asarray(t, np.int64)[order], np.asarray(i, np.int64)[order])
-    return Recording(1.0, 0, n_steps, sp)
 
 
 def per_window(rec: Recording, edges: np.ndarray) -> dict:

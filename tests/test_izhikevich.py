@@ -45,11 +45,11 @@ def test_the_step_is_the_boards_midpoint_rule(target, dt):
     m = Izhikevich(a=0.02, b=0.2, c=-50.0, d=2.0, i_offset=10.0)  # chattering: bursts, so 1.85 dt steps
     steps = int(300 / dt)
     want, trace = _board_c_by_hand(m.a, m.b, m.c, m.d, m.i_offset, m.v_init, m.u_init, dt, steps)
-    got = compile(_one_neuron(m, dt), target).run(None, steps * dt)
+    options = {"record_v": ["n"]} if target == "reference" else {}
+    got = compile(_one_neuron(m, dt), target, **options).run(None, steps * dt)
     assert len(want) > 10 and got.times("n").tolist() == want
     if target == "reference":
-        ref = compile(_one_neuron(m, dt), "reference", record_v=["n"]).run(None, steps * dt)
-        assert np.array_equal(ref.v["n"][:, 0], [v for v, _ in trace])
+        assert np.array_equal(got.v["n"][:, 0], [v for v, _ in trace])
 
 
 def _isis(model, i_offset=10.0, ms=1000.0):
@@ -132,29 +132,31 @@ def _engine_state(prog, name, r):
     return np.array(out)
 
 
-@pytest.mark.parametrize("dt", [1.0, 0.1])
-@pytest.mark.parametrize("duration", [23.0, 61.0, 137.0, 400.0])
-def test_every_exact_path_ends_in_the_references_state(duration, dt):
-    """Spike times can hide a port that rounds differently: v and u of every Izhikevich neuron of the
-    conformance graph (bias, both receptors, bursts) are the reference's, bit for bit, after runs that
-    end mid-burst and at the end (at rest the dynamics contract, and a rounding slip can fade), at dt 1
-    and at dt 0.1 (where h is not 1, so products with h round)."""
+@pytest.fixture(scope="module", params=[1.0, 0.1], ids=["dt1", "dt0.1"])
+def izh_paths(request):
+    """The conformance graph's Izhikevich regimes at one dt, compiled once for the reference and each exact
+    path (a run starts from a fresh state, so every duration reuses them)."""
     from backends.conformance import izhikevich_regimes
     from backends.reference.simulator import ReferenceProgram
 
     graph, events, _ = izhikevich_regimes()
-    graph = Graph(graph.populations, graph.projections, dt, f"izhikevich_dt{dt:g}")
+    graph = Graph(graph.populations, graph.projections, request.param, f"izhikevich_dt{request.param:g}")
+    return (graph, events, ReferenceProgram(graph), compile(graph, "torch", kernel="torch"),
+            compile(graph, "torch", kernel="engine"), compile(graph, "brian2"))
+
+
+@pytest.mark.parametrize("duration", [23.0, 61.0, 137.0, 400.0])
+def test_every_exact_path_ends_in_the_references_state(izh_paths, duration):
+    """Spike times can hide a port that rounds differently: v and u of every Izhikevich neuron of the
+    conformance graph (bias, both receptors, bursts) are the reference's, bit for bit, after runs that
+    end mid-burst and at the end (at rest the dynamics contract, and a rounding slip can fade), at dt 1
+    and at dt 0.1 (where h is not 1, so products with h round)."""
+    graph, events, ref, cells, eng, b2 = izh_paths
     names = [n for n, p in graph.populations.items() if p.model.kind == "Izhikevich"]
-    ref = ReferenceProgram(graph)
-    ref.run(events, duration)
+    for prog in (ref, cells, eng, b2):
+        prog.run(events, duration)
     want = {n: (ref.neurons[n].v, ref.neurons[n].u) for n in names}
     assert len(np.unique(np.concatenate([v for v, _ in want.values()]))) > 3  # not all at rest or at one state
-    cells = compile(graph, "torch", kernel="torch")
-    cells.run(events, duration)
-    eng = compile(graph, "torch", kernel="engine")
-    eng.run(events, duration)
-    b2 = compile(graph, "brian2")
-    b2.run(events, duration)
     for n in names:
         block = cells.block_of[n]
         got = {"cells": (block.state.v[0, block.slices[n]].numpy(), block.state.u[0, block.slices[n]].numpy()),

@@ -68,11 +68,13 @@ def test_every_module_the_cli_names_comes_with_the_extra_it_names():
 
     from snn_compile.extras import EXTRA_OF_MODULE
 
-    owner = {}
-    for dist in distributions():
-        for f in dist.files or ():
-            owner.setdefault(str(dist.locate_file(f)), _name(dist.metadata["Name"]))
     extras = _extras()
+    named = {pkg for pins in extras.values() for pkg in pins}
+    owner = {}  # installed file -> distribution, for the distributions the extras name
+    for dist in distributions():
+        if _name(dist.metadata["Name"]) in named:
+            for f in dist.files or ():
+                owner.setdefault(str(dist.locate_file(f)), _name(dist.metadata["Name"]))
     for module, extra in EXTRA_OF_MODULE.items():
         origin = importlib.util.find_spec(module).origin
         assert owner.get(origin) in extras[extra], (module, extra, owner.get(origin))
@@ -110,9 +112,9 @@ def test_the_demo_summary_sets_the_demo_beside_the_full_runs(tmp_path, capsys):
     import sys
 
     rows = {r["who"]: r for r in csv.DictReader((ROOT / "docs/reproduction/binary_gate/binary_gate_vs_humans.csv").open())}
-    like = next(v for k, v in rows.items() if "upstream table, paper network, 10 run" in k)
-    best = next(v for k, v in rows.items() if "upstream table, lowlatency network, tracked loop" in k)
-    paper = next(v for k, v in rows.items() if k.startswith("nPA (paper"))
+    like = rows["nPA (ours, torch, upstream table, paper network, 10 run(s), 1000 episodes)"]
+    best = rows["nPA (ours, torch, upstream table, lowlatency network, tracked loop, 10 run(s), 1000 episodes)"]
+    paper = rows["nPA (paper, SpiNNaker)"]
     for name, hits, actions in (("paper", 3, 8), ("best", 6, 8)):
         (tmp_path / name).mkdir()
         (tmp_path / name / "loop_metrics.json").write_text(json.dumps(

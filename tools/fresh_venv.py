@@ -78,13 +78,17 @@ def build_wheel(work: Path) -> Path:
     return wheel
 
 
-def make_env(path: Path, wheel: Path, constraints: Path, extras: str = "") -> Path:
-    """A venv with the wheel; its dependencies held to the versions of the tested lock (the running
-    environment's), so a new release upstream cannot change what this checks."""
+def make_env(path: Path, wheel: Path, constraints: Path, extras: str = "") -> tuple[Path, str]:
+    """A venv with the wheel, its dependencies held to the versions of the tested lock (the running
+    environment's), so a new release upstream cannot change what this checks; returns the venv and the
+    path of the pinball.yaml it installed."""
     venv.create(path, with_pip=True)
     py = path / "bin" / "python"
     sh([py, "-m", "pip", "install", "--quiet", "-c", constraints, f"{wheel}{extras}"])
-    return py
+    yaml = sh([py, "-c", "import pinball_model, pathlib; print(pathlib.Path(pinball_model.__file__).parent / "
+                         "'pinball.yaml')"], cwd=path).stdout.strip()
+    check(f"pinball.yaml comes from the installed wheel ({path.name})", yaml.startswith(str(path)), yaml)
+    return path, yaml
 
 
 def run_cli(env: Path, *args, cwd: Path, tool: str = "snn-compile"):
@@ -105,11 +109,7 @@ def main(argv=None) -> int:
         frozen = sh([sys.executable, "-m", "pip", "freeze", "--exclude-editable"]).stdout.splitlines()
         constraints.write_text("\n".join(line for line in frozen if "==" in line) + "\n")
         print("an empty venv, no extras")
-        py = make_env(work / "core", wheel, constraints)
-        env = work / "core"
-        yaml = sh([py, "-c", "import pinball_model, pathlib; print(pathlib.Path(pinball_model.__file__).parent / "
-                             "'pinball.yaml')"], cwd=work).stdout.strip()
-        check("pinball.yaml comes from the installed wheel", yaml.startswith(str(env)), yaml)
+        env, yaml = make_env(work / "core", wheel, constraints)
         run = run_cli(env, "--version", cwd=work)
         check("snn-compile --version", run.returncode == 0 and run.stdout.startswith("snn-compile "), run.stdout)
         run = run_cli(env, yaml, "--summary", cwd=work)
@@ -118,28 +118,21 @@ def main(argv=None) -> int:
         run = run_cli(env, yaml, "--target", "reference", "--duration", "10", "--no-progress", cwd=work)
         check("the reference target runs", run.returncode == 0 and "ran 10 ms on reference" in run.stdout,
               run.stderr[-500:])
-        for target, extra in (("brian2", "brian2"), ("torch", "torch")):
-            run = run_cli(env, yaml, "--target", target, "--duration", "5", cwd=work)
+        for flags, extra in ((("--target", "brian2", "--duration", "5"), "brian2"),
+                             (("--target", "torch", "--duration", "5"), "torch"),
+                             (("--target", "spinnaker", "--map"), "spinnaker"),
+                             (("--to-nir", work / "net.nir"), "nir")):
+            run = run_cli(env, yaml, *flags, cwd=work)
             err = run.stderr.strip()
-            check(f"--target {target} without its extra: exit 2, one line naming the extra",
+            check(f"{' '.join(map(str, flags[:2]))} without [{extra}]: exit 2, one line naming the extra",
                   run.returncode == 2 and f"pip install 'snn-compile[{extra}]'" in err and len(err.splitlines()) == 1,
                   f"exit {run.returncode}: {err[-800:]}")
-        run = run_cli(env, yaml, "--target", "spinnaker", "--map", cwd=work)
-        err = run.stderr.strip()
-        check("--target spinnaker --map without [spinnaker]: exit 2, one line naming the extra",
-              run.returncode == 2 and "pip install 'snn-compile[spinnaker]'" in err and len(err.splitlines()) == 1,
-              f"exit {run.returncode}: {err[-800:]}")
         run = run_cli(env, "loop", "--backend", "reference", "--episodes", "1", "--max-sim-s", "2", "--quiet",
                       "--out", work / "loop", cwd=work, tool="snn-pinball")
         check("a closed-loop game and its report on the core install", run.returncode == 0 and
               (work / "loop" / "report.md").is_file(), run.stderr[-800:])
-        run = run_cli(env, yaml, "--to-nir", work / "net.nir", cwd=work)
-        err = run.stderr.strip()
-        check("--to-nir without [nir]: exit 2, one line naming the extra", run.returncode == 2 and
-              "pip install 'snn-compile[nir]'" in err and len(err.splitlines()) == 1, f"exit {run.returncode}: {err[-800:]}")
         print("a second venv with [torch,nir]")
-        make_env(work / "torch_nir", wheel, constraints, "[torch,nir]")
-        env = work / "torch_nir"
+        env, yaml = make_env(work / "torch_nir", wheel, constraints, "[torch,nir]")
         run = run_cli(env, yaml, "--target", "torch", "--duration", "10", "--no-progress", cwd=work)
         check("the torch target runs", run.returncode == 0 and "ran 10 ms on torch" in run.stdout, run.stderr[-500:])
         small = work / "small.yaml"

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import functools
 import importlib.util
 import json
 import os
@@ -43,6 +44,7 @@ SETUP = ("make lava-env (Python 3.10 and lava-nc 0.10.0 in .venv-lava), or: pyth
 SEMANTICS = Path(__file__).resolve().parents[1] / "reference" / "semantics.py"
 
 
+@functools.lru_cache(maxsize=None)
 def models() -> tuple[str, ...]:
     """The Lava target's table of models: every kind with a rule in ``RULES`` of
     backends/reference/semantics.py runs in the floating-point ``Population`` process of

@@ -353,5 +353,8 @@ class FixedNeurons:
         self.refract[spiked] = c.T_refract
         # 3. synapse shaping: truncating decay (reaches exactly 0 by itself); a delta synapse empties
         for r in self.receptors:
-            self.I[r] = np.zeros(self.n, dtype=np.int64) if self.delta else (self.I[r] * c.decay[r]) >> 32
+            if self.delta:
+                self.I[r].fill(0)
+            else:
+                self.I[r] = (self.I[r] * c.decay[r]) >> 32
         return np.flatnonzero(spiked)

@@ -155,7 +155,8 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
         "projections": projections, "sources": sources, "record": neurons, "live_output": live_out,
         "live_ports": LIVE_PORTS,
     }
-    write_text(out / "network.json", json.dumps({**network, "written_by": provenance()}, indent=2) + "\n")
+    written_by = provenance()
+    write_text(out / "network.json", json.dumps({**network, "written_by": written_by}, indent=2) + "\n")
     script = out / script_name(graph)
     write_text(script, _SCRIPT.format(
         name=graph.name, n_neurons=f"{graph.n_neurons:,}", n_pops=len(graph.populations),
@@ -163,13 +164,13 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
         dt=_fmt(dt), sources=json.dumps(sources), record=neurons, live_out=live_out,
         ports=json.dumps(LIVE_PORTS), live_source=LIVE_SOURCE,
         populations="".join(pop_code), projections="\n".join(proj_code),
-        board_configured=inspect.getsource(board_configured).rstrip(), provenance=provenance(),
+        board_configured=inspect.getsource(board_configured).rstrip(), provenance=written_by,
     ))
     write_text(out / "spynnaker.cfg.template", _CFG)
     write_text(out / "README.md", _README.format(name=graph.name, script=script.name, **LIVE_PORTS,
                                                   live_out=", ".join(live_out),
                                                   sources=", ".join(sources), spynnaker=SPYNNAKER_VERSION,
-                                                  pynn=PYNN_VERSION, provenance=provenance()))
+                                                  pynn=PYNN_VERSION, provenance=written_by))
     return script
 
 

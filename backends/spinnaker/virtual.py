@@ -73,12 +73,9 @@ def shifts_from_report(report: dict, graph) -> dict[str, dict[str, int]]:
 
 def map_deployment(deploy_dir, timeout: float = 1800.0) -> dict:
     """Run the mapping in a subprocess; returns the report dictionary (see module doc)."""
-    from snn_graph.errors import GraphError
+    from snn_graph.errors import require
 
-    missing = [m for m in ("spynnaker", "pyNN") if importlib.util.find_spec(m) is None]
-    if missing:
-        raise GraphError(f"mapping on a virtual board needs {', '.join(missing)}, which is not installed; it comes "
-                         "with the spinnaker extra: pip install 'snn-compile[spinnaker]'")
+    require(("spynnaker", "pyNN"), "mapping on a virtual board")
     deploy_dir = Path(deploy_dir).resolve()
     out = deploy_dir / "virtual_map.npz"
     env = dict(os.environ, XDG_CONFIG_HOME=str(virtual_config()))

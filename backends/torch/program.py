@@ -46,7 +46,6 @@ KERNELS = ("auto", "engine", "cpu", "torch")
 
 @dataclass
 class _Block:
-    kind: str  # the row name of its models (backends/torch/models.py)
     pops: list  # population names, in order
     slices: dict  # name -> slice in the block
     n: int
@@ -54,6 +53,14 @@ class _Block:
     state: object = None
     receptors: tuple = ()
     model: object = None  # its row (backends/torch/models.py)
+
+    @property
+    def kind(self) -> str:
+        return self.model.name
+
+    @property
+    def tde(self) -> bool:  # the fused window kernel's TDE branch
+        return self.model.kernel == "TDE"
 
 
 @dataclass
@@ -146,8 +153,7 @@ class TorchProgram(Program):
                 for n in pops:
                     slices[n] = slice(start, start + g.populations[n].size)
                     start += g.populations[n].size
-                block = _Block(kind, pops, slices, start)
-                block.model = row
+                block = _Block(pops, slices, start, model=row)
                 block.receptors = g.populations[pops[0]].model.receptors
                 block.params = self._params(block)
                 blocks.append(block)
@@ -190,8 +196,7 @@ class TorchProgram(Program):
         n = block.n
         init = [t.numpy() for t in p.init] + [np.zeros(n, np_dtype)] * (3 - len(p.init))
         decay = [t.numpy() for t in p.decay] + [np.ones(n, np_dtype)] * (3 - len(p.decay))
-        tde = block.model.kernel == "TDE"
-        scaling = p.scaling_factor.numpy() if tde else np.zeros(n, np_dtype)
+        scaling = p.scaling_factor.numpy() if block.tde else np.zeros(n, np_dtype)
         R, v_rest, i_off, thr = p.R.numpy(), p.v_rest.numpy(), p.i_offset.numpy(), p.v_thresh.numpy()
         zero = np.zeros(n, np_dtype)
         rest = ((zero - zero) + i_off) * R + v_rest  # alpha with nothing arriving, in the working precision
@@ -444,7 +449,7 @@ class TorchProgram(Program):
                 buf[:M, :, b.slices[n]] = self.tail[n]
             st, p = b.state, b.params
             I = [t.numpy() for t in st.I] + [np.zeros((B, b.n), a["rest"].dtype)] * (3 - len(st.I))
-            tde = b.model.kernel == "TDE"
+            tde = b.tde
             m = st.m.numpy() if tde else np.zeros((B, b.n), a["rest"].dtype)
             trig_old = st.trig_old.numpy() if tde else m
             ins = [None if x is None else x.numpy() for x in inputs[id(b)]] + [None] * (3 - len(b.receptors))
