@@ -59,14 +59,18 @@ def target_flags() -> dict[str, tuple[list, str]]:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="snn-compile",
-        description="Compile a spiking network declared in YAML and run it on a backend.",
-        epilog=_targets_help() + ".  Example: snn-compile pinball_model/pinball.yaml --summary",
+        description="Compile a spiking network declared in YAML, NIR or a PyNN script and run it on a backend.",
+        epilog=_targets_help() + ".  Examples: snn-compile pinball_model/pinball.yaml --summary;  "
+                                 "snn-compile STUDY.py --target torch -- ARGS (a PyNN script, unchanged, with its "
+                                 "own arguments after --)",
     )
     ap.add_argument("--version", action=VersionAction,
                     help="print the version and the source fingerprint of the code that computes results, and exit")
     ap.add_argument("file", nargs="?",
-                    help="network YAML file (e.g. pinball_model/pinball.yaml) or a NIR file (.nir) written by "
-                         "snnTorch, Norse, Sinabs, Rockpool, Lava-DL or snn-compile")
+                    help="network YAML file (e.g. pinball_model/pinball.yaml), a NIR file (.nir) written by "
+                         "snnTorch, Norse, Sinabs, Rockpool, Lava-DL or snn-compile, or a PyNN script (.py) written "
+                         "for pyNN.spiNNaker, spynnaker.pyNN, pyNN.nest or pyNN.brian2, run unchanged on --target "
+                         "(docs/pynn.md)")
     ap.add_argument("--conformance", metavar="TARGET",
                     help="run the canonical conformance graphs (every model and connector, delays, recurrence, "
                          "the TDE latch, bursts at threshold, refractory edges, the flush) on TARGET against the "
@@ -149,7 +153,10 @@ def load_network(args):
 
 def main(argv=None) -> int:
     ap = build_parser()
-    args = ap.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    script_argv = argv[argv.index("--") + 1:] if "--" in argv else []  # a PyNN script's own arguments
+    args = ap.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
+    args.script_argv = script_argv
     for kind in limits.DEFAULTS:
         value = getattr(args, f"max_{kind}")
         if value is not None:
@@ -172,6 +179,10 @@ def _main(args, ap) -> int:
         ap.error("give a network FILE (or --conformance TARGET)")
     if args.target is not None and args.target not in TARGETS:
         compile(None, args.target)  # raises the error that lists the known targets
+    if args.script_argv and Path(args.file).suffix != ".py":
+        ap.error("arguments after -- belong to a PyNN script (.py)")
+    if Path(args.file).suffix == ".py":
+        return _script(args, ap)
     graph = load_network(args)
     if args.to_nir:
         from nir_io import write_nir
@@ -232,6 +243,55 @@ def _main(args, ap) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         rec.to_npz(out)
         print(f"wrote {out}")
+    return 0
+
+
+def _script(args, ap) -> int:
+    """A PyNN script, run unchanged on --target (default reference); then what the other flags ask of its network."""
+    from .pynn_command import run_script
+
+    if args.input or args.duration is not None or args.out:
+        ap.error("a PyNN script reads its own input and chooses its own duration and outputs: pass them after --")
+    target = args.target or "reference"
+    run_on = "reference" if target == "spinnaker" else target  # no board here: the script runs on the reference
+    options = {key: getattr(args, key) for key in target_flags() if getattr(args, key) is not None}
+    if args.no_progress and "progress" in TARGETS[run_on].option_names():
+        options["progress"] = False
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("ignore")
+        warnings.simplefilter("always", UserWarning)
+        ran = run_script(args.file, run_on, options, args.script_argv)
+    for w in caught:
+        if type(w.message) is UserWarning:
+            print(f"snn-compile: note: {w.message}", file=sys.stderr)
+    graph = ran.graph
+    print(f"ran {args.file} ({', '.join(dict.fromkeys(ran.imported))} answered by snn-compile) on {run_on}: "
+          f"{graph.n_neurons:,} neurons, {len(graph.projections)} projections, {ran.duration_ms:g} ms in "
+          f"{time.perf_counter() - t0:.2f} s")
+    if ran.exit_code:
+        print(f"snn-compile: the script exited with code {ran.exit_code}", file=sys.stderr)
+        return ran.exit_code
+    if args.summary:
+        print(summary(graph))
+    if args.dump:
+        from snn_graph import dump
+
+        dump(graph, args.dump)
+        print(f"wrote {args.dump}")
+    if args.to_nir:
+        from nir_io import write_nir
+
+        ng = write_nir(graph, args.to_nir, profile=args.nir_profile, extensions=args.nir_extensions)
+        print(f"wrote {args.to_nir} ({len(ng.nodes)} NIR nodes, {len(ng.edges)} edges, profile {args.nir_profile})")
+    if args.check:
+        from backends.equivalence import check_targets
+
+        return check_targets(graph, args.check.split(","), ran.events, max(ran.duration_ms, graph.dt),
+                             f"the script's own source spikes ({sum(len(e) for e in ran.events.values()):,})",
+                             progress=False if args.no_progress else None)
+    if target == "spinnaker" and (args.output_dir or args.map):
+        return _spinnaker(graph, args)
     return 0
 
 

@@ -73,7 +73,7 @@ def suggest(word: str, choices) -> str:
 EXTRA_OF_MODULE = {
     "torch": "torch", "numba": "torch", "llvmlite": "torch",
     "brian2": "brian2", "Cython": "brian2",
-    "spynnaker": "spinnaker", "pyNN": "spinnaker",
+    "spynnaker": "spinnaker", "pyNN": "pynn",
     "nir": "nir", "scipy": "nir",
     "h5py": "events", "aedat": "events",
     "serial": "live", "dv_processing": "live",

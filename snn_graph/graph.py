@@ -126,7 +126,11 @@ def _at(p: Projection, key: str) -> Location | None:
 
 @dataclass
 class Graph:
-    """Named populations and projections, plus ``dt`` (ms) and free metadata."""
+    """Named populations and projections, plus ``dt`` (ms) and free metadata.
+
+    ``metadata["allow_unreached"] = True`` lets a population that nothing drives stand (refused
+    otherwise, as a likely mistake in a YAML file); the PyNN front end sets it, since a script may
+    record a population at rest."""
 
     populations: dict[str, Population]
     projections: list[Projection]
@@ -216,6 +220,8 @@ class Graph:
                 f"projections form a cycle {' -> '.join(names + [names[0]])} that is not declared recurrent",
                 first.where, "add recurrent: true to the projection that closes the loop",
             )
+        if self.metadata.get("allow_unreached") is True:  # a PyNN script may declare a population nothing drives
+            return
         sources = [n for n, p in self.populations.items() if p.is_source]
         reach = set(sources)
         for s in sources:

@@ -18,8 +18,8 @@ os.environ.setdefault("HYPOTHESIS_STORAGE_DIRECTORY",
                       os.path.join(_OWN_CACHE or tempfile.gettempdir(), "hypothesis"))
 # What a test run may leave in the checkout: the build cache, bytecode, pytest's own cache, the environments.
 _MAY_CHANGE = {".git", ".venv", ".venv-lava", ".pytest_cache", "__pycache__", "mutants"}
-#: compiled code the tests build and keep: Brian2's, the board oracle's ARM binaries
-_BUILD_CACHES = {".cache/brian2", ".cache/board_oracle"}
+#: compiled code and downloads the tests build and keep: Brian2's, the board oracle's ARM binaries, PyNN's sdist
+_BUILD_CACHES = {".cache/brian2", ".cache/board_oracle", ".cache/pynn-0.13.0"}
 
 
 def _checkout_files() -> dict[str, tuple[int, int]]:

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: floor of each top-level package: data flows upwards, imports point downwards
 FLOORS = {
     "snn_graph": 0,
-    "backends": 1, "events": 1, "nir_io": 1,
+    "backends": 1, "events": 1, "nir_io": 1, "pynn_io": 1,
     "pinball_model": 2, "sim": 2,
     "closed_loop": 3,
     "experiments": 4,

@@ -551,10 +551,12 @@ def main(argv=None):
             "[Machine]\\nvirtual_board = True\\nversion = 5\\n\\n[Reports]\\n"
             f"default_report_file_path = {{cfg}}\\nmax_reports_kept = 2\\n")
         os.environ["XDG_CONFIG_HOME"] = str(cfg)
-    elif not board_configured():
+    import pyNN.spiNNaker as sim
+
+    stand_in = sim.__name__ != "pyNN.spiNNaker"  # another PyNN simulator answers (snn-compile runs it on any target)
+    if not args.virtual and not stand_in and not board_configured():
         sys.exit("no SpiNNaker board configured: copy spynnaker.cfg.template to ~/.spynnaker.cfg and set "
                  "machine_name (the board's IP address) or spalloc_server; or pass --virtual to only map the network")
-    import pyNN.spiNNaker as sim
 
     sim.setup(timestep=DT)
     spike_times = None
@@ -568,7 +570,7 @@ def main(argv=None):
         run_live(sim, pops, args.duration)
     else:
         sim.run(args.duration)
-        if args.virtual:
+        if args.virtual and not stand_in:
             print("mapped on a virtual SpiNN-5 board (nothing executed); reports in", HERE / ".virtual_board")
         else:
             write_spikes(pops, args.duration, args.out)

@@ -1,0 +1,143 @@
+"""PyNN's Projection over the front end's state: PyNN's own connectors decide the connections (with the
+script's seeded RNGs), and the projection keeps them as arrays — pre and post indices in its own pre and
+post (Population, PopulationView or Assembly), weight and delay per synapse — until the build turns
+them into IR projections between whole populations (:mod:`pynn_io.build`)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pyNN import common
+from pyNN.connectors import OneToOneConnector
+from pyNN.space import Space
+
+from . import simulator
+from .cells import StaticSynapse
+from .errors import PyNNError, Refused, script_line
+
+
+class Connection(common.Connection):
+    """One synapse, as ``Projection.__iter__`` and ``__getitem__`` give it."""
+
+    def __init__(self, projection, k):
+        self.projection, self.k = projection, k
+
+    @property
+    def presynaptic_index(self):
+        return int(self.projection._pre[self.k])
+
+    @property
+    def postsynaptic_index(self):
+        return int(self.projection._post[self.k])
+
+    @property
+    def weight(self):
+        return float(self.projection._weight[self.k])
+
+    @property
+    def delay(self):
+        return float(self.projection._delay[self.k])
+
+    def as_tuple(self, *names):
+        return tuple(getattr(self, n) for n in names)
+
+
+class Projection(common.Projection):
+    __doc__ = common.Projection.__doc__
+    _simulator = simulator
+    _static_synapse_class = StaticSynapse
+
+    def __init__(self, presynaptic_population, postsynaptic_population, connector, synapse_type=None,
+                 source=None, receptor_type=None, space=Space(), label=None):
+        state = simulator.state
+        if synapse_type is not None and not isinstance(synapse_type, StaticSynapse):
+            raise Refused(f"synapse type {type(synapse_type).__name__}: the IR's synapses are static",
+                          fix="use sim.StaticSynapse(weight=..., delay=...)")
+        receptors = postsynaptic_population.receptor_types
+        if receptor_type not in (None, "default") and receptor_type not in receptors:
+            raise PyNNError(f"receptor {receptor_type!r} does not exist on {postsynaptic_population.label!r} "
+                            f"({postsynaptic_population.celltype})" if hasattr(postsynaptic_population, "celltype")
+                            else f"receptor {receptor_type!r} does not exist on {postsynaptic_population.label!r}",
+                            fix=f"its receptors are: {', '.join(receptors) or 'none (a spike source)'}")
+        if source not in (None, "spikes"):
+            raise Refused(f"projection source {source!r}: only spikes are transmitted", fix="leave source unset")
+        state.declare("creating a projection")
+        self._where = script_line()
+        chunks = {"pre": [], "post": [], "weight": [], "delay": []}
+        self._chunks = chunks
+        common.Projection.__init__(self, presynaptic_population, postsynaptic_population, connector,
+                                   synapse_type, source, receptor_type, space, label)
+        if isinstance(connector, OneToOneConnector) and self.pre.size == self.post.size == 1:
+            self._connect_one_to_one()  # PyNN 0.13.0's OneToOneConnector fails on 1 -> 1 with numpy >= 2.1
+        else:
+            connector.connect(self)
+        self._pre, self._post, self._weight, self._delay = (
+            np.concatenate(chunks[k]) if chunks[k] else np.zeros(0, np.int64 if k in ("pre", "post") else float)
+            for k in ("pre", "post", "weight", "delay"))
+        del self._chunks
+        self._check_weights()
+        state.projections.append(self)
+
+    def _convergent_connect(self, presynaptic_indices, postsynaptic_index, location_selector=None,
+                            **connection_parameters):
+        if location_selector is not None:
+            raise Refused("a location_selector: multicompartment neurons are not modelled",
+                          fix="connect point neurons")
+        pre = np.asarray(presynaptic_indices, dtype=np.int64).reshape(-1)
+        n = len(pre)
+        chunks = self._chunks
+        chunks["pre"].append(pre)
+        chunks["post"].append(np.full(n, int(postsynaptic_index), dtype=np.int64))
+        for k in ("weight", "delay"):
+            chunks[k].append(np.broadcast_to(np.asarray(connection_parameters[k], dtype=np.float64), (n,)).copy())
+
+    def _connect_one_to_one(self):
+        space = self.synapse_type.native_parameters
+        space.shape = (1, 1)
+        space.evaluate(simplify=True)
+        self._convergent_connect(np.zeros(1, np.int64), 0, **{k: np.ravel(v)[0] for k, v in space.items()})
+
+    def _check_weights(self):
+        w = self._weight
+        if not np.isfinite(w).all():
+            raise PyNNError(f"projection {self.label!r}: weights must be finite numbers", fix="check the weights")
+        if (w < 0).any() and (w > 0).any():
+            raise PyNNError(f"projection {self.label!r}: weights of both signs",
+                            fix="split it into an excitatory and an inhibitory projection")
+        if (w < 0).any() and not self.receptor_type.startswith("inhibitory"):
+            raise PyNNError(f"projection {self.label!r}: negative weights onto the {self.receptor_type!r} receptor",
+                            fix="weights are magnitudes; inhibition is receptor_type='inhibitory'")
+
+    def __len__(self):
+        return len(self._pre)
+
+    def __getitem__(self, i):
+        return Connection(self, i)
+
+    @property
+    def connections(self):
+        return [Connection(self, k) for k in range(len(self))]
+
+    def _set_attributes(self, parameter_space):
+        simulator.state.declare(f"setting {', '.join(parameter_space.keys())} of projection {self.label!r}")
+        parameter_space.evaluate(mask=(slice(None), slice(None)))
+        for name, value in parameter_space.items():
+            if name not in ("weight", "delay"):
+                raise Refused(f"projection attribute {name!r}: static synapses have weight and delay only",
+                              fix="set weight or delay")
+            full = np.broadcast_to(np.asarray(value, dtype=np.float64), (self.pre.size, self.post.size))
+            values = full[self._pre, self._post]
+            keep = ~np.isnan(values)
+            target = self._weight if name == "weight" else self._delay
+            target[keep] = values[keep]
+        self._check_weights()
+
+    def _get_attributes_as_arrays(self, names, multiple_synapses="sum"):
+        op = common.Projection.MULTI_SYNAPSE_OPERATIONS[multiple_synapses]
+        out = []
+        for name in names:
+            name = name[:-1] if name.endswith("s") else name
+            values = np.full((self.pre.size, self.post.size), np.nan)
+            for i, j, v in zip(self._pre, self._post, self._weight if name == "weight" else self._delay):
+                values[i, j] = v if np.isnan(values[i, j]) else op(values[i, j], v)
+            out.append(values)
+        return out

@@ -1,0 +1,119 @@
+"""The front end's simulator state: what the script has declared, and the program that runs it.
+
+The script's calls build populations and projections here; the first ``run()`` turns them into one IR
+graph (:mod:`pynn_io.build`) and hands it to ``state.compiler`` — ``backends.compile``, set by the face
+``snn_compile.pynn``, since this floor knows no backend. The network may change whenever the clock is
+at 0 (before the first run, or after ``reset()``): the next run compiles it again. A change while the
+simulation has advanced is refused, since a compiled program's parameters are fixed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pyNN import common
+
+from .errors import PyNNError
+
+name = "snn-compile"
+
+
+class ID(int, common.IDMixin):
+    def __init__(self, n):
+        int.__init__(n)
+        common.IDMixin.__init__(self)
+
+
+class State(common.control.BaseState):
+    """The declared network, the clock, the compiled program and what it has recorded so far."""
+
+    def __init__(self):
+        super().__init__()
+        self.mpi_rank, self.num_processes = 0, 1
+        self.compiler = None  # (graph, target, **options) -> Program; set by snn_compile.pynn
+        self.builder = None  # state -> None: builds the graph and compiles it (pynn_io.build.compile_state)
+        self.target_default = None  # (target, options) a command line imposes on the script's setup()
+        self.target, self.options = "reference", {}
+        self.dt = 0.1
+        self.min_delay = self.max_delay = "auto"
+        self.seed = 0
+        self.name = "pynn_network"
+        #: whose meanings a script's calls have where PyNN's and sPyNNaker's differ (docs/pynn.md):
+        #: "spynnaker" (the default; the studies to port) or "pynn" (a pyNN.nest / brian2 / neuron script)
+        self.dialect = self.default_dialect = "spynnaker"
+        self.segment_counter = -1
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the network (``setup()`` and ``end()``)."""
+        self.populations, self.projections = [], []
+        self.recorders = set()
+        self.write_on_end = []
+        self.id_counter = 0
+        self.horizon = 0  # the most steps any segment has run since the network was compiled
+        self.program = self.graph = self.plan = None
+        self.changed = True
+        self.sources_changed = False  # a spike source's times changed: the plan reads them again
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to t = 0, a new segment; the network as declared (it compiles again if it changed)."""
+        self.running = False
+        self.t = 0.0
+        self.t_start = 0
+        self.segment_counter += 1
+        self.spikes: dict = {}  # population -> list of (steps, indices) per run() call of this segment
+        self.v: dict = {}  # population -> list of (steps x neurons) arrays
+        self.v_start: dict = {}  # population -> v where its recorded trace starts (after get_data(clear=True))
+        if self.program is not None:
+            self.program.reset()
+        if self.plan is not None:
+            self.plan.rewind()
+
+    def declare(self, what: str) -> None:
+        """Note a change to the network; refused once the simulation has advanced."""
+        if self.t > 0:
+            raise PyNNError(f"{what} after run(): the network is compiled for its target and fixed while it "
+                            f"runs (now at t = {self.t:g} ms)",
+                            fix="make the change before the first run(), or call reset() first")
+        self.changed = True
+
+    def unique_name(self, label: str) -> str:
+        """The label, or the label with ``_2``, ``_3``, ... where an earlier population has it."""
+        taken = {p._ir_name for p in self.populations}
+        name, k = label, 1
+        while name in taken:
+            k += 1
+            name = f"{label}_{k}"
+        return name
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.t / self.dt))
+
+    def run_until(self, tstop: float) -> None:
+        n = (tstop - self.t) / self.dt
+        n_steps = int(round(n))
+        if abs(n - n_steps) > 1e-6:
+            raise PyNNError(f"run until {tstop:g} ms is not a whole number of steps of dt = {self.dt:g} ms "
+                            f"from t = {self.t:g} ms", fix=f"run for a multiple of {self.dt:g} ms")
+        if self.changed or self.program is None:
+            self.builder(self)
+        elif self.sources_changed:
+            self.plan.read_arrays(self.populations)
+        self.sources_changed = False
+        if n_steps > 0:
+            events = self.plan.events(self.steps, self.steps + n_steps)
+            rec = self.program.step(events, n_steps * self.dt)
+            for pop, (steps, idx) in rec.spikes.items():
+                self.spikes.setdefault(pop, []).append((np.asarray(steps), np.asarray(idx)))
+            for pop, v in rec.v.items():
+                self.v.setdefault(pop, []).append(np.asarray(v, dtype=np.float64))
+        self.t = (self.steps + n_steps) * self.dt
+        self.horizon = max(self.horizon, self.steps)
+        self.running = True
+
+    def run(self, simtime: float) -> None:
+        self.run_until(self.t + simtime)
+
+
+state = State()

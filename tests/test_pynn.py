@@ -1,0 +1,355 @@
+"""The PyNN front end (pynn_io, snn_compile.pynn, snn-compile STUDY.py).
+
+Expectations come from outside the front end: a hand calculation of sPyNNaker's discretisation,
+graphs written by hand, pyNN.nest (the same connectors' lists, the neo layout it gives), the
+SpiNNaker deployment of a known graph read back, and PyNN's own error classes.
+"""
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+from pyNN.core import IndexBasedExpression
+
+import snn_compile.pynn as sim
+from backends import compile
+from backends.conformance import CASES
+from pinball_model import PINBALL_YAML
+from pynn_io import Refused
+from snn_compile.cli import main
+from snn_compile.pynn_command import _answered_imports, run_script
+from snn_graph import GraphError, Recording, load, loads
+
+
+def _one_spike_script(target="reference", **options):
+    sim.setup(timestep=1.0, target=target, **options)
+    src = sim.Population(1, sim.SpikeSourceArray(spike_times=[[3.0, 4.0]]), label="src")
+    cells = sim.Population(2, sim.IF_curr_exp(tau_m=10.0, cm=0.5, v_rest=-60.0, v_reset=-70.0, v_thresh=-59.0,
+                                              tau_syn_E=4.0, tau_refrac=2.0), initial_values={"v": -61.0},
+                           label="cells")
+    sim.Projection(src, cells, sim.FromListConnector([(0, 0, 0.3, 1.0), (0, 1, 0.05, 2.0)]), sim.StaticSynapse())
+    cells.record(["spikes", "v"])
+    return cells
+
+
+def _hand_lif(weights_at: dict, n_steps: int, dt=1.0, tau_m=10.0, cm=0.5, v_rest=-60.0, v_reset=-70.0,
+              v_thresh=-59.0, tau_syn=4.0, t_ref=2, v0=-61.0):
+    """sPyNNaker's IF_curr_exp step written out: I += w * init at arrival; the closed form; then I decays."""
+    decay, init = math.exp(-dt / tau_syn), (tau_syn / dt) * (1 - math.exp(-dt / tau_syn))
+    exp_tc, R = math.exp(-dt / tau_m), tau_m / cm
+    v, i_syn, refract, vs, spikes = v0, 0.0, 0, [v0], []
+    for step in range(n_steps):
+        i_syn += weights_at.get(step, 0.0) * init
+        if refract <= 0:
+            alpha = i_syn * R + v_rest
+            v = alpha - exp_tc * (alpha - v)
+        else:
+            refract -= 1
+        if v >= v_thresh:
+            spikes.append(step * dt)
+            v, refract = v_reset, t_ref
+        vs.append(v)
+        i_syn *= decay
+    return np.array(vs), spikes
+
+
+def test_membrane_and_spikes_follow_the_hand_calculation():
+    cells = _one_spike_script()
+    sim.run(20.0)
+    seg = cells.get_data().segments[0]
+    v = np.asarray(seg.analogsignals[0].magnitude)
+    # source spikes at 3 and 4 ms; delays 1 and 2 steps -> arrivals at steps 4, 5 (cell 0) and 5, 6 (cell 1)
+    for k, (w, d) in enumerate(((0.3, 1), (0.05, 2))):
+        want_v, want_spikes = _hand_lif({3 + d: w, 4 + d: w}, 20)
+        np.testing.assert_allclose(v[:, k], want_v, rtol=0, atol=1e-12)
+        assert list(seg.spiketrains[k].magnitude) == want_spikes
+    assert len(seg.spiketrains[0]) == 1 and len(seg.spiketrains[1]) == 0  # the case means something
+    assert str(seg.analogsignals[0].units.dimensionality) == "mV" and seg.analogsignals[0].shape == (21, 2)
+
+
+def test_runs_continue_and_reset_starts_an_identical_segment():
+    cells = _one_spike_script()
+    sim.run(7.0)
+    sim.run(13.0)
+    assert sim.get_current_time() == 20.0
+    sim.reset()
+    sim.run(20.0)
+    block = cells.get_data()
+    assert len(block.segments) == 2
+    a, b = (np.asarray(s.analogsignals[0].magnitude) for s in block.segments)
+    want_v, _ = _hand_lif({4: 0.3, 5: 0.3}, 20)
+    np.testing.assert_allclose(a[:, 0], want_v, atol=1e-12)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_the_front_end_builds_the_graph_written_by_hand():
+    """A TDE and a delta cell through sPyNNaker's names give the spikes of the same network written in YAML."""
+    sim.setup(timestep=0.5)
+    fac = sim.Population(1, sim.SpikeSourceArray(spike_times=[2.0, 30.0]), label="fac")
+    trig = sim.Population(1, sim.SpikeSourceArray(spike_times=[6.0, 31.0]), label="trig")
+    tde = sim.Population(1, sim.extra_models.IF_curr_exp_sEMD(tau_syn_E=20.0, tau_syn_E2=4.0, scaling_factor=2.0,
+                                                               v_thresh=-64.0), label="tde")
+    delta = sim.Population(1, sim.IF_curr_delta(tau_m=8.0, v_thresh=-63.0), label="delta")
+    sim.Projection(fac, tde, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=1.0),
+                   receptor_type="excitatory")
+    sim.Projection(trig, tde, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=1.0),
+                   receptor_type="excitatory2")
+    # sPyNNaker's IF_curr_delta weight adds weight/dt nA to the closed form: 1.0 here moves v by 1 / (init dt)
+    sim.Projection(tde, delta, sim.OneToOneConnector(), sim.StaticSynapse(weight=1.0, delay=1.5))
+    tde.record("spikes")
+    delta.record("spikes")
+    sim.run(60.0)
+    got = {p.label: [list(t.magnitude) for t in p.get_data().segments[0].spiketrains] for p in (tde, delta)}
+    init = 1.0 / ((1 - math.exp(-0.5 / 8.0)) * 8.0)
+    graph = loads(textwrap.dedent(f"""
+        dt: 0.5
+        populations:
+          fac: {{shape: [1], model: SpikeSource}}
+          trig: {{shape: [1], model: SpikeSource}}
+          tde: {{shape: [1], model: TDE, params: {{tau_syn_E: 20.0, tau_syn_E2: 4.0, scaling_factor: 2.0,
+                 v_thresh: -64.0, v_init: -65.0}}}}
+          delta: {{shape: [1], model: DeltaLIF, params: {{tau_m: 8.0, v_thresh: -63.0, v_init: -65.0}}}}
+        projections:
+          - {{pre: fac, post: tde, connector: {{type: OneToOne}}, receptor: facilitation, weight: 1.0, delay: 1.0}}
+          - {{pre: trig, post: tde, connector: {{type: OneToOne}}, receptor: trigger, weight: 1.0, delay: 1.0}}
+          - {{pre: tde, post: delta, connector: {{type: OneToOne}}, weight: {1.0 / (init * 0.5)!r}, delay: 1.5}}
+        """))
+    from snn_graph import make_events
+
+    ev = {"fac": make_events([0, 0], [0, 0], [2000, 30000], [1, 1]),
+          "trig": make_events([0, 0], [0, 0], [6000, 31000], [1, 1])}
+    rec = compile(graph, "reference").run(ev, 60.0)
+    want = {p: [list(rec.spikes[p][0] * 0.5)] for p in ("tde", "delta")}
+    assert got == want and len(want["tde"][0]) >= 2 and len(want["delta"][0]) >= 1
+
+
+@pytest.fixture(scope="module")
+def nest():
+    return pytest.importorskip("pyNN.nest")
+
+
+class _EveryThird(IndexBasedExpression):
+    def __call__(self, i, j):
+        return ((i + j) % 3 == 0).astype(float)
+
+
+def _connector_lists(module, **setup):
+    from pyNN.random import NumpyRNG, RandomDistribution
+
+    module.setup(timestep=0.1, **setup)
+    a = module.Population(30, module.IF_curr_exp(), label="a")
+    b = module.Population(20, module.IF_curr_exp(), label="b")
+    rng = NumpyRNG(seed=7)
+    conns = [module.FixedProbabilityConnector(0.2, rng=rng), module.FixedNumberPreConnector(4, rng=rng),
+             module.FixedNumberPostConnector(3, rng=rng), module.FixedTotalNumberConnector(50, rng=rng),
+             module.DistanceDependentProbabilityConnector("exp(-d/5)", rng=rng), module.AllToAllConnector(),
+             module.ArrayConnector(np.arange(600).reshape(30, 20) % 7 == 0),
+             module.IndexBasedProbabilityConnector(_EveryThird(), rng=rng)]
+    out = []
+    for c in conns:
+        w = RandomDistribution("uniform", (0.1, 0.5), rng=rng)
+        prj = module.Projection(a, b, c, module.StaticSynapse(weight=w, delay=0.5))
+        out.append(sorted(map(tuple, np.round(np.array(prj.get(["weight", "delay"], format="list")), 12))))
+    out.append(len(module.Projection(a[5:15], b[::2], module.OneToOneConnector(), module.StaticSynapse(weight=1.0))))
+    return out
+
+
+def test_connectors_give_the_connections_pyNN_nest_gives(nest):
+    ours = _connector_lists(sim)
+    theirs = _connector_lists(nest)
+    assert all(len(x) > 0 for x in ours[:-1]) and ours[-1] == 10
+    assert ours == theirs
+
+
+def _neo_layout(module, **setup):
+    module.setup(timestep=1.0, **setup)
+    src = module.Population(2, module.SpikeSourceArray(spike_times=[[2.0, 5.0], [7.0]]), label="src")
+    cells = module.Population(3, module.IF_curr_exp(tau_m=10.0), label="cells")
+    module.Projection(src, cells, module.AllToAllConnector(), module.StaticSynapse(weight=5.0, delay=1.0))
+    cells.record(["spikes", "v"])
+    module.run(20.0)
+    seg = cells.get_data().segments[0]
+    st, sig = seg.spiketrains[0], seg.analogsignals[0]
+    out = {"trains": len(seg.spiketrains), "train_keys": sorted(st.annotations), "t_stop": float(st.t_stop),
+           "t_units": str(st.units.dimensionality), "sig_shape": sig.shape, "sig_units": str(sig.units.dimensionality),
+           "sig_name": sig.name, "sig_keys": sorted(sig.annotations), "period": float(sig.sampling_period),
+           "array_keys": sorted(sig.array_annotations)}
+    module.end()
+    return out
+
+
+def test_neo_output_has_pyNN_nests_layout(nest):
+    assert _neo_layout(sim) == _neo_layout(nest, spike_precision="on_grid")
+
+
+def test_same_spikes_on_every_exact_target_with_poisson_sources():
+    counts = {}
+    for target in ("reference", "torch", "brian2"):
+        sim.setup(timestep=1.0, target=target, seed=3)
+        stim = sim.Population(8, sim.SpikeSourcePoisson(rate=80.0), label="stim")
+        cells = sim.Population(5, sim.IF_curr_exp(), label="cells")
+        sim.Projection(stim, cells, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.8))
+        cells.record("spikes")
+        stim.record("spikes")
+        sim.run(200.0)
+        counts[target] = [[list(t.magnitude) for t in p.get_data().segments[0].spiketrains] for p in (stim, cells)]
+    n_stim = sum(map(len, counts["reference"][0]))
+    assert 8 * 200 * 0.08 * 0.7 < n_stim < 8 * 200 * 0.08 * 1.3  # 80 Hz for 200 ms
+    assert sum(map(len, counts["reference"][1])) > 0
+    assert counts["reference"] == counts["torch"] == counts["brian2"]
+
+
+def test_refusals_name_the_feature_and_the_line():
+    sim.setup()
+    with pytest.raises(Refused, match="IF_cond_exp is not supported") as e:
+        sim.IF_cond_exp()
+    assert e.value.where.file == __file__
+    with pytest.raises(Refused, match="TsodyksMarkramSynapse"):
+        sim.TsodyksMarkramSynapse()
+    with pytest.raises(Refused, match="current sources"):
+        sim.DCSource(amplitude=1.0)
+    with pytest.raises(Refused, match="recording 'u'"):
+        sim.Population(2, sim.Izhikevich()).record("u")
+    cells = sim.Population(4, sim.IF_curr_exp(), label="cells")
+    cells.set(tau_m=np.array([10.0, 20.0, 10.0, 10.0]))
+    cells.record("spikes")
+    with pytest.raises(Refused, match="tau_m varies across its neurons"):
+        sim.run(1.0)
+
+
+def test_changes_after_run_are_refused_and_allowed_after_reset():
+    cells = _one_spike_script()
+    sim.run(10.0)
+    with pytest.raises(GraphError, match="after run"):
+        cells.set(tau_m=5.0)
+    sim.reset()
+    cells.set(i_offset=5.0)  # at t = 0 the network compiles again: the cells now fire on their own
+    sim.run(5.0)
+    assert len(cells.get_data().segments[-1].spiketrains[0]) > 0
+
+
+def _script(tmp_path, body: str, name="study.py"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(body))
+    return path
+
+
+@pytest.mark.parametrize("line, body, message", [
+    (4, """\
+        import pyNN.spiNNaker as sim
+        sim.setup(timestep=1.0)
+        a = sim.Population(3, sim.SpikeSourceArray(spike_times=[1.0]))
+        b = sim.Population(3, sim.IF_curr_exp(tau_x=3.0))
+        """, "NonExistentParameterError"),
+    (5, """\
+        import pyNN.spiNNaker as sim
+        sim.setup(timestep=1.0)
+        a = sim.Population(3, sim.SpikeSourceArray(spike_times=[1.0]))
+        b = sim.Population(3, sim.IF_curr_exp())
+        sim.Projection(a, b, sim.OneToOneConnector(), receptor_type="excitatory2")
+        """, "receptor 'excitatory2' does not exist"),
+    (3, """\
+        import pyNN.nest as sim
+        sim.setup(timestep=0.1)
+        b = sim.Population(3, sim.IF_cond_exp())
+        """, "IF_cond_exp is not supported"),
+    (3, """\
+        import spynnaker.pyNN as sim
+        sim.setup(timestep=1.0)
+        b = sim.Population(50, sim.IF_curr_exp())
+        sim.run(1.0)
+        """, "more than the limit"),
+    (4, """\
+        import pyNN.spiNNaker as sim
+        sim.setup(timestep=1.0)
+        b = sim.Population(3, sim.IF_curr_exp())
+        raise RuntimeError("the study's own bug")
+        """, "RuntimeError: the study's own bug"),
+])
+def test_bad_scripts_exit_2_at_their_line_and_write_nothing(tmp_path, capsys, monkeypatch, line, body, message):
+    monkeypatch.setenv("SNN_COMPILE_MAX_NEURONS", "20")  # --max-neurons sets it; put back after the test
+    script = _script(tmp_path, body)
+    out = tmp_path / "net.yaml"
+    assert main([str(script), "--dump", str(out), "--max-neurons", "20"]) == 2
+    err = capsys.readouterr().err
+    assert f"{script}:{line}:" in err and message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_script_runs_unchanged_and_its_network_is_dumped_and_checked(tmp_path, capsys):
+    script = _script(tmp_path, """\
+        import sys
+        import pyNN.spiNNaker as sim
+        from pyNN.random import NumpyRNG
+        sim.setup(timestep=1.0)
+        rng = NumpyRNG(seed=1)
+        stim = sim.Population(10, sim.SpikeSourcePoisson(rate=100.0), label="stim")
+        cells = sim.Population(6, sim.IF_curr_exp(), label="cells")
+        sim.Projection(stim, cells, sim.FixedProbabilityConnector(0.5, rng=rng), sim.StaticSynapse(weight=1.5))
+        cells.record("spikes")
+        sim.run(float(sys.argv[1]))
+        open(sys.argv[2], "w").write(str(sum(map(len, cells.get_data().segments[0].spiketrains))))
+        sim.end()
+        """)
+    out, count = tmp_path / "net.yaml", tmp_path / "count.txt"
+    assert main([str(script), "--target", "torch", "--dump", str(out), "--check", "reference,torch,brian2",
+                 "--", "100", str(count)]) == 0
+    text = capsys.readouterr().out
+    assert "pyNN.spiNNaker answered by snn-compile) on torch" in text and "spike-identical" in text
+    graph = load(out)
+    assert [p.size for p in graph.populations.values()] == [10, 6] and int(count.read_text()) > 0
+
+
+def _deployment_spikes(graph, events, duration, out_dir):
+    """The SpiNNaker deployment of ``graph`` built by the front end (its own build() and spike_times), run."""
+    import runpy
+
+    compile(graph, "spinnaker").write(out_dir)
+    script = next(out_dir.glob("run_*.py"))
+    with _answered_imports(sim):
+        mod = runpy.run_path(str(script), run_name="deployment")
+        streams = events if isinstance(events, dict) else {name: events for name in mod["SOURCES"]}
+        cols = {n: {f: e[f] for f in "xytp"} for n, e in streams.items()}
+        spike_times = {n: mod["spike_times_from_events"](cols[n], n, duration) for n in mod["SOURCES"] if n in cols}
+        sim.setup(timestep=mod["DT"])
+        pops, _ = mod["build"](sim, spike_times)
+        for p in pops.values():
+            p.record("spikes")
+        sim.run(duration)
+    return {name: p.get_data().segments[0].spiketrains for name, p in pops.items()}, mod["DT"]
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: c.name)
+def test_the_deployment_read_back_is_the_graph(case, tmp_path):
+    """Every conformance graph: its SpiNNaker deployment, read back through the front end, has the graph's spikes."""
+    graph, events, duration = case.build()
+    ref = compile(graph, "reference").run(events, duration)
+    back, dt = _deployment_spikes(graph, events, duration, tmp_path)
+    for name, trains in back.items():
+        steps = np.concatenate([np.rint(np.asarray(t.magnitude) / dt) for t in trains]).astype(np.int64)
+        idx = np.concatenate([np.full(len(t), k) for k, t in enumerate(trains)])
+        order = np.lexsort((idx, steps))
+        assert np.array_equal(steps[order], ref.spikes[name][0]) and np.array_equal(idx[order], ref.spikes[name][1]), name
+    assert sum(len(ref.spikes[p][0]) for p in back) > 0
+
+
+def test_the_pinball_deployment_runs_unchanged_and_matches_the_yaml(tmp_path, capsys):
+    from events.synthetic import moving_disc
+
+    graph = load(PINBALL_YAML)
+    ev, _ = moving_disc(45, 500)
+    ev = ev[ev["t"] < 120_000]
+    np.save(tmp_path / "ev.npy", ev)
+    want = compile(graph, "reference").run(ev, 120.0)
+    compile(graph, "spinnaker").write(tmp_path / "dep")
+    for target in ("reference", "torch"):
+        out = tmp_path / f"{target}.npz"
+        assert main([str(tmp_path / "dep" / "run_pinball.py"), "--target", target, "--",
+                     "--input", str(tmp_path / "ev.npy"), "--duration", "120", "--out", str(out)]) == 0
+        got = Recording.from_npz(out)
+        assert set(got.spikes) == set(graph.populations) - {"input"}
+        for name in got.spikes:
+            assert np.array_equal(got.spikes[name][0], want.spikes[name][0]), (target, name)
+            assert np.array_equal(got.spikes[name][1], want.spikes[name][1]), (target, name)
+    assert "pyNN.spiNNaker answered by snn-compile" in capsys.readouterr().out
