@@ -6,7 +6,7 @@ DESIGN.md where ports go wrong: every connector, per-synapse delays, recurrence 
 the TDE latch (arming, no recapture, deafness until the flush, re-arming), neurons bursting
 every step at threshold drive, refractory edges (fractional tau_refrac, inputs arriving during
 it), currents decaying to the flush, DeltaLIF jumps, polarity channels and Sparse weights, the
-Izhikevich regimes.
+Izhikevich regimes, neurons of one population starting apart, conductance inputs, injected currents.
 """
 
 from __future__ import annotations
@@ -17,9 +17,10 @@ from typing import Callable
 
 import numpy as np
 
-from snn_graph import (LIF, TDE, AllToAll, Conv2d, DeltaLIF, FromList, GaussianAngular, Graph, Izhikevich,
+from snn_graph import (LIF, TDE, AllToAll, CondLIF, Conv2d, DeltaLIF, FromList, GaussianAngular, Graph, Izhikevich,
                        LateralInhibition,
-                       Neighbour, OneToOne, Population, PopulationToOne, Projection, Sparse, SpikeSource, SumPool2d,
+                       Neighbour, OneToOne, Population, PopulationToOne, Projection, Sparse, SpikeSource, StepCurrent,
+                       SumPool2d,
                        make_events)
 
 from . import compile
@@ -189,6 +190,63 @@ def izhikevich_regimes() -> tuple[Graph, np.ndarray, float]:
     return Graph(pops, projs, 1.0, "izhikevich_regimes"), noise(80.0, 400.0, 6, 1, 7), 400.0
 
 
+def initial_state() -> tuple[Graph, np.ndarray, float]:
+    """Neurons of one population that start apart (a PyNN script's random initial v): LIF and TDE cells
+    from below rest to above threshold (spiking in step 0), Izhikevich cells at their own v and u, driven
+    by noise so that each neuron's start shows in when it first fires."""
+    pops = {"input": Population("input", (6,), SpikeSource()),
+            "lif": Population("lif", (6,), LIF(**BASE, tau_syn_E=4.0, tau_syn_I=4.0),
+                              initial={"v": [-72.0, -66.0, -60.0, -55.5, -50.5, -45.0]}),
+            "tde": Population("tde", (2,), TDE(**BASE, tau_syn_E=10.0, tau_syn_E2=3.0),
+                              initial={"v": [-51.0, -69.0]}),
+            "izh": Population("izh", (4,), Izhikevich(tau_syn_E=3.0, i_offset=4.0),
+                              initial={"v": [-75.0, -65.0, -55.0, 25.0], "u": [-16.0, -13.0, -10.0, 2.0]})}
+    projs = [Projection("input", "lif", OneToOne(), "excitatory", 0.8, 1.0),
+             Projection("input", "izh", PopulationToOne(3), "excitatory", 3.0, 1.0),
+             Projection("input", "tde", AllToAll(), "facilitation", 0.3, 1.0),
+             Projection("input", "tde", AllToAll(), "trigger", 0.3, 4.0),
+             Projection("izh", "lif", AllToAll(), "inhibitory", 0.5, 1.0, recurrent=True)]
+    return Graph(pops, projs, 1.0, "initial_state"), noise(60.0, 200.0, 6, 1, 11), 200.0
+
+
+def conductances() -> tuple[Graph, np.ndarray, float]:
+    """CondLIF: conductances driving towards their reversal potentials from each neuron's own v (the
+    driving force changes sign below e_rev_I), refractory, a bias, and a recurrent inhibition through
+    a LIF."""
+    pops = {"input": Population("input", (6,), SpikeSource()),
+            "cond": Population("cond", (4,), CondLIF(tau_m=10.0, cm=0.25, v_rest=-65.0, v_thresh=-52.0, tau_syn_E=3.0,
+                                                     tau_syn_I=7.0, tau_refrac=1.5, e_rev_I=-80.0, i_offset=0.1),
+                               initial={"v": [-85.0, -60.0, -55.0, -66.0]}),
+            "lif": Population("lif", (2,), LIF())}
+    projs = [Projection("input", "cond", AllToAll(), "excitatory", 0.02, 1.0),
+             Projection("input", "cond", AllToAll(), "inhibitory", 0.01, 2.0),
+             Projection("cond", "lif", AllToAll(), "excitatory", 2.0, 1.0),
+             Projection("lif", "cond", AllToAll(), "inhibitory", 0.05, 1.0, recurrent=True)]
+    return Graph(pops, projs, 1.0, "conductances"), noise(100.0, 300.0, 6, 1, 3), 300.0
+
+
+def injected_currents() -> tuple[Graph, np.ndarray, float]:
+    """Step currents (PyNN's DC, step, AC and noisy sources) on part of a LIF, a TDE, an Izhikevich and a
+    CondLIF population: switching on, off, negative, summed where two reach one neuron, over a bias."""
+    ac = np.round(0.6 * np.sin(np.arange(40, 120) * 0.2), 6)
+    pops = {"input": Population("input", (4,), SpikeSource()),
+            "lif": Population("lif", (4,), LIF(**BASE, tau_syn_E=4.0, tau_syn_I=4.0, i_offset=0.05)),
+            "tde": Population("tde", (2,), TDE(**BASE, tau_syn_E=10.0, tau_syn_E2=3.0)),
+            "izh": Population("izh", (2,), Izhikevich(tau_syn_E=3.0)),
+            "cond": Population("cond", (2,), CondLIF(**BASE, tau_syn_E=3.0, tau_syn_I=5.0))}
+    projs = [Projection("input", "lif", OneToOne(), "excitatory", 0.3, 1.0),
+             Projection("input", "tde", AllToAll(), "facilitation", 0.3, 1.0),
+             Projection("input", "tde", AllToAll(), "trigger", 0.3, 3.0),
+             Projection("lif", "izh", AllToAll(), "excitatory", 2.0, 1.0),
+             Projection("lif", "cond", AllToAll(), "excitatory", 0.01, 1.0)]
+    currents = [StepCurrent("lif", [20, 60], [0.4, 0.0], neurons=[0, 1], name="dc"),
+                StepCurrent("lif", [30, 50, 90], [0.2, -0.3, 0.1], neurons=[1, 3], name="steps"),
+                StepCurrent("tde", np.arange(40, 121), np.append(ac, 0.0), name="ac"),
+                StepCurrent("izh", [10, 70], [9.0, 3.0], neurons=[1], name="dc_izh"),
+                StepCurrent("cond", [15, 100], [0.5, 0.0], name="dc_cond")]
+    return Graph(pops, projs, 1.0, "injected_currents", currents=currents), noise(40.0, 150.0, 4, 1, 5), 150.0
+
+
 @dataclass(frozen=True)
 class Case:
     name: str
@@ -205,6 +263,12 @@ CASES = (
     Case("delta_channels_sparse", "DeltaLIF jumps, polarity channels, Sparse weights", delta_channels_sparse),
     Case("izhikevich_regimes", "Izhikevich RS/IB/CH/FS/LTS, bursts, both receptors, a LIF between",
          izhikevich_regimes),
+    Case("initial_state", "per-neuron initial v (and u): below rest to above threshold, LIF, TDE, Izhikevich",
+         initial_state),
+    Case("conductances", "CondLIF: conductance inputs at each neuron's v, reversal below v, refractory, bias",
+         conductances),
+    Case("injected_currents", "step currents on, off, negative, summed, every step (AC), on four models",
+         injected_currents),
 )
 
 

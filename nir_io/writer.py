@@ -259,6 +259,11 @@ def write_nir(graph: Graph, path, profile: str = "exact", extensions: bool = Fal
     import nir
 
     path = Path(path)
+    apart = [p.name for p in graph.populations.values() if p.initial]
+    if apart:
+        raise NIRError(f"population {apart[0]!r} starts its neurons at different {', '.join(sorted(graph.populations[apart[0]].initial))}: "
+                       "NIR has no initial state", Location(str(path)),
+                       "give the population one initial value (its model's v_init), or keep the network as YAML")
     ex = _Export(graph, profile, extensions, str(path))
     ex.populations()
     ex.projections()

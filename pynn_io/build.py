@@ -1,7 +1,8 @@
 """The declared PyNN network -> one IR graph, and the source spikes it is driven by.
 
-Each Population becomes an IR population of shape ``(size,)`` named by its label; its parameters and
-initial values must be one value per population (the IR's models are homogeneous). Each Projection
+Each Population becomes an IR population of shape ``(size,)`` named by its label; its parameters must
+be one value per population (the IR's models are homogeneous); its initial v (and u) may differ per
+neuron (the IR population's ``initial``). Each Projection
 becomes one IR projection per (pre population, post population) it joins — a PopulationView or an
 Assembly resolved to the populations behind it — with a ``Sparse`` connector holding PyNN's own
 connections: the weight magnitudes as factors (the receptor gives the sign) and the delays in ms,
@@ -20,7 +21,7 @@ from pyNN.parameters import Sequence
 
 from snn_graph.connectors import Sparse
 from snn_graph.errors import GraphError
-from snn_graph.graph import Graph, Population as IRPopulation, Projection as IRProjection
+from snn_graph.graph import Graph, Population as IRPopulation, Projection as IRProjection, StepCurrent
 from snn_graph.models import Izhikevich as IRIzhikevich, make_model
 from snn_graph.program import make_events
 
@@ -49,7 +50,7 @@ def ir_model(pop, dialect: str):
     params = {name: _one_value(pop, name, values) for name, values in pop._parameters.items()}
     for var, value in pop._initial.items():
         if var in row.initial:
-            params[row.initial[var]] = _one_value(pop, f"initial {var}", value)
+            params[row.initial[var]] = float(np.asarray(value, dtype=np.float64).reshape(-1)[0])
         elif np.any(np.asarray(value) != 0):
             raise Refused(f"population {pop.label!r}: initial {var} other than 0; the IR starts every current at 0",
                           where=pop._where, fix=f"leave {var} at 0")
@@ -59,10 +60,21 @@ def ir_model(pop, dialect: str):
         raise e.at(pop._where) from None
 
 
-def _members(x) -> list:
+def ir_initial(pop) -> dict:
+    """Per-neuron initial state (v, u) of a population whose neurons start apart; {} where they start alike."""
+    row = CELLS[type(pop.celltype)]
+    out = {}
+    for var in row.initial:
+        a = np.asarray(pop._initial[var], dtype=np.float64).reshape(-1)
+        if len(a) and not np.all(a == a[0]):
+            out[var] = a
+    return out
+
+
+def members(x) -> list:
     """(population, indices in it) of a Population, PopulationView or Assembly, in its own order."""
     if hasattr(x, "populations"):  # Assembly
-        return [m for p in x.populations for m in _members(p)]
+        return [m for p in x.populations for m in members(p)]
     if hasattr(x, "grandparent"):  # PopulationView
         return [(x.grandparent, np.asarray(x.index_in_grandparent(np.arange(x.size)), dtype=np.int64))]
     return [(x, np.arange(x.size, dtype=np.int64))]
@@ -70,14 +82,14 @@ def _members(x) -> list:
 
 def _resolve(x, idx: np.ndarray):
     """Indices into ``x`` -> (population per index as a member number, index in that population, members)."""
-    members = _members(x)
-    offsets = np.cumsum([0] + [len(i) for _, i in members])
+    members_ = members(x)
+    offsets = np.cumsum([0] + [len(i) for _, i in members_])
     which = np.searchsorted(offsets, idx, side="right") - 1
     local = np.empty(len(idx), dtype=np.int64)
-    for m, (_, inds) in enumerate(members):
+    for m, (_, inds) in enumerate(members_):
         sel = which == m
         local[sel] = inds[idx[sel] - offsets[m]]
-    return which, local, members
+    return which, local, members_
 
 
 def _delay_ms(prj, dt: float) -> np.ndarray:
@@ -124,10 +136,12 @@ def ir_projections(prj, dt: float, ff: nx.DiGraph, pops: dict, dialect: str) -> 
 
 
 class Plan:
-    """The spikes of the network's spike sources, handed out as events one run() at a time."""
+    """The spikes of the network's spike sources, handed out as events one run() at a time, and the
+    currents of its current sources, lowered up to the end of each run."""
 
-    def __init__(self, pops, dt: float, seed: int):
+    def __init__(self, pops, dt: float, seed: int, current_sources=()):
         self.dt, self.seed = dt, seed
+        self.current_sources = list(current_sources)
         self.read_arrays(pops)
         self.poisson = [p for p in pops if isinstance(p.celltype, SpikeSourcePoisson)]
         self.rewind()
@@ -139,6 +153,18 @@ class Plan:
     def rewind(self) -> None:
         """Back to t = 0: the same Poisson spikes again."""
         self.rngs = {p._ir_name: np.random.default_rng([self.seed, k]) for k, p in enumerate(self.poisson)}
+
+    def currents(self, until: int) -> list[StepCurrent]:
+        """Every (source, population) pair's StepCurrent for the steps below ``until`` (a noisy source's
+        draws come from its own generator, the same whatever the runs' lengths)."""
+        out = []
+        for k, source in enumerate(self.current_sources):
+            steps, amps = source.lower(self.dt, until, np.random.default_rng([self.seed, 1 << 20, k]))
+            for pop, idx in source._targets:
+                whole = len(idx) == pop.size and np.array_equal(idx, np.arange(pop.size))
+                out.append(StepCurrent(pop._ir_name, steps, amps, None if whole else idx,
+                                       name=f"{type(source).__name__}[{k}]->{pop._ir_name}"))
+        return out
 
     def events(self, start: int, stop: int) -> dict:
         out = {}
@@ -187,15 +213,17 @@ def _events(steps: np.ndarray, idx: np.ndarray, dt: float) -> np.ndarray:
 
 def build(state) -> tuple[Graph, Plan]:
     """The IR graph of everything declared, and the plan of its sources' spikes."""
-    pops = {p._ir_name: IRPopulation(p._ir_name, (p.size,), ir_model(p, state.dialect), where=p._where)
-            for p in state.populations}
+    pops = {p._ir_name: IRPopulation(p._ir_name, (p.size,), ir_model(p, state.dialect), where=p._where,
+                                     initial=ir_initial(p)) for p in state.populations}
     ff = nx.DiGraph()
     ff.add_nodes_from(pops)
     projections = [ir for prj in state.projections if len(prj)
                    for ir in ir_projections(prj, state.dt, ff, pops, state.dialect)]
+    plan = Plan(state.populations, state.dt, state.seed, state.current_sources)
     graph = Graph(pops, projections, dt=state.dt, name=state.name,
-                  metadata={"allow_unreached": True, "front_end": f"PyNN ({state.dialect})", "seed": state.seed})
-    return graph, Plan(state.populations, state.dt, state.seed)
+                  metadata={"allow_unreached": True, "front_end": f"PyNN ({state.dialect})", "seed": state.seed},
+                  currents=plan.currents(state.steps))
+    return graph, plan
 
 
 def compile_state(state) -> None:

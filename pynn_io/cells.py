@@ -15,10 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pyNN import standardmodels
-from pyNN.standardmodels import build_translations, cells as std, electrodes as std_electrodes, \
-    synapses as std_synapses
+from pyNN.standardmodels import build_translations, cells as std, synapses as std_synapses
 
-from snn_graph.models import LIF, TDE, DeltaLIF, Izhikevich as IRIzhikevich, SpikeSource
+from snn_graph.models import LIF, TDE, CondLIF, DeltaLIF, Izhikevich as IRIzhikevich, SpikeSource
 
 from .errors import Refused
 
@@ -45,6 +44,11 @@ class Izhikevich(std.Izhikevich):
     units = {**std.Izhikevich.units, "tau_syn_E": "ms", "tau_syn_I": "ms"}
     voltage_based_synapses = False
     translations = _identity(default_parameters)
+
+
+class IF_cond_exp(std.IF_cond_exp):
+    __doc__ = std.IF_cond_exp.__doc__
+    translations = _identity(std.IF_cond_exp.default_parameters)
 
 
 class IF_curr_exp_sEMD(standardmodels.StandardCellType):
@@ -110,6 +114,7 @@ _LIF_RECEPTORS = {"excitatory": "excitatory", "inhibitory": "inhibitory"}
 CELLS: dict[type, CellRow] = {
     IF_curr_exp: CellRow(LIF, _LIF_RECEPTORS, {"v": "v_init"}, ("isyn_exc", "isyn_inh")),
     IF_curr_delta: CellRow(DeltaLIF, _LIF_RECEPTORS, {"v": "v_init"}),
+    IF_cond_exp: CellRow(CondLIF, _LIF_RECEPTORS, {"v": "v_init"}, ("gsyn_exc", "gsyn_inh")),
     Izhikevich: CellRow(IRIzhikevich, _LIF_RECEPTORS, {"v": "v_init", "u": "u_init"}),
     IF_curr_exp_sEMD: CellRow(TDE, {"excitatory": "facilitation", "excitatory2": "trigger",
                                     "inhibitory": "inhibitory"}, {"v": "v_init"},
@@ -120,13 +125,11 @@ CELLS: dict[type, CellRow] = {
 
 #: why a standard type is refused, by the kind of thing it is
 _WHY = {
-    "cond": "conductance-based synapses are not in the IR yet (its models are current-based, as the sPyNNaker "
-            "cores the project targets)",
-    "cell": "the IR has no such neuron model (its models: IF_curr_exp, IF_curr_delta, IF_curr_exp_sEMD, "
-            "Izhikevich, SpikeSourceArray, SpikeSourcePoisson)",
+    "cond": "the IR's one conductance-based model is IF_cond_exp (exponential conductances, sPyNNaker's)",
+    "cell": "the IR has no such neuron model (its models: IF_curr_exp, IF_curr_delta, IF_cond_exp, "
+            "IF_curr_exp_sEMD, Izhikevich, SpikeSourceArray, SpikeSourcePoisson)",
     "source": "the IR's spike sources are SpikeSourceArray and SpikeSourcePoisson",
     "synapse": "the IR's synapses are static: plasticity and stochastic or electrical synapses are not modelled",
-    "electrode": "current sources are not in the IR yet: give a constant current as the cell's i_offset",
 }
 
 
@@ -138,11 +141,11 @@ def _refusal(name: str, why: str):
 
 
 def refused_types() -> dict[str, type]:
-    """Every standard cell, synapse and electrode type of PyNN that the front end does not offer, each a
+    """Every standard cell and synapse type of PyNN that the front end does not offer, each a
     subclass of PyNN's own whose instantiation raises :class:`Refused` naming it."""
     offered = {c.__name__ for c in CELLS} | {"StaticSynapse"}
     out = {}
-    for module, kind in ((std, "cell"), (std_synapses, "synapse"), (std_electrodes, "electrode")):
+    for module, kind in ((std, "cell"), (std_synapses, "synapse")):
         for name, cls in vars(module).items():
             if name in offered or name.startswith("_") or not isinstance(cls, type) or \
                     not issubclass(cls, standardmodels.StandardModelType) or cls.__module__ != module.__name__:

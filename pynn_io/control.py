@@ -56,7 +56,11 @@ def get_time_step():
 
 
 def get_min_delay():
-    return state.dt if state.min_delay == "auto" else state.min_delay
+    """``setup(min_delay=...)``, or with "auto" the shortest delay of the network (one step without any)."""
+    if state.min_delay != "auto":
+        return state.min_delay
+    delays = [prj._delay.min() for prj in state.projections if len(prj)]
+    return float(min(delays)) if delays else state.dt
 
 
 def get_max_delay():

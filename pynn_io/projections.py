@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 from pyNN import common
-from pyNN.connectors import OneToOneConnector
+from pyNN.connectors import FromListConnector, OneToOneConnector
 from pyNN.space import Space
 
 from . import simulator
@@ -33,9 +33,20 @@ class Connection(common.Connection):
     def weight(self):
         return float(self.projection._weight[self.k])
 
+    @weight.setter
+    def weight(self, value):
+        simulator.state.declare(f"setting a weight of projection {self.projection.label!r}")
+        self.projection._weight[self.k] = value
+        self.projection._check_weights()
+
     @property
     def delay(self):
         return float(self.projection._delay[self.k])
+
+    @delay.setter
+    def delay(self, value):
+        simulator.state.declare(f"setting a delay of projection {self.projection.label!r}")
+        self.projection._delay[self.k] = value
 
     def as_tuple(self, *names):
         return tuple(getattr(self, n) for n in names)
@@ -68,7 +79,7 @@ class Projection(common.Projection):
                                    synapse_type, source, receptor_type, space, label)
         if isinstance(connector, OneToOneConnector) and self.pre.size == self.post.size == 1:
             self._connect_one_to_one()  # PyNN 0.13.0's OneToOneConnector fails on 1 -> 1 with numpy >= 2.1
-        else:
+        elif not (isinstance(connector, FromListConnector) and self._connect_from_list(connector)):
             connector.connect(self)
         self._pre, self._post, self._weight, self._delay = (
             np.concatenate(chunks[k]) if chunks[k] else np.zeros(0, np.int64 if k in ("pre", "post") else float)
@@ -89,6 +100,32 @@ class Projection(common.Projection):
         chunks["post"].append(np.full(n, int(postsynaptic_index), dtype=np.int64))
         for k in ("weight", "delay"):
             chunks[k].append(np.broadcast_to(np.asarray(connection_parameters[k], dtype=np.float64), (n,)).copy())
+
+    def _connect_from_list(self, connector) -> bool:
+        """A FromListConnector's rows taken whole, where its columns or plain numbers give every weight and
+        delay (PyNN's own loop translates a parameter set per post neuron: seconds for a deployment's lists);
+        False where PyNN's loop must draw them (a RandomDistribution default)."""
+        names = tuple(connector.column_names)
+        space = self.synapse_type.parameter_space
+        plain = {k: space[k].base_value for k in ("weight", "delay") if k not in names}
+        if connector.location_selector is not None or not set(names) <= {"weight", "delay"} or \
+                not all(isinstance(v, (int, float, np.number)) for v in plain.values()):
+            return False
+        rows = np.asarray(connector.conn_list, dtype=np.float64).reshape(-1, 2 + len(names))
+        for col, end, size in ((0, "source", self.pre.size), (1, "target", self.post.size)):
+            idx = rows[:, col]
+            if len(idx) and (idx.min() < 0 or idx.max() >= size or np.any(idx != np.round(idx))):
+                raise PyNNError(f"FromListConnector: a {end} index is not a whole number in 0..{size - 1}",
+                                fix=f"give {end} indices of the projection's {'pre' if col == 0 else 'post'} neurons")
+        rows = rows[np.argsort(rows[:, 1], kind="stable")]  # by target, as PyNN's loop connects them
+        n = len(rows)
+        columns = {k: rows[:, 2 + names.index(k)] if k in names else np.full(n, float(plain[k]))
+                   for k in ("weight", "delay")}
+        self._chunks["pre"].append(rows[:, 0].astype(np.int64))
+        self._chunks["post"].append(rows[:, 1].astype(np.int64))
+        self._chunks["weight"].append(columns["weight"])
+        self._chunks["delay"].append(columns["delay"])
+        return True
 
     def _connect_one_to_one(self):
         space = self.synapse_type.native_parameters

@@ -45,7 +45,7 @@ class State(common.control.BaseState):
 
     def clear(self) -> None:
         """Forget the network (``setup()`` and ``end()``)."""
-        self.populations, self.projections = [], []
+        self.populations, self.projections, self.current_sources = [], [], []
         self.recorders = set()
         self.write_on_end = []
         self.id_counter = 0
@@ -102,6 +102,8 @@ class State(common.control.BaseState):
             self.plan.read_arrays(self.populations)
         self.sources_changed = False
         if n_steps > 0:
+            if self.plan.current_sources:  # an AC or noisy source's steps, lowered as far as this run goes
+                self.graph.currents[:] = self.plan.currents(self.steps + n_steps)
             events = self.plan.events(self.steps, self.steps + n_steps)
             rec = self.program.step(events, n_steps * self.dt)
             for pop, (steps, idx) in rec.spikes.items():

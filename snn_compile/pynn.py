@@ -27,8 +27,9 @@ from snn_graph.errors import suggest
 def _compile(graph, target, **options):
     t = backends.TARGETS[target]
     if "record_v" in options and "record_v" not in t.option_names():
-        raise Refused(f"recording v on target {target!r}: only the reference target records the membrane",
-                      fix="record 'spikes' only, or setup(target='reference') to record v")
+        recorders = [n for n, t in backends.TARGETS.items() if "record_v" in t.option_names()]
+        raise Refused(f"recording v on target {target!r}: it does not record the membrane ({', '.join(recorders)} do)",
+                      fix=f"record 'spikes' only, or run on one of {', '.join(recorders)}")
     return backends.compile(graph, target, **options)
 
 
@@ -59,3 +60,32 @@ def setup(timestep=None, min_delay="auto", max_delay="auto", target=None, seed=0
                       f"{', '.join(names)})", stacklevel=2)
     return _control.setup(timestep, min_delay, max_delay, target=target, options=options, seed=seed,
                           dialect=dialect)
+
+
+def set_number_of_neurons_per_core(cell_type, n):
+    """sPyNNaker's placement hint: how many neurons a core holds. Nothing to simulate here; the SpiNNaker
+    target's mapping decides its own (``--target spinnaker --map``)."""
+    warnings.warn(f"set_number_of_neurons_per_core({getattr(cell_type, '__name__', cell_type)}, {n}) ignored: "
+                  "a board placement hint", stacklevel=2)
+
+
+#: what other simulators' modules have and this one does not, and why (module attributes a script may ask for)
+NOT_OFFERED = {
+    "KernelConnector": "sPyNNaker's convolution connector: give the connections as a FromListConnector (or write "
+                       "the network in YAML, whose Conv2d is the same)",
+    "PoolDenseConnector": "sPyNNaker's pooling connector: give the connections as a FromListConnector (or YAML's "
+                          "SumPool2d)",
+    "external_devices": "sPyNNaker's live injection and output need a board: snn-pinball live runs the loop here",
+    "IF_curr_exp_sEMD": "it is an extra model: sim.extra_models.IF_curr_exp_sEMD",
+}
+
+
+class _NotOffered(Refused, AttributeError):
+    """A name the module lacks: hasattr() says False, a script that uses it gets this error's message."""
+
+
+def __getattr__(name):
+    if name.startswith("__"):
+        raise AttributeError(name)
+    raise _NotOffered(f"snn_compile.pynn has no {name!r}" + (f": {NOT_OFFERED[name]}" if name in NOT_OFFERED else ""),
+                      fix="docs/pynn.md lists what the front end offers")

@@ -23,6 +23,9 @@ class Population:
     shape: tuple[int, ...]
     model: object  # SpikeSource | LIF | TDE
     where: Location | None = field(default=None, compare=False, repr=False)
+    #: per-neuron initial state where it differs across the population: ``{"v": array}`` (and ``"u"`` of an
+    #: Izhikevich population), each one value per neuron; else every neuron starts at the model's v_init / u_init
+    initial: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
         if not self.shape or not all(isinstance(s, int) and s > 0 for s in self.shape) or len(self.shape) > 3:
@@ -33,10 +36,32 @@ class Population:
             raise GraphError(f"population {self.name!r}: shape {list(self.shape)} is {math.prod(self.shape):,} "
                              f"neurons, more than the limit of {limits.limit('neurons'):,}", self.where,
                              limits.how_to_raise("neurons"))
+        self._check_initial()
         if getattr(self.model, "polarity", None) == "channels" and (len(self.shape) != 3 or self.shape[0] != 2):
             raise GraphError(f"population {self.name!r}: a polarity-channels source has shape [2, height, width], "
                              f"got {list(self.shape)}", self.where,
                              "write shape: [2, H, W], or use polarity: both for a single-channel grid")
+
+    def _check_initial(self) -> None:
+        allowed = [var for var, param in self.INITIAL.items() if hasattr(self.model, param)]
+        arrays = {}
+        for var, values in self.initial.items():
+            if var not in allowed:
+                raise GraphError(f"population {self.name!r}: no initial state {var!r} for {self.model.kind}", self.where,
+                                 f"its per-neuron initial state: {', '.join(allowed) or 'none (a source)'}")
+            a = np.asarray(values, dtype=np.float64).reshape(-1)
+            if len(a) != math.prod(self.shape) or not np.isfinite(a).all():
+                raise GraphError(f"population {self.name!r}: initial {var} needs {math.prod(self.shape)} finite values, "
+                                 f"got {len(a)}", self.where, f"give one {var} per neuron")
+            arrays[var] = a
+        object.__setattr__(self, "initial", arrays)
+
+    #: per-neuron initial state variable -> the model parameter it overrides
+    INITIAL = {"v": "v_init", "u": "u_init"}
+
+    def initial_array(self, var: str, default: float) -> np.ndarray:
+        """Each neuron's initial ``var`` (v, u): from ``initial`` where given, else ``default`` (the constants')."""
+        return self.initial[var].copy() if var in self.initial else np.full(self.size, float(default))
 
     @property
     def size(self) -> int:
@@ -124,6 +149,61 @@ def _at(p: Projection, key: str) -> Location | None:
     return getattr(p, "_lines", {}).get(key, p.where)
 
 
+@dataclass(frozen=True, eq=False)
+class StepCurrent:
+    """A current (nA) injected into ``neurons`` (None: all) of ``population``: ``amplitudes[k]`` from step
+    ``steps[k]`` until the next change, 0 before the first. PyNN's DC, step, AC and noisy current sources
+    all become this (an AC or noisy one changes every step). Each step, a neuron's bias is its model's
+    ``i_offset`` plus the sum of its currents' amplitudes (``current_offsets``), added to the synaptic drive
+    where ``i_offset`` is (sPyNNaker's ``current_source_get_offset``)."""
+
+    population: str
+    steps: np.ndarray
+    amplitudes: np.ndarray
+    neurons: np.ndarray | None = None
+    name: str = ""
+
+    def __post_init__(self):
+        steps = np.asarray(self.steps).reshape(-1)
+        amps = np.asarray(self.amplitudes, dtype=np.float64).reshape(-1)
+        what = f"current {self.label!r}"
+        if len(steps) != len(amps):
+            raise GraphError(f"{what}: {len(steps)} steps but {len(amps)} amplitudes", fix="give one amplitude per step")
+        if len(steps) and (np.any(steps != np.round(steps)) or steps.min() < 0 or np.any(np.diff(steps) <= 0)):
+            raise GraphError(f"{what}: steps must be whole, >= 0 and increasing", fix="sort the change times")
+        if not np.isfinite(amps).all():
+            raise GraphError(f"{what}: amplitudes must be finite numbers (nA)", fix="check the amplitudes")
+        object.__setattr__(self, "steps", steps.astype(np.int64))
+        object.__setattr__(self, "amplitudes", amps)
+        if self.neurons is not None:
+            object.__setattr__(self, "neurons", np.asarray(self.neurons, dtype=np.int64).reshape(-1))
+
+    @property
+    def label(self) -> str:
+        return self.name or f"current->{self.population}"
+
+    def values(self, t0: int, n_steps: int) -> np.ndarray:
+        """The amplitude in each step t0 .. t0 + n_steps - 1."""
+        k = np.searchsorted(self.steps, np.arange(t0, t0 + n_steps), side="right") - 1
+        return np.where(k >= 0, self.amplitudes[np.maximum(k, 0)], 0.0)
+
+
+def current_offsets(graph: "Graph", name: str, t0: int, n_steps: int) -> np.ndarray | None:
+    """Each neuron's injected current in steps t0 .. t0 + n_steps - 1, shape (n_steps, size), summed in
+    the graph's order of currents (from 0.0); None where no current reaches the population."""
+    mine = [c for c in graph.currents if c.population == name]
+    if not mine:
+        return None
+    out = np.zeros((n_steps, graph.populations[name].size))
+    for c in mine:
+        v = c.values(t0, n_steps)[:, None]
+        if c.neurons is None:
+            out += v
+        else:
+            np.add.at(out, (slice(None), c.neurons), v)
+    return out
+
+
 @dataclass
 class Graph:
     """Named populations and projections, plus ``dt`` (ms) and free metadata.
@@ -138,6 +218,8 @@ class Graph:
     name: str = "network"
     metadata: dict = field(default_factory=dict)
     source_file: str | None = field(default=None, compare=False, repr=False)
+    #: currents injected into neurons (PyNN's current sources), in the order their amplitudes are summed
+    currents: list = field(default_factory=list, compare=False)
 
     def __post_init__(self):
         self.validate()
@@ -152,7 +234,21 @@ class Graph:
                              f"{limits.limit('neurons'):,}", Location(self.source_file), limits.how_to_raise("neurons"))
         for p in self.projections:
             self._check_projection(p)
+        for c in self.currents:
+            self._check_current(c)
         self._check_topology()
+
+    def _check_current(self, c: "StepCurrent") -> None:
+        if c.population not in self.populations:
+            raise GraphError(f"current {c.label!r}: unknown population {c.population!r}", None,
+                             suggest(c.population, self.populations))
+        pop = self.populations[c.population]
+        if pop.is_source:
+            raise GraphError(f"current {c.label!r}: {c.population!r} is a SpikeSource and takes no current", None,
+                             "inject into a population of a neuron model")
+        if c.neurons is not None and len(c.neurons) and (c.neurons.min() < 0 or c.neurons.max() >= pop.size):
+            raise GraphError(f"current {c.label!r}: a neuron index is not in 0..{pop.size - 1}", None,
+                             f"{c.population!r} has {pop.size} neurons")
 
     def _check_projection(self, p: Projection) -> None:
         where = p.where
@@ -229,8 +325,8 @@ class Graph:
         for name, pop in self.populations.items():
             if name in reach or pop.is_source:
                 continue
-            if getattr(pop.model, "i_offset", 0.0) != 0.0:
-                continue  # driven by its own bias current
+            if getattr(pop.model, "i_offset", 0.0) != 0.0 or any(c.population == name for c in self.currents):
+                continue  # driven by its own bias current, or an injected one
             raise GraphError(f"population {name!r} is reached by no input and has no i_offset: it can never fire",
                              pop.where, "connect it from an input population, give it i_offset, or remove it")
 

@@ -45,6 +45,9 @@ class Constants:
     v_init: float
     i_offset: float
     scaling_factor: float = 0.0
+    # CondLIF: the reversal potentials the conductances drive towards
+    e_rev_E: float = 0.0
+    e_rev_I: float = 0.0
     # Izhikevich: recovery rate and sensitivity, its jump at a spike, its initial value
     a: float = 0.0
     b: float = 0.0
@@ -146,6 +149,8 @@ class LIF:
             v_init=self.v_rest if self.v_init is None else self.v_init,
             i_offset=self.i_offset,
             scaling_factor=getattr(self, "scaling_factor", 0.0),
+            e_rev_E=getattr(self, "e_rev_E", 0.0),
+            e_rev_I=getattr(self, "e_rev_I", 0.0),
         )
 
     def to_dict(self) -> dict:
@@ -183,6 +188,27 @@ class TDE(LIF):
         "inhibitory": "tau_syn_I",
     }
     POSITIVE: ClassVar[tuple[str, ...]] = ("tau_m", "cm", "tau_syn_E", "tau_syn_E2", "tau_syn_I")
+
+
+@dataclass(frozen=True)
+class CondLIF(LIF):
+    """PyNN ``IF_cond_exp`` as sPyNNaker runs it: the LIF with exponentially decaying conductances.
+
+    The receptors' values are conductances ``g_r`` (µS; they arrive, decay and flush as the LIF's
+    currents do), turned into currents with this step's v before the membrane update
+    (``input_type_conductance.h``)::
+
+        I = g_exc (e_rev_E - v) - (-g_inh) (e_rev_I - v) + i_offset
+
+    then the LIF's closed form. Weights are µS. The board stores conductances with 10 more fraction
+    bits than currents (weights x 1024, shifted back by ``input_type_get_input_value``); this float rule
+    flushes them at the currents' 2**-15, the board at 2**-25 µS (docs/pynn.md).
+    """
+
+    e_rev_E: float = 0.0
+    e_rev_I: float = -70.0
+
+    kind: ClassVar[str] = "CondLIF"
 
 
 @dataclass(frozen=True)
@@ -298,7 +324,7 @@ class Izhikevich:
 
 
 #: Model name in YAML -> class. Backends dispatch on ``kind``.
-MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE, DeltaLIF, Izhikevich)}
+MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE, DeltaLIF, Izhikevich, CondLIF)}
 
 
 def make_model(kind: str, params: dict):

@@ -30,12 +30,12 @@ from . import limits
 from .atomic import atomic_path, write_text
 from .connectors import Sparse, make_connector
 from .errors import GraphError, Location, suggest
-from .graph import Graph, Population, Projection
+from .graph import Graph, Population, Projection, StepCurrent
 from .models import make_model
 
 FORMAT = "snn-graph/1"
-TOP_KEYS = ("format", "name", "dt", "metadata", "populations", "projections")
-POP_KEYS = ("shape", "model", "params")
+TOP_KEYS = ("format", "name", "dt", "metadata", "populations", "projections", "currents")
+POP_KEYS = ("shape", "model", "params", "initial")
 PROJ_KEYS = ("name", "pre", "post", "connector", "receptor", "weight", "delay", "recurrent")
 
 
@@ -180,8 +180,27 @@ def from_dict(doc, file: str | None = None) -> Graph:
     if isinstance(name, (list, dict)):
         raise GraphError(f"the network's name must be text, got {name!r}", Location(file, _line(doc, "name")),
                          "write name: my_network")
+    currents = [_current(c, file, Location(file, _line(doc, "currents"))) for c in (doc.get("currents") or [])]
     return Graph(populations, projections, float(dt), str(name),
-                 _plain(metadata), source_file=file)
+                 _plain(metadata), source_file=file, currents=currents)
+
+
+def _current(spec, file, where) -> StepCurrent:
+    """``{population: P, steps: [...], amplitudes: [...], neurons: [...] (optional), name: ...}``."""
+    keys = ("population", "steps", "amplitudes", "neurons", "name")
+    if not isinstance(spec, dict) or not {"population", "steps", "amplitudes"} <= set(spec):
+        raise GraphError("a current is a mapping with population, steps and amplitudes", where,
+                         "write - {population: cells, steps: [10, 50], amplitudes: [0.5, 0.0]}")
+    _check_keys(spec, keys, "current", file)
+    for key in ("steps", "amplitudes", "neurons"):
+        v = spec.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            raise GraphError(f"current {key} must be a list of numbers", where, f"write {key}: [...]")
+    try:
+        return StepCurrent(str(spec["population"]), spec["steps"], spec["amplitudes"], spec.get("neurons"),
+                           str(spec.get("name", "")))
+    except GraphError as e:
+        raise GraphError(e.what, where, e.fix) from None
 
 
 def _population(name, spec, file, where) -> Population:
@@ -219,7 +238,17 @@ def _population(name, spec, file, where) -> Population:
                 key_line = _line(params, key)
         line = key_line or _line(spec, "model" if "model" in e.what and "parameter" not in e.what else "params")
         raise GraphError(f"population {name!r}: {e.what}", Location(file, line), e.fix) from None
-    return Population(name, tuple(shape), model, where)
+    initial = spec.get("initial") or {}
+    at_initial = Location(file, _line(spec, "initial"))
+    if not isinstance(initial, dict) or not all(
+            isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+            for v in initial.values()):
+        raise GraphError(f"population {name!r}: initial must map a state variable to one number per neuron",
+                         at_initial, "write initial: {v: [-65.0, -64.2, ...]}")
+    try:
+        return Population(name, tuple(shape), model, where, initial)
+    except GraphError as e:
+        raise GraphError(e.what, at_initial, e.fix) from None
 
 
 def _projection(spec, file, where) -> Projection:
@@ -277,6 +306,8 @@ def to_dict(graph: Graph) -> dict:
         params = p.model.to_dict()
         if params:
             d["params"] = params
+        if p.initial:
+            d["initial"] = {var: a.tolist() for var, a in p.initial.items()}
         pops[name] = d
     projs = []
     for p in graph.projections:
@@ -292,6 +323,10 @@ def to_dict(graph: Graph) -> dict:
     if graph.metadata:
         out["metadata"] = graph.metadata
     out.update(populations=pops, projections=projs)
+    if graph.currents:
+        out["currents"] = [{**({"name": c.name} if c.name else {}), "population": c.population, "steps": c.steps,
+                            "amplitudes": c.amplitudes, **({} if c.neurons is None else {"neurons": c.neurons})}
+                           for c in graph.currents]
     return plain(out)
 
 

@@ -4,6 +4,8 @@ target that computes differently."""
 import numpy as np
 import pytest
 
+from snn_graph.errors import GraphError
+
 from backends import TARGETS, compile
 from backends.conformance import CASES
 from backends.lava import lava_python
@@ -41,20 +43,21 @@ def test_exact_targets_conform(target, capsys):
     if target == "lava" and lava_python() is None:
         pytest.skip("no .venv-lava: run make lava-env where a Python 3.10 is installed")
     assert main(["--conformance", target]) == 0
-    assert f"6 of 6 cases pass: {target} conforms" in capsys.readouterr().out
+    assert f"9 of 9 cases pass: {target} conforms" in capsys.readouterr().out
 
 
 def test_a_target_that_computes_otherwise_fails(capsys):
     """The board's arithmetic moves spikes on three of the graphs (docs/spinnaker.md says why) and
-    leaves the refractory bursts and the delta jumps exact; it has no Izhikevich (refused)."""
+    leaves the refractory bursts and the delta jumps exact; it has no Izhikevich (refused, and so the
+    graph of neurons starting apart, which has Izhikevich cells); nor conductances, nor injected currents (refused)."""
     assert main(["--conformance", "reference:fixed"]) == 1
     out = capsys.readouterr().out
     verdicts = {line.split()[0]: line.split()[3] if "refused" in line.split() else line.split()[4]
                 for line in out.splitlines()[2:-1]}
     assert verdicts == {"every_connector": "FAIL", "tde_latch": "FAIL", "bursts_refractory": "pass",
                         "flush_delays": "FAIL", "delta_channels_sparse": "pass",
-                        "izhikevich_regimes": "refused"}, out
-    assert "2 of 6 cases pass" in out and "conforms" not in out
+                        "izhikevich_regimes": "refused", "initial_state": "refused", "conductances": "refused", "injected_currents": "refused"}, out
+    assert "2 of 9 cases pass" in out and "conforms" not in out
 
 
 def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
@@ -71,18 +74,51 @@ def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
     monkeypatch.setattr(conformance, "compile", refusing)
     assert main(["--conformance", "torch"]) == 1
     out = capsys.readouterr().out
-    assert "refused" in out and "5 of 6 cases pass" in out and "conforms" not in out
+    assert "refused" in out and "8 of 9 cases pass" in out and "conforms" not in out
 
 
 @pytest.mark.parametrize("kernel", ["engine", "cpu", "torch"])
 def test_every_torch_kernel_conforms(kernel):
     """The conformance cases through each torch path, not only the default one (the fused window kernel
-    and the tensor cells are exact paths too, and otherwise only pinball-scale tests would run them)."""
+    and the tensor cells are exact paths too, and otherwise only pinball-scale tests would run them).
+    Injected currents run on the tensor path only: the compiled kernels refuse them by name (auto picks
+    the tensor path for them)."""
     pytest.importorskip("numba")
     for case in CASES:
         graph, events, duration = case.build()
         want = compile(graph, "reference").run(events, duration)
+        if graph.currents and kernel != "torch":
+            with pytest.raises(GraphError, match="injected currents run on the tensor path"):
+                compile(graph, "torch", kernel=kernel)
+            assert compile(graph, "torch").kernel == "torch"
+            continue
         got = compile(graph, "torch", kernel=kernel).run(events, duration)
         for pop in want.spikes:
             assert np.array_equal(want.times(pop), got.times(pop)), (case.name, pop)
             assert np.array_equal(want.indices(pop), got.indices(pop)), (case.name, pop)
+
+
+@pytest.mark.parametrize("target", ["torch", "brian2"])
+def test_recorded_membranes_are_the_references_bit_for_bit(target):
+    """Every case's v after every step, recorded by the target, is the reference's; split into two packages
+    (step, step) it is the same as one run."""
+    from backends import compile
+    from backends.conformance import CASES
+
+    for case in CASES:
+        graph, events, duration = case.build()
+        names = [n for n, p in graph.populations.items() if not p.is_source]
+        ref = compile(graph, "reference", record_v=names).run(events, duration)
+        prog = compile(graph, target, record_v=names)
+        whole = prog.run(events, duration)
+        half = duration // 2
+        prog.reset()
+        early = {k: e[e["t"] < half * 1000] for k, e in events.items()} if isinstance(events, dict) else \
+            events[events["t"] < half * 1000]
+        late = {k: e[e["t"] >= half * 1000] for k, e in events.items()} if isinstance(events, dict) else \
+            events[events["t"] >= half * 1000]
+        parts = [prog.step(early, half), prog.step(late, duration - half)]
+        for n in names:
+            assert whole.v[n].shape == (round(duration / graph.dt), graph.populations[n].size)
+            assert np.array_equal(whole.v[n], ref.v[n]), (case.name, n)
+            assert np.array_equal(np.concatenate([p.v[n] for p in parts]), ref.v[n]), (case.name, n)

@@ -202,13 +202,11 @@ def test_same_spikes_on_every_exact_target_with_poisson_sources():
 
 def test_refusals_name_the_feature_and_the_line():
     sim.setup()
-    with pytest.raises(Refused, match="IF_cond_exp is not supported") as e:
-        sim.IF_cond_exp()
+    with pytest.raises(Refused, match="IF_cond_alpha is not supported") as e:
+        sim.IF_cond_alpha()
     assert e.value.where.file == __file__
     with pytest.raises(Refused, match="TsodyksMarkramSynapse"):
         sim.TsodyksMarkramSynapse()
-    with pytest.raises(Refused, match="current sources"):
-        sim.DCSource(amplitude=1.0)
     with pytest.raises(Refused, match="recording 'u'"):
         sim.Population(2, sim.Izhikevich()).record("u")
     cells = sim.Population(4, sim.IF_curr_exp(), label="cells")
@@ -252,8 +250,8 @@ def _script(tmp_path, body: str, name="study.py"):
     (3, """\
         import pyNN.nest as sim
         sim.setup(timestep=0.1)
-        b = sim.Population(3, sim.IF_cond_exp())
-        """, "IF_cond_exp is not supported"),
+        b = sim.Population(3, sim.HH_cond_exp())
+        """, "HH_cond_exp is not supported"),
     (3, """\
         import spynnaker.pyNN as sim
         sim.setup(timestep=1.0)
@@ -353,3 +351,117 @@ def test_the_pinball_deployment_runs_unchanged_and_matches_the_yaml(tmp_path, ca
             assert np.array_equal(got.spikes[name][0], want.spikes[name][0]), (target, name)
             assert np.array_equal(got.spikes[name][1], want.spikes[name][1]), (target, name)
     assert "pyNN.spiNNaker answered by snn-compile" in capsys.readouterr().out
+
+
+def _random_start(module, **setup):
+    from pyNN.random import NumpyRNG, RandomDistribution
+
+    module.setup(timestep=0.1, **setup)
+    src = module.Population(5, module.SpikeSourceArray(spike_times=[[1.0, 2.0, 3.0]] * 5), label="src")
+    cells = module.Population(40, module.IF_curr_exp(), label="cells")
+    cells.initialize(v=RandomDistribution("uniform", (-65.0, -50.5), rng=NumpyRNG(seed=11)))
+    module.Projection(src, cells, module.AllToAllConnector(), module.StaticSynapse(weight=0.5, delay=0.5))
+    cells.record(["spikes", "v"] if module is not sim or setup.get("target", "reference") == "reference" else "spikes")
+    module.run(20.0)
+    seg = cells.get_data().segments[0]
+    v0 = np.asarray(seg.analogsignals[0].magnitude)[0] if seg.analogsignals else None
+    return v0, [list(t.magnitude) for t in seg.spiketrains]
+
+
+def test_neurons_start_apart_at_the_rngs_draw():
+    """initialize(v=RandomDistribution) gives each neuron its own start: the seeded RNG's first 40 draws
+    (pyNN.nest draws them again at its first run, and starts at the second 40: docs/pynn.md), and every
+    exact target starts them there."""
+    from pyNN.random import NumpyRNG
+
+    v0, spikes = _random_start(sim, dialect="pynn")
+    np.testing.assert_array_equal(v0, NumpyRNG(seed=11).next(40, "uniform", {"low": -65.0, "high": -50.5}))
+    for target in ("torch", "brian2"):
+        assert _random_start(sim, dialect="pynn", target=target)[1] == spikes
+    assert 0 < sum(map(len, spikes)) < 40 * 3  # only some of them reach threshold: their start decides
+
+
+def test_initial_state_in_yaml_round_trips_and_is_checked(tmp_path):
+    from snn_graph import dump
+
+    text = textwrap.dedent("""
+        populations:
+          src: {shape: [2], model: SpikeSource}
+          cells: {shape: [3], model: LIF, initial: {v: [-70.0, -60.0, -52.5]}}
+        projections:
+          - {pre: src, post: cells, connector: {type: AllToAll}, weight: 1.0}
+        """)
+    graph = loads(text)
+    dump(graph, tmp_path / "g.yaml")
+    back = load(tmp_path / "g.yaml")
+    np.testing.assert_array_equal(back.populations["cells"].initial["v"], [-70.0, -60.0, -52.5])
+    with pytest.raises(GraphError, match="needs 3 finite values, got 2"):
+        loads(text.replace("[-70.0, -60.0, -52.5]", "[-70.0, -60.0]"))
+    with pytest.raises(GraphError, match="no initial state 'u' for LIF"):
+        loads(text.replace("{v: [-70.0, -60.0, -52.5]}", "{u: [1.0, 2.0, 3.0]}"))
+    from nir_io import write_nir
+
+    with pytest.raises(GraphError, match="NIR has no initial state"):
+        write_nir(graph, tmp_path / "g.nir")
+    assert not (tmp_path / "g.nir").exists()
+
+
+def _injected(module, **setup):
+    module.setup(timestep=0.1, min_delay=0.1, **setup)
+    cells = module.Population(3, module.IF_curr_exp(tau_m=10.0, v_thresh=-40.0), label="cells")
+    module.DCSource(amplitude=0.5, start=20.0, stop=60.0).inject_into(cells[0:1])
+    module.StepCurrentSource(times=[10.0, 30.0, 45.0], amplitudes=[0.3, -0.2, 0.0]).inject_into(cells[1:3])
+    module.ACSource(amplitude=0.2, offset=0.1, frequency=40.0, start=5.0, stop=70.0).inject_into(cells[2:3])
+    cells.record("v")
+    module.run(40.0)
+    module.run(40.0)
+    return np.asarray(cells.get_data().segments[0].analogsignals[0].magnitude)
+
+
+def test_injected_currents_move_v_as_in_nest(nest):
+    """DC and step currents: both simulators integrate a constant current exactly, so their membranes agree to
+    round-off, step for step (pyNN.nest set up with min_delay = dt, which keeps its sources on time). The AC
+    source is sPyNNaker's (its phase counted from its start, on the grid): the third cell only checks that it
+    moves v, and that a split run is one run."""
+    ours, theirs = _injected(sim, dialect="pynn"), _injected(nest, spike_precision="on_grid")
+    np.testing.assert_allclose(ours[:, :2], theirs[:, :2], rtol=0, atol=1e-9)
+    assert ours[:, 0].max() > -61.0 and ours[:, 1].min() < -65.5  # the currents did something, both signs
+    assert not np.allclose(ours[:, 2], ours[:, 1])
+
+
+def test_a_dc_source_over_the_whole_run_is_the_cells_i_offset():
+    def run(dc: bool):
+        sim.setup(timestep=1.0)
+        cells = sim.Population(2, sim.IF_curr_exp(tau_m=15.0, i_offset=0.0 if dc else 1.2), label="cells")
+        if dc:
+            sim.DCSource(amplitude=1.2, start=0.0).inject_into(cells)
+        cells.record(["v", "spikes"])
+        sim.run(100.0)
+        seg = cells.get_data().segments[0]
+        return np.asarray(seg.analogsignals[0].magnitude), [list(t.magnitude) for t in seg.spiketrains]
+
+    (v_dc, s_dc), (v_off, s_off) = run(True), run(False)
+    np.testing.assert_array_equal(v_dc, v_off)
+    assert s_dc == s_off and len(s_dc[0]) > 2
+
+
+def test_current_sources_are_checked_and_recorded():
+    sim.setup(timestep=0.1)
+    with pytest.raises(ValueError, match="not increasing"):
+        sim.StepCurrentSource(times=[0.5, 0.4999, 0.8], amplitudes=[0.5, -0.5, 0.5])
+    with pytest.raises(ValueError, match="negative time"):
+        sim.StepCurrentSource(times=[0.4, -0.6], amplitudes=[0.5, -0.5])
+    step = sim.StepCurrentSource(times=[0.41, 0.42, 0.86], amplitudes=[0.5, -0.5, 0.5])
+    np.testing.assert_allclose(step.times, [0.4, 0.9])  # on the grid, the later of two in one step
+    np.testing.assert_array_equal(step.amplitudes, [-0.5, 0.5])
+    cells = sim.Population(1, sim.IF_curr_exp())
+    src = sim.Population(1, sim.SpikeSourceArray(spike_times=[1.0]))
+    step.inject_into(cells)
+    step.record()
+    sim.run(2.0)
+    i = step.get_data()
+    assert str(i.units.dimensionality) == "nA" and i.shape[0] == 21
+    np.testing.assert_array_equal(np.asarray(i.magnitude).ravel()[[3, 4, 8, 9, 20]], [0.0, -0.5, -0.5, 0.5, 0.5])
+    sim.reset()
+    with pytest.raises(GraphError, match="takes no current"):
+        sim.DCSource(amplitude=1.0).inject_into(src)

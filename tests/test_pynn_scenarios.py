@@ -10,13 +10,31 @@ import sys
 
 from conftest import ROOT
 
-#: scenarios whose features the front end offers (IF_curr_exp, SpikeSourceArray / Poisson, StaticSynapse,
-#: PyNN's connectors, spikes and v, reset, setup again): they must pass on the reference
-SUPPORTED = {"test__simulation_control::test_reset", "test__simulation_control::test_reset_with_clear",
-             "test__simulation_control::test_reset_with_spikes", "test__simulation_control::test_setup",
-             "test_cell_types::test_SpikeSourcePoisson", "test_cell_types::test_issue511",
-             "test_cell_types::test_update_SpikeSourceArray", "test_connection_handling::test_issue672",
-             "test_parameter_handling::test_issue241"}
+#: scenarios whose features the front end offers (IF_curr_exp, IF_cond_exp, SpikeSourceArray / Poisson,
+#: StaticSynapse, PyNN's connectors, DC / step / AC / noisy current sources, spikes and v, reset, setup
+#: again): they must pass on the reference and on torch
+SUPPORTED = {
+    "test__simulation_control::test_reset", "test__simulation_control::test_reset_with_clear",
+    "test__simulation_control::test_reset_with_spikes", "test__simulation_control::test_run_until",
+    "test__simulation_control::test_setup", "test_cell_types::test_SpikeSourcePoisson",
+    "test_cell_types::test_issue511", "test_cell_types::test_update_SpikeSourceArray",
+    "test_connection_handling::test_connection_access_weight_and_delay",
+    "test_connection_handling::test_connections_attribute", "test_connection_handling::test_issue672",
+    "test_connectors::test_all_to_all_static_no_self",
+    "test_connectors::test_fixed_number_post_no_replacement",
+    "test_connectors::test_fixed_number_post_with_replacement",
+    "test_connectors::test_fixed_number_pre_no_replacement",
+    "test_connectors::test_fixed_number_pre_with_replacement", "test_connectors::test_issue309",
+    "test_connectors::test_issue622", "test_electrodes::test_changing_electrode",
+    "test_electrodes::test_issue165", "test_electrodes::test_issue445", "test_electrodes::test_issue451",
+    "test_electrodes::test_issue483", "test_electrodes::test_issue487", "test_electrodes::test_issue497",
+    "test_electrodes::test_issue512", "test_electrodes::test_issue631", "test_electrodes::test_issue759",
+    "test_electrodes::test_issue_465_474_630", "test_issue231::test_issue231",
+    "test_issue274::test_issue274", "test_parameter_handling::test_issue241",
+    "test_parameter_handling::test_issue302", "test_procedural_api::test_ticket195",
+    "test_recording::test_issue499", "test_recording::test_mix_procedural_and_oo",
+    "test_recording::test_record_with_filename", "test_recording::test_sampling_interval",
+    "test_scenario1::test_scenario1", "test_ticket166::test_ticket166"}
 
 
 def test_pyNN_system_scenarios(tmp_path):
@@ -34,8 +52,9 @@ def test_pyNN_system_scenarios(tmp_path):
     for spec in ("snn:reference", "snn:torch"):
         ours = [r for r in rows if r["spec"] == spec]
         assert {r["outcome"] for r in ours} <= {"passed", "refused", "skipped"}
-        assert all(r["detail"] and "not supported" in r["detail"] or "only" in r["detail"] or
-                   "varies" in r["detail"] or "spike_precision" in r["detail"]
-                   for r in ours if r["outcome"] == "refused"), [r["detail"] for r in ours if r["outcome"] == "refused"]
+        refused = [r["detail"] for r in ours if r["outcome"] == "refused"]
+        assert all(any(why in d for why in ("is not supported by snn-compile", "varies across its neurons",
+                                             "spike_precision")) for d in refused), refused
     for name in SUPPORTED:
-        assert by[(name, "snn:reference")]["outcome"] == "passed", by[(name, "snn:reference")]
+        for spec in ("snn:reference", "snn:torch"):
+            assert by[(name, spec)]["outcome"] == "passed", by[(name, spec)]

@@ -136,7 +136,23 @@ _IZH = Brian2Model(
     ),
 )
 
-MODELS: dict[str, Brian2Model] = {"LIF": _LIF, "DeltaLIF": _LIF, "TDE": _TDE, "Izhikevich": _IZH}
+_COND = Brian2Model(
+    {**_LIF_CONSTANTS, "e_rev_E": ("excitatory reversal potential (mV)", lambda c: c.e_rev_E),
+     "e_rev_I": ("inhibitory reversal potential (mV)", lambda c: c.e_rev_I)},
+    {},
+    (
+        "d_exc = e_rev_E - v",
+        "c_exc = I_exc * d_exc",
+        "d_inh = e_rev_I - v",
+        "n_inh = -I_inh",
+        "c_inh = n_inh * d_inh",
+        "t_in = c_exc - c_inh",
+        "current = t_in + i_offset",
+    ) + _LIF_MEMBRANE,
+    ("T_refract",),
+)
+
+MODELS: dict[str, Brian2Model] = {"LIF": _LIF, "DeltaLIF": _LIF, "TDE": _TDE, "Izhikevich": _IZH, "CondLIF": _COND}
 
 
 def model_of(pop) -> Brian2Model:

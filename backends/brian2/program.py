@@ -35,7 +35,7 @@ import numpy as np
 
 from snn_graph.cache import build_cache_dir
 from snn_graph.errors import GraphError
-from snn_graph.graph import Graph
+from snn_graph.graph import Graph, current_offsets
 from snn_graph.models import FLUSH_THRESHOLD
 from snn_graph.program import Program, Recording
 
@@ -61,9 +61,11 @@ def _routes(graph: Graph):
     return out
 
 
-def _update_code(row, receptors: tuple, acc: dict) -> str:
+def _update_code(row, receptors: tuple, acc: dict, injected: str | None = None) -> str:
     """The discrete-time update of DESIGN.md as Brian2 abstract code, one binary operation per statement:
-    the arrival (step 1), the model's row (step 2: backends/brian2/models.py), the decay and flush (step 3)."""
+    the arrival (step 1), the model's row (step 2: backends/brian2/models.py), the decay and flush (step 3).
+    ``injected``: the name of the TimedArray of the group's injected currents (its bias is i_offset plus
+    them, as the reference's), looked up in the namespace of each run."""
     lines = []
     for r in receptors:
         var = RECEPTOR_VARIABLE[r]
@@ -76,7 +78,12 @@ def _update_code(row, receptors: tuple, acc: dict) -> str:
         for a in names:
             lines.append(f"{a} = 0")
         lines += [f"tw_{var} = w_{var} * init_{var}", f"{var} = {var} + tw_{var}"]
-    lines += list(row.code)
+    code = list(row.code)
+    if injected:
+        at = code.index("current = t_in + i_offset")
+        code[at:at + 1] = [f"t_cs = t - {injected}_t0", f"i_cs = {injected}(t_cs, i)", "b_cs = i_offset + i_cs",
+                           "current = t_in + b_cs"]
+    lines += code
     for r in receptors:
         var = RECEPTOR_VARIABLE[r]
         lines += [f"{var} = {var} * decay_{var}", f"{var} = {var} * int(abs({var}) >= {FLUSH_THRESHOLD!r})"]
@@ -89,8 +96,18 @@ class Brian2Program(Program):
     target = "brian2"
 
     def __init__(self, graph: Graph, device: str = "runtime", codegen: str = "numpy", batch: int = 1,
-                 progress: bool | None = None):
+                 progress: bool | None = None, record_v=()):
         super().__init__(graph)
+        self.record_v = tuple(record_v)
+        for name in self.record_v:
+            if name not in graph.populations or graph.populations[name].is_source:
+                raise GraphError(f"cannot record v of {name!r}: not a neuron population",
+                                 fix=f"neuron populations: {', '.join(n for n, p in graph.populations.items() if not p.is_source)}")
+        if self.record_v and device != "runtime":
+            raise GraphError("recording v runs on Brian2's runtime device", fix="use device runtime")
+        if graph.currents and device != "runtime":
+            raise GraphError(f"current {graph.currents[0].label!r}: injected currents run on Brian2's runtime device",
+                             fix="use device runtime")
         if device not in DEVICES:
             raise GraphError(f"unknown Brian2 device {device!r}", fix=f"use one of {', '.join(DEVICES)}")
         if codegen not in CODEGEN:
@@ -150,10 +167,11 @@ class Brian2Program(Program):
                     setattr(grp, f"decay_{RECEPTOR_VARIABLE[r]}", c.decay[r])
                 for k, (_, get) in row.constants.items():
                     setattr(grp, k, get(c))
-                for k, get in row.state.items():
-                    setattr(grp, k, get(c))
-                grp.v = c.v_init
-                objects.append(grp.run_regularly(_update_code(row, pop.model.receptors, acc.get(name, {})),
+                for k, get in row.state.items():  # every stream's copy of a neuron starts where it starts
+                    setattr(grp, k, np.tile(pop.initial_array(k, get(c)), B) if k in pop.initial else get(c))
+                grp.v = np.tile(pop.initial_array("v", c.v_init), B)
+                injected = f"cs_{ident}" if any(cs.population == name for cs in g.currents) else None
+                objects.append(grp.run_regularly(_update_code(row, pop.model.receptors, acc.get(name, {}), injected),
                                                  when="before_thresholds", name=f"{ident}_update"))
             groups[name] = grp
             monitors[name] = b2.SpikeMonitor(grp, record=True, name=f"{ident}_spikes")
@@ -174,7 +192,10 @@ class Brian2Program(Program):
         b2.set_device("runtime")
         self._configure()
         self.groups, self.monitors, objects = self._objects()
-        self.net = b2.Network(*self.groups.values(), *self.monitors.values(), *objects)
+        #: v after each step's update (when="end": the update runs before the thresholds, nothing later moves v)
+        self.v_monitors = {n: b2.StateMonitor(self.groups[n], "v", record=True, when="end", name=f"p{k}_v")
+                           for k, n in enumerate(self.graph.populations) if n in self.record_v}
+        self.net = b2.Network(*self.groups.values(), *self.monitors.values(), *objects, *self.v_monitors.values())
         self.net.store("initial")
 
     # ------------------------------------------------------------------ running
@@ -183,6 +204,7 @@ class Brian2Program(Program):
         if self.net is not None:
             self.net.restore("initial")
             self._seen = {n: 0 for n in self.monitors}
+            self._v_seen = 0
 
     def _source_arrays(self, spikes, name):
         n = self.graph.populations[name].size
@@ -200,13 +222,34 @@ class Brian2Program(Program):
                 idx, times = self._source_arrays(spikes, name)
                 self.groups[name].set_spikes(idx, times * b2.ms)
         if n_steps:
-            self.net.run(n_steps * self.dt * b2.ms, report=self._report(n_steps), report_period=1 * b2.second)
+            self.net.run(n_steps * self.dt * b2.ms, report=self._report(n_steps), report_period=1 * b2.second,
+                         namespace=self._injected(n_steps))
         recs = self._collect(lambda name: (np.asarray(self.monitors[name].i[self._seen[name]:]),
                                            np.asarray(self.monitors[name].t[self._seen[name]:] / b2.ms)),
                              self.t, n_steps)
         for name, mon in self.monitors.items():
             self._seen[name] = mon.num_spikes
+        for name, mon in self.v_monitors.items():  # (B * n, samples) -> per stream (steps, n)
+            v = np.asarray(mon.v[:, self._v_seen:]).T
+            n = self.graph.populations[name].size
+            for b, rec in enumerate(recs):
+                rec.v[name] = v[:, b * n:(b + 1) * n].astype(np.float64)
+        self._v_seen += n_steps
         return recs
+
+    def _injected(self, n_steps):
+        """The run's namespace: per group with injected currents, a TimedArray of them over this run's steps
+        (every stream the same) and the time it starts at; None (Brian2's own lookup) without any."""
+        import brian2 as b2
+
+        ns = {}
+        for k, name in enumerate(self.graph.populations):
+            off = current_offsets(self.graph, name, self.t, n_steps)
+            if off is not None:
+                ident = f"cs_p{k}_{re.sub(r'[^A-Za-z0-9_]', '_', name)}"
+                ns[ident] = b2.TimedArray(np.tile(off, (1, self.batch)), dt=self.dt * b2.ms)
+                ns[f"{ident}_t0"] = self.t * self.dt * b2.ms
+        return ns or None
 
     def _report(self, n_steps):
         """A tqdm progress bar for long runtime runs (on a terminal), as Brian2's report callback."""

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from snn_graph.errors import GraphError
-from snn_graph.graph import Graph, csr_indptr
+from snn_graph.graph import Graph, csr_indptr, current_offsets
 from snn_graph.program import Program, Recording
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -98,7 +98,9 @@ def lowered(graph: Graph) -> tuple[dict, dict]:
                      inputs=[{"ident": ident[q], "n": graph.populations[q].size} for q in pres],
                      routes=[{"port": pres.index(pre), "receptor": r, "delay": dl, "key": key}
                              for pre, r, dl, key in routes_of[n]],
-                     constants=dataclasses.asdict(c))
+                     constants=dataclasses.asdict(c), initial=sorted(p.initial))
+            for var, values in p.initial.items():  # per-neuron initial state, beside the routes' arrays
+                arrays[f"{ident[n]}.initial.{var}"] = values
         pops.append(d)
     import networkx as nx
 
@@ -231,6 +233,10 @@ class LavaProgram(Program):
         for name, (steps, idx) in spikes.items():
             pkg[f"{ident[name]}.steps"] = steps.astype(np.int64)
             pkg[f"{ident[name]}.idx"] = idx.astype(np.int64)
+        for name in ident:  # each step's bias where currents are injected: i_offset plus them, as the reference adds
+            off = current_offsets(self.graph, name, self.t, n_steps)
+            if off is not None:
+                pkg[f"{ident[name]}.bias"] = self.graph.populations[name].constants(self.dt).i_offset + off
         np.savez(self.work / f"pkg_{self.t}.npz", **pkg)
         self.runner.advance(self.t, n_steps)
         rec = {}

@@ -61,6 +61,7 @@ def build(work: str):
         constants = SimpleNamespace(**c)
         procs[p["ident"]] = lm.Population(n=p["n"], inputs=[q["n"] for q in p["inputs"]], routes=routes,
                                           constants=constants, kind=p["kind"], receptors=tuple(p["receptors"]),
+                                          initial={v: arrays[f"{p['ident']}.initial.{v}"] for v in p.get("initial", [])},
                                           work=work, ident=p["ident"], name=p["ident"])
     for p in net["populations"]:
         for k, q in enumerate(p.get("inputs", [])):

@@ -306,11 +306,13 @@ class FixedNeurons:
         self.delta = synapse == "delta"
         self.receptors = pop.model.receptors
         self.shifts = shifts
+        #: the host writes each neuron's initial v as an S16.15 word, as it writes v_init
+        self.v_start = np.array([s1615(v) for v in pop.initial["v"]], dtype=np.int64) if "v" in pop.initial else None
         self.reset()
 
     def reset(self):
         n = self.n
-        self.v_bits = np.full(n, self.c.v_init, dtype=np.int64)
+        self.v_bits = self.v_start.copy() if self.v_start is not None else np.full(n, self.c.v_init, dtype=np.int64)
         self.refract = np.zeros(n, dtype=np.int64)
         self.I = {r: np.zeros(n, dtype=np.int64) for r in self.receptors}
         self.m = np.zeros(n, dtype=np.int64)

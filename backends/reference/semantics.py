@@ -40,22 +40,26 @@ class Neurons:
     """State of one population of a stateful model. ``c`` has the fields of ``snn_graph.models.Constants``
     (``init`` and ``decay`` dicts by receptor); ``kind`` picks the model's row of :data:`RULES`."""
 
-    def __init__(self, name: str, n: int, c, kind: str, receptors: tuple):
+    def __init__(self, name: str, n: int, c, kind: str, receptors: tuple, initial: dict | None = None):
         self.name = name
         self.n = n
         self.c = c
         self.kind = kind
         self.rule = rule(kind)
         self.receptors = tuple(receptors)
+        self.initial = dict(initial or {})  # per-neuron initial state (v, u) where the population gives one
         self.reset()
 
     def reset(self):
         n = self.n
-        self.v = np.full(n, self.c.v_init)
+        start = self.initial
+        self.v = np.array(start["v"], dtype=np.float64) if "v" in start else np.full(n, self.c.v_init)
         self.refract = np.zeros(n, dtype=np.int64)
         self.I = {r: np.zeros(n) for r in self.receptors}
+        #: this step's bias: i_offset, plus the injected currents where a graph has them (set per step)
+        self.bias = self.c.i_offset
         for var, initial in self.rule.state.items():
-            setattr(self, var, np.full(n, initial(self.c)))
+            setattr(self, var, np.array(start[var], dtype=np.float64) if var in start else np.full(n, initial(self.c)))
 
     def update(self, inputs: dict) -> np.ndarray:
         """One step: this step's arriving weights (step 1), the model's drive and membrane (step 2),
@@ -85,7 +89,15 @@ def _lif_membrane(n: Neurons, c, current: np.ndarray) -> np.ndarray:
 
 def lif_step(n: Neurons, c) -> np.ndarray:
     """LIF and DeltaLIF: the excitatory current drives the membrane."""
-    return _lif_membrane(n, c, n.I["excitatory"] - n.I["inhibitory"] + c.i_offset)
+    return _lif_membrane(n, c, n.I["excitatory"] - n.I["inhibitory"] + n.bias)
+
+
+def cond_step(n: Neurons, c) -> np.ndarray:
+    """CondLIF: the conductances times the driving force at this step's v (input_type_conductance.h),
+    then the LIF membrane."""
+    exc = n.I["excitatory"] * (c.e_rev_E - n.v)
+    inh = -n.I["inhibitory"] * (c.e_rev_I - n.v)
+    return _lif_membrane(n, c, exc - inh + n.bias)
 
 
 def tde_step(n: Neurons, c) -> np.ndarray:
@@ -96,13 +108,13 @@ def tde_step(n: Neurons, c) -> np.ndarray:
     n.m = np.where(trig < LATCH_THRESHOLD, 0.0, n.m)
     n.trig_old = trig.copy()
     drive = trig * n.m * c.scaling_factor
-    return _lif_membrane(n, c, drive - n.I["inhibitory"] + c.i_offset)
+    return _lif_membrane(n, c, drive - n.I["inhibitory"] + n.bias)
 
 
 def izh_step(n: Neurons, c) -> np.ndarray:
     """Izhikevich: sPyNNaker's midpoint step of length h (neuron_model_izh_impl.h), threshold, reset; the
     step after a spike is 1.85 dt long (snn_graph.models.Izhikevich)."""
-    current = n.I["excitatory"] - n.I["inhibitory"] + c.i_offset
+    current = n.I["excitatory"] - n.I["inhibitory"] + n.bias
     v, u, h = n.v, n.u, n.h
     pre = 140.0 + current - u
     alpha = pre + (5.0 + 0.04 * v) * v
@@ -133,6 +145,7 @@ IZH_TQ_OFFSET = 1.85
 RULES = {
     "LIF": Rule(lif_step),
     "DeltaLIF": Rule(lif_step),
+    "CondLIF": Rule(cond_step),
     "TDE": Rule(tde_step, m=lambda c: 0.0, trig_old=lambda c: 0.0),
     "Izhikevich": Rule(izh_step, u=lambda c: c.u_init, h=lambda c: c.dt),
 }

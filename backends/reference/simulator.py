@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snn_graph.graph import Graph, csr_indptr
+from snn_graph.graph import Graph, csr_indptr, current_offsets
 from snn_graph.errors import GraphError
 from snn_graph.program import Program, Recording
 
@@ -66,7 +66,7 @@ class _Neurons(Neurons):
         if pop.model.kind not in RULES:
             raise GraphError(f"population {pop.name!r}: model {pop.model.kind!r} has no rule in the reference",
                              fix=f"add its step to RULES in backends/reference/semantics.py (known: {', '.join(RULES)})")
-        super().__init__(pop.name, pop.size, pop.constants(dt), pop.model.kind, pop.model.receptors)
+        super().__init__(pop.name, pop.size, pop.constants(dt), pop.model.kind, pop.model.receptors, pop.initial)
 
 
 class ReferenceProgram(Program):
@@ -84,6 +84,9 @@ class ReferenceProgram(Program):
                              fix="use float64 (the specification) or fixed (sPyNNaker's S16.15 arithmetic)")
         self.precision = precision
         self.routes = _routes(graph)
+        if precision == "fixed" and graph.currents:
+            raise GraphError(f"current {graph.currents[0].label!r}: the fixed-point prediction has no current sources "
+                             "(the board's current_source_*.h are not modelled)", fix="run it with precision float64")
         if precision == "fixed":
             from .fixed_point import FixedNeurons, pynn_weight_factor, quantise_weights, ring_buffer_shifts as shifts_of
 
@@ -123,6 +126,8 @@ class ReferenceProgram(Program):
             src[name] = (bounds, idx)
         out = {n: ([], []) for n in self.graph.populations}
         v_trace = {n: np.zeros((n_steps, self.neurons[n].n)) for n in self.record_v}
+        injected = {n: off for n in self.neurons
+                    if (off := current_offsets(self.graph, n, self.t, n_steps)) is not None}
         sizes = {n: p.size for n, p in self.graph.populations.items()}
         empty = np.zeros(0, dtype=np.int64)
         for k in tqdm(range(n_steps), desc="reference", unit="step", disable=self._no_bar(n_steps), leave=False):
@@ -139,6 +144,8 @@ class ReferenceProgram(Program):
             fired_now = {}
             for name, (bounds, idx) in src.items():
                 fired_now[name] = idx[bounds[k]:bounds[k + 1]]
+            for name, off in injected.items():
+                self.neurons[name].bias = self.neurons[name].c.i_offset + off[k]
             for name, pop in self.neurons.items():
                 fired_now[name] = pop.update(inputs[name])
                 if name in v_trace:

@@ -72,6 +72,13 @@ CELL_TYPES: dict[str, CellType] = {
         {"facilitation": "excitatory", "trigger": "excitatory2", "inhibitory": "inhibitory"},
         ("excitatory", "excitatory2", "inhibitory"),
     ),
+    "CondLIF": CellType(  # sPyNNaker's IF_cond_exp (input_type_conductance.h); weights in µS
+        "IF_cond_exp",
+        {**_LIF_PARAMS, "e_rev_E": Param("e_rev_E", 1.0, "mV"), "e_rev_I": Param("e_rev_I", 1.0, "mV")},
+        {"v_init": "v"},
+        {"excitatory": "excitatory", "inhibitory": "inhibitory"},
+        ("excitatory", "inhibitory"),
+    ),
     "Izhikevich": CellType(  # sPyNNaker's IZK_curr_exp; its threshold is fixed at 30 mV there too
         "Izhikevich",
         {"a": Param("a", 1.0, "1/ms"), "b": Param("b", 1.0, ""), "c": Param("c", 1.0, "mV"),
@@ -83,7 +90,7 @@ CELL_TYPES: dict[str, CellType] = {
     ),
 }
 
-#: sPyNNaker takes weight magnitudes for every receptor of current-based cells.
+#: sPyNNaker takes weight magnitudes for every receptor (of IF_cond_exp too: conductances are positive).
 WEIGHT_SIGN: dict[str, int] = {"excitatory": 1, "inhibitory": 1, "facilitation": 1, "trigger": 1}
 
 #: The live injection population replaces a SpikeSource in live mode.

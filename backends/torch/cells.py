@@ -38,6 +38,8 @@ class Params(NamedTuple):
     d: torch.Tensor | None = None
     dt: torch.Tensor | None = None
     u_init: torch.Tensor | None = None
+    e_rev_E: torch.Tensor | None = None  # CondLIF only: the reversal potentials
+    e_rev_I: torch.Tensor | None = None
 
 
 class LIFState(NamedTuple):
@@ -91,6 +93,15 @@ def lif_step(inputs: tuple, state: LIFState, p: Params):
     """PyNN IF_curr_exp; ``inputs`` = summed arriving weights per receptor (or None)."""
     I = _arrive(state.I, inputs, p.init)
     spikes, v, refract = _membrane(I[0], I[1], state.v, state.refract, p)
+    return spikes, LIFState(v, refract, _decay(I, p.decay))
+
+
+def cond_step(inputs: tuple, state: LIFState, p: Params):
+    """PyNN IF_cond_exp: the conductances times the driving force at this step's v, then the LIF membrane."""
+    I = _arrive(state.I, inputs, p.init)
+    exc = I[0] * (p.e_rev_E - state.v)
+    inh = -I[1] * (p.e_rev_I - state.v)
+    spikes, v, refract = _membrane(exc, inh, state.v, state.refract, p)
     return spikes, LIFState(v, refract, _decay(I, p.decay))
 
 

@@ -46,7 +46,7 @@ except ImportError:  # optional (cpu_kernel.available() says so): the torch cell
 
 
 #: the engine's branches (the ``engine`` column of backends/torch/models.py); 0 is a source
-LIF, TDE, IZH = (ENGINE_BRANCHES.index(k) for k in ("LIF", "TDE", "Izhikevich"))
+LIF, TDE, IZH, COND = (ENGINE_BRANCHES.index(k) for k in ("LIF", "TDE", "Izhikevich", "CondLIF"))
 IZH_TQ_OFFSET = Izhikevich.TQ_OFFSET
 
 
@@ -57,7 +57,7 @@ class Network:
     included), ``pop_off[k]`` being population k's first index."""
 
     CONSTANTS = ("init0", "init1", "init2", "dec0", "dec1", "dec2", "R", "v_rest", "exp_tc", "v_thresh",
-                 "v_reset", "i_offset", "scaling", "a", "b", "d", "dt")
+                 "v_reset", "i_offset", "scaling", "a", "b", "d", "dt", "e_rev_E", "e_rev_I")
 
     def __init__(self, graph: Graph, np_dtype):
         self.graph = graph
@@ -89,13 +89,14 @@ class Network:
                 self.const[3 + r, k] = c.decay[rec]
             for row, attr in enumerate(("R", "v_rest", "exp_tc", "v_thresh", "v_reset", "i_offset"), start=6):
                 self.const[row, k] = getattr(c, attr)
-            for row, attr in enumerate(("scaling_factor", "a", "b", "d", "dt"), start=12):
+            for row, attr in enumerate(("scaling_factor", "a", "b", "d", "dt", "e_rev_E", "e_rev_I"), start=12):
                 self.const[row, k] = getattr(c, attr)
             self.T_refract[k] = c.T_refract
             own = slice(self.pop_off[k], self.pop_off[k + 1])
-            self.init[0, own] = c.v_init
+            self.init[0, own] = pop.initial_array("v", c.v_init)
             for r, initial in (model.engine_state or {}).items():  # Izhikevich: u, h where the TDE keeps m, trig_old
-                self.init[r, own] = initial(c)
+                var = model.engine_state_names.get(r) if model.engine_state_names else None
+                self.init[r, own] = pop.initial_array(var, initial(c)) if var in pop.initial else initial(c)
         self.stateful = np.flatnonzero(self.kind[self.pop_of] > 0).astype(np.int64)
         self._routes(graph)
         # the neurons whose first update (no input can arrive in step 0) changes their state: the others
@@ -338,6 +339,37 @@ def _update_lif(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract):
         flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
 
 
+def _update_cond(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract):
+    """One step of n CondLIF slots (conductances: excitatory I0, inhibitory I1): the driving force at this
+    step's v, then the LIF membrane; sliced as in _update_tde."""
+    init0, init1, dec0, dec1 = c[0], c[1], c[3], c[4]
+    R, v_rest, exp_tc, v_thresh, v_reset, i_offset = c[6], c[7], c[8], c[9], c[10], c[11]
+    e_rev_E, e_rev_I = c[17], c[18]
+    for s in range(n):
+        w0 = w0a[s]
+        w1 = w1a[s]
+        o0 = I0[s]
+        o1 = I1[s]
+        ov = v[s]
+        orf = rf[s]
+        i0 = o0 + w0 * init0
+        i1 = o1 + w1 * init1
+        exc = i0 * (e_rev_E - ov)
+        inh = -i1 * (e_rev_I - ov)
+        v2, rf2, fired = _membrane(exc - inh + i_offset, ov, orf, R, v_rest, exp_tc, v_thresh, v_reset, T_refract)
+        d0 = _decayed(i0, dec0)
+        d1 = _decayed(i1, dec1)
+        quiet = (w0 == 0.0) & (w1 == 0.0)
+        same = (v2 == ov) & (rf2 == orf) & (d0 == o0) & (d1 == o1)
+        v[s] = v2
+        rf[s] = rf2
+        I0[s] = d0
+        I1[s] = d1
+        w0a[s] = 0.0
+        w1a[s] = 0.0
+        flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
+
+
 def _update_izh(n, v, I0, I1, u, h, w0a, w1a, flags, c):
     """One step of n Izhikevich slots (receptors: excitatory I0, inhibitory I1; u and h in the slots of the
     TDE's m and trig_old): the midpoint step, threshold, reset, decay and flush; sliced as in _update_tde."""
@@ -495,6 +527,9 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
             elif kind[p] == LIF:
                 _update_lif(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[6, lo:hi],
                             slot[7, lo:hi], slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
+            elif kind[p] == COND:
+                _update_cond(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[6, lo:hi],
+                             slot[7, lo:hi], slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
             # the flagged slots, found 8 flags at a time (few are flagged: the spikes and the parked)
             n_fl = 0
             for wd in range(lo >> 3, (hi + 7) >> 3):
@@ -607,6 +642,7 @@ if njit is not None:
     _decayed = njit(cache=True, nogil=True, inline="always")(_decayed)
     _update_tde = njit(cache=True, nogil=True, inline="always")(_update_tde)
     _update_lif = njit(cache=True, nogil=True, inline="always")(_update_lif)
+    _update_cond = njit(cache=True, nogil=True, inline="always")(_update_cond)
     _update_izh = njit(cache=True, nogil=True, inline="always")(_update_izh)
     _advance = njit(cache=True, nogil=True)(_advance)
     _advance_split = njit(cache=True, nogil=True)(_advance_split)

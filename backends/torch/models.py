@@ -24,7 +24,7 @@ from . import cells
 
 
 #: the engine's branches, in the order of its codes (0: a source); engine.py's loop has one per name
-ENGINE_BRANCHES = ("source", "LIF", "TDE", "Izhikevich")
+ENGINE_BRANCHES = ("source", "LIF", "TDE", "Izhikevich", "CondLIF")
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,7 @@ class TorchModel:
     kernel: str | None  # the fused window kernel's branch ("LIF", "TDE"), None: no branch there
     engine: str  # the engine's branch (ENGINE_BRANCHES)
     engine_state: dict = None  # engine state slot (4, 5) -> its initial value from Constants (else 0)
+    engine_state_names: dict = None  # engine state slot -> the state variable a population may start per neuron
 
     @property
     def engine_code(self) -> int:
@@ -50,11 +51,14 @@ MODELS: dict[str, TorchModel] = {
     "DeltaLIF": _LIF,  # the LIF step with one-step currents (its constants say so)
     "TDE": TorchModel("TDE", cells.tde_step, lambda b, batch: cells.tde_state(b.v_init, batch),
                       {"scaling_factor": lambda c: c.scaling_factor}, "TDE", "TDE"),
+    "CondLIF": TorchModel("CondLIF", cells.cond_step,
+                          lambda b, batch: cells.lif_state(b.v_init, batch, len(b.receptors)),
+                          {"e_rev_E": lambda c: c.e_rev_E, "e_rev_I": lambda c: c.e_rev_I}, None, "CondLIF"),
     "Izhikevich": TorchModel("Izhikevich", cells.izh_step,
                              lambda b, batch: cells.izh_state(b.params, b.v_init, batch),
                              {"a": lambda c: c.a, "b": lambda c: c.b, "d": lambda c: c.d, "dt": lambda c: c.dt,
                               "u_init": lambda c: c.u_init},
-                             None, "Izhikevich", {4: lambda c: c.u_init, 5: lambda c: c.dt}),  # u, h
+                             None, "Izhikevich", {4: lambda c: c.u_init, 5: lambda c: c.dt}, {4: "u"}),  # u, h
 }
 
 

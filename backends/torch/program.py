@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from snn_graph.errors import GraphError
-from snn_graph.graph import Graph
+from snn_graph.graph import Graph, current_offsets
 from snn_graph.program import Program, Recording
 
 from . import cells, cpu_kernel, engine
@@ -95,8 +95,19 @@ class TorchProgram(Program):
 
     def __init__(self, graph: Graph, dtype: str = "float64", device: str = "cpu", batch: int = 1,
                  connectivity: str = "auto", kernel: str = "auto", chunk_elements: int = 1 << 24,
-                 progress: bool | None = None):
+                 progress: bool | None = None, record_v=()):
         super().__init__(graph)
+        self.record_v = tuple(record_v)
+        for name in self.record_v:
+            if name not in graph.populations or graph.populations[name].is_source:
+                raise GraphError(f"cannot record v of {name!r}: not a neuron population",
+                                 fix=f"neuron populations: {', '.join(n for n, p in graph.populations.items() if not p.is_source)}")
+        if self.record_v and kernel in ("engine", "cpu"):
+            raise GraphError(f"recording v needs the tensor path, not kernel {kernel!r} (its neurons' state is not "
+                             "stepped where v could be read every step)", fix="use kernel='torch' (or auto)")
+        if graph.currents and kernel in ("engine", "cpu"):
+            raise GraphError(f"current {graph.currents[0].label!r}: injected currents run on the tensor path, not "
+                             f"kernel {kernel!r}", fix="use kernel='torch' (or auto)")
         if dtype not in DTYPES:
             raise GraphError(f"unknown dtype {dtype!r} for the torch target", fix="use float64 or float32")
         if str(device).startswith("cuda") and not torch.cuda.is_available():
@@ -116,7 +127,8 @@ class TorchProgram(Program):
             raise GraphError(f"kernel {kernel!r} needs device cpu and numba",
                              fix="use kernel='torch' or install numba")
         if kernel == "auto":
-            kernel = "engine" if self.device.type == "cpu" and cpu_kernel.available() else "torch"
+            kernel = "engine" if self.device.type == "cpu" and cpu_kernel.available() and not self.record_v \
+                and not graph.currents else "torch"
         self.kernel = kernel
         if kernel == "cpu":
             self.connectivity = "event"  # the CPU kernel delivers spikes itself, event by event
@@ -228,8 +240,15 @@ class TorchProgram(Program):
             v_thresh=vec(lambda c: c.v_thresh), v_reset=vec(lambda c: c.v_reset),
             i_offset=vec(lambda c: c.i_offset), T_refract=vec(lambda c: c.T_refract, torch.int64),
         )
-        block.v_init = vec(lambda c: c.v_init)
-        return cells.Params(**common, **{k: vec(get) for k, get in block.model.params.items()})
+        pops = [self.graph.populations[n] for n in block.pops]
+
+        def start(var, get):  # each neuron's initial state: the population's per-neuron values, else the constants'
+            return self._t(np.concatenate([p.initial_array(var, get(c)) for p, c in zip(pops, consts)]))
+
+        block.v_init = start("v", lambda c: c.v_init)
+        params = {k: start(k[:-len("_init")], get) if k.endswith("_init") else vec(get)
+                  for k, get in block.model.params.items()}
+        return cells.Params(**common, **params)
 
     # ------------------------------------------------------------------ state
     def reset(self):
@@ -332,6 +351,7 @@ class TorchProgram(Program):
     def _window(self, spikes, start, T):
         M, B = self.max_delay, self.batch
         self._bufs = {}  # fused blocks' spike buffers: name -> (array, column offset)
+        self._traces = {}  # record_v populations: name -> (T, B, n) membrane after each step
         hist = {}  # name -> (M + T, B, n): M steps of history, then this window
         src = {}  # source name -> (step, stream, neuron) of its spikes in steps start - M .. start + T - 1
         for p in self.graph.sources():
@@ -378,6 +398,9 @@ class TorchProgram(Program):
                 self._deliver_fused(stage, inputs, hist, src, start, T)
                 self._run_fused(stage, inputs, hist, T)
                 continue
+            traces = {n: torch.empty(T, B, self.graph.populations[n].size, dtype=self.dtype, device=self.device)
+                      for n in stage.pops if n in self.record_v}
+            biases = {id(b): bias for b in stage.blocks if (bias := self._biases(b, start, T)) is not None}
             for k in range(T):
                 step_in = {}
                 for b in stage.blocks:
@@ -393,14 +416,27 @@ class TorchProgram(Program):
                     cur[r] = contrib.new_zeros(B, block.n) if cur[r] is None else cur[r].clone()
                     cur[r][:, block.slices[post]] += contrib
                 for b in stage.blocks:
-                    s, b.state = b.model.step(tuple(step_in[id(b)]), b.state, b.params)
+                    params = b.params if id(b) not in biases else b.params._replace(i_offset=biases[id(b)][k])
+                    s, b.state = b.model.step(tuple(step_in[id(b)]), b.state, params)
                     s = s.to(self.dtype)
                     for n in b.pops:
                         hist[n][M + k] = s[:, b.slices[n]]
+                        if n in traces:
+                            traces[n][k] = b.state.v[:, b.slices[n]]
+            self._traces.update(traces)
         for n, x in hist.items():
             if n in self.tail:
                 self.tail[n] = x[-M:].clone()
         return {n: x[M:] for n, x in hist.items()}, src
+
+    def _biases(self, block, start, T):
+        """(T, n) bias of a block's neurons over a window, i_offset plus the injected currents; None without any."""
+        parts = [current_offsets(self.graph, n, start, T) for n in block.pops]
+        if all(p is None for p in parts):
+            return None
+        off = np.concatenate([np.zeros((T, self.graph.populations[n].size)) if p is None else p
+                              for n, p in zip(block.pops, parts)], axis=1)
+        return block.params.i_offset + self._t(off)
 
     def _deliver_fused(self, stage, inputs, hist, src, start, T):
         """Feed-forward input of a fused stage, delivered by the CPU kernel."""
@@ -489,7 +525,8 @@ class TorchProgram(Program):
             else:
                 nz = torch.nonzero(hist[n][:, b, :]).cpu().numpy()
                 spikes[n] = (nz[:, 0].astype(np.int64) + start, nz[:, 1].astype(np.int64))
-        return Recording(self.dt, start, T, spikes)
+        v = {n: self._traces[n][:, b, :].cpu().numpy().astype(np.float64) for n in self.record_v}
+        return Recording(self.dt, start, T, spikes, v)
 
 
 ENGINE_PIECE = 2048  # steps per compiled engine call

@@ -92,6 +92,7 @@ class _Packages:
                 self.pkg_end = t + int(z["n_steps"])
                 if self.ident + ".steps" in z.files:
                     self.steps, self.idx = z[self.ident + ".steps"], z[self.ident + ".idx"]
+                self.bias = z[self.ident + ".bias"] if self.ident + ".bias" in z.files else None  # injected currents
 
     def _flush(self, t: int):
         if t == self.pkg_end - 1:
@@ -166,7 +167,7 @@ class _PopulationModelBase(PyLoihiProcessModel, _Packages):
         p = proc_params
         self.n, self.n_in, self.routes = p["n"], len(p["inputs"]), p["routes"]
         self._packages(p)
-        self.neurons = sem.Neurons(p["name"], p["n"], p["constants"], p["kind"], p["receptors"])
+        self.neurons = sem.Neurons(p["name"], p["n"], p["constants"], p["kind"], p["receptors"], p.get("initial"))
         self.L = max([r["delay"] for r in self.routes], default=1) + 1
         empty = np.zeros(0, dtype=np.int64)
         self.history = [[empty] * self.L for _ in range(self.n_in)]
@@ -188,6 +189,8 @@ class _PopulationModelBase(PyLoihiProcessModel, _Packages):
                 continue
             self.add_input(inputs, r["receptor"],
                            self.route_input(r["indptr"], r["targets"], r["weights"], fired, self.n))
+        if self.bias is not None:
+            self.neurons.bias = self.bias[t - self.pkg_start]
         fired = self.neurons.update(inputs)
         self.last = np.zeros(self.n)
         self.last[fired] = 1.0

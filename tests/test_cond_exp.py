@@ -1,0 +1,135 @@
+"""CondLIF, PyNN's IF_cond_exp as sPyNNaker runs it: against sPyNNaker's C transcribed by hand, sPyNNaker's
+own IFCondExpBase (defaults, names), and NEST's iaf_cond_exp as an independent integrator of the same
+equations (through pyNN.nest). The conformance suite runs the ``conductances`` case on every exact target."""
+
+import math
+
+import numpy as np
+import pytest
+
+from backends import compile
+from backends.spinnaker.translation import pynn_parameters
+from snn_graph import AllToAll, CondLIF, Graph, GraphError, Population, Projection, SpikeSource, loads, make_events
+
+PARAMS = dict(tau_m=12.0, cm=0.3, v_rest=-65.0, v_reset=-68.0, v_thresh=-54.0, tau_refrac=2.0, tau_syn_E=3.0,
+              tau_syn_I=8.0, e_rev_E=0.0, e_rev_I=-75.0, i_offset=0.05)
+
+
+def _hand(arrivals_exc: dict, arrivals_inh: dict, n_steps: int, v0: float, dt=1.0, p=PARAMS):
+    """neuron_impl_standard.h's step for one neuron, written out from the C: the synapse values (what arrived
+    times init), the conductance input type's currents at the step's soma voltage
+    (input_type_conductance.h: exc * (V_rev_E - v), -inh * (V_rev_I - v)), the LIF (neuron_model_lif_impl.h:
+    total_exc - total_inh + I_offset, the closed form outside refractoriness, threshold, reset), then the
+    exponential shaping (synapse_types_exponential_impl.h) and the 2**-15 flush."""
+    R, exp_tc = p["tau_m"] / p["cm"], math.exp(-dt / p["tau_m"])
+    dec_e, dec_i = math.exp(-dt / p["tau_syn_E"]), math.exp(-dt / p["tau_syn_I"])
+    init_e, init_i = p["tau_syn_E"] / dt * (1 - dec_e), p["tau_syn_I"] / dt * (1 - dec_i)
+    t_ref = math.ceil(round(p["tau_refrac"] / dt, 9))
+    v, g_e, g_i, refract, trace, spikes = v0, 0.0, 0.0, 0, [], []
+    for step in range(n_steps):
+        g_e += arrivals_exc.get(step, 0.0) * init_e
+        g_i += arrivals_inh.get(step, 0.0) * init_i
+        exc = g_e * (p["e_rev_E"] - v)
+        inh = -g_i * (p["e_rev_I"] - v)
+        if refract <= 0:
+            alpha = (exc - inh + p["i_offset"]) * R + p["v_rest"]
+            v = alpha - exp_tc * (alpha - v)
+        else:
+            refract -= 1
+        if v >= p["v_thresh"]:
+            spikes.append(step)
+            v, refract = p["v_reset"], t_ref
+        trace.append(v)
+        g_e = g_e * dec_e
+        g_e = 0.0 if abs(g_e) < 2.0**-15 else g_e
+        g_i = g_i * dec_i
+        g_i = 0.0 if abs(g_i) < 2.0**-15 else g_i
+    return np.array(trace), spikes
+
+
+def _graph(v0=-66.0):
+    pops = {"src": Population("src", (2,), SpikeSource()), "cell": Population("cell", (1,), CondLIF(**PARAMS, v_init=v0))}
+    projs = [Projection("src", "cell", AllToAll(), "excitatory", 0.012, 1.0),
+             Projection("src", "cell", AllToAll(), "inhibitory", 0.004, 2.0)]
+    return Graph({"src": pops["src"], "cell": pops["cell"]}, projs, 1.0, "one")
+
+
+EXC_STEPS = [3, 4, 5, 6, 9, 20, 21, 22, 23, 24, 25, 40]
+INH_STEPS = [12, 13, 30, 31, 32]
+
+
+def _events():
+    t = sorted([(s, 0) for s in EXC_STEPS] + [(s, 1) for s in INH_STEPS])
+    steps = np.array([s for s, _ in t])
+    return make_events([x for _, x in t], np.zeros(len(t), int), steps * 1000, np.ones(len(t), int))
+
+
+def test_the_step_is_the_boards_c_transcribed_by_hand():
+    # src neuron 0 drives both projections (AllToAll), neuron 1 too: arrivals are the per-step sums
+    ev = _events()
+    exc = {s + 1: 0.012 * (EXC_STEPS.count(s) + INH_STEPS.count(s)) for s in set(EXC_STEPS + INH_STEPS)}
+    inh = {s + 2: 0.004 * (EXC_STEPS.count(s) + INH_STEPS.count(s)) for s in set(EXC_STEPS + INH_STEPS)}
+    want_v, want_spikes = _hand(exc, inh, 60, -66.0)
+    rec = compile(_graph(), "reference", record_v=["cell"]).run(ev, 60.0)
+    np.testing.assert_array_equal(rec.v["cell"][:, 0], want_v)
+    assert list(rec.spikes["cell"][0]) == want_spikes and len(want_spikes) >= 2
+    for target, options in (("torch", {}), ("torch", {"kernel": "engine"}), ("brian2", {})):
+        assert list(compile(_graph(), target, **options).run(ev, 60.0).spikes["cell"][0]) == want_spikes
+    # the driving force matters: the same conductances as currents would not give these spikes
+    as_currents, _ = _hand({k: w * 65.0 for k, w in exc.items()}, {}, 60, -66.0)
+    assert not np.allclose(as_currents, want_v)
+
+
+def test_an_inhibitory_conductance_below_its_reversal_potential_excites():
+    """Below e_rev_I the inhibitory driving force changes sign: the cell depolarises towards -75 mV."""
+    ev = make_events([1], [0], [2000], [1])
+    g = Graph({"src": Population("src", (2,), SpikeSource()),
+               "cell": Population("cell", (1,), CondLIF(**{**PARAMS, "i_offset": 0.0}, v_init=-90.0))},
+              [Projection("src", "cell", AllToAll(), "inhibitory", 0.05, 1.0)], 1.0, "below")
+    g0 = Graph({"src": g.populations["src"], "cell": g.populations["cell"]}, [], 1.0, "alone",
+               metadata={"allow_unreached": True})
+    with_inh = compile(g, "reference", record_v=["cell"]).run(ev, 10.0).v["cell"][:, 0]
+    alone = compile(g0, "reference", record_v=["cell"]).run(ev, 10.0).v["cell"][:, 0]
+    assert (with_inh[4:] > alone[4:]).all()
+
+
+def test_defaults_and_names_are_spynnakers():
+    from spynnaker.pyNN.models.neuron.builds.if_cond_exp_base import IFCondExpBase
+    from spynnaker.pyNN.models.neuron.input_types import InputTypeConductance
+
+    params, initial = pynn_parameters(Population("n", (3,), CondLIF()))
+    assert params == {k: v for k, v in IFCondExpBase.default_parameters.items() if k in params}
+    assert set(params) == set(IFCondExpBase.default_parameters) and initial == {"v": CondLIF().v_rest}
+    assert InputTypeConductance.__name__ == "InputTypeConductance"
+    with pytest.raises(GraphError, match="unknown CondLIF parameter 'e_rev'"):
+        loads("populations:\n  a: {shape: [1], model: SpikeSource}\n  b: {shape: [1], model: CondLIF, "
+              "params: {e_rev: 1.0}}\nprojections:\n  - {pre: a, post: b, connector: {type: AllToAll}}\n")
+
+
+def test_nest_integrates_the_same_equations(tmp_path):
+    """pyNN.nest's IF_cond_exp (iaf_cond_exp, an adaptive Runge-Kutta) on the same input: a different
+    integrator, so the traces agree within a fraction of a mV and the spikes within a step, not bit for bit."""
+    nest = pytest.importorskip("pyNN.nest")
+    import snn_compile.pynn as sim
+
+    def run(module, **setup):
+        module.setup(timestep=0.1, min_delay=0.1, max_delay=20.0, **setup)
+        src = module.Population(1, module.SpikeSourceArray(spike_times=[5.0, 5.5, 6.0, 6.5, 7.0, 30.0, 30.4, 30.8]))
+        cell = module.Population(1, module.IF_cond_exp(**PARAMS), initial_values={"v": -66.0})
+        module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.02, delay=0.1))
+        module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.01, delay=15.0),
+                          receptor_type="inhibitory")
+        cell.record(["v", "spikes"])
+        module.run(60.0)
+        seg = cell.get_data().segments[0]
+        return np.asarray(seg.analogsignals[0].magnitude)[:, 0], np.asarray(seg.spiketrains[0].magnitude)
+
+    v, spikes = run(sim, dialect="pynn")
+    nv, nspikes = run(nest, spike_precision="on_grid")
+    assert len(spikes) == len(nspikes) >= 1
+    # NEST stamps a spike at the end of its step, ours at its start (benchmarks/pynn_peer.py)
+    assert np.all(np.abs(nspikes - 0.1 - spikes) <= 0.1 + 1e-9)
+    quiet = np.ones(len(v), bool)
+    for t in list(spikes) + list(nspikes):  # around a spike the reset makes one step's offset a big difference
+        quiet[max(0, int(t / 0.1) - 2):int(t / 0.1) + 25] = False
+    assert np.abs(v - nv)[quiet].max() < 0.25
