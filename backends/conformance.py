@@ -6,7 +6,7 @@ DESIGN.md where ports go wrong: every connector, per-synapse delays, recurrence 
 the TDE latch (arming, no recapture, deafness until the flush, re-arming), neurons bursting
 every step at threshold drive, refractory edges (fractional tau_refrac, inputs arriving during
 it), currents decaying to the flush, DeltaLIF jumps, polarity channels and Sparse weights, the
-Izhikevich regimes, neurons of one population starting apart, conductance inputs, injected currents.
+Izhikevich regimes, neurons of one population starting apart, conductance inputs, injected currents, alpha synapses.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from snn_graph import (LIF, TDE, AllToAll, CondLIF, Conv2d, DeltaLIF, FromList, GaussianAngular, Graph, Izhikevich,
+from snn_graph import (LIF, TDE, AllToAll, AlphaLIF, CondLIF, Conv2d, DeltaLIF, FromList, GaussianAngular, Graph, Izhikevich,
                        LateralInhibition,
                        Neighbour, OneToOne, Population, PopulationToOne, Projection, Sparse, SpikeSource, StepCurrent,
                        SumPool2d,
@@ -247,6 +247,19 @@ def injected_currents() -> tuple[Graph, np.ndarray, float]:
     return Graph(pops, projs, 1.0, "injected_currents", currents=currents), noise(40.0, 150.0, 4, 1, 5), 150.0
 
 
+def alpha_synapses() -> tuple[Graph, np.ndarray, float]:
+    """AlphaLIF: sPyNNaker's alpha synapse, single inputs and bursts (the last input held, the exponential
+    bumped), both receptors, dt 0.5 ms, into a LIF and back."""
+    pops = {"input": Population("input", (5,), SpikeSource()),
+            "alpha": Population("alpha", (3,), AlphaLIF(**BASE, tau_syn_E=2.0, tau_syn_I=4.0)),
+            "lif": Population("lif", (2,), LIF(**BASE))}
+    projs = [Projection("input", "alpha", AllToAll(), "excitatory", 1.2, 0.5),
+             Projection("input", "alpha", PopulationToOne(1), "inhibitory", 0.8, 1.5),
+             Projection("alpha", "lif", AllToAll(), "excitatory", 1.5, 0.5),
+             Projection("lif", "alpha", AllToAll(), "inhibitory", 0.3, 1.0, recurrent=True)]
+    return Graph(pops, projs, 0.5, "alpha_synapses"), noise(60.0, 200.0, 5, 1, 9), 200.0
+
+
 @dataclass(frozen=True)
 class Case:
     name: str
@@ -269,6 +282,8 @@ CASES = (
          conductances),
     Case("injected_currents", "step currents on, off, negative, summed, every step (AC), on four models",
          injected_currents),
+    Case("alpha_synapses", "AlphaLIF: sPyNNaker's alpha synapse, single inputs and bursts, both receptors, dt 0.5",
+         alpha_synapses),
 )
 
 

@@ -25,7 +25,7 @@ from snn_graph.atomic import atomic_path
 from snn_graph.connectors import Conv2d, Neighbour, Sparse, SumPool2d, kernel_array
 from snn_graph.errors import Location
 from snn_graph.graph import Graph
-from snn_graph.models import LIF, TDE, DeltaLIF
+from snn_graph.models import TDE
 from snn_graph.yaml_io import plain
 
 from .conventions import PROFILES, NIRError, delta_to_lif, lif_to_cubalif
@@ -138,10 +138,10 @@ class _Export:
                             tau_syn_E2=m.tau_syn_E2, scaling_factor=m.scaling_factor)
                 self.nodes[name] = self._tde_subgraph(name, params, meta)
                 continue
-            if isinstance(m, LIF):
+            if m.kind == "LIF":  # not a subclass's: CondLIF and AlphaLIF shape their inputs otherwise
                 params, factor = lif_to_cubalif(name, m, self.g.dt, self.profile)
                 cls = nir.CubaLIF
-            elif isinstance(m, DeltaLIF):
+            elif m.kind == "DeltaLIF":
                 params, factor = delta_to_lif(name, m, self.g.dt, self.profile)
                 cls = nir.LIF
             else:

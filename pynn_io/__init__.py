@@ -18,7 +18,7 @@ from pyNN.space import Space  # noqa: F401
 
 from . import simulator
 from .build import build, compile_state
-from .cells import (CELLS, IF_cond_exp, IF_curr_delta, IF_curr_exp, IF_curr_exp_sEMD, Izhikevich,  # noqa: F401
+from .cells import (CELLS, IF_cond_exp, IF_curr_alpha, IF_curr_delta, IF_curr_exp, IF_curr_exp_sEMD, Izhikevich,  # noqa: F401
                     SpikeSourceArray, SpikeSourcePoisson, StaticSynapse, refused_types)
 from .control import (end, get_current_time, get_max_delay, get_min_delay, get_time_step, initialize,  # noqa: F401
                       num_processes, rank, reset, run, run_for, run_until, setup)

@@ -22,7 +22,7 @@ from pyNN.parameters import Sequence
 from snn_graph.connectors import Sparse
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, Population as IRPopulation, Projection as IRProjection, StepCurrent
-from snn_graph.models import Izhikevich as IRIzhikevich, make_model
+from snn_graph.models import AlphaLIF, Izhikevich as IRIzhikevich, make_model
 from snn_graph.program import make_events
 
 from .cells import CELLS, SpikeSourceArray, SpikeSourcePoisson
@@ -103,9 +103,10 @@ def _delay_ms(prj, dt: float) -> np.ndarray:
     return steps * dt
 
 
-def weight_unit(post, graph_pop, dt: float, dialect: str) -> float:
-    """IR weight per PyNN weight onto ``post``: 1 (nA, or mV for PyNN's IF_curr_delta), except sPyNNaker's
-    IF_curr_delta, whose weight adds ``weight / dt`` nA to the membrane's closed form: ``1 / (init dt)`` mV."""
+def weight_unit(post, graph_pop, receptor: str, dt: float, dialect: str) -> float:
+    """IR weight per PyNN weight onto ``post``'s ``receptor``: 1 (nA, µS, or mV for PyNN's IF_curr_delta),
+    except sPyNNaker's IF_curr_delta, whose weight adds ``weight / dt`` nA to the membrane's closed form:
+    ``1 / (init dt)`` mV."""
     if dialect == "spynnaker" and CELLS[type(post.celltype)].model.kind == "DeltaLIF":
         return 1.0 / (graph_pop.constants(dt).init["excitatory"] * dt)
     return 1.0
@@ -122,13 +123,20 @@ def ir_projections(prj, dt: float, ff: nx.DiGraph, pops: dict, dialect: str) -> 
             sel = (pre_m == a) & (post_m == b)
             if not sel.any():
                 continue
+            if CELLS[type(post_pop.celltype)].model is AlphaLIF and dialect != "spynnaker":
+                raise Refused(f"projection {prj.label!r} onto IF_curr_alpha {post_pop.label!r}: PyNN's IF_curr_alpha "
+                              "sums alpha-shaped currents; the IR's is sPyNNaker's alpha synapse, whose product of a "
+                              "linear and an exponential term peaks at weight / (e tau_syn) for one input and grows "
+                              "faster than the sum for several", where=prj._where,
+                              fix="run it as a pyNN.spiNNaker script (setup(dialect='spynnaker')) to get the board's, "
+                                  "or use IF_curr_exp")
             receptor = CELLS[type(post_pop.celltype)].receptors[prj.receptor_type]
             pre, post = pre_pop._ir_name, post_pop._ir_name
             recurrent = pre == post or (post in ff and pre in ff and nx.has_path(ff, post, pre))
             if not recurrent:
                 ff.add_edge(pre, post)
             name = prj.label if len(pre_members) * len(post_members) == 1 else f"{prj.label}[{pre}->{post}]"
-            factor = np.abs(prj._weight[sel]) * weight_unit(post_pop, pops[post], dt, dialect)
+            factor = np.abs(prj._weight[sel]) * weight_unit(post_pop, pops[post], receptor, dt, dialect)
             out.append(IRProjection(pre, post, Sparse(pre_i[sel], post_i[sel], factor, delay[sel]),
                                     receptor, 1.0, float(delay[sel].min()), name=name, recurrent=recurrent,
                                     where=prj._where))

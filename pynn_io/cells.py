@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pyNN import standardmodels
 from pyNN.standardmodels import build_translations, cells as std, synapses as std_synapses
 
-from snn_graph.models import LIF, TDE, CondLIF, DeltaLIF, Izhikevich as IRIzhikevich, SpikeSource
+from snn_graph.models import LIF, TDE, AlphaLIF, CondLIF, DeltaLIF, Izhikevich as IRIzhikevich, SpikeSource
 
 from .errors import Refused
 
@@ -44,6 +44,11 @@ class Izhikevich(std.Izhikevich):
     units = {**std.Izhikevich.units, "tau_syn_E": "ms", "tau_syn_I": "ms"}
     voltage_based_synapses = False
     translations = _identity(default_parameters)
+
+
+class IF_curr_alpha(std.IF_curr_alpha):
+    __doc__ = std.IF_curr_alpha.__doc__
+    translations = _identity(std.IF_curr_alpha.default_parameters)
 
 
 class IF_cond_exp(std.IF_cond_exp):
@@ -115,6 +120,7 @@ CELLS: dict[type, CellRow] = {
     IF_curr_exp: CellRow(LIF, _LIF_RECEPTORS, {"v": "v_init"}, ("isyn_exc", "isyn_inh")),
     IF_curr_delta: CellRow(DeltaLIF, _LIF_RECEPTORS, {"v": "v_init"}),
     IF_cond_exp: CellRow(CondLIF, _LIF_RECEPTORS, {"v": "v_init"}, ("gsyn_exc", "gsyn_inh")),
+    IF_curr_alpha: CellRow(AlphaLIF, _LIF_RECEPTORS, {"v": "v_init"}, ("isyn_exc", "isyn_inh")),
     Izhikevich: CellRow(IRIzhikevich, _LIF_RECEPTORS, {"v": "v_init", "u": "u_init"}),
     IF_curr_exp_sEMD: CellRow(TDE, {"excitatory": "facilitation", "excitatory2": "trigger",
                                     "inhibitory": "inhibitory"}, {"v": "v_init"},
@@ -126,7 +132,7 @@ CELLS: dict[type, CellRow] = {
 #: why a standard type is refused, by the kind of thing it is
 _WHY = {
     "cond": "the IR's one conductance-based model is IF_cond_exp (exponential conductances, sPyNNaker's)",
-    "cell": "the IR has no such neuron model (its models: IF_curr_exp, IF_curr_delta, IF_cond_exp, "
+    "cell": "the IR has no such neuron model (its models: IF_curr_exp, IF_curr_alpha, IF_curr_delta, IF_cond_exp, "
             "IF_curr_exp_sEMD, Izhikevich, SpikeSourceArray, SpikeSourcePoisson)",
     "source": "the IR's spike sources are SpikeSourceArray and SpikeSourcePoisson",
     "synapse": "the IR's synapses are static: plasticity and stochastic or electrical synapses are not modelled",

@@ -212,6 +212,30 @@ class CondLIF(LIF):
 
 
 @dataclass(frozen=True)
+class AlphaLIF(LIF):
+    """PyNN ``IF_curr_alpha`` as sPyNNaker runs it (``synapse_types_alpha_impl.h``): the LIF with alpha-shaped
+    current synapses. Per receptor three values, a linear term ``lin``, an exponential ``exp`` and the last
+    input ``q``; a step whose summed weight ``w`` is positive sets ``q = w``, ``exp <- exp decay + 1``,
+    ``lin <- lin + w dt/tau^2``; the receptor's current is ``lin exp``; after the membrane update
+    ``lin <- lin + q dt/tau^2``, ``exp <- exp decay`` (flushed below 2**-15). One input alone gives the
+    current ``w (dt/tau^2) (n + 1) decay^n`` n steps later: PyNN's alpha shape, peaking at ``w / (e tau)``
+    (NEST's peaks at ``w``); several inputs multiply the two terms' sums, so they grow faster than NEST's
+    sum of alphas (the PyNN front end offers the model in the sPyNNaker dialect only, docs/pynn.md).
+    ``init[r]`` holds ``dt/tau_r^2``."""
+
+    tau_syn_E: float = 0.5  # PyNN's and sPyNNaker's IF_curr_alpha defaults
+    tau_syn_I: float = 0.5
+
+    kind: ClassVar[str] = "AlphaLIF"
+
+    def constants(self, dt: float) -> Constants:
+        import dataclasses
+
+        c = LIF.constants(self, dt)
+        return dataclasses.replace(c, init={r: dt / self.tau(r) ** 2 for r in self.receptors})
+
+
+@dataclass(frozen=True)
 class DeltaLIF:
     """PyNN ``IF_curr_delta``: leaky integrate-and-fire with instantaneous synapses.
 
@@ -324,7 +348,7 @@ class Izhikevich:
 
 
 #: Model name in YAML -> class. Backends dispatch on ``kind``.
-MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE, DeltaLIF, Izhikevich, CondLIF)}
+MODELS: dict[str, type] = {m.kind: m for m in (SpikeSource, LIF, TDE, DeltaLIF, Izhikevich, CondLIF, AlphaLIF)}
 
 
 def make_model(kind: str, params: dict):

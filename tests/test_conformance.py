@@ -43,21 +43,22 @@ def test_exact_targets_conform(target, capsys):
     if target == "lava" and lava_python() is None:
         pytest.skip("no .venv-lava: run make lava-env where a Python 3.10 is installed")
     assert main(["--conformance", target]) == 0
-    assert f"9 of 9 cases pass: {target} conforms" in capsys.readouterr().out
+    assert f"10 of 10 cases pass: {target} conforms" in capsys.readouterr().out
 
 
 def test_a_target_that_computes_otherwise_fails(capsys):
     """The board's arithmetic moves spikes on three of the graphs (docs/spinnaker.md says why) and
     leaves the refractory bursts and the delta jumps exact; it has no Izhikevich (refused, and so the
-    graph of neurons starting apart, which has Izhikevich cells); nor conductances, nor injected currents (refused)."""
+    graph of neurons starting apart, which has Izhikevich cells); nor conductances, injected currents or alpha synapses (refused)."""
     assert main(["--conformance", "reference:fixed"]) == 1
     out = capsys.readouterr().out
     verdicts = {line.split()[0]: line.split()[3] if "refused" in line.split() else line.split()[4]
                 for line in out.splitlines()[2:-1]}
     assert verdicts == {"every_connector": "FAIL", "tde_latch": "FAIL", "bursts_refractory": "pass",
                         "flush_delays": "FAIL", "delta_channels_sparse": "pass",
-                        "izhikevich_regimes": "refused", "initial_state": "refused", "conductances": "refused", "injected_currents": "refused"}, out
-    assert "2 of 9 cases pass" in out and "conforms" not in out
+                        "izhikevich_regimes": "refused", "initial_state": "refused", "conductances": "refused", "injected_currents": "refused",
+                        "alpha_synapses": "refused"}, out
+    assert "2 of 10 cases pass" in out and "conforms" not in out
 
 
 def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
@@ -74,15 +75,15 @@ def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
     monkeypatch.setattr(conformance, "compile", refusing)
     assert main(["--conformance", "torch"]) == 1
     out = capsys.readouterr().out
-    assert "refused" in out and "8 of 9 cases pass" in out and "conforms" not in out
+    assert "refused" in out and "9 of 10 cases pass" in out and "conforms" not in out
 
 
 @pytest.mark.parametrize("kernel", ["engine", "cpu", "torch"])
 def test_every_torch_kernel_conforms(kernel):
     """The conformance cases through each torch path, not only the default one (the fused window kernel
     and the tensor cells are exact paths too, and otherwise only pinball-scale tests would run them).
-    Injected currents run on the tensor path only: the compiled kernels refuse them by name (auto picks
-    the tensor path for them)."""
+    Injected currents run on the tensor path only, alpha synapses off the compiled engine: the kernels
+    refuse them by name (auto picks the tensor path for them)."""
     pytest.importorskip("numba")
     for case in CASES:
         graph, events, duration = case.build()
@@ -90,6 +91,11 @@ def test_every_torch_kernel_conforms(kernel):
         if graph.currents and kernel != "torch":
             with pytest.raises(GraphError, match="injected currents run on the tensor path"):
                 compile(graph, "torch", kernel=kernel)
+            assert compile(graph, "torch").kernel == "torch"
+            continue
+        if kernel == "engine" and any(p.model.kind == "AlphaLIF" for p in graph.populations.values()):
+            with pytest.raises(GraphError, match="'AlphaLIF' has no branch in the compiled engine"):
+                compile(graph, "torch", kernel=kernel)  # its six synapse values do not fit the engine's slots
             assert compile(graph, "torch").kernel == "torch"
             continue
         got = compile(graph, "torch", kernel=kernel).run(events, duration)

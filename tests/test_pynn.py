@@ -18,7 +18,7 @@ from backends.conformance import CASES
 from pinball_model import PINBALL_YAML
 from pynn_io import Refused
 from snn_compile.cli import main
-from snn_compile.pynn_command import _answered_imports, run_script
+from snn_compile.pynn_command import _answered_imports
 from snn_graph import GraphError, Recording, load, loads
 
 

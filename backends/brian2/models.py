@@ -28,6 +28,7 @@ class Brian2Model:
     state: dict  # variable -> initial value from Constants (v, refract and the currents excluded)
     code: tuple  # statements: the drive, membrane, threshold (sets spiked) and reset
     integers: tuple = ()
+    synapse: str = "exponential"  # or "alpha": sPyNNaker's alpha synapse (program._update_code writes its steps)
 
 
 _LIF_CONSTANTS = {
@@ -152,7 +153,11 @@ _COND = Brian2Model(
     ("T_refract",),
 )
 
-MODELS: dict[str, Brian2Model] = {"LIF": _LIF, "DeltaLIF": _LIF, "TDE": _TDE, "Izhikevich": _IZH, "CondLIF": _COND}
+_ALPHA = Brian2Model(_LIF_CONSTANTS, {f"{v}_{r}": (lambda c: 0.0) for r in ("I_exc", "I_inh") for v in ("lin", "exp", "q")},
+                     _LIF.code, ("T_refract",), synapse="alpha")
+
+MODELS: dict[str, Brian2Model] = {"LIF": _LIF, "DeltaLIF": _LIF, "TDE": _TDE, "Izhikevich": _IZH, "CondLIF": _COND,
+                                  "AlphaLIF": _ALPHA}
 
 
 def model_of(pop) -> Brian2Model:

@@ -67,17 +67,20 @@ def _update_code(row, receptors: tuple, acc: dict, injected: str | None = None) 
     ``injected``: the name of the TimedArray of the group's injected currents (its bias is i_offset plus
     them, as the reference's), looked up in the namespace of each run."""
     lines = []
+    alpha = row.synapse == "alpha"
     for r in receptors:
         var = RECEPTOR_VARIABLE[r]
         names = acc.get(r, [])
         if not names:
+            if alpha:
+                lines.append(f"{var} = lin_{var} * exp_{var}")
             continue
         lines.append(f"w_{var} = {names[0]}")
         for a in names[1:]:
             lines.append(f"w_{var} = w_{var} + {a}")
         for a in names:
             lines.append(f"{a} = 0")
-        lines += [f"tw_{var} = w_{var} * init_{var}", f"{var} = {var} + tw_{var}"]
+        lines += _alpha_arrival(var) if alpha else [f"tw_{var} = w_{var} * init_{var}", f"{var} = {var} + tw_{var}"]
     code = list(row.code)
     if injected:
         at = code.index("current = t_in + i_offset")
@@ -86,8 +89,25 @@ def _update_code(row, receptors: tuple, acc: dict, injected: str | None = None) 
     lines += code
     for r in receptors:
         var = RECEPTOR_VARIABLE[r]
+        if alpha:  # sPyNNaker's alpha_shaping: lin grows by the last input, exp decays and flushes
+            lines += [f"lq_{var} = q_{var} * init_{var}", f"lin_{var} = lin_{var} + lq_{var}",
+                      f"exp_{var} = exp_{var} * decay_{var}",
+                      f"exp_{var} = exp_{var} * int(abs(exp_{var}) >= {FLUSH_THRESHOLD!r})"]
+            continue
         lines += [f"{var} = {var} * decay_{var}", f"{var} = {var} * int(abs({var}) >= {FLUSH_THRESHOLD!r})"]
     return "\n".join(lines)
+
+
+def _alpha_arrival(var: str) -> list[str]:
+    """sPyNNaker's add_input_alpha where this step's summed input is positive (exact selects), then the
+    receptor's current lin * exp."""
+    return [f"pos_{var} = int(w_{var} > 0)",
+            f"qk_{var} = q_{var} * (1 - pos_{var})", f"qn_{var} = w_{var} * pos_{var}", f"q_{var} = qk_{var} + qn_{var}",
+            f"ed_{var} = exp_{var} * decay_{var}", f"e1_{var} = ed_{var} + 1.0", f"ea_{var} = e1_{var} * pos_{var}",
+            f"eb_{var} = exp_{var} * (1 - pos_{var})", f"exp_{var} = ea_{var} + eb_{var}",
+            f"lw_{var} = w_{var} * init_{var}", f"l1_{var} = lin_{var} + lw_{var}", f"la_{var} = l1_{var} * pos_{var}",
+            f"lb_{var} = lin_{var} * (1 - pos_{var})", f"lin_{var} = la_{var} + lb_{var}",
+            f"{var} = lin_{var} * exp_{var}"]
 
 
 class Brian2Program(Program):

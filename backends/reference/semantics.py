@@ -63,11 +63,18 @@ class Neurons:
 
     def update(self, inputs: dict) -> np.ndarray:
         """One step: this step's arriving weights (step 1), the model's drive and membrane (step 2),
-        the currents' decay and flush (step 3). Returns the indices that fired."""
+        the currents' decay and flush (step 3); a model whose synapses are shaped otherwise brings its own
+        arrival and shaping (Rule.arrive, Rule.shape). Returns the indices that fired."""
         c = self.c
-        for r, w in inputs.items():
-            self.I[r] += w * c.init[r]
+        if self.rule.arrive is not None:
+            self.rule.arrive(self, inputs, c)
+        else:
+            for r, w in inputs.items():
+                self.I[r] += w * c.init[r]
         spiked = self.rule.step(self, c)
+        if self.rule.shape is not None:
+            self.rule.shape(self, c)
+            return np.flatnonzero(spiked)
         for r in self.receptors:
             I = self.I[r] * c.decay[r]
             I[np.abs(I) < FLUSH_THRESHOLD] = 0.0
@@ -129,12 +136,40 @@ def izh_step(n: Neurons, c) -> np.ndarray:
     return spiked
 
 
+def alpha_arrive(n: Neurons, inputs: dict, c) -> None:
+    """sPyNNaker's add_input_alpha for each receptor with a positive summed input, then each receptor's
+    current lin * exp (synapse_types_alpha_impl.h)."""
+    for r, short in (("excitatory", "exc"), ("inhibitory", "inh")):
+        lin, ex, q = getattr(n, f"lin_{short}"), getattr(n, f"exp_{short}"), getattr(n, f"q_{short}")
+        w = inputs.get(r)
+        if w is not None:
+            pos = w > 0.0
+            q = np.where(pos, w, q)
+            ex = np.where(pos, ex * c.decay[r] + 1.0, ex)
+            lin = np.where(pos, lin + w * c.init[r], lin)
+        setattr(n, f"lin_{short}", lin)
+        setattr(n, f"exp_{short}", ex)
+        setattr(n, f"q_{short}", q)
+        n.I[r] = lin * ex
+
+
+def alpha_shape(n: Neurons, c) -> None:
+    """sPyNNaker's alpha_shaping: the linear term grows by the last input, the exponential decays (flushed)."""
+    for r, short in (("excitatory", "exc"), ("inhibitory", "inh")):
+        setattr(n, f"lin_{short}", getattr(n, f"lin_{short}") + getattr(n, f"q_{short}") * c.init[r])
+        ex = getattr(n, f"exp_{short}") * c.decay[r]
+        ex[np.abs(ex) < FLUSH_THRESHOLD] = 0.0
+        setattr(n, f"exp_{short}", ex)
+
+
 class Rule:
     """A model's row: its state beyond v, the refractory timer and the currents (name -> initial value
-    from the constants), and its step (drive and membrane: step 2 of DESIGN.md)."""
+    from the constants), its step (drive and membrane: step 2 of DESIGN.md), and, for synapses shaped
+    otherwise than the exponential, its own arrival (step 1) and shaping (step 3)."""
 
-    def __init__(self, step, **state):
+    def __init__(self, step, arrive=None, shape=None, **state):
         self.step = step
+        self.arrive, self.shape = arrive, shape
         self.state = state
 
 
@@ -146,6 +181,8 @@ RULES = {
     "LIF": Rule(lif_step),
     "DeltaLIF": Rule(lif_step),
     "CondLIF": Rule(cond_step),
+    "AlphaLIF": Rule(lif_step, alpha_arrive, alpha_shape,
+                     **{f"{v}_{r}": (lambda c: 0.0) for r in ("exc", "inh") for v in ("lin", "exp", "q")}),
     "TDE": Rule(tde_step, m=lambda c: 0.0, trig_old=lambda c: 0.0),
     "Izhikevich": Rule(izh_step, u=lambda c: c.u_init, h=lambda c: c.dt),
 }

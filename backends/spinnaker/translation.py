@@ -72,6 +72,11 @@ CELL_TYPES: dict[str, CellType] = {
         {"facilitation": "excitatory", "trigger": "excitatory2", "inhibitory": "inhibitory"},
         ("excitatory", "excitatory2", "inhibitory"),
     ),
+    "AlphaLIF": CellType(  # sPyNNaker's IF_curr_alpha (synapse_types_alpha_impl.h)
+        "IF_curr_alpha", _LIF_PARAMS, {"v_init": "v"},
+        {"excitatory": "excitatory", "inhibitory": "inhibitory"},
+        ("excitatory", "inhibitory"),
+    ),
     "CondLIF": CellType(  # sPyNNaker's IF_cond_exp (input_type_conductance.h); weights in µS
         "IF_cond_exp",
         {**_LIF_PARAMS, "e_rev_E": Param("e_rev_E", 1.0, "mV"), "e_rev_I": Param("e_rev_I", 1.0, "mV")},

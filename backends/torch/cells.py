@@ -64,6 +64,15 @@ class IzhState(NamedTuple):
     h: torch.Tensor  # this step's length (1.85 dt after a spike)
 
 
+class AlphaState(NamedTuple):
+    v: torch.Tensor
+    refract: torch.Tensor
+    I: tuple  # per receptor (excitatory, inhibitory): this step's current lin * exp
+    lin: tuple  # per receptor: sPyNNaker's linear term, exponential term and last input
+    exp: tuple
+    q: tuple
+
+
 def _arrive(I: tuple, inputs: tuple, init: tuple) -> tuple:
     return tuple(i if w is None else i + w * k for i, w, k in zip(I, inputs, init))
 
@@ -103,6 +112,30 @@ def cond_step(inputs: tuple, state: LIFState, p: Params):
     inh = -I[1] * (p.e_rev_I - state.v)
     spikes, v, refract = _membrane(exc, inh, state.v, state.refract, p)
     return spikes, LIFState(v, refract, _decay(I, p.decay))
+
+
+def alpha_state(v_init, batch: int) -> AlphaState:
+    v = v_init.expand(batch, -1).clone()
+    zeros = tuple(torch.zeros_like(v) for _ in range(2))
+    return AlphaState(v, torch.zeros(v.shape, dtype=torch.int64, device=v.device), zeros, zeros, zeros, zeros)
+
+
+def alpha_step(inputs: tuple, state: AlphaState, p: Params):
+    """PyNN IF_curr_alpha as sPyNNaker's alpha synapse (snn_graph.models.AlphaLIF): a positive input sets q,
+    bumps exp and lin; the current is lin * exp; then the LIF membrane; then lin grows by q, exp decays."""
+    lin, ex, q = list(state.lin), list(state.exp), list(state.q)
+    for r, w in enumerate(inputs):
+        if w is None:
+            continue
+        pos = w > 0.0
+        q[r] = torch.where(pos, w, q[r])
+        ex[r] = torch.where(pos, ex[r] * p.decay[r] + 1.0, ex[r])
+        lin[r] = torch.where(pos, lin[r] + w * p.init[r], lin[r])
+    I = tuple(a * b for a, b in zip(lin, ex))
+    spikes, v, refract = _membrane(I[0], I[1], state.v, state.refract, p)
+    lin = tuple(a + b * k for a, b, k in zip(lin, q, p.init))
+    ex = _decay(tuple(ex), p.decay)
+    return spikes, AlphaState(v, refract, I, lin, ex, tuple(q))
 
 
 def tde_step(inputs: tuple, state: TDEState, p: Params):

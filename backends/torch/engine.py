@@ -35,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from snn_graph.graph import Graph, csr_indptr
+from snn_graph.errors import GraphError
 from snn_graph.models import FLUSH_THRESHOLD, LATCH_THRESHOLD, Izhikevich
 
 from .models import ENGINE_BRANCHES, model_of
@@ -83,6 +84,9 @@ class Network:
                 continue
             c = pop.constants(graph.dt)
             model = model_of(pop)
+            if model.engine is None:
+                raise GraphError(f"population {name!r}: model {pop.model.kind!r} has no branch in the compiled engine",
+                                 fix="use kernel='torch' (or auto, which picks it)")
             self.kind[k] = model.engine_code
             for r, rec in enumerate(pop.model.receptors):
                 self.const[r, k] = c.init[rec]

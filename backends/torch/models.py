@@ -34,7 +34,7 @@ class TorchModel:
     initial: Callable  # cells: (block, batch) -> the block's state at a reset
     params: dict  # Params field -> its constant (from snn_graph Constants), beyond the common ones
     kernel: str | None  # the fused window kernel's branch ("LIF", "TDE"), None: no branch there
-    engine: str  # the engine's branch (ENGINE_BRANCHES)
+    engine: str | None  # the engine's branch (ENGINE_BRANCHES); None: the tensor path runs it (auto picks it)
     engine_state: dict = None  # engine state slot (4, 5) -> its initial value from Constants (else 0)
     engine_state_names: dict = None  # engine state slot -> the state variable a population may start per neuron
 
@@ -54,6 +54,8 @@ MODELS: dict[str, TorchModel] = {
     "CondLIF": TorchModel("CondLIF", cells.cond_step,
                           lambda b, batch: cells.lif_state(b.v_init, batch, len(b.receptors)),
                           {"e_rev_E": lambda c: c.e_rev_E, "e_rev_I": lambda c: c.e_rev_I}, None, "CondLIF"),
+    "AlphaLIF": TorchModel("AlphaLIF", cells.alpha_step, lambda b, batch: cells.alpha_state(b.v_init, batch), {},
+                           None, None),
     "Izhikevich": TorchModel("Izhikevich", cells.izh_step,
                              lambda b, batch: cells.izh_state(b.params, b.v_init, batch),
                              {"a": lambda c: c.a, "b": lambda c: c.b, "d": lambda c: c.d, "dt": lambda c: c.dt,

@@ -127,8 +127,9 @@ class TorchProgram(Program):
             raise GraphError(f"kernel {kernel!r} needs device cpu and numba",
                              fix="use kernel='torch' or install numba")
         if kernel == "auto":
+            compiled = all(model_of(p).engine is not None for p in graph.populations.values() if not p.is_source)
             kernel = "engine" if self.device.type == "cpu" and cpu_kernel.available() and not self.record_v \
-                and not graph.currents else "torch"
+                and not graph.currents and compiled else "torch"
         self.kernel = kernel
         if kernel == "cpu":
             self.connectivity = "event"  # the CPU kernel delivers spikes itself, event by event
