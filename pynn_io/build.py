@@ -47,7 +47,8 @@ def ir_model(pop, dialect: str):
                       fix="run it as a pyNN.spiNNaker script (setup(dialect='spynnaker')), whose Izhikevich this is")
     if row.model.kind == "SpikeSource":
         return make_model("SpikeSource", {})
-    params = {name: _one_value(pop, name, values) for name, values in pop._parameters.items()}
+    params = {name: _one_value(pop, name, values) for name, values in pop._parameters.items() if name != "i_offset"}
+    params["i_offset"] = 0.0 if bias_currents(pop) else _one_value(pop, "i_offset", pop._parameters["i_offset"])
     for var, value in pop._initial.items():
         if var in row.initial:
             params[row.initial[var]] = float(np.asarray(value, dtype=np.float64).reshape(-1)[0])
@@ -58,6 +59,19 @@ def ir_model(pop, dialect: str):
         return make_model(row.model.kind, params)
     except GraphError as e:
         raise e.at(pop._where) from None
+
+
+def bias_currents(pop) -> list[StepCurrent]:
+    """A population whose ``i_offset`` differs per neuron: one constant current from step 0 per distinct
+    nonzero value, into the neurons that have it (the bias each step is then ``0 + value``, bit for bit the
+    value an ``i_offset`` of its own gives); [] where every neuron has the same."""
+    if "i_offset" not in pop._parameters:
+        return []
+    a = np.broadcast_to(np.asarray(pop._parameters["i_offset"], dtype=np.float64), (pop.size,))
+    if np.all(a == a[0]):
+        return []
+    return [StepCurrent(pop._ir_name, [0], [value], np.flatnonzero(a == value), name=f"i_offset={value:g}->{pop._ir_name}")
+            for value in np.unique(a) if value != 0.0]
 
 
 def ir_initial(pop) -> dict:
@@ -149,6 +163,7 @@ class Plan:
 
     def __init__(self, pops, dt: float, seed: int, current_sources=()):
         self.dt, self.seed = dt, seed
+        self.pops = list(pops)
         self.current_sources = list(current_sources)
         self.read_arrays(pops)
         self.poisson = [p for p in pops if isinstance(p.celltype, SpikeSourcePoisson)]
@@ -165,7 +180,7 @@ class Plan:
     def currents(self, until: int) -> list[StepCurrent]:
         """Every (source, population) pair's StepCurrent for the steps below ``until`` (a noisy source's
         draws come from its own generator, the same whatever the runs' lengths)."""
-        out = []
+        out = [c for p in self.pops for c in bias_currents(p)]
         for k, source in enumerate(self.current_sources):
             steps, amps = source.lower(self.dt, until, np.random.default_rng([self.seed, 1 << 20, k]))
             for pop, idx in source._targets:

@@ -102,7 +102,7 @@ class State(common.control.BaseState):
             self.plan.read_arrays(self.populations)
         self.sources_changed = False
         if n_steps > 0:
-            if self.plan.current_sources:  # an AC or noisy source's steps, lowered as far as this run goes
+            if self.graph.currents:  # an AC or noisy source's steps, lowered as far as this run goes
                 self.graph.currents[:] = self.plan.currents(self.steps + n_steps)
             events = self.plan.events(self.steps, self.steps + n_steps)
             rec = self.program.step(events, n_steps * self.dt)

@@ -465,3 +465,21 @@ def test_current_sources_are_checked_and_recorded():
     sim.reset()
     with pytest.raises(GraphError, match="takes no current"):
         sim.DCSource(amplitude=1.0).inject_into(src)
+
+
+def test_an_i_offset_per_neuron_is_each_neurons_own():
+    """A population whose i_offset differs per neuron (an f-I curve script) runs as the same neurons
+    each in a population of its own, bit for bit."""
+    def cells_of(values):
+        sim.setup(timestep=0.1, dialect="pynn")
+        cells = sim.Population(len(values), sim.IF_curr_exp(i_offset=values))
+        cells.record(["spikes", "v"])
+        sim.run(50.0)
+        seg = cells.get_data().segments[0]
+        return np.asarray(seg.analogsignals[0].magnitude), [list(t.magnitude) for t in seg.spiketrains]
+
+    values = [0.0, 0.6, 1.1, -0.3, 1.1]
+    v, spikes = cells_of(values)
+    alone = [cells_of([a]) for a in values]
+    np.testing.assert_array_equal(v, np.concatenate([a[0] for a in alone], axis=1))
+    assert spikes == [a[1][0] for a in alone] and len(spikes[2]) > 0 and v[-1, 3] < -65.0

@@ -10,9 +10,9 @@ import sys
 
 from conftest import ROOT
 
-#: scenarios whose features the front end offers (IF_curr_exp, IF_cond_exp, SpikeSourceArray / Poisson,
-#: StaticSynapse, PyNN's connectors, DC / step / AC / noisy current sources, spikes and v, reset, setup
-#: again): they must pass on the reference and on torch
+#: scenarios whose features the front end offers (IF_curr_exp, IF_cond_exp, IF_curr_alpha without synapses,
+#: SpikeSourceArray / Poisson, StaticSynapse, PyNN's connectors, DC / step / AC / noisy current sources, an
+#: i_offset per neuron, spikes and v, reset, setup again): they must pass on the reference and on torch
 SUPPORTED = {
     "test__simulation_control::test_reset", "test__simulation_control::test_reset_with_clear",
     "test__simulation_control::test_reset_with_spikes", "test__simulation_control::test_run_until",
@@ -26,14 +26,16 @@ SUPPORTED = {
     "test_connectors::test_fixed_number_pre_no_replacement",
     "test_connectors::test_fixed_number_pre_with_replacement", "test_connectors::test_issue309",
     "test_connectors::test_issue622", "test_electrodes::test_changing_electrode",
-    "test_electrodes::test_issue165", "test_electrodes::test_issue445", "test_electrodes::test_issue451",
+    "test_electrodes::test_issue165", "test_electrodes::test_issue321", "test_electrodes::test_issue437",
+    "test_electrodes::test_issue442", "test_electrodes::test_issue445", "test_electrodes::test_issue451",
     "test_electrodes::test_issue483", "test_electrodes::test_issue487", "test_electrodes::test_issue497",
     "test_electrodes::test_issue512", "test_electrodes::test_issue631", "test_electrodes::test_issue759",
-    "test_electrodes::test_issue_465_474_630", "test_issue231::test_issue231",
-    "test_issue274::test_issue274", "test_parameter_handling::test_issue241",
-    "test_parameter_handling::test_issue302", "test_procedural_api::test_ticket195",
-    "test_recording::test_issue499", "test_recording::test_mix_procedural_and_oo",
-    "test_recording::test_record_with_filename", "test_recording::test_sampling_interval",
+    "test_electrodes::test_issue_465_474_630", "test_electrodes::test_ticket226",
+    "test_issue231::test_issue231", "test_issue274::test_issue274",
+    "test_parameter_handling::test_issue241", "test_parameter_handling::test_issue302",
+    "test_procedural_api::test_ticket195", "test_recording::test_issue499",
+    "test_recording::test_mix_procedural_and_oo", "test_recording::test_record_with_filename",
+    "test_recording::test_reset_recording", "test_recording::test_sampling_interval",
     "test_scenario1::test_scenario1", "test_ticket166::test_ticket166"}
 
 
