@@ -70,7 +70,8 @@ def bias_currents(pop) -> list[StepCurrent]:
     a = np.broadcast_to(np.asarray(pop._parameters["i_offset"], dtype=np.float64), (pop.size,))
     if np.all(a == a[0]):
         return []
-    return [StepCurrent(pop._ir_name, [0], [value], np.flatnonzero(a == value), name=f"i_offset={value:g}->{pop._ir_name}")
+    return [StepCurrent(pop._ir_name, [0], [value], np.flatnonzero(a == value),
+                        name=f"i_offset {value:g} nA of some neurons of {pop._ir_name}")
             for value in np.unique(a) if value != 0.0]
 
 
@@ -138,10 +139,10 @@ def ir_projections(prj, dt: float, ff: nx.DiGraph, pops: dict, dialect: str) -> 
             if not sel.any():
                 continue
             if CELLS[type(post_pop.celltype)].model is AlphaLIF and dialect != "spynnaker":
-                raise Refused(f"projection {prj.label!r} onto IF_curr_alpha {post_pop.label!r}: PyNN's IF_curr_alpha "
-                              "sums alpha-shaped currents; the IR's is sPyNNaker's alpha synapse, whose product of a "
-                              "linear and an exponential term peaks at weight / (e tau_syn) for one input and grows "
-                              "faster than the sum for several", where=prj._where,
+                raise Refused(f"projection {prj.label!r} onto IF_curr_alpha {post_pop.label!r}: PyNN's (NEST's) alpha "
+                              "current of one input peaks at its weight; the IR's is sPyNNaker's alpha synapse, which "
+                              "peaks at weight / (e tau_syn) and approximates the sum of several inputs",
+                              where=prj._where,
                               fix="run it as a pyNN.spiNNaker script (setup(dialect='spynnaker')) to get the board's, "
                                   "or use IF_curr_exp")
             receptor = CELLS[type(post_pop.celltype)].receptors[prj.receptor_type]
@@ -185,8 +186,11 @@ class Plan:
             steps, amps = source.lower(self.dt, until, np.random.default_rng([self.seed, 1 << 20, k]))
             for pop, idx in source._targets:
                 whole = len(idx) == pop.size and np.array_equal(idx, np.arange(pop.size))
-                out.append(StepCurrent(pop._ir_name, steps, amps, None if whole else idx,
-                                       name=f"{type(source).__name__}[{k}]->{pop._ir_name}"))
+                try:
+                    out.append(StepCurrent(pop._ir_name, steps, amps, None if whole else idx,
+                                           name=f"{type(source).__name__}[{k}]->{pop._ir_name}"))
+                except GraphError as e:
+                    raise e.at(source._where) from None
         return out
 
     def events(self, start: int, stop: int) -> dict:
@@ -209,7 +213,8 @@ class Plan:
 
 
 def _spike_array(pop, dt: float):
-    """(steps, neuron) of a SpikeSourceArray's spike times, sorted by step, one per neuron and step."""
+    """(steps, neuron) of a SpikeSourceArray's spike times, sorted by step, one per neuron and step; a time
+    off the grid goes to the next step (sPyNNaker's ``_as_numpy_ticks`` rounds up, NEST delivers it there)."""
     value = pop._parameters["spike_times"]
     seqs = [value] * pop.size if isinstance(value, Sequence) else list(value)  # one Sequence: every neuron's
     times = [np.asarray(s.value, dtype=np.float64) for s in seqs]
@@ -219,7 +224,11 @@ def _spike_array(pop, dt: float):
     if len(t) and (not np.isfinite(t).all() or t.min() < 0):
         raise PyNNError(f"SpikeSourceArray {pop.label!r}: spike times must be finite and >= 0 ms", where=pop._where,
                         fix="give times in ms from 0")
-    steps = np.floor(np.round(t / dt, 9)).astype(np.int64)
+    exact = np.round(t / dt, 9)
+    steps = np.ceil(exact).astype(np.int64)  # off the grid: the next step, as sPyNNaker's and NEST's sources do
+    if np.any(steps != exact):
+        warnings.warn(f"SpikeSourceArray {pop.label!r}: {int(np.sum(steps != exact))} spike time(s) off the grid of "
+                      f"{dt:g} ms moved to the next step, as sPyNNaker and NEST move them", stacklevel=2)
     key = np.unique(steps * pop.size + idx)
     if len(key) < len(t):
         warnings.warn(f"SpikeSourceArray {pop.label!r}: {len(t) - len(key)} spike(s) fall in a step where the same "

@@ -26,14 +26,17 @@ def _identity(names) -> dict:
     return build_translations(*[(n, n) for n in names])
 
 
-class IF_curr_exp(std.IF_curr_exp):
-    __doc__ = std.IF_curr_exp.__doc__
-    translations = _identity(std.IF_curr_exp.default_parameters)
+def _as_is(cls) -> type:
+    """PyNN's own standard type, its parameters kept under their names (identity translations)."""
+    return type(cls.__name__, (cls,), {"__doc__": cls.__doc__, "__module__": __name__,
+                                       "translations": _identity(cls.default_parameters)})
 
 
-class IF_curr_delta(std.IF_curr_delta):
-    __doc__ = std.IF_curr_delta.__doc__
-    translations = _identity(std.IF_curr_delta.default_parameters)
+IF_curr_exp = _as_is(std.IF_curr_exp)
+IF_curr_delta = _as_is(std.IF_curr_delta)
+IF_curr_alpha = _as_is(std.IF_curr_alpha)
+IF_cond_exp = _as_is(std.IF_cond_exp)
+SpikeSourceArray = _as_is(std.SpikeSourceArray)
 
 
 class Izhikevich(std.Izhikevich):
@@ -44,16 +47,6 @@ class Izhikevich(std.Izhikevich):
     units = {**std.Izhikevich.units, "tau_syn_E": "ms", "tau_syn_I": "ms"}
     voltage_based_synapses = False
     translations = _identity(default_parameters)
-
-
-class IF_curr_alpha(std.IF_curr_alpha):
-    __doc__ = std.IF_curr_alpha.__doc__
-    translations = _identity(std.IF_curr_alpha.default_parameters)
-
-
-class IF_cond_exp(std.IF_cond_exp):
-    __doc__ = std.IF_cond_exp.__doc__
-    translations = _identity(std.IF_cond_exp.default_parameters)
 
 
 class IF_curr_exp_sEMD(standardmodels.StandardCellType):
@@ -75,11 +68,6 @@ class IF_curr_exp_sEMD(standardmodels.StandardCellType):
              "tau_syn_E": "ms", "tau_syn_E2": "ms", "tau_syn_I": "ms", "tau_refrac": "ms", "i_offset": "nA",
              "scaling_factor": ""}
     translations = _identity(default_parameters)
-
-
-class SpikeSourceArray(std.SpikeSourceArray):
-    __doc__ = std.SpikeSourceArray.__doc__
-    translations = _identity(std.SpikeSourceArray.default_parameters)
 
 
 class SpikeSourcePoisson(std.SpikeSourcePoisson):
@@ -109,22 +97,20 @@ class CellRow:
 
     model: type
     receptors: dict  # PyNN receptor -> IR receptor
-    initial: dict  # PyNN state variable -> IR parameter
-    zero: tuple = ()  # state variables the IR starts at 0 (another initial value is refused)
+    initial: dict  # PyNN state variable -> IR parameter (every other state variable starts at 0, refused otherwise)
 
 
 _LIF_RECEPTORS = {"excitatory": "excitatory", "inhibitory": "inhibitory"}
 
 #: cell type -> its IR model; a type not here is not offered by the front end
 CELLS: dict[type, CellRow] = {
-    IF_curr_exp: CellRow(LIF, _LIF_RECEPTORS, {"v": "v_init"}, ("isyn_exc", "isyn_inh")),
+    IF_curr_exp: CellRow(LIF, _LIF_RECEPTORS, {"v": "v_init"}),
     IF_curr_delta: CellRow(DeltaLIF, _LIF_RECEPTORS, {"v": "v_init"}),
-    IF_cond_exp: CellRow(CondLIF, _LIF_RECEPTORS, {"v": "v_init"}, ("gsyn_exc", "gsyn_inh")),
-    IF_curr_alpha: CellRow(AlphaLIF, _LIF_RECEPTORS, {"v": "v_init"}, ("isyn_exc", "isyn_inh")),
+    IF_cond_exp: CellRow(CondLIF, _LIF_RECEPTORS, {"v": "v_init"}),
+    IF_curr_alpha: CellRow(AlphaLIF, _LIF_RECEPTORS, {"v": "v_init"}),
     Izhikevich: CellRow(IRIzhikevich, _LIF_RECEPTORS, {"v": "v_init", "u": "u_init"}),
     IF_curr_exp_sEMD: CellRow(TDE, {"excitatory": "facilitation", "excitatory2": "trigger",
-                                    "inhibitory": "inhibitory"}, {"v": "v_init"},
-                              ("isyn_exc", "isyn_exc2", "isyn_inh", "multiplicator", "exc2_old")),
+                                    "inhibitory": "inhibitory"}, {"v": "v_init"}),
     SpikeSourceArray: CellRow(SpikeSource, {}, {}),
     SpikeSourcePoisson: CellRow(SpikeSource, {}, {}),
 }

@@ -161,9 +161,20 @@ class NoisyCurrentSource(_Source, std.NoisyCurrentSource):
     __doc__ = std.NoisyCurrentSource.__doc__
     translations = build_translations(*[(n, n) for n in std.NoisyCurrentSource.default_parameters])
 
+    def check(self):
+        dt, every = simulator.state.dt, self._value("dt")
+        k = every / dt
+        if not k >= 1 - 1e-9 or abs(k - round(k)) > 1e-9:
+            raise PyNNError(f"NoisyCurrentSource: dt {every:g} ms is not a whole number of steps of {dt:g} ms",
+                            fix=f"give dt a multiple of the timestep, {dt:g} ms or more")
+
+    def __init__(self, **parameters):
+        super().__init__(**parameters)
+        self.check()
+
     def lower(self, dt, until, rng):
         start, stop = self._window(dt, until)
-        every = max(1, int(round(self._value("dt") / dt)))
+        every = int(round(self._value("dt") / dt))
         t = np.arange(start, max(start, stop), every)
         values = self._value("mean") + self._value("stdev") * rng.standard_normal(len(t))
         return np.append(t, stop), np.append(values, 0.0)

@@ -124,8 +124,12 @@ class Population(common.Population):
         if variable not in self._initial:
             raise Refused(f"{type(self.celltype).__name__} has no state variable {variable!r}",
                           fix=f"its state variables are: {', '.join(self._initial) or 'none'}")
-        values = initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
-        self._initial[variable][idx] = np.asarray(values, dtype=np.float64)
+        try:
+            values = initial_values.evaluate(simplify=False) if hasattr(initial_values, "evaluate") else initial_values
+            self._initial[variable][idx] = np.asarray(values, dtype=np.float64)
+        except ValueError as e:
+            raise PyNNError(f"initial {variable} of {self.label!r}: {str(e).splitlines()[0]}",
+                            fix=f"give one value, or one per neuron ({len(self._initial[variable][idx])})") from None
 
     def _get_view(self, selector, label=None):
         return PopulationView(self, selector, label)

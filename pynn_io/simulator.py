@@ -33,7 +33,6 @@ class State(common.control.BaseState):
         self.builder = None  # state -> None: builds the graph and compiles it (pynn_io.build.compile_state)
         self.target_default = None  # (target, options) a command line imposes on the script's setup()
         self.target, self.options = "reference", {}
-        self.dt = 0.1
         self.min_delay = self.max_delay = "auto"
         self.seed = 0
         self.name = "pynn_network"
@@ -41,6 +40,7 @@ class State(common.control.BaseState):
         #: "spynnaker" (the default; the studies to port) or "pynn" (a pyNN.nest / brian2 / neuron script)
         self.dialect = self.default_dialect = "spynnaker"
         self.segment_counter = -1
+        self.t, self.dt = 0.0, 0.1
         self.clear()
 
     def clear(self) -> None:
@@ -49,6 +49,7 @@ class State(common.control.BaseState):
         self.recorders = set()
         self.write_on_end = []
         self.id_counter = 0
+        self.fed, self._longest = {}, (0, {})  # this segment's source events; the longest segment's (steps, events)
         self.horizon = 0  # the most steps any segment has run since the network was compiled
         self.program = self.graph = self.plan = None
         self.changed = True
@@ -57,6 +58,8 @@ class State(common.control.BaseState):
 
     def reset(self) -> None:
         """Back to t = 0, a new segment; the network as declared (it compiles again if it changed)."""
+        if self.fed and self.steps >= self._longest[0]:
+            self._longest = (self.steps, self.fed)
         self.running = False
         self.t = 0.0
         self.t_start = 0
@@ -64,6 +67,7 @@ class State(common.control.BaseState):
         self.spikes: dict = {}  # population -> list of (steps, indices) per run() call of this segment
         self.v: dict = {}  # population -> list of (steps x neurons) arrays
         self.v_start: dict = {}  # population -> v where its recorded trace starts (after get_data(clear=True))
+        self.fed = {}  # source population -> the event arrays this segment's runs were given
         if self.program is not None:
             self.program.reset()
         if self.plan is not None:
@@ -76,6 +80,13 @@ class State(common.control.BaseState):
                             f"runs (now at t = {self.t:g} ms)",
                             fix="make the change before the first run(), or call reset() first")
         self.changed = True
+
+    def longest_fed(self) -> dict:
+        """The events the longest segment's runs fed each source (what ``--check`` replays on every target)."""
+        steps, fed = self._longest
+        if self.fed and self.steps >= steps:
+            fed = self.fed
+        return {name: np.concatenate(parts) for name, parts in fed.items()}
 
     def unique_name(self, label: str) -> str:
         """The label, or the label with ``_2``, ``_3``, ... where an earlier population has it."""
@@ -105,6 +116,8 @@ class State(common.control.BaseState):
             if self.graph.currents:  # an AC or noisy source's steps, lowered as far as this run goes
                 self.graph.currents[:] = self.plan.currents(self.steps + n_steps)
             events = self.plan.events(self.steps, self.steps + n_steps)
+            for name, ev in events.items():
+                self.fed.setdefault(name, []).append(ev)
             rec = self.program.step(events, n_steps * self.dt)
             for pop, (steps, idx) in rec.spikes.items():
                 self.spikes.setdefault(pop, []).append((np.asarray(steps), np.asarray(idx)))

@@ -54,10 +54,12 @@ def _answered_imports(face):
     for k in saved:
         del sys.modules[k]
     finder = _Answer(face)
+    dialect = face.state.default_dialect
     sys.meta_path.insert(0, finder)
     try:
         yield finder
     finally:
+        face.state.default_dialect = dialect  # the script's import chose it for the script only
         sys.meta_path.remove(finder)
         for k in SIMULATORS:
             sys.modules.pop(k, None)
@@ -121,9 +123,9 @@ def run_script(path, target: str = "reference", options: dict | None = None, arg
     state = face.state
     if not state.populations:
         raise GraphError(f"{path} built no network", Location(str(script)), "create populations with sim.Population")
-    graph = state.graph if state.graph is not None and not state.changed else build(state)[0]
-    plan = state.plan if state.plan is not None and not state.changed else build(state)[1]
-    plan.rewind()
-    events = plan.events(0, state.horizon)
+    if state.graph is None or state.changed:
+        state.graph, state.plan = build(state)
+    graph = state.graph
+    graph.currents[:] = state.plan.currents(state.horizon)  # as far as the longest segment ran
     graph.name = script.stem
-    return ScriptRun(graph, events, state.horizon * state.dt, finder.asked, exit_code)
+    return ScriptRun(graph, state.longest_fed(), state.horizon * state.dt, finder.asked, exit_code)

@@ -216,12 +216,12 @@ class AlphaLIF(LIF):
     """PyNN ``IF_curr_alpha`` as sPyNNaker runs it (``synapse_types_alpha_impl.h``): the LIF with alpha-shaped
     current synapses. Per receptor three values, a linear term ``lin``, an exponential ``exp`` and the last
     input ``q``; a step whose summed weight ``w`` is positive sets ``q = w``, ``exp <- exp decay + 1``,
-    ``lin <- lin + w dt/tau^2``; the receptor's current is ``lin exp``; after the membrane update
-    ``lin <- lin + q dt/tau^2``, ``exp <- exp decay`` (flushed below 2**-15). One input alone gives the
-    current ``w (dt/tau^2) (n + 1) decay^n`` n steps later: PyNN's alpha shape, peaking at ``w / (e tau)``
-    (NEST's peaks at ``w``); several inputs multiply the two terms' sums, so they grow faster than NEST's
-    sum of alphas (the PyNN front end offers the model in the sPyNNaker dialect only, docs/pynn.md).
-    ``init[r]`` holds ``dt/tau_r^2``."""
+    ``lin <- (lin + w dt/tau^2) (1 - 1/exp)`` (the new exp); the receptor's current is ``lin exp``; after
+    the membrane update ``lin <- lin + q dt/tau^2``, ``exp <- exp decay`` (flushed below 2**-15). One input
+    alone gives the current ``w (dt/tau^2) n decay^n`` n steps after it (0 in its own step): PyNN's alpha
+    shape, peaking at ``w / (e tau)`` at t = tau, where NEST's peaks at ``w``; several inputs approximate
+    a sum of alphas (the last input's q drives lin). The PyNN front end offers the model in the sPyNNaker
+    dialect (docs/pynn.md). ``init[r]`` holds ``dt/tau_r^2``."""
 
     tau_syn_E: float = 0.5  # PyNN's and sPyNNaker's IF_curr_alpha defaults
     tau_syn_I: float = 0.5

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_path
-from .errors import InputError, Location
+from .errors import GraphError, InputError, Location
 from .graph import Graph, Population
 
 EVENT_DTYPE = np.dtype([("x", "<i2"), ("y", "<i2"), ("t", "<i8"), ("p", "<i1")])
@@ -224,6 +224,17 @@ class Recording:
         return self.spikes.keys() == other.spikes.keys() and all(
             np.array_equal(self.spikes[k][0], other.spikes[k][0])
             and np.array_equal(self.spikes[k][1], other.spikes[k][1]) for k in self.spikes)
+
+
+def check_record_v(graph: Graph, names) -> tuple:
+    """The populations whose membrane a program records: neuron populations of ``graph``, else a GraphError."""
+    names = tuple(names)
+    neurons = [n for n, p in graph.populations.items() if not p.is_source]
+    for name in names:
+        if name not in neurons:
+            raise GraphError(f"cannot record v of {name!r}: not a neuron population of {graph.name!r}",
+                             fix=f"neuron populations: {', '.join(neurons)}")
+    return names
 
 
 def _crop(events, end_us: float):

@@ -17,9 +17,9 @@ P = dict(tau_m=10.0, cm=0.5, v_rest=-65.0, v_reset=-70.0, v_thresh=-58.0, tau_re
 
 
 def _hand(w_exc: dict, w_inh: dict, n_steps: int, dt: float):
-    """One neuron: add_input_alpha (q = input; exp = exp decay + 1; lin += input dt/tau^2) for a positive
-    input, the current lin * exp, the LIF (neuron_model_lif_impl.h), then alpha_shaping (lin += q dt/tau^2;
-    exp = exp decay), every float written out from the C."""
+    """One neuron: add_input_alpha (q = input; exp = exp decay + 1; lin = (lin + input dt/tau^2) *
+    (ONE - kdivk(ONE, exp))) for a positive input, the current lin * exp, the LIF (neuron_model_lif_impl.h),
+    then alpha_shaping (lin += q dt/tau^2; exp = exp decay), every float written out from the C."""
     R, exp_tc = P["tau_m"] / P["cm"], math.exp(-dt / P["tau_m"])
     syn = {}
     for r, tau in (("e", P["tau_syn_E"]), ("i", P["tau_syn_I"])):
@@ -30,7 +30,9 @@ def _hand(w_exc: dict, w_inh: dict, n_steps: int, dt: float):
         for r, arrivals in (("e", w_exc), ("i", w_inh)):
             w, s = arrivals.get(step, 0.0), syn[r]
             if w > 0:
-                s["q"], s["exp"], s["lin"] = w, s["exp"] * s["d"] + 1.0, s["lin"] + w * s["k"]
+                s["q"] = w
+                s["exp"] = s["exp"] * s["d"] + 1.0
+                s["lin"] = (s["lin"] + w * s["k"]) * (1.0 - 1.0 / s["exp"])
         current = syn["e"]["lin"] * syn["e"]["exp"] - syn["i"]["lin"] * syn["i"]["exp"] + 0.0
         if refract <= 0:
             alpha = current * R + P["v_rest"]
@@ -52,11 +54,11 @@ def _hand(w_exc: dict, w_inh: dict, n_steps: int, dt: float):
 def test_the_step_is_the_boards_c_transcribed_by_hand(dt):
     steps = [2, 3, 4, 15, 40, 41]
     g = Graph({"src": Population("src", (1,), SpikeSource()), "cell": Population("cell", (1,), AlphaLIF(**P))},
-              [Projection("src", "cell", AllToAll(), "excitatory", 0.6, dt),
-               Projection("src", "cell", AllToAll(), "inhibitory", 0.4, 3 * dt)], dt, "one")
+              [Projection("src", "cell", AllToAll(), "excitatory", 3.0, dt),
+               Projection("src", "cell", AllToAll(), "inhibitory", 1.0, 3 * dt)], dt, "one")
     ev = make_events(np.zeros(len(steps), int), np.zeros(len(steps), int), np.array(steps) * dt * 1000,
                      np.ones(len(steps), int))
-    want_v, want_spikes = _hand({s + 1: 0.6 for s in steps}, {s + 3: 0.4 for s in steps}, 80, dt)
+    want_v, want_spikes = _hand({s + 1: 3.0 for s in steps}, {s + 3: 1.0 for s in steps}, 80, dt)
     rec = compile(g, "reference", record_v=["cell"]).run(ev, 80 * dt)
     np.testing.assert_array_equal(rec.v["cell"][:, 0], want_v)
     assert list(rec.spikes["cell"][0]) == want_spikes and len(want_spikes) >= 1
@@ -66,8 +68,9 @@ def test_the_step_is_the_boards_c_transcribed_by_hand(dt):
 
 
 def test_one_input_gives_the_alpha_shape_at_spynnakers_scale():
-    """One input w: the current n steps after it is w (dt/tau^2) (n + 1) exp(-n dt/tau) (hand), peaking at
-    w exp(dt/tau) / (e tau) at t = tau (NEST's alpha peaks at w)."""
+    """One input w: the C's steps give lin = 0 in the input's step (1 - 1/exp = 0 there), then lin = n w dt/tau^2
+    and exp = decay^n n steps later: the current w (dt/tau^2) n exp(-n dt/tau), PyNN's alpha t/tau^2 e^(-t/tau)
+    sampled at t = n dt, peaking at w / (e tau) at t = tau (NEST's alpha peaks at w)."""
     dt, tau, w = 0.1, 2.0, 1.0
     c = AlphaLIF(tau_syn_E=tau).constants(dt)
     from backends.reference.semantics import Neurons
@@ -77,10 +80,10 @@ def test_one_input_gives_the_alpha_shape_at_spynnakers_scale():
     for step in range(80):
         n.update({"excitatory": np.array([w if step == 0 else 0.0])})
         currents.append(n.I["excitatory"][0])
-    want = [w * dt / tau**2 * (k + 1) * math.exp(-k * dt / tau) for k in range(80)]
+    want = [w * dt / tau**2 * k * math.exp(-k * dt / tau) for k in range(80)]
     np.testing.assert_allclose(currents, want, rtol=1e-12)
-    peak = w * math.exp(dt / tau) / (math.e * tau)
-    assert abs(max(currents) - peak) < 1e-3 * peak and abs(np.argmax(currents) + 1 - tau / dt) <= 1
+    np.testing.assert_allclose(max(currents), w / (math.e * tau), rtol=1e-9)
+    assert np.argmax(currents) == round(tau / dt)
 
 
 def test_defaults_and_names_are_spynnakers():
@@ -104,7 +107,7 @@ def test_the_front_end_offers_it_in_the_spynnaker_dialect_only():
         sim.Projection(src, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.5))
         cell.record("spikes")
         if dialect == "pynn":
-            with pytest.raises(Refused, match="PyNN's IF_curr_alpha sums alpha-shaped currents"):
+            with pytest.raises(Refused, match="alpha current of one input peaks at its weight"):
                 sim.run(10.0)
         else:
             sim.run(10.0)

@@ -95,12 +95,10 @@ def test_an_inhibitory_conductance_below_its_reversal_potential_excites():
 
 def test_defaults_and_names_are_spynnakers():
     from spynnaker.pyNN.models.neuron.builds.if_cond_exp_base import IFCondExpBase
-    from spynnaker.pyNN.models.neuron.input_types import InputTypeConductance
 
     params, initial = pynn_parameters(Population("n", (3,), CondLIF()))
-    assert params == {k: v for k, v in IFCondExpBase.default_parameters.items() if k in params}
-    assert set(params) == set(IFCondExpBase.default_parameters) and initial == {"v": CondLIF().v_rest}
-    assert InputTypeConductance.__name__ == "InputTypeConductance"
+    assert params == IFCondExpBase.default_parameters
+    assert initial == {"v": IFCondExpBase.default_initial_values["v"]}
     with pytest.raises(GraphError, match="unknown CondLIF parameter 'e_rev'"):
         loads("populations:\n  a: {shape: [1], model: SpikeSource}\n  b: {shape: [1], model: CondLIF, "
               "params: {e_rev: 1.0}}\nprojections:\n  - {pre: a, post: b, connector: {type: AllToAll}}\n")

@@ -108,9 +108,6 @@ def test_every_torch_kernel_conforms(kernel):
 def test_recorded_membranes_are_the_references_bit_for_bit(target):
     """Every case's v after every step, recorded by the target, is the reference's; split into two packages
     (step, step) it is the same as one run."""
-    from backends import compile
-    from backends.conformance import CASES
-
     for case in CASES:
         graph, events, duration = case.build()
         names = [n for n, p in graph.populations.items() if not p.is_source]

@@ -406,27 +406,30 @@ def test_initial_state_in_yaml_round_trips_and_is_checked(tmp_path):
     assert not (tmp_path / "g.nir").exists()
 
 
-def _injected(module, **setup):
+def _injected(module, splits=(40.0, 40.0), **setup):
     module.setup(timestep=0.1, min_delay=0.1, **setup)
     cells = module.Population(3, module.IF_curr_exp(tau_m=10.0, v_thresh=-40.0), label="cells")
     module.DCSource(amplitude=0.5, start=20.0, stop=60.0).inject_into(cells[0:1])
     module.StepCurrentSource(times=[10.0, 30.0, 45.0], amplitudes=[0.3, -0.2, 0.0]).inject_into(cells[1:3])
     module.ACSource(amplitude=0.2, offset=0.1, frequency=40.0, start=5.0, stop=70.0).inject_into(cells[2:3])
     cells.record("v")
-    module.run(40.0)
-    module.run(40.0)
+    for t in splits:
+        module.run(t)
     return np.asarray(cells.get_data().segments[0].analogsignals[0].magnitude)
 
 
 def test_injected_currents_move_v_as_in_nest(nest):
     """DC and step currents: both simulators integrate a constant current exactly, so their membranes agree to
-    round-off, step for step (pyNN.nest set up with min_delay = dt, which keeps its sources on time). The AC
-    source is sPyNNaker's (its phase counted from its start, on the grid): the third cell only checks that it
-    moves v, and that a split run is one run."""
+    round-off, step for step (pyNN.nest set up with min_delay = dt, which keeps its sources on time); the AC
+    source too (its phase counted from its start). Runs split anyhow give the one run's membranes."""
     ours, theirs = _injected(sim, dialect="pynn"), _injected(nest, spike_precision="on_grid")
     np.testing.assert_allclose(ours[:, :2], theirs[:, :2], rtol=0, atol=1e-9)
     assert ours[:, 0].max() > -61.0 and ours[:, 1].min() < -65.5  # the currents did something, both signs
     assert not np.allclose(ours[:, 2], ours[:, 1])
+    np.testing.assert_allclose(ours[:, 2], theirs[:, 2], rtol=0, atol=1e-9)  # NEST's AC phase, from t = 0
+    for target in ("reference", "torch", "brian2"):  # one run of 80 ms, and three runs, on every target
+        np.testing.assert_array_equal(_injected(sim, (80.0,), dialect="pynn", target=target), ours)
+        np.testing.assert_array_equal(_injected(sim, (13.0, 50.0, 17.0), dialect="pynn", target=target), ours)
 
 
 def test_a_dc_source_over_the_whole_run_is_the_cells_i_offset():

@@ -8,6 +8,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from conftest import ROOT
 
 #: scenarios whose features the front end offers (IF_curr_exp, IF_cond_exp, IF_curr_alpha without synapses,
@@ -44,6 +46,8 @@ def test_pyNN_system_scenarios(tmp_path):
     done = subprocess.run([sys.executable, str(ROOT / "tools" / "pynn_scenarios.py"), "--sim", "nest",
                            "--sim", "snn:reference", "--sim", "snn:torch", "--json", str(out), "--strict"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=900)
+    if done.returncode == 2 and "cannot download the PyNN" in done.stderr:  # no package index: nothing to run
+        pytest.skip(done.stderr.strip().splitlines()[-1])
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     rows = json.loads(out.read_text())
     by = {(r["scenario"], r["spec"]): r for r in rows}

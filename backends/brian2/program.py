@@ -37,7 +37,7 @@ from snn_graph.cache import build_cache_dir
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, current_offsets
 from snn_graph.models import FLUSH_THRESHOLD
-from snn_graph.program import Program, Recording
+from snn_graph.program import Program, Recording, check_record_v
 
 from .models import RECEPTOR_VARIABLE, model_of
 
@@ -99,15 +99,23 @@ def _update_code(row, receptors: tuple, acc: dict, injected: str | None = None) 
 
 
 def _alpha_arrival(var: str) -> list[str]:
-    """sPyNNaker's add_input_alpha where this step's summed input is positive (exact selects), then the
-    receptor's current lin * exp."""
+    """sPyNNaker's add_input_alpha where this step's summed input is positive (exact selects): q = w,
+    exp <- exp decay + 1, lin <- (lin + w dt/tau^2) (1 - 1/exp); then the receptor's current lin * exp."""
     return [f"pos_{var} = int(w_{var} > 0)",
             f"qk_{var} = q_{var} * (1 - pos_{var})", f"qn_{var} = w_{var} * pos_{var}", f"q_{var} = qk_{var} + qn_{var}",
             f"ed_{var} = exp_{var} * decay_{var}", f"e1_{var} = ed_{var} + 1.0", f"ea_{var} = e1_{var} * pos_{var}",
             f"eb_{var} = exp_{var} * (1 - pos_{var})", f"exp_{var} = ea_{var} + eb_{var}",
-            f"lw_{var} = w_{var} * init_{var}", f"l1_{var} = lin_{var} + lw_{var}", f"la_{var} = l1_{var} * pos_{var}",
+            # (lin + w dt/tau^2) (1 - 1/exp), where exp is the new one (1 where no input came: no division by 0)
+            f"no_{var} = 1 - pos_{var}", f"es_{var} = ea_{var} + no_{var}", f"ei_{var} = 1.0 / es_{var}",
+            f"ef_{var} = 1.0 - ei_{var}",
+            f"lw_{var} = w_{var} * init_{var}", f"l1_{var} = lin_{var} + lw_{var}", f"lf_{var} = l1_{var} * ef_{var}",
+            f"la_{var} = lf_{var} * pos_{var}",
             f"lb_{var} = lin_{var} * (1 - pos_{var})", f"lin_{var} = la_{var} + lb_{var}",
             f"{var} = lin_{var} * exp_{var}"]
+
+
+#: steps per Brian2 run where currents are injected (each run's TimedArray holds them: no dense array of a long run)
+CURRENT_PIECE = 4096
 
 
 class Brian2Program(Program):
@@ -118,11 +126,7 @@ class Brian2Program(Program):
     def __init__(self, graph: Graph, device: str = "runtime", codegen: str = "numpy", batch: int = 1,
                  progress: bool | None = None, record_v=()):
         super().__init__(graph)
-        self.record_v = tuple(record_v)
-        for name in self.record_v:
-            if name not in graph.populations or graph.populations[name].is_source:
-                raise GraphError(f"cannot record v of {name!r}: not a neuron population",
-                                 fix=f"neuron populations: {', '.join(n for n, p in graph.populations.items() if not p.is_source)}")
+        self.record_v = check_record_v(graph, record_v)
         if self.record_v and device != "runtime":
             raise GraphError("recording v runs on Brian2's runtime device", fix="use device runtime")
         if graph.currents and device != "runtime":
@@ -241,9 +245,11 @@ class Brian2Program(Program):
             if self.graph.populations[name].is_source:
                 idx, times = self._source_arrays(spikes, name)
                 self.groups[name].set_spikes(idx, times * b2.ms)
-        if n_steps:
-            self.net.run(n_steps * self.dt * b2.ms, report=self._report(n_steps), report_period=1 * b2.second,
-                         namespace=self._injected(n_steps))
+        piece = CURRENT_PIECE if self.graph.currents else max(n_steps, 1)  # currents: a TimedArray per piece
+        for k in range(0, n_steps, piece):
+            steps = min(piece, n_steps - k)
+            self.net.run(steps * self.dt * b2.ms, report=self._report(steps), report_period=1 * b2.second,
+                         namespace=self._injected(self.t + k, steps))
         recs = self._collect(lambda name: (np.asarray(self.monitors[name].i[self._seen[name]:]),
                                            np.asarray(self.monitors[name].t[self._seen[name]:] / b2.ms)),
                              self.t, n_steps)
@@ -257,18 +263,18 @@ class Brian2Program(Program):
         self._v_seen += n_steps
         return recs
 
-    def _injected(self, n_steps):
-        """The run's namespace: per group with injected currents, a TimedArray of them over this run's steps
-        (every stream the same) and the time it starts at; None (Brian2's own lookup) without any."""
+    def _injected(self, t0: int, n_steps: int):
+        """The namespace of a run of steps t0 ..: per group with injected currents, a TimedArray of them over
+        these steps (every stream the same) and the time it starts at; None (Brian2's own lookup) without any."""
         import brian2 as b2
 
         ns = {}
         for k, name in enumerate(self.graph.populations):
-            off = current_offsets(self.graph, name, self.t, n_steps)
+            off = current_offsets(self.graph, name, t0, n_steps)
             if off is not None:
                 ident = f"cs_p{k}_{re.sub(r'[^A-Za-z0-9_]', '_', name)}"
                 ns[ident] = b2.TimedArray(np.tile(off, (1, self.batch)), dt=self.dt * b2.ms)
-                ns[f"{ident}_t0"] = self.t * self.dt * b2.ms
+                ns[f"{ident}_t0"] = t0 * self.dt * b2.ms
         return ns or None
 
     def _report(self, n_steps):

@@ -137,8 +137,9 @@ def izh_step(n: Neurons, c) -> np.ndarray:
 
 
 def alpha_arrive(n: Neurons, inputs: dict, c) -> None:
-    """sPyNNaker's add_input_alpha for each receptor with a positive summed input, then each receptor's
-    current lin * exp (synapse_types_alpha_impl.h)."""
+    """sPyNNaker's add_input_alpha for each receptor with a positive summed input (q = input;
+    exp <- exp decay + 1; lin <- (lin + input dt/tau^2) (1 - 1/exp), with the new exp), then each
+    receptor's current lin * exp (synapse_types_alpha_impl.h)."""
     for r, short in (("excitatory", "exc"), ("inhibitory", "inh")):
         lin, ex, q = getattr(n, f"lin_{short}"), getattr(n, f"exp_{short}"), getattr(n, f"q_{short}")
         w = inputs.get(r)
@@ -146,7 +147,8 @@ def alpha_arrive(n: Neurons, inputs: dict, c) -> None:
             pos = w > 0.0
             q = np.where(pos, w, q)
             ex = np.where(pos, ex * c.decay[r] + 1.0, ex)
-            lin = np.where(pos, lin + w * c.init[r], lin)
+            safe = np.where(pos, ex, 1.0)  # exp >= 1 where an input came; no division elsewhere
+            lin = np.where(pos, (lin + w * c.init[r]) * (1.0 - 1.0 / safe), lin)
         setattr(n, f"lin_{short}", lin)
         setattr(n, f"exp_{short}", ex)
         setattr(n, f"q_{short}", q)

@@ -26,7 +26,7 @@ import numpy as np
 
 from snn_graph.graph import Graph, csr_indptr, current_offsets
 from snn_graph.errors import GraphError
-from snn_graph.program import Program, Recording
+from snn_graph.program import Program, Recording, check_record_v
 
 from .semantics import RULES, Neurons, add_input, route_input
 
@@ -57,6 +57,10 @@ def _routes(graph: Graph) -> list[_Route]:
             indptr = csr_indptr(pre, n_pre)
             routes.append(_Route(proj.pre, proj.post, proj.receptor, d, indptr, post, weight))
     return routes
+
+
+#: steps of injected currents the reference expands at a time
+CURRENT_BLOCK = 1024
 
 
 class _Neurons(Neurons):
@@ -98,10 +102,7 @@ class ReferenceProgram(Program):
                             for n, p in graph.populations.items() if not p.is_source}
         else:
             self.neurons = {n: _Neurons(p, self.dt) for n, p in graph.populations.items() if not p.is_source}
-        self.record_v = tuple(record_v)
-        for name in self.record_v:
-            if name not in self.neurons:
-                raise ValueError(f"cannot record v of {name!r}: not a neuron population")
+        self.record_v = check_record_v(graph, record_v)
         self.progress = progress
         self.max_delay = max((r.delay for r in self.routes), default=1)
         self.reset()
@@ -126,8 +127,7 @@ class ReferenceProgram(Program):
             src[name] = (bounds, idx)
         out = {n: ([], []) for n in self.graph.populations}
         v_trace = {n: np.zeros((n_steps, self.neurons[n].n)) for n in self.record_v}
-        injected = {n: off for n in self.neurons
-                    if (off := current_offsets(self.graph, n, self.t, n_steps)) is not None}
+        injected = {}  # population -> its injected currents for steps k0 .. k0 + CURRENT_BLOCK - 1
         sizes = {n: p.size for n, p in self.graph.populations.items()}
         empty = np.zeros(0, dtype=np.int64)
         for k in tqdm(range(n_steps), desc="reference", unit="step", disable=self._no_bar(n_steps), leave=False):
@@ -144,8 +144,12 @@ class ReferenceProgram(Program):
             fired_now = {}
             for name, (bounds, idx) in src.items():
                 fired_now[name] = idx[bounds[k]:bounds[k + 1]]
+            if self.graph.currents and k % CURRENT_BLOCK == 0:  # a block at a time: a long run holds no dense array
+                block = min(CURRENT_BLOCK, n_steps - k)
+                injected = {n: off for n in self.neurons
+                            if (off := current_offsets(self.graph, n, t, block)) is not None}
             for name, off in injected.items():
-                self.neurons[name].bias = self.neurons[name].c.i_offset + off[k]
+                self.neurons[name].bias = self.neurons[name].c.i_offset + off[k % CURRENT_BLOCK]
             for name, pop in self.neurons.items():
                 fired_now[name] = pop.update(inputs[name])
                 if name in v_trace:

@@ -122,7 +122,8 @@ def alpha_state(v_init, batch: int) -> AlphaState:
 
 def alpha_step(inputs: tuple, state: AlphaState, p: Params):
     """PyNN IF_curr_alpha as sPyNNaker's alpha synapse (snn_graph.models.AlphaLIF): a positive input sets q,
-    bumps exp and lin; the current is lin * exp; then the LIF membrane; then lin grows by q, exp decays."""
+    bumps exp, and lin (times 1 - 1/exp); the current is lin * exp; then the LIF membrane; then lin grows by
+    q, exp decays."""
     lin, ex, q = list(state.lin), list(state.exp), list(state.q)
     for r, w in enumerate(inputs):
         if w is None:
@@ -130,7 +131,8 @@ def alpha_step(inputs: tuple, state: AlphaState, p: Params):
         pos = w > 0.0
         q[r] = torch.where(pos, w, q[r])
         ex[r] = torch.where(pos, ex[r] * p.decay[r] + 1.0, ex[r])
-        lin[r] = torch.where(pos, lin[r] + w * p.init[r], lin[r])
+        safe = torch.where(pos, ex[r], torch.ones_like(ex[r]))
+        lin[r] = torch.where(pos, (lin[r] + w * p.init[r]) * (1.0 - 1.0 / safe), lin[r])
     I = tuple(a * b for a, b in zip(lin, ex))
     spikes, v, refract = _membrane(I[0], I[1], state.v, state.refract, p)
     lin = tuple(a + b * k for a, b, k in zip(lin, q, p.init))

@@ -99,8 +99,8 @@ class Network:
             own = slice(self.pop_off[k], self.pop_off[k + 1])
             self.init[0, own] = pop.initial_array("v", c.v_init)
             for r, initial in (model.engine_state or {}).items():  # Izhikevich: u, h where the TDE keeps m, trig_old
-                var = model.engine_state_names.get(r) if model.engine_state_names else None
-                self.init[r, own] = pop.initial_array(var, initial(c)) if var in pop.initial else initial(c)
+                var = (model.engine_state_names or {}).get(r)
+                self.init[r, own] = pop.initial_array(var, initial(c)) if var else initial(c)
         self.stateful = np.flatnonzero(self.kind[self.pop_of] > 0).astype(np.int64)
         self._routes(graph)
         # the neurons whose first update (no input can arrive in step 0) changes their state: the others
@@ -316,36 +316,10 @@ def _update_tde(n, v, I0, I1, I2, m, to, w0a, w1a, w2a, rf, flags, c, T_refract)
         flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
 
 
-def _update_lif(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract):
-    """One step of n LIF slots (receptors: excitatory I0, inhibitory I1); sliced as in _update_tde."""
-    init0, init1, dec0, dec1 = c[0], c[1], c[3], c[4]
-    R, v_rest, exp_tc, v_thresh, v_reset, i_offset = c[6], c[7], c[8], c[9], c[10], c[11]
-    for s in range(n):
-        w0 = w0a[s]
-        w1 = w1a[s]
-        o0 = I0[s]
-        o1 = I1[s]
-        ov = v[s]
-        orf = rf[s]
-        i0 = o0 + w0 * init0
-        i1 = o1 + w1 * init1
-        v2, rf2, fired = _membrane(i0 - i1 + i_offset, ov, orf, R, v_rest, exp_tc, v_thresh, v_reset, T_refract)
-        d0 = _decayed(i0, dec0)
-        d1 = _decayed(i1, dec1)
-        quiet = (w0 == 0.0) & (w1 == 0.0)
-        same = (v2 == ov) & (rf2 == orf) & (d0 == o0) & (d1 == o1)
-        v[s] = v2
-        rf[s] = rf2
-        I0[s] = d0
-        I1[s] = d1
-        w0a[s] = 0.0
-        w1a[s] = 0.0
-        flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
-
-
-def _update_cond(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract):
-    """One step of n CondLIF slots (conductances: excitatory I0, inhibitory I1): the driving force at this
-    step's v, then the LIF membrane; sliced as in _update_tde."""
+def _update_lif(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract, conductance):
+    """One step of n LIF slots (receptors: excitatory I0, inhibitory I1); sliced as in _update_tde. With
+    ``conductance`` (CondLIF) the receptors' values are conductances, times the driving force at the slot's v
+    (the reference's cond_step)."""
     init0, init1, dec0, dec1 = c[0], c[1], c[3], c[4]
     R, v_rest, exp_tc, v_thresh, v_reset, i_offset = c[6], c[7], c[8], c[9], c[10], c[11]
     e_rev_E, e_rev_I = c[17], c[18]
@@ -358,9 +332,11 @@ def _update_cond(n, v, I0, I1, w0a, w1a, rf, flags, c, T_refract):
         orf = rf[s]
         i0 = o0 + w0 * init0
         i1 = o1 + w1 * init1
-        exc = i0 * (e_rev_E - ov)
-        inh = -i1 * (e_rev_I - ov)
-        v2, rf2, fired = _membrane(exc - inh + i_offset, ov, orf, R, v_rest, exp_tc, v_thresh, v_reset, T_refract)
+        if conductance:
+            drive = i0 * (e_rev_E - ov) - (-i1 * (e_rev_I - ov))
+        else:
+            drive = i0 - i1
+        v2, rf2, fired = _membrane(drive + i_offset, ov, orf, R, v_rest, exp_tc, v_thresh, v_reset, T_refract)
         d0 = _decayed(i0, dec0)
         d1 = _decayed(i1, dec1)
         quiet = (w0 == 0.0) & (w1 == 0.0)
@@ -528,12 +504,10 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
                 _update_tde(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[3, lo:hi],
                             slot[4, lo:hi], slot[5, lo:hi], slot[6, lo:hi], slot[7, lo:hi], slot[8, lo:hi],
                             slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
-            elif kind[p] == LIF:
+            elif kind[p] == LIF or kind[p] == COND:
                 _update_lif(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[6, lo:hi],
-                            slot[7, lo:hi], slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
-            elif kind[p] == COND:
-                _update_cond(hi - lo, slot[0, lo:hi], slot[1, lo:hi], slot[2, lo:hi], slot[6, lo:hi],
-                             slot[7, lo:hi], slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p])
+                            slot[7, lo:hi], slot_refract[lo:hi], flags[lo:hi], const[:, p], T_refract[p],
+                            kind[p] == COND)
             # the flagged slots, found 8 flags at a time (few are flagged: the spikes and the parked)
             n_fl = 0
             for wd in range(lo >> 3, (hi + 7) >> 3):
@@ -646,7 +620,6 @@ if njit is not None:
     _decayed = njit(cache=True, nogil=True, inline="always")(_decayed)
     _update_tde = njit(cache=True, nogil=True, inline="always")(_update_tde)
     _update_lif = njit(cache=True, nogil=True, inline="always")(_update_lif)
-    _update_cond = njit(cache=True, nogil=True, inline="always")(_update_cond)
     _update_izh = njit(cache=True, nogil=True, inline="always")(_update_izh)
     _advance = njit(cache=True, nogil=True)(_advance)
     _advance_split = njit(cache=True, nogil=True)(_advance_split)

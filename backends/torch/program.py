@@ -32,7 +32,7 @@ import torch
 
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, current_offsets
-from snn_graph.program import Program, Recording
+from snn_graph.program import Program, Recording, check_record_v
 
 from . import cells, cpu_kernel, engine
 from .models import model_of
@@ -97,11 +97,7 @@ class TorchProgram(Program):
                  connectivity: str = "auto", kernel: str = "auto", chunk_elements: int = 1 << 24,
                  progress: bool | None = None, record_v=()):
         super().__init__(graph)
-        self.record_v = tuple(record_v)
-        for name in self.record_v:
-            if name not in graph.populations or graph.populations[name].is_source:
-                raise GraphError(f"cannot record v of {name!r}: not a neuron population",
-                                 fix=f"neuron populations: {', '.join(n for n, p in graph.populations.items() if not p.is_source)}")
+        self.record_v = check_record_v(graph, record_v)
         if self.record_v and kernel in ("engine", "cpu"):
             raise GraphError(f"recording v needs the tensor path, not kernel {kernel!r} (its neurons' state is not "
                              "stepped where v could be read every step)", fix="use kernel='torch' (or auto)")
