@@ -22,6 +22,7 @@ from .cells import (CELLS, IF_cond_exp, IF_curr_alpha, IF_curr_delta, IF_curr_ex
                     SpikeSourceArray, SpikeSourcePoisson, StaticSynapse, refused_types)
 from .control import (end, get_current_time, get_max_delay, get_min_delay, get_time_step, initialize,  # noqa: F401
                       num_processes, rank, reset, run, run_for, run_until, setup)
+from .connectors import KernelConnector  # noqa: F401 - sPyNNaker's, beside PyNN's own
 from .electrodes import ACSource, DCSource, NoisyCurrentSource, StepCurrentSource  # noqa: F401
 from .errors import PyNNError, Refused
 from .populations import Assembly, Population, PopulationView  # noqa: F401

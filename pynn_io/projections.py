@@ -79,7 +79,7 @@ class Projection(common.Projection):
                                    synapse_type, source, receptor_type, space, label)
         if isinstance(connector, OneToOneConnector) and self.pre.size == self.post.size == 1:
             self._connect_one_to_one()  # PyNN 0.13.0's OneToOneConnector fails on 1 -> 1 with numpy >= 2.1
-        elif not (isinstance(connector, FromListConnector) and self._connect_from_list(connector)):
+        elif not (type(connector) is FromListConnector and self._connect_from_list(connector)):  # not FromFile's
             connector.connect(self)
         self._pre, self._post, self._weight, self._delay = (
             np.concatenate(chunks[k]) if chunks[k] else np.zeros(0, np.int64 if k in ("pre", "post") else float)
@@ -126,6 +126,11 @@ class Projection(common.Projection):
         self._chunks["weight"].append(columns["weight"])
         self._chunks["delay"].append(columns["delay"])
         return True
+
+    def _connect_arrays(self, pre, post, weight, delay):
+        """Connections given whole (a connector of the front end's own): indices in the projection's pre and post."""
+        for k, a in (("pre", pre), ("post", post), ("weight", weight), ("delay", delay)):
+            self._chunks[k].append(np.asarray(a, dtype=np.int64 if k in ("pre", "post") else np.float64))
 
     def _connect_one_to_one(self):
         space = self.synapse_type.native_parameters

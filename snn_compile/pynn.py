@@ -71,8 +71,6 @@ def set_number_of_neurons_per_core(cell_type, n):
 
 #: what other simulators' modules have and this one does not, and why (module attributes a script may ask for)
 NOT_OFFERED = {
-    "KernelConnector": "sPyNNaker's convolution connector: give the connections as a FromListConnector (or write "
-                       "the network in YAML, whose Conv2d is the same)",
     "PoolDenseConnector": "sPyNNaker's pooling connector: give the connections as a FromListConnector (or YAML's "
                           "SumPool2d)",
     "external_devices": "sPyNNaker's live injection and output need a board: snn-pinball live runs the loop here",

@@ -134,7 +134,7 @@ class _EveryThird(IndexBasedExpression):
         return ((i + j) % 3 == 0).astype(float)
 
 
-def _connector_lists(module, **setup):
+def _connector_lists(module, table, **setup):
     from pyNN.random import NumpyRNG, RandomDistribution
 
     module.setup(timestep=0.1, **setup)
@@ -145,7 +145,7 @@ def _connector_lists(module, **setup):
              module.FixedNumberPostConnector(3, rng=rng), module.FixedTotalNumberConnector(50, rng=rng),
              module.DistanceDependentProbabilityConnector("exp(-d/5)", rng=rng), module.AllToAllConnector(),
              module.ArrayConnector(np.arange(600).reshape(30, 20) % 7 == 0),
-             module.IndexBasedProbabilityConnector(_EveryThird(), rng=rng)]
+             module.IndexBasedProbabilityConnector(_EveryThird(), rng=rng), module.FromFileConnector(str(table))]
     out = []
     for c in conns:
         w = RandomDistribution("uniform", (0.1, 0.5), rng=rng)
@@ -155,9 +155,11 @@ def _connector_lists(module, **setup):
     return out
 
 
-def test_connectors_give_the_connections_pyNN_nest_gives(nest):
-    ours = _connector_lists(sim)
-    theirs = _connector_lists(nest)
+def test_connectors_give_the_connections_pyNN_nest_gives(nest, tmp_path):
+    table = tmp_path / "conns.txt"
+    np.savetxt(table, [[0, 1, 0.5, 0.5], [3, 2, 0.25, 1.0], [29, 19, 1.5, 0.5]], header='columns = ["i", "j", "weight", "delay"]')
+    ours = _connector_lists(sim, table)
+    theirs = _connector_lists(nest, table)
     assert all(len(x) > 0 for x in ours[:-1]) and ours[-1] == 10
     assert ours == theirs
 
@@ -486,3 +488,47 @@ def test_an_i_offset_per_neuron_is_each_neurons_own():
     alone = [cells_of([a]) for a in values]
     np.testing.assert_array_equal(v, np.concatenate([a[0] for a in alone], axis=1))
     assert spikes == [a[1][0] for a in alone] and len(spikes[2]) > 0 and v[-1, 3] < -65.0
+
+
+KERNELS = [dict(shape_pre=(8, 10), shape_post=(8, 10), shape_kernel=(3, 3)),
+           dict(shape_pre=(9, 7), shape_post=(4, 3), shape_kernel=(5, 3), post_sample_steps_in_pre=(2, 2),
+                post_start_coords_in_pre=(1, 0)),
+           dict(shape_pre=(6, 6), shape_post=(12, 12), shape_kernel=(3, 5), pre_sample_steps_in_post=(2, 2),
+                pre_start_coords_in_post=(1, 1), shape_common=(12, 12)),
+           dict(shape_pre=(7, 9), shape_post=(7, 9), shape_kernel=(4, 2), pre_sample_steps_in_post=(3, 2),
+                pre_start_coords_in_post=(2, 0))]
+
+
+@pytest.mark.parametrize("kw", KERNELS, ids=range(len(KERNELS)))
+def test_kernel_connector_makes_spynnakers_connections(kw):
+    """sPyNNaker's KernelConnector through the front end: the connections sPyNNaker's own connector computes
+    for the board (its __compute_statistics over the whole post population), weights and delays included."""
+    from pacman.model.graphs.common import Slice
+    from spynnaker.pyNN.models.neural_projections.connectors.kernel_connector import KernelConnector
+
+    rng = np.random.default_rng(len(kw))
+    wk = rng.uniform(0.1, 1.0, kw["shape_kernel"])
+    dk = rng.integers(1, 4, kw["shape_kernel"]).astype(float)
+    n_pre, n_post = (kw[k][0] * kw[k][1] for k in ("shape_pre", "shape_post"))
+    with np.errstate(over="ignore"):
+        _, post, pre, delay, weight = KernelConnector(**kw, weight_kernel=wk, delay_kernel=dk) \
+            ._KernelConnector__compute_statistics(None, None, Slice(0, n_post - 1), n_pre)
+    sim.setup(timestep=1.0)
+    a = sim.Population(n_pre, sim.SpikeSourceArray(spike_times=[1.0]))
+    b = sim.Population(n_post, sim.IF_curr_exp())
+    prj = sim.Projection(a, b, sim.KernelConnector(**kw, weight_kernel=wk, delay_kernel=dk), sim.StaticSynapse())
+    ours = sorted(map(tuple, np.array(prj.get(["weight", "delay"], format="list")).tolist()))
+    theirs = sorted(zip(pre.astype(float).tolist(), post.astype(float).tolist(), np.asarray(weight).tolist(),
+                        np.asarray(delay).tolist()))
+    assert ours == theirs and len(ours) > 0
+
+
+def test_the_neo_output_draws_with_pyNNs_plotting(tmp_path):
+    from pyNN.utility.plotting import Figure, Panel
+
+    cells = _one_spike_script()
+    sim.run(20.0)
+    seg = cells.get_data().segments[0]
+    Figure(Panel(seg.filter(name="v")[0], ylabel="v (mV)"), Panel(seg.spiketrains, xlabel="t (ms)")).save(
+        str(tmp_path / "cells.png"))
+    assert (tmp_path / "cells.png").stat().st_size > 1000
