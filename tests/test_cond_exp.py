@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from nest_peer import on_nest
+
 from backends import compile
 from backends.spinnaker.translation import pynn_parameters
 from snn_graph import AllToAll, CondLIF, Graph, GraphError, Population, Projection, SpikeSource, loads, make_events
@@ -104,30 +106,27 @@ def test_defaults_and_names_are_spynnakers():
               "params: {e_rev: 1.0}}\nprojections:\n  - {pre: a, post: b, connector: {type: AllToAll}}\n")
 
 
-def test_nest_integrates_the_same_equations(tmp_path):
+def _cond_run(module, **setup):
+    module.setup(timestep=0.1, min_delay=0.1, max_delay=20.0, **setup)
+    src = module.Population(1, module.SpikeSourceArray(spike_times=[5.0, 5.5, 6.0, 6.5, 7.0, 30.0, 30.4, 30.8]))
+    cell = module.Population(1, module.IF_cond_exp(**PARAMS), initial_values={"v": -66.0})
+    module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.02, delay=0.1))
+    module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.01, delay=15.0),
+                      receptor_type="inhibitory")
+    cell.record(["v", "spikes"])
+    module.run(60.0)
+    seg = cell.get_data().segments[0]
+    return np.asarray(seg.analogsignals[0].magnitude)[:, 0], np.asarray(seg.spiketrains[0].magnitude)
+
+
+def test_nest_integrates_the_same_equations():
     """pyNN.nest's IF_cond_exp (iaf_cond_exp, an adaptive Runge-Kutta) on the same input: a different
     integrator, so the traces agree within a fraction of a mV and the spikes within a step, not bit for bit."""
-    nest = pytest.importorskip("pyNN.nest")
     import snn_compile.pynn as sim
 
-    def run(module, **setup):
-        module.setup(timestep=0.1, min_delay=0.1, max_delay=20.0, **setup)
-        src = module.Population(1, module.SpikeSourceArray(spike_times=[5.0, 5.5, 6.0, 6.5, 7.0, 30.0, 30.4, 30.8]))
-        cell = module.Population(1, module.IF_cond_exp(**PARAMS), initial_values={"v": -66.0})
-        module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.02, delay=0.1))
-        module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.01, delay=15.0),
-                          receptor_type="inhibitory")
-        cell.record(["v", "spikes"])
-        module.run(60.0)
-        seg = cell.get_data().segments[0]
-        return np.asarray(seg.analogsignals[0].magnitude)[:, 0], np.asarray(seg.spiketrains[0].magnitude)
-
-    v, spikes = run(sim, dialect="pynn")
-    nv, nspikes = run(nest, spike_precision="on_grid")
+    v, spikes = _cond_run(sim, dialect="pynn")
+    nv, nspikes = on_nest(__file__, "_cond_run", spike_precision="on_grid")
     assert len(spikes) == len(nspikes) >= 1
     # NEST stamps a spike at the end of its step, ours at its start (benchmarks/pynn_peer.py)
     assert np.all(np.abs(nspikes - 0.1 - spikes) <= 0.1 + 1e-9)
-    quiet = np.ones(len(v), bool)
-    for t in list(spikes) + list(nspikes):  # around a spike the reset makes one step's offset a big difference
-        quiet[max(0, int(t / 0.1) - 2):int(t / 0.1) + 25] = False
-    assert np.abs(v - nv)[quiet].max() < 0.25
+    assert np.abs(v - nv).max() < 0.15  # measured 0.09 mV; the inhibition alone moves v by 13.8 mV

@@ -107,13 +107,19 @@ def test_every_torch_kernel_conforms(kernel):
 @pytest.mark.parametrize("target", ["torch", "brian2"])
 def test_recorded_membranes_are_the_references_bit_for_bit(target):
     """Every case's v after every step, recorded by the target, is the reference's; split into two packages
-    (step, step) it is the same as one run."""
+    (step, step) it is the same as one run (checked on the cases whose state goes beyond v and the currents:
+    split runs of the others are the conformance of step() itself, tests/test_torch.py, tests/test_brian2.py)."""
     for case in CASES:
         graph, events, duration = case.build()
         names = [n for n, p in graph.populations.items() if not p.is_source]
         ref = compile(graph, "reference", record_v=names).run(events, duration)
         prog = compile(graph, target, record_v=names)
         whole = prog.run(events, duration)
+        for n in names:
+            assert whole.v[n].shape == (round(duration / graph.dt), graph.populations[n].size)
+            assert np.array_equal(whole.v[n], ref.v[n]), (case.name, n)
+        if case.name not in ("tde_latch", "izhikevich_regimes", "injected_currents", "alpha_synapses"):
+            continue
         half = duration // 2
         prog.reset()
         early = {k: e[e["t"] < half * 1000] for k, e in events.items()} if isinstance(events, dict) else \
@@ -122,6 +128,4 @@ def test_recorded_membranes_are_the_references_bit_for_bit(target):
             events[events["t"] >= half * 1000]
         parts = [prog.step(early, half), prog.step(late, duration - half)]
         for n in names:
-            assert whole.v[n].shape == (round(duration / graph.dt), graph.populations[n].size)
-            assert np.array_equal(whole.v[n], ref.v[n]), (case.name, n)
             assert np.array_equal(np.concatenate([p.v[n] for p in parts]), ref.v[n]), (case.name, n)

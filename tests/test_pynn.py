@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from pyNN.core import IndexBasedExpression
 
+from nest_peer import on_nest
+
 import snn_compile.pynn as sim
 from backends import compile
 from backends.conformance import CASES
@@ -124,11 +126,6 @@ def test_the_front_end_builds_the_graph_written_by_hand():
     assert got == want and len(want["tde"][0]) >= 2 and len(want["delta"][0]) >= 1
 
 
-@pytest.fixture(scope="module")
-def nest():
-    return pytest.importorskip("pyNN.nest")
-
-
 class _EveryThird(IndexBasedExpression):
     def __call__(self, i, j):
         return ((i + j) % 3 == 0).astype(float)
@@ -155,11 +152,11 @@ def _connector_lists(module, table, **setup):
     return out
 
 
-def test_connectors_give_the_connections_pyNN_nest_gives(nest, tmp_path):
+def test_connectors_give_the_connections_pyNN_nest_gives(tmp_path):
     table = tmp_path / "conns.txt"
     np.savetxt(table, [[0, 1, 0.5, 0.5], [3, 2, 0.25, 1.0], [29, 19, 1.5, 0.5]], header='columns = ["i", "j", "weight", "delay"]')
     ours = _connector_lists(sim, table)
-    theirs = _connector_lists(nest, table)
+    theirs = on_nest(__file__, "_connector_lists", table)
     assert all(len(x) > 0 for x in ours[:-1]) and ours[-1] == 10
     assert ours == theirs
 
@@ -181,8 +178,8 @@ def _neo_layout(module, **setup):
     return out
 
 
-def test_neo_output_has_pyNN_nests_layout(nest):
-    assert _neo_layout(sim) == _neo_layout(nest, spike_precision="on_grid")
+def test_neo_output_has_pyNN_nests_layout():
+    assert _neo_layout(sim) == on_nest(__file__, "_neo_layout", spike_precision="on_grid")
 
 
 def test_same_spikes_on_every_exact_target_with_poisson_sources():
@@ -420,11 +417,11 @@ def _injected(module, splits=(40.0, 40.0), **setup):
     return np.asarray(cells.get_data().segments[0].analogsignals[0].magnitude)
 
 
-def test_injected_currents_move_v_as_in_nest(nest):
+def test_injected_currents_move_v_as_in_nest():
     """DC and step currents: both simulators integrate a constant current exactly, so their membranes agree to
     round-off, step for step (pyNN.nest set up with min_delay = dt, which keeps its sources on time); the AC
     source too (its phase counted from its start). Runs split anyhow give the one run's membranes."""
-    ours, theirs = _injected(sim, dialect="pynn"), _injected(nest, spike_precision="on_grid")
+    ours, theirs = _injected(sim, dialect="pynn"), on_nest(__file__, "_injected", spike_precision="on_grid")
     np.testing.assert_allclose(ours[:, :2], theirs[:, :2], rtol=0, atol=1e-9)
     assert ours[:, 0].max() > -61.0 and ours[:, 1].min() < -65.5  # the currents did something, both signs
     assert not np.allclose(ours[:, 2], ours[:, 1])

@@ -1,7 +1,7 @@
 """PyNN 0.13.0's own system scenarios against the front end (tools/pynn_scenarios.py): none may be wrong or
 crash on the reference and torch targets, each either passes or is refused with a clear error naming what it
-asks for; and every scenario that uses only what the front end offers passes. pyNN.nest, run beside, passes
-the ones it declares (the runner's own yardstick). PyNN's sdist comes from the package index once
+asks for; and every scenario that uses only what the front end offers passes (pyNN.nest's column of the table
+in docs/pynn.md comes from the same tool: ``--sim nest``). PyNN's sdist comes from the package index once
 (.cache/pynn-0.13.0)."""
 
 import json
@@ -43,7 +43,7 @@ SUPPORTED = {
 
 def test_pyNN_system_scenarios(tmp_path):
     out = tmp_path / "scenarios.json"
-    done = subprocess.run([sys.executable, str(ROOT / "tools" / "pynn_scenarios.py"), "--sim", "nest",
+    done = subprocess.run([sys.executable, str(ROOT / "tools" / "pynn_scenarios.py"),
                            "--sim", "snn:reference", "--sim", "snn:torch", "--json", str(out), "--strict"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=900)
     if done.returncode == 2 and "cannot download the PyNN" in done.stderr:  # no package index: nothing to run
@@ -53,8 +53,6 @@ def test_pyNN_system_scenarios(tmp_path):
     by = {(r["scenario"], r["spec"]): r for r in rows}
     scenarios = {r["scenario"] for r in rows}
     assert len(scenarios) == 66
-    nest = [r for r in rows if r["spec"] == "nest" and r["outcome"] != "not declared"]
-    assert len(nest) == 64 and all(r["outcome"] == "passed" for r in nest)
     for spec in ("snn:reference", "snn:torch"):
         ours = [r for r in rows if r["spec"] == spec]
         assert {r["outcome"] for r in ours} <= {"passed", "refused", "skipped"}
