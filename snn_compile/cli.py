@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 import warnings
@@ -224,14 +225,9 @@ def _main(args, ap) -> int:
             options[key] = getattr(args, key)
     program = compile(graph, args.target, **options)
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:  # the run's own warnings, as one-line notes
-        warnings.simplefilter("ignore")
-        warnings.simplefilter("always", UserWarning)
+    with _notes():
         rec: Recording = program.run(events, args.duration)
     wall = time.perf_counter() - t0
-    for w in caught:
-        if type(w.message) is UserWarning:  # a simulator's deprecation notices are not the user's business
-            print(f"snn-compile: note: {w.message}", file=sys.stderr)
     counts = rec.counts()
     print(f"ran {args.duration:g} ms on {args.target} in {wall:.2f} s "
           f"({args.duration / 1000 / max(wall, 1e-9):.1f}x real time)")
@@ -246,6 +242,19 @@ def _main(args, ap) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _notes():
+    """A run's own warnings as one-line notes on stderr once it ends (a simulator's deprecation notices are
+    not the user's business)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("ignore")
+        warnings.simplefilter("always", UserWarning)
+        yield
+    for w in caught:
+        if type(w.message) is UserWarning:
+            print(f"snn-compile: note: {w.message}", file=sys.stderr)
+
+
 def _script(args, ap) -> int:
     """A PyNN script, run unchanged on --target (default reference); then what the other flags ask of its network."""
     from .pynn_command import run_script
@@ -258,13 +267,8 @@ def _script(args, ap) -> int:
     if args.no_progress and "progress" in TARGETS[run_on].option_names():
         options["progress"] = False
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("ignore")
-        warnings.simplefilter("always", UserWarning)
+    with _notes():
         ran = run_script(args.file, run_on, options, args.script_argv)
-    for w in caught:
-        if type(w.message) is UserWarning:
-            print(f"snn-compile: note: {w.message}", file=sys.stderr)
     graph = ran.graph
     print(f"ran {args.file} ({', '.join(dict.fromkeys(ran.imported))} answered by snn-compile) on {run_on}: "
           f"{graph.n_neurons:,} neurons, {len(graph.projections)} projections, {ran.duration_ms:g} ms in "
