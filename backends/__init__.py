@@ -67,6 +67,7 @@ TARGETS: dict[str, Target] = {
                "executable specification: numpy float64, step by step (CPU); precision=fixed follows "
                "sPyNNaker's S16.15 arithmetic",
                (_PROGRESS, Option("record_v", "populations whose membrane potential is recorded"),
+                Option("record_syn", "populations whose synaptic state (excitatory, inhibitory) is recorded"),
                 Option("precision", "float64 (the specification, default) or fixed (sPyNNaker's S16.15 arithmetic "
                                     "and 16-bit weights: predicts a SpiNNaker board run)",
                        ("float64", "fixed"), ("fixed",), flag=True),
@@ -80,7 +81,8 @@ TARGETS: dict[str, Target] = {
                 Option("connectivity", "auto, event or structured (dense per window)"),
                 Option("kernel", "auto, engine, cpu or torch"), _PROGRESS,
                 Option("chunk_elements", "elements per window of the tensor path"),
-                Option("record_v", "populations whose membrane potential is recorded (the tensor path steps them)")),
+                Option("record_v", "populations whose membrane potential is recorded (the tensor path steps them)"),
+                Option("record_syn", "populations whose synaptic state is recorded (the tensor path steps them)")),
                requires=("torch",)),
         Target("brian2", "backends.brian2", "compile_brian2",
                "Brian2 NeuronGroups/Synapses: device runtime (numpy, cython) or cpp_standalone",
@@ -88,7 +90,8 @@ TARGETS: dict[str, Target] = {
                 Option("codegen", "runtime code generation: numpy (default) or cython (compiles for minutes, once)",
                        ("numpy", "cython"), flag=True),
                 Option("batch", "independent streams run side by side"), _PROGRESS,
-                Option("record_v", "populations whose membrane potential is recorded (device runtime)")),
+                Option("record_v", "populations whose membrane potential is recorded (device runtime)"),
+                Option("record_syn", "populations whose synaptic state is recorded (device runtime)")),
                requires=("brian2",)),
         Target("lava", "backends.lava", "compile_lava",
                "Lava (lava-nc 0.10.0) processes, one per population, float64 models stepping with the "

@@ -5,7 +5,9 @@
     ``DIR/run_pinball.py`` reading ``connections/*.npz``) run by
     ``snn_compile.pynn_command.run_script(script, "reference", {}, ["--input", EV, "--duration", D, "--out", NPZ])``.
 
-Input: ``events.synthetic.moving_disc(45, 500)`` cut to D = 300 ms. One process; after one first call of each
+Input: ``events.synthetic.crossings`` at eight angles one after the other, cut to each duration D (``--durations``,
+default 300, 2000 and 8000 ms: one crossing, a speed profile, a stretch of a game). One process; per D, after one
+first call of each
 (reported apart; pyNN and neo are imported already, by the hooks below), a and b alternate, --repeat times each,
 medians. Split:
 (a) build = load + compile, run = ``Program.run``; (b) script = everything the script does before its first
@@ -15,7 +17,7 @@ as (a)'s), read-out = the rest (``get_data`` into neo, the npz). The two outputs
 (``Recording.from_npz`` against the YAML run, every population in the npz). Then one cProfile run of (b) with
 the profiler paused inside ``step``: the top functions by cumulative time are (b)'s extra cost.
 
-    .venv/bin/python benchmarks/pynn_overhead.py [--repeat 3] [--duration 300]
+    .venv/bin/python benchmarks/pynn_overhead.py [--repeat 3] [--durations 300,2000,8000]
 
 Writes benchmarks/results/pynn_overhead.md. Not a test: shared, noisy machine (2 cores here).
 """
@@ -44,7 +46,7 @@ import importlib  # noqa: E402
 
 import backends  # noqa: E402
 import snn_compile  # noqa: E402
-from events.synthetic import moving_disc  # noqa: E402
+from events.synthetic import crossings  # noqa: E402
 from snn_compile.pynn_command import run_script  # noqa: E402
 from snn_graph.program import Recording  # noqa: E402
 
@@ -134,33 +136,57 @@ def same_spikes(npz_rec, yaml_rec):
              and np.array_equal(npz_rec.spikes[k][1], yaml_rec.spikes[k][1]))) for k in sorted(npz_rec.spikes)]
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--duration", type=float, default=300.0)
-    ap.add_argument("--top", type=int, default=10)
-    args = ap.parse_args()
-    D = args.duration
-    events, _ = moving_disc(45, 500)
-    events = events[events["t"] < D * 1000.0]
-    tmp = Path(tempfile.mkdtemp(prefix="pynn_overhead_"))
-    t = time.perf_counter()
-    script = backends.compile(snn_compile.load(str(YAML)), "spinnaker").write(tmp / "deploy")
-    write_s = time.perf_counter() - t
-    ev_path, out = tmp / "events.npy", tmp / "out.npz"
+def stacked_crossings(duration_ms: float) -> np.ndarray:
+    """``events.synthetic.crossings`` at 45, 135, 225, 315, 0, 90, 180 and 270 degrees one after the other
+    (each four passes, about 2.2 s), cut to ``duration_ms``."""
+    parts, t0 = [], 0
+    for angle in (45, 135, 225, 315, 0, 90, 180, 270):
+        ev, dur = crossings(angle)
+        ev = ev.copy()
+        ev["t"] += t0
+        parts.append(ev)
+        t0 += int(dur * 1000)
+        if t0 >= duration_ms * 1000:
+            break
+    events = np.concatenate(parts)
+    return events[events["t"] < duration_ms * 1000]
+
+
+def measure(script, tmp, duration, repeat):
+    """First calls, then ``repeat`` alternating runs of (a) and (b): (first_a, first_b, a, b, identical, check)."""
+    events = stacked_crossings(duration)
+    ev_path, out = tmp / f"events_{duration:g}.npy", tmp / "out.npz"
     np.save(ev_path, events)
-    first_a = run_yaml(events, D)[1]["total"]
-    first_b = run_pynn(script, ev_path, out, D)[1]["total"]
+    first_a = run_yaml(events, duration)[1]["total"]
+    first_b = run_pynn(script, ev_path, out, duration)[1]["total"]
     a_runs, b_runs, checks = [], [], []
-    for _ in range(args.repeat):
-        yaml_rec, ta = run_yaml(events, D)
-        npz_rec, tb = run_pynn(script, ev_path, out, D)
+    for _ in range(repeat):
+        yaml_rec, ta = run_yaml(events, duration)
+        npz_rec, tb = run_pynn(script, ev_path, out, duration)
         a_runs.append(ta), b_runs.append(tb), checks.append(same_spikes(npz_rec, yaml_rec))
     med = (lambda runs, k: statistics.median(r[k] for r in runs))
     a = {k: med(a_runs, k) for k in a_runs[0]}
     b = {k: med(b_runs, k) for k in b_runs[0]}
+    b["build+run"] = med([{"x": r["script"] + r["compile"] + r["run"]} for r in b_runs], "x")
+    return {"events": len(events), "first_a": first_a, "first_b": first_b, "a": a, "b": b,
+            "identical": all(ok for c in checks for _, _, ok in c), "check": checks[-1], "ev_path": ev_path}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--durations", default="300,2000,8000", help="ms, comma-separated (default 300,2000,8000)")
+    ap.add_argument("--top", type=int, default=10)
+    args = ap.parse_args()
+    durations = [float(d) for d in args.durations.split(",")]
+    tmp = Path(tempfile.mkdtemp(prefix="pynn_overhead_"))
+    t = time.perf_counter()
+    script = backends.compile(snn_compile.load(str(YAML)), "spinnaker").write(tmp / "deploy")
+    write_s = time.perf_counter() - t
+    results = {d: measure(script, tmp, d, args.repeat) for d in durations}
+    D = durations[0]
     profiler = cProfile.Profile()
-    _, tp = run_pynn(script, ev_path, out, D, profiler)
+    _, tp = run_pynn(script, results[D]["ev_path"], tmp / "out.npz", D, profiler)
     buf = io.StringIO()
     stats = pstats.Stats(profiler, stream=buf)
     rows = sorted(((ct, nc, tt, f) for f, (cc, nc, tt, ct, _) in stats.stats.items()), reverse=True)
@@ -168,47 +194,41 @@ def main():
             "compile_state", "disable", "enable", "<built-in method builtins.exec>")
     top = [r for r in rows if r[3][2] not in skip][:args.top]
 
-    check = checks[-1]
-    identical = all(ok for c in checks for _, _, ok in c)
     md = ["# PyNN front end overhead on the pinball network (pynn_overhead)", "",
           f"`python benchmarks/pynn_overhead.py {' '.join(sys.argv[1:])}`".replace(" `", "`") +
           f" on {platform.node()} ({platform.machine()}, 2 cores, CPU only), Python {platform.python_version()}. "
-          f"Input: moving_disc(45, 500) cut to {D:g} ms ({len(events)} events), target reference. Medians of "
-          f"{args.repeat} alternating runs per path in one process (s).", "",
-          "| path | build | compile | run (simulation) | read-out | total "
-          "| first call in process (pyNN, neo imported already) |",
-          "|---|---:|---:|---:|---:|---:|---:|",
-          f"| (a) YAML: load + compile, Program.run | {a['build']:.3f} (load + compile) | — | {a['run']:.3f} | — "
-          f"| {a['total']:.3f} | {first_a:.3f} |",
-          f"| (b) PyNN: run_script(run_pinball.py) | {b['script']:.3f} (script to first run()) | {b['compile']:.3f} "
-          f"| {b['run']:.3f} | {b['read-out']:.3f} | {b['total']:.3f} | {first_b:.3f} |", "",
-          "Inside (b), unprofiled medians (s): " + ", ".join(f"{k} {b[k]:.3f}" for _, _, k in PARTS if k in b)
-          + " (the first two within the script's part, get_data within the read-out).", "",
-          f"**Ratio (b)/(a), build + run: {b['total'] / a['total']:.1f}x** (first calls: {first_b / first_a:.1f}x); "
-          f"(b)'s extra cost {b['total'] - a['total']:.3f} s, of which the simulation differs by "
-          f"{b['run'] - a['run']:+.3f} s. Writing the deployment (once, not counted): {write_s:.3f} s.", "",
-          f"Spikes identical, YAML run vs the script's npz, every repeat: **{identical}** — "
-          + ", ".join(f"{k} {n}{'' if ok else ' DIFFERS'}" for k, n, ok in check) + ".", "",
-          f"## (b)'s extra cost: top {args.top} by cumulative time", "",
-          f"cProfile of one (b) run, paused inside the program's step (so the simulation is left out): "
-          f"{tp['total']:.3f} s in all under the profiler, {tp['run']:.3f} s of it unprofiled simulation. "
-          "Wrappers (run_script, runpy, the script's main) left out.", "",
-          "| cumulative (s) | own (s) | calls | function |", "|---:|---:|---:|---|"]
+          "Input: `events.synthetic.crossings` at eight angles one after the other, cut to each duration; target "
+          f"reference. Medians of {args.repeat} alternating runs per path in one process (s). (a) is the YAML "
+          "path: load + compile, then Program.run. (b) is the SpiNNaker deployment's `run_pinball.py` run by "
+          "`run_script`: the script up to its first run() (reading its events and 36 connection files, "
+          "populations, projections, recording), the front end's compile (IR + backends.compile), the simulation, "
+          "and the read-out (get_data into neo, the script's npz).", "",
+          "| duration (ms) | events | (a) build | (a) run | (a) total | (b) script | (b) compile | (b) run "
+          "| (b) build + run | **(b)/(a), build + run** | (b) read-out | (b)/(a) with read-out | spikes identical |",
+          "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for d, r in results.items():
+        a, b = r["a"], r["b"]
+        md.append(f"| {d:g} | {r['events']} | {a['build']:.3f} | {a['run']:.3f} | {a['total']:.3f} | {b['script']:.3f} "
+                  f"| {b['compile']:.3f} | {b['run']:.3f} | {b['build+run']:.3f} "
+                  f"| **{b['build+run'] / a['total']:.2f}x** | {b['read-out']:.3f} | {b['total'] / a['total']:.2f}x "
+                  f"| {r['identical']} |")
+    r = results[D]
+    md += ["", f"First calls in the process (pyNN, neo imported already), at {D:g} ms: (a) {r['first_a']:.3f} s, "
+           f"(b) {r['first_b']:.3f} s. Inside (b) at {D:g} ms, unprofiled medians (s): "
+           + ", ".join(f"{k} {r['b'][k]:.3f}" for _, _, k in PARTS if k in r["b"])
+           + " (the first two within the script's part, get_data within the read-out). Writing the deployment "
+           f"(once, not counted): {write_s:.3f} s.", "",
+           f"Spikes identical, YAML run vs the script's npz, every repeat at every duration: "
+           f"**{all(x['identical'] for x in results.values())}** — at {D:g} ms: "
+           + ", ".join(f"{k} {n}{'' if ok else ' DIFFERS'}" for k, n, ok in r["check"]) + ".", "",
+           f"## (b)'s extra cost at {D:g} ms: top {args.top} by cumulative time", "",
+           f"cProfile of one (b) run, paused inside the program's step (so the simulation is left out): "
+           f"{tp['total']:.3f} s in all under the profiler, {tp['run']:.3f} s of it unprofiled simulation. "
+           "Wrappers (run_script, runpy, the script's main) left out.", "",
+           "| cumulative (s) | own (s) | calls | function |", "|---:|---:|---:|---|"]
     for ct, nc, tt, (file, line, name) in top:
         where = file.split("site-packages/")[-1].replace(str(ROOT) + "/", "").replace(str(tmp) + "/", "DIR/")
         md.append(f"| {ct:.3f} | {tt:.3f} | {nc} | `{name}` ({where}:{line}) |")
-    extra = b["total"] - a["total"]
-    prj, cells, neo = b["Projection.__init__"], b["Population._create_cells"], b["read-out"]
-    md += ["", "## Where (b)'s extra cost goes", "",
-           f"- Projections ({prj:.2f} s, {prj / extra:.0%} of the extra cost): the 36 FromListConnector lists, taken "
-           "whole by `pynn_io.projections.Projection._connect_from_list` (PyNN's own loop translated a parameter set "
-           "per post neuron: 0.93 s before).",
-           f"- `Population._create_cells` ({cells:.2f} s, {cells / extra:.0%}): PyNN's native ParameterSpace and one "
-           "`simulator.ID` per neuron (~25k, 16k of them the 128x128 SpikeSourceArray, whose 16k spike-time "
-           "Sequences PyNN evaluates).",
-           f"- The read-out ({neo:.2f} s, {neo / extra:.0%}): the script's `write_spikes` iterating "
-           "`get_data().segments[0].spiketrains`: neo makes one `SpikeTrain` per neuron (~8k), the PyNN API's neo "
-           "contract, paid by pyNN.nest too; it is the study's own work after its run, not building or running."]
     text = "\n".join(md) + "\n"
     print(text)
     (ROOT / "benchmarks" / "results").mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ from pyNN.connectors import *  # noqa: F401,F403
 from pyNN.network import Network  # noqa: F401
 from pyNN.random import GSLRNG, NumpyRNG, RandomDistribution  # noqa: F401
 from pyNN.recording import *  # noqa: F401,F403
-from pyNN.space import Space  # noqa: F401
+from pyNN.space import Cuboid, Grid2D, Grid3D, Line, RandomStructure, Space, Sphere  # noqa: F401 - as sPyNNaker's
 
 from . import simulator
 from .build import build, compile_state
@@ -22,7 +22,7 @@ from .cells import (CELLS, IF_cond_exp, IF_curr_alpha, IF_curr_delta, IF_curr_ex
                     SpikeSourceArray, SpikeSourcePoisson, StaticSynapse, refused_types)
 from .control import (end, get_current_time, get_max_delay, get_min_delay, get_time_step, initialize,  # noqa: F401
                       num_processes, rank, reset, run, run_for, run_until, setup)
-from .connectors import KernelConnector  # noqa: F401 - sPyNNaker's, beside PyNN's own
+from .connectors import KernelConnector, PoolDenseConnector  # noqa: F401 - sPyNNaker's, beside PyNN's own
 from .electrodes import ACSource, DCSource, NoisyCurrentSource, StepCurrentSource  # noqa: F401
 from .errors import PyNNError, Refused
 from .populations import Assembly, Population, PopulationView  # noqa: F401

@@ -13,6 +13,7 @@ populations whose spikes the :class:`Plan` hands to the program as events, one r
 
 from __future__ import annotations
 
+import itertools
 import warnings
 
 import networkx as nx
@@ -133,28 +134,31 @@ def ir_projections(prj, dt: float, ff: nx.DiGraph, pops: dict, dialect: str) -> 
     post_m, post_i, post_members = _resolve(prj.post, prj._post)
     delay = _delay_ms(prj, dt)
     out = []
-    for a, (pre_pop, _) in enumerate(pre_members):
-        for b, (post_pop, _) in enumerate(post_members):
-            sel = (pre_m == a) & (post_m == b)
-            if not sel.any():
-                continue
-            if CELLS[type(post_pop.celltype)].model is AlphaLIF and dialect != "spynnaker":
-                raise Refused(f"projection {prj.label!r} onto IF_curr_alpha {post_pop.label!r}: PyNN's (NEST's) alpha "
-                              "current of one input peaks at its weight; the IR's is sPyNNaker's alpha synapse, which "
-                              "peaks at weight / (e tau_syn) and approximates the sum of several inputs",
-                              where=prj._where,
-                              fix="run it as a pyNN.spiNNaker script (setup(dialect='spynnaker')) to get the board's, "
-                                  "or use IF_curr_exp")
-            receptor = CELLS[type(post_pop.celltype)].receptors[prj.receptor_type]
-            pre, post = pre_pop._ir_name, post_pop._ir_name
-            recurrent = pre == post or (post in ff and pre in ff and nx.has_path(ff, post, pre))
-            if not recurrent:
-                ff.add_edge(pre, post)
-            name = prj.label if len(pre_members) * len(post_members) == 1 else f"{prj.label}[{pre}->{post}]"
-            factor = np.abs(prj._weight[sel]) * weight_unit(post_pop, pops[post], receptor, dt, dialect)
-            out.append(IRProjection(pre, post, Sparse(pre_i[sel], post_i[sel], factor, delay[sel]),
-                                    receptor, 1.0, float(delay[sel].min()), name=name, recurrent=recurrent,
-                                    where=prj._where))
+    groups = prj.receptor_groups()
+    for (a, (pre_pop, _)), (b, (post_pop, _)), (receptor_type, signed) in \
+            itertools.product(enumerate(pre_members), enumerate(post_members), groups):
+        sel = (pre_m == a) & (post_m == b) & signed
+        if not sel.any():
+            continue
+        if CELLS[type(post_pop.celltype)].model is AlphaLIF and dialect != "spynnaker":
+            raise Refused(f"projection {prj.label!r} onto IF_curr_alpha {post_pop.label!r}: PyNN's (NEST's) alpha "
+                          "current of one input peaks at its weight; the IR's is sPyNNaker's alpha synapse, which "
+                          "peaks at weight / (e tau_syn) and approximates the sum of several inputs",
+                          where=prj._where,
+                          fix="run it as a pyNN.spiNNaker script (setup(dialect='spynnaker')) to get the board's, "
+                              "or use IF_curr_exp")
+        receptor = CELLS[type(post_pop.celltype)].receptors[receptor_type]
+        pre, post = pre_pop._ir_name, post_pop._ir_name
+        recurrent = pre == post or (post in ff and pre in ff and nx.has_path(ff, post, pre))
+        if not recurrent:
+            ff.add_edge(pre, post)
+        name = prj.label if len(pre_members) * len(post_members) == 1 else f"{prj.label}[{pre}->{post}]"
+        if len(groups) > 1:
+            name = f"{name}[{receptor_type}]"
+        factor = np.abs(prj._weight[sel]) * weight_unit(post_pop, pops[post], receptor, dt, dialect)
+        out.append(IRProjection(pre, post, Sparse(pre_i[sel], post_i[sel], factor, delay[sel]),
+                                receptor, 1.0, float(delay[sel].min()), name=name, recurrent=recurrent,
+                                where=prj._where))
     return out
 
 
@@ -265,8 +269,9 @@ def compile_state(state) -> None:
                         fix="import snn_compile.pynn as sim (it compiles for sim.setup(target=...))")
     graph, plan = build(state)
     state.horizon = 0
-    record_v = [p._ir_name for p in state.populations
-                if any(v.name == "v" and ids for v, ids in p.recorder.recorded.items())]
-    options = dict(state.options, **({"record_v": record_v} if record_v else {}))
+    recorded = {key: [p._ir_name for p in state.populations
+                      if any(v.name in names and ids for v, ids in p.recorder.recorded.items())]
+                for key, names in (("record_v", ("v",)), ("record_syn", ("gsyn_exc", "gsyn_inh")))}
+    options = dict(state.options, **{k: names for k, names in recorded.items() if names})
     state.program = state.compiler(graph, state.target, **options)
     state.graph, state.plan, state.changed = graph, plan, False

@@ -1,5 +1,7 @@
-"""sPyNNaker's KernelConnector, as the front end offers it: a convolution of a 2-D pre population onto a
-2-D post population, expanded to its connections (the IR's Sparse), the same ones sPyNNaker computes.
+"""sPyNNaker's KernelConnector and PoolDenseConnector, as the front end offers them: each expanded to its
+connections (the IR's Sparse), the same ones the board makes (PoolDenseConnector: its class's docstring).
+
+KernelConnector: a convolution of a 2-D pre population onto a 2-D post population.
 
 Post neuron (r', c') (row-major, ``r' = idx // post_width``) sits at ``post_start + (r', c') * post_step``
 in the common coordinates, which the pre sampling maps to ``((x - pre_start - 1) // pre_step) + 1`` per
@@ -105,3 +107,111 @@ class KernelConnector(Connector):
                               f"{type(value).__name__}", fix=f"give {name}_kernel, or a plain {name}")
             out[name] = np.full(len(pre), float(value))
         projection._connect_arrays(pre, post, out["weight"], out["delay"])
+
+
+def _per_dimension(v, what: str):
+    """sPyNNaker's pool_shape / pool_stride: one int for both dimensions, or two."""
+    if v is None:
+        return None
+    a = np.atleast_1d(np.asarray(v))
+    if a.size == 1:
+        a = np.repeat(a, 2)
+    if a.shape != (2,) or not np.all(a == np.round(a)) or not np.all(a >= 1):
+        raise PyNNError(f"PoolDenseConnector {what} must be a whole number >= 1 or two of them, got {v!r}",
+                        fix=f"give {what}=2 or {what}=(2, 2)")
+    return a.astype(np.int64)
+
+
+class PoolDenseConnector(Connector):
+    """sPyNNaker's ``PoolDenseConnector(weights, pool_shape=None, pool_stride=None,
+    positive_receptor_type="excitatory", negative_receptor_type="inhibitory")``: average pooling of a 2-D pre
+    population, then every pooled position to every post neuron; expanded to its connections (the IR's Sparse)
+    as the board computes them (``local_only_pool_dense_impl.c`` with the host code of sPyNNaker 7.4.1).
+
+    - The pre population is 2-D (``structure=Grid2D``); its shape is ``Grid2D.calculate_size`` (d0, d1), and
+      pre neuron ``i`` sits at ``(i % d0, i // d0)`` (sPyNNaker's raster order: dimension 0 varies fastest).
+    - Pooling is by the stride (``pool_shape`` where no stride is given): pooled coordinate ``c // stride``
+      per dimension, the pooled shape ``(d0 // s0, d1 // s1)``; a pre neuron beyond it reaches nothing.
+      Without ``pool_shape`` nothing is pooled.
+    - ``weights``: one number, a RandomDistribution (its ``next`` draws every weight at once), or one per
+      (pooled position, post neuron): flattened, row ``k = p0 + p1 * P0`` of ``n_post`` (the board's index).
+      Each is divided by the pool's area (``pool_shape``'s product).
+    - A positive weight acts on ``positive_receptor_type``, a negative one, as its magnitude, on
+      ``negative_receptor_type``; zero weights make no connection. The delay is the synapse's, one number.
+    """
+
+    parameter_names = ("pool_shape", "pool_stride")
+
+    def __init__(self, weights, pool_shape=None, pool_stride=None, positive_receptor_type="excitatory",
+                 negative_receptor_type="inhibitory", safe=True, verbose=False, callback=None):
+        super().__init__(safe=safe, callback=callback)
+        self.weights = weights
+        self.pool_shape = _per_dimension(pool_shape, "pool_shape")
+        stride = pool_shape if pool_stride is None else pool_stride
+        self.pool_stride = _per_dimension(stride, "pool_stride")
+        self.positive_receptor_type, self.negative_receptor_type = positive_receptor_type, negative_receptor_type
+
+    def pre_shape(self, pre) -> tuple[int, int]:
+        from pyNN.space import Grid2D
+        structure = getattr(pre, "structure", None)
+        if not isinstance(structure, Grid2D) or not hasattr(pre, "_ir_name"):
+            raise PyNNError("PoolDenseConnector: the pre population must be 2-D, a Population with a Grid2D "
+                            "structure (sPyNNaker's rule)", fix="create it with structure=sim.Grid2D(aspect_ratio)")
+        try:
+            d0, d1 = structure.calculate_size(pre.size)
+        except Exception:
+            raise PyNNError(f"PoolDenseConnector: {pre.size} neurons do not make a Grid2D of aspect ratio "
+                            f"{structure.aspect_ratio}", fix="give a size and aspect ratio that fit") from None
+        return int(d0), int(d1)
+
+    def pooled_shape(self, shape) -> tuple[int, int]:
+        if self.pool_shape is None:
+            return tuple(shape)
+        return tuple(int(d) // int(s) for d, s in zip(shape, self.pool_stride))
+
+    def table(self, n_pooled: int, n_post: int) -> np.ndarray:
+        """The weights, (pooled position k, post neuron), before the division by the area."""
+        from pyNN.random import RandomDistribution
+        n = n_pooled * n_post
+        w = self.weights
+        if isinstance(w, RandomDistribution):
+            values = np.asarray(w.next(n), dtype=np.float64).reshape(-1)
+        else:
+            values = np.asarray(w, dtype=np.float64)
+            if values.ndim == 0:
+                values = np.full(n, float(values))
+            elif values.size != n:
+                raise PyNNError(f"PoolDenseConnector: {values.size} weights; this pre and post need "
+                                f"{n_pooled} pooled positions x {n_post} post neurons = {n}",
+                                fix="give one weight per pooled position and post neuron")
+        return values.reshape(n_pooled, n_post)
+
+    def connections(self, shape, n_post):
+        """(pre, post, weight) of every connection, signed weights already divided by the area."""
+        d0, d1 = shape
+        P0, P1 = self.pooled_shape(shape)
+        table = self.table(P0 * P1, n_post)
+        if self.pool_shape is not None:
+            table = table / float(np.prod(self.pool_shape))
+        i = np.arange(d0 * d1)
+        stride = self.pool_stride if self.pool_shape is not None else np.ones(2, np.int64)
+        p0, p1 = (i % d0) // stride[0], (i // d0) // stride[1]
+        inside = (p0 < P0) & (p1 < P1)
+        pre = i[inside]
+        rows = table[(p0 + p1 * P0)[inside]]
+        r, post = np.nonzero(rows)
+        return pre[r], post, rows[r, post]
+
+    def connect(self, projection):
+        receptors = projection.post.receptor_types
+        for kind, name in (("positive", self.positive_receptor_type), ("negative", self.negative_receptor_type)):
+            if name not in receptors:
+                raise PyNNError(f"PoolDenseConnector {kind}_receptor_type {name!r} does not exist on "
+                                f"{projection.post.label!r}", fix=f"its receptors are: {', '.join(receptors)}")
+        value = projection.synapse_type.parameter_space["delay"].base_value
+        if not isinstance(value, (int, float, np.number)):
+            raise Refused(f"PoolDenseConnector with a synapse delay of {type(value).__name__}: sPyNNaker's takes "
+                          "one delay", fix="give the synapse one delay")
+        pre, post, weight = self.connections(self.pre_shape(projection.pre), projection.post.size)
+        projection._split_receptors = (self.positive_receptor_type, self.negative_receptor_type)
+        projection._connect_arrays(pre, post, weight, np.full(len(pre), float(value)))

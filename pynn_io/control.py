@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 from pyNN import common
 from pyNN.recording import get_io
 
@@ -28,17 +30,32 @@ def setup(timestep=None, min_delay="auto", max_delay="auto", target="reference",
         raise PyNNError(f"timestep must be a positive number of ms, got {timestep!r}", fix="setup(timestep=1.0)")
     common.setup(timestep, min_delay, **dict(extra_params, max_delay=max_delay))
     state.clear()
+    _freeze_heap()
     state.dt = float(timestep)
     state.min_delay, state.max_delay = min_delay, max_delay
     state.target, state.options, state.seed, state.dialect = target, dict(options or {}), int(seed), dialect
     return 0
 
 
+def _freeze_heap() -> None:
+    """Moves the objects alive at ``setup()`` (numpy, torch, PyNN, the script's imports) out of the cyclic
+    collector's sight until ``end()`` (``gc.freeze``): a network's tens of thousands of new objects (one
+    ``ID`` per neuron, one spike-time ``Sequence`` per source) otherwise set off collections that walk that
+    whole heap again and again (0.24 s of the pinball script's 0.33 s before its first ``run()``;
+    benchmarks/pynn_overhead.py). A network set up before, and not ended, is collected first."""
+    if gc.get_freeze_count():
+        gc.unfreeze()
+        gc.collect()
+    gc.freeze()
+
+
 def end(compatible_output=True):
-    """Write what ``record(..., to_file=...)`` asked for."""
+    """Write what ``record(..., to_file=...)`` asked for; the heap frozen at ``setup()`` is handed back to the
+    cyclic collector."""
     for population, variables, filename in state.write_on_end:
         population.write_data(get_io(filename), variables)
     state.write_on_end = []
+    gc.unfreeze()
 
 
 run, run_until = common.build_run(simulator)

@@ -105,10 +105,13 @@ class Population(common.Population):
         ids = np.arange(state.id_counter, state.id_counter + self.size)
         self.all_cells = np.array([simulator.ID(i) for i in ids], dtype=simulator.ID)
         self._mask_local = np.ones(self.size, dtype=bool)
-        space = self.celltype.native_parameters
+        # translated without PyNN's deep copy of the parameters (for a 128x128 SpikeSourceArray, 16k Sequences
+        # copied one by one: 0.4 s), then the evaluated arrays copied, so that populations sharing a cell type
+        # object never share their values
+        space = self.celltype.translate(self.celltype.parameter_space, copy=False)
         space.shape = (self.size,)
         space.evaluate(simplify=False)
-        self._parameters = space.as_dict()
+        self._parameters = {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in space.as_dict().items()}
         self._initial = {k: np.full(self.size, float(v)) for k, v in self.celltype.default_initial_values.items()}
         check_spike_times(self)
         for cell in self.all_cells:

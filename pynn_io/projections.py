@@ -75,6 +75,8 @@ class Projection(common.Projection):
         self._where = script_line()
         chunks = {"pre": [], "post": [], "weight": [], "delay": []}
         self._chunks = chunks
+        #: (positive, negative) receptor where the weights' signs choose it (sPyNNaker's PoolDenseConnector)
+        self._split_receptors = None
         common.Projection.__init__(self, presynaptic_population, postsynaptic_population, connector,
                                    synapse_type, source, receptor_type, space, label)
         if isinstance(connector, OneToOneConnector) and self.pre.size == self.post.size == 1:
@@ -138,10 +140,19 @@ class Projection(common.Projection):
         space.evaluate(simplify=True)
         self._convergent_connect(np.zeros(1, np.int64), 0, **{k: np.ravel(v)[0] for k, v in space.items()})
 
+    def receptor_groups(self):
+        """(receptor, selection) of the synapses: all onto ``receptor_type``, or by the weight's sign."""
+        if self._split_receptors is None:
+            return [(self.receptor_type, np.ones(len(self._weight), bool))]
+        positive, negative = self._split_receptors
+        return [(positive, self._weight > 0), (negative, self._weight < 0)]
+
     def _check_weights(self):
         w = self._weight
         if not np.isfinite(w).all():
             raise PyNNError(f"projection {self.label!r}: weights must be finite numbers", fix="check the weights")
+        if self._split_receptors is not None:
+            return  # each sign onto its own receptor
         if (w < 0).any() and (w > 0).any():
             raise PyNNError(f"projection {self.label!r}: weights of both signs",
                             fix="split it into an excitatory and an inhibitory projection")

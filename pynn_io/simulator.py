@@ -67,6 +67,8 @@ class State(common.control.BaseState):
         self.spikes: dict = {}  # population -> list of (steps, indices) per run() call of this segment
         self.v: dict = {}  # population -> list of (steps x neurons) arrays
         self.v_start: dict = {}  # population -> v where its recorded trace starts (after get_data(clear=True))
+        self.syn: dict = {}  # population -> list of (steps x 2 x neurons) arrays: excitatory, inhibitory
+        self.syn_start: dict = {}  # population -> (2 x neurons) where its recorded traces start
         self.fed = {}  # source population -> the event arrays this segment's runs were given
         if self.program is not None:
             self.program.reset()
@@ -123,6 +125,8 @@ class State(common.control.BaseState):
                 self.spikes.setdefault(pop, []).append((np.asarray(steps), np.asarray(idx)))
             for pop, v in rec.v.items():
                 self.v.setdefault(pop, []).append(np.asarray(v, dtype=np.float64))
+            for pop, g in rec.syn.items():
+                self.syn.setdefault(pop, []).append(np.asarray(g, dtype=np.float64))
         self.t = (self.steps + n_steps) * self.dt
         self.horizon = max(self.horizon, self.steps)
         self.running = True

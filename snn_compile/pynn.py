@@ -26,10 +26,11 @@ from snn_graph.errors import suggest
 
 def _compile(graph, target, **options):
     t = backends.TARGETS[target]
-    if "record_v" in options and "record_v" not in t.option_names():
-        recorders = [n for n, t in backends.TARGETS.items() if "record_v" in t.option_names()]
-        raise Refused(f"recording v on target {target!r}: it does not record the membrane ({', '.join(recorders)} do)",
-                      fix=f"record 'spikes' only, or run on one of {', '.join(recorders)}")
+    for option, what in (("record_v", "v"), ("record_syn", "gsyn_exc / gsyn_inh")):
+        if option in options and option not in t.option_names():
+            recorders = [n for n, t in backends.TARGETS.items() if option in t.option_names()]
+            raise Refused(f"recording {what} on target {target!r}: it does not record it ({', '.join(recorders)} do)",
+                          fix=f"record 'spikes' only, or run on one of {', '.join(recorders)}")
     return backends.compile(graph, target, **options)
 
 
@@ -71,8 +72,6 @@ def set_number_of_neurons_per_core(cell_type, n):
 
 #: what other simulators' modules have and this one does not, and why (module attributes a script may ask for)
 NOT_OFFERED = {
-    "PoolDenseConnector": "sPyNNaker's pooling connector: give the connections as a FromListConnector (or YAML's "
-                          "SumPool2d)",
     "external_devices": "sPyNNaker's live injection and output need a board: snn-pinball live runs the loop here",
     "IF_curr_exp_sEMD": "it is an extra model: sim.extra_models.IF_curr_exp_sEMD",
 }

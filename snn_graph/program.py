@@ -165,13 +165,16 @@ except ImportError:  # the numpy path serves every input
 @dataclass
 class Recording:
     """Spikes per population as (integer step, neuron index), sorted by step
-    then index; optional membrane traces (steps x neurons)."""
+    then index; optional membrane traces (steps x neurons) and synaptic traces (steps x 2 x neurons:
+    the excitatory and the inhibitory receptor's state, current in nA or conductance in µS), each
+    after every step's update."""
 
     dt: float
     start_step: int
     n_steps: int
     spikes: dict[str, tuple[np.ndarray, np.ndarray]]
     v: dict[str, np.ndarray] = field(default_factory=dict)
+    syn: dict[str, np.ndarray] = field(default_factory=dict)
 
     def times(self, pop: str) -> np.ndarray:
         return self.spikes[pop][0]
@@ -198,7 +201,8 @@ class Recording:
         spikes = {k: (np.concatenate([p.spikes[k][0] for p in parts]),
                       np.concatenate([p.spikes[k][1] for p in parts])) for k in first.spikes}
         v = {k: np.concatenate([p.v[k] for p in parts]) for k in first.v}
-        return Recording(first.dt, first.start_step, sum(p.n_steps for p in parts), spikes, v)
+        syn = {k: np.concatenate([p.syn[k] for p in parts]) for k in first.syn}
+        return Recording(first.dt, first.start_step, sum(p.n_steps for p in parts), spikes, v, syn)
 
     def to_npz(self, path) -> None:
         arrays = {"dt": np.float64(self.dt), "start_step": np.int64(self.start_step),
@@ -208,6 +212,8 @@ class Recording:
             arrays[f"{k}.indices"] = i
         for k, v in self.v.items():
             arrays[f"{k}.v"] = v
+        for k, g in self.syn.items():
+            arrays[f"{k}.syn"] = g
         path = str(path) if str(path).endswith(".npz") else f"{path}.npz"  # numpy's own rule
         with atomic_path(path) as tmp:
             np.savez_compressed(tmp, **arrays)
@@ -218,7 +224,8 @@ class Recording:
             names = sorted({k.rsplit(".", 1)[0] for k in z.files if k.endswith(".times")})
             spikes = {n: (z[f"{n}.times"], z[f"{n}.indices"]) for n in names}
             v = {k[:-2]: z[k] for k in z.files if k.endswith(".v")}
-            return Recording(float(z["dt"]), int(z["start_step"]), int(z["n_steps"]), spikes, v)
+            syn = {k[:-4]: z[k] for k in z.files if k.endswith(".syn")}
+            return Recording(float(z["dt"]), int(z["start_step"]), int(z["n_steps"]), spikes, v, syn)
 
     def same_spikes(self, other: "Recording") -> bool:
         return self.spikes.keys() == other.spikes.keys() and all(
@@ -234,6 +241,25 @@ def check_record_v(graph: Graph, names) -> tuple:
         if name not in neurons:
             raise GraphError(f"cannot record v of {name!r}: not a neuron population of {graph.name!r}",
                              fix=f"neuron populations: {', '.join(neurons)}")
+    return names
+
+
+#: the models whose synaptic state a program records: an excitatory and an inhibitory exponential receptor
+SYN_RECORDED = ("LIF", "CondLIF")
+
+
+def check_record_syn(graph: Graph, names) -> tuple:
+    """The populations whose synaptic state a program records (``record_syn``): populations of ``graph`` with a
+    model of :data:`SYN_RECORDED`, else a GraphError."""
+    names = tuple(names)
+    offered = [n for n, p in graph.populations.items() if not p.is_source and p.model.kind in SYN_RECORDED]
+    for name in names:
+        if name not in offered:
+            pop = graph.populations.get(name)
+            what = "not a population" if pop is None else f"a {pop.model.kind}"
+            raise GraphError(f"cannot record the synapses of {name!r}: {what} (recorded: the {' and '.join(SYN_RECORDED)} "
+                             "models' excitatory and inhibitory state)",
+                             fix=f"populations that can: {', '.join(offered) or 'none in this graph'}")
     return names
 
 

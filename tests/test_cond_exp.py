@@ -17,12 +17,13 @@ PARAMS = dict(tau_m=12.0, cm=0.3, v_rest=-65.0, v_reset=-68.0, v_thresh=-54.0, t
               tau_syn_I=8.0, e_rev_E=0.0, e_rev_I=-75.0, i_offset=0.05)
 
 
-def _hand(arrivals_exc: dict, arrivals_inh: dict, n_steps: int, v0: float, dt=1.0, p=PARAMS):
+def _hand(arrivals_exc: dict, arrivals_inh: dict, n_steps: int, v0: float, dt=1.0, p=PARAMS, conductances=None):
     """neuron_impl_standard.h's step for one neuron, written out from the C: the synapse values (what arrived
     times init), the conductance input type's currents at the step's soma voltage
     (input_type_conductance.h: exc * (V_rev_E - v), -inh * (V_rev_I - v)), the LIF (neuron_model_lif_impl.h:
     total_exc - total_inh + I_offset, the closed form outside refractoriness, threshold, reset), then the
-    exponential shaping (synapse_types_exponential_impl.h) and the 2**-15 flush."""
+    exponential shaping (synapse_types_exponential_impl.h) and the 2**-15 flush. ``conductances``, a list,
+    gets (g_exc, g_inh) after each step."""
     R, exp_tc = p["tau_m"] / p["cm"], math.exp(-dt / p["tau_m"])
     dec_e, dec_i = math.exp(-dt / p["tau_syn_E"]), math.exp(-dt / p["tau_syn_I"])
     init_e, init_i = p["tau_syn_E"] / dt * (1 - dec_e), p["tau_syn_I"] / dt * (1 - dec_i)
@@ -46,6 +47,8 @@ def _hand(arrivals_exc: dict, arrivals_inh: dict, n_steps: int, v0: float, dt=1.
         g_e = 0.0 if abs(g_e) < 2.0**-15 else g_e
         g_i = g_i * dec_i
         g_i = 0.0 if abs(g_i) < 2.0**-15 else g_i
+        if conductances is not None:
+            conductances.append((g_e, g_i))
     return np.array(trace), spikes
 
 
@@ -80,6 +83,68 @@ def test_the_step_is_the_boards_c_transcribed_by_hand():
     # the driving force matters: the same conductances as currents would not give these spikes
     as_currents, _ = _hand({k: w * 65.0 for k, w in exc.items()}, {}, 60, -66.0)
     assert not np.allclose(as_currents, want_v)
+
+
+@pytest.mark.parametrize("target", ["reference", "torch", "brian2"])
+def test_gsyn_is_the_hand_calculations_conductance(target):
+    """record(["gsyn_exc", "gsyn_inh"]) through the PyNN front end: the conductances of the hand transcription
+    after every step (µS), from 0 at t = 0, over two run() calls; v beside them."""
+    import snn_compile.pynn as sim
+
+    exc = {s + 1: 0.012 * (EXC_STEPS.count(s) + INH_STEPS.count(s)) for s in set(EXC_STEPS + INH_STEPS)}
+    inh = {s + 2: 0.004 * (EXC_STEPS.count(s) + INH_STEPS.count(s)) for s in set(EXC_STEPS + INH_STEPS)}
+    g = []
+    want_v, _ = _hand(exc, inh, 60, -66.0, conductances=g)
+    sim.setup(timestep=1.0, target=target)
+    src = sim.Population(2, sim.SpikeSourceArray(spike_times=[[float(s) for s in EXC_STEPS],
+                                                              [float(s) for s in INH_STEPS]]))
+    cell = sim.Population(1, sim.IF_cond_exp(**PARAMS), initial_values={"v": -66.0})
+    sim.Projection(src, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.012, delay=1.0))
+    sim.Projection(src, cell, sim.AllToAllConnector(), sim.StaticSynapse(weight=0.004, delay=2.0),
+                   receptor_type="inhibitory")
+    cell.record(["v", "gsyn_exc", "gsyn_inh"])
+    sim.run(25.0)
+    sim.run(35.0)
+    signals = {a.name: a for a in cell.get_data().segments[0].analogsignals}
+    assert str(signals["gsyn_exc"].units) == "1.0 uS" and signals["gsyn_exc"].shape == (61, 1)
+    for name, col in (("gsyn_exc", 0), ("gsyn_inh", 1)):
+        got = np.asarray(signals[name].magnitude)[:, 0]
+        assert got[0] == 0.0
+        np.testing.assert_allclose(got[1:], [x[col] for x in g], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(np.asarray(signals["v"].magnitude)[1:, 0], want_v, rtol=1e-12)
+    assert max(x[1] for x in g) > 0.005
+
+
+def _cond_gsyn(module, **setup):
+    module.setup(timestep=0.1, min_delay=0.1, max_delay=20.0, **setup)
+    src = module.Population(1, module.SpikeSourceArray(spike_times=[5.0, 5.5, 6.0, 30.0, 30.4]))
+    cell = module.Population(1, module.IF_cond_exp(**PARAMS), initial_values={"v": -66.0})
+    module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.02, delay=0.1))
+    module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.01, delay=4.0),
+                      receptor_type="inhibitory")
+    cell.record(["gsyn_exc", "gsyn_inh"])
+    module.run(50.0)
+    return {a.name: np.asarray(a.magnitude)[:, 0] for a in cell.get_data().segments[0].analogsignals}
+
+
+def test_gsyn_is_nests_conductance_times_the_boards_arrival_factor():
+    """NEST's iaf_cond_exp decays each input from its weight exactly; sPyNNaker's synapse starts it at
+    weight x tau/dt (1 - exp(-dt/tau)). Both are linear in the inputs, so the recorded conductances are NEST's
+    times that factor, sample for sample, up to our 2**-15 uS flush, except where an input arrives: NEST's
+    sample at the arrival time holds it already, ours (the state at the start of that step, before its
+    arrivals) from the next sample on."""
+    import snn_compile.pynn as sim
+
+    ours, theirs = _cond_gsyn(sim, dialect="pynn"), on_nest(__file__, "_cond_gsyn", spike_precision="on_grid")
+    times = np.array([5.0, 5.5, 6.0, 30.0, 30.4])
+    for name, tau, weight, delay in (("gsyn_exc", PARAMS["tau_syn_E"], 0.02, 0.1),
+                                     ("gsyn_inh", PARAMS["tau_syn_I"], 0.01, 4.0)):
+        init = tau / 0.1 * (1 - math.exp(-0.1 / tau))
+        arriving = np.zeros(501)
+        np.add.at(arriving, np.rint((times + delay) / 0.1).astype(int), weight)
+        assert len(ours[name]) == len(theirs[name]) == 501
+        np.testing.assert_allclose(ours[name], (theirs[name] - arriving) * init, rtol=1e-9, atol=2.0**-15)
+        assert theirs[name].max() > 0.01
 
 
 def test_an_inhibitory_conductance_below_its_reversal_potential_excites():

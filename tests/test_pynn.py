@@ -14,6 +14,7 @@ from pyNN.core import IndexBasedExpression
 
 from nest_peer import on_nest
 
+import pynn_io
 import snn_compile.pynn as sim
 from backends import compile
 from backends.conformance import CASES
@@ -518,6 +519,125 @@ def test_kernel_connector_makes_spynnakers_connections(kw):
     theirs = sorted(zip(pre.astype(float).tolist(), post.astype(float).tolist(), np.asarray(weight).tolist(),
                         np.asarray(delay).tolist()))
     assert ours == theirs and len(ours) > 0
+
+
+def test_populations_sharing_a_cell_type_keep_their_own_values():
+    """Two populations made from one cell type object: setting one changes neither the other nor the cell
+    type (the parameters are translated without PyNN's deep copy, then copied)."""
+    sim.setup(timestep=1.0)
+    times = sim.SpikeSourceArray(spike_times=[[1.0, 2.0], [3.0], [4.0, 6.0]])
+    cell = sim.IF_curr_exp(i_offset=0.0)
+    s1, s2 = sim.Population(3, times), sim.Population(3, times)
+    a, b = sim.Population(3, cell), sim.Population(3, cell)
+    s1[1:2].set(spike_times=[9.0])
+    a[0:1].set(i_offset=0.5)
+    assert [list(x.value) for x in s2.get("spike_times")] == [[1.0, 2.0], [3.0], [4.0, 6.0]]
+    assert [list(x.value) for x in s1.get("spike_times")] == [[1.0, 2.0], [9.0], [4.0, 6.0]]
+    assert list(np.broadcast_to(b.get("i_offset"), 3)) == [0.0] * 3 and list(a.get("i_offset")) == [0.5, 0.0, 0.0]
+    assert [list(x.value) for x in sim.Population(3, times).get("spike_times")] == [[1.0, 2.0], [3.0], [4.0, 6.0]]
+
+
+POOLS = [dict(shape=(6, 4), n_post=3, pool_shape=2),
+         dict(shape=(7, 5), n_post=4, pool_shape=(2, 3), pool_stride=(3, 2)),  # pre beyond the pooled shape
+         dict(shape=(5, 3), n_post=2),  # nothing pooled
+         dict(shape=(8, 6), n_post=5, pool_shape=3, pool_stride=1)]  # overlapping windows
+
+
+def _div_by_const(x: int, const: int) -> int:
+    """The board's division by a constant (Granlund and Montgomery's method; sPyNNaker's get_div_const packs
+    ``m | sh1 << 16 | sh2 << 24``): ``t = (x * m) >> 16``, ``(t + ((x - t) >> sh1)) >> sh2``."""
+    m, sh1, sh2 = const & 0xFFFF, (const >> 16) & 0xFF, (const >> 24) & 0xFF
+    t = (x * m) >> 16
+    return (t + ((x - t) >> sh1)) >> sh2
+
+
+@pytest.mark.parametrize("kw", POOLS, ids=range(len(POOLS)))
+def test_pool_dense_connector_makes_the_boards_synapses(kw):
+    """sPyNNaker's PoolDenseConnector through the front end, against what the board does: the weight table
+    and stride constants that sPyNNaker's own host code writes for the core (get_local_only_data), read the
+    way the core reads them (the pre neuron's coordinates in pacman's raster order, its pooled coordinates by
+    the board's division by a constant, row p0 + p1 * P0), and each sign onto its receptor."""
+    from types import SimpleNamespace
+
+    from pacman.model.graphs.common import Slice
+    from spynnaker.pyNN.models.neural_projections.connectors.pool_dense_connector import PoolDenseConnector
+
+    (d0, d1), n_post = kw["shape"], kw["n_post"]
+    pool, stride = kw.get("pool_shape"), kw.get("pool_stride", kw.get("pool_shape"))
+    s0, s1 = (1, 1) if pool is None else np.broadcast_to(stride, 2)
+    P0, P1 = (d0, d1) if pool is None else (d0 // s0, d1 // s1)
+    area, scale = (1 if pool is None else int(np.prod(np.broadcast_to(pool, 2)))), 256.0
+    rng = np.random.default_rng(d0 * d1)
+    weights = rng.integers(-200, 200, P0 * P1 * n_post) * area / scale  # exact in the board's 8.8 weights
+    weights[rng.random(len(weights)) < 0.2] = 0.0
+    edge = SimpleNamespace(pre_vertex=SimpleNamespace(atoms_shape=(d0, d1)), post_vertex=SimpleNamespace(
+        atoms_shape=(n_post,), n_atoms=n_post, get_synapse_id_by_target={"excitatory": 0, "inhibitory": 1}.get))
+    kwargs = {k: kw[k] for k in ("pool_shape", "pool_stride") if k in kw}
+    data = PoolDenseConnector(weights, **kwargs).get_local_only_data(edge, 0, 0, Slice(0, n_post - 1),
+                                                                     np.array([scale, scale]))
+    consts = data[3:5]
+    table = data[5:].view(np.int16)[:P0 * P1 * n_post].astype(float) / scale
+    board = {}
+    for i in range(d0 * d1):
+        p0, p1 = _div_by_const(i % d0, int(consts[0])), _div_by_const(i // d0, int(consts[1]))
+        if p0 < P0 and p1 < P1:
+            for j in range(n_post):
+                w = table[(p0 + p1 * P0) * n_post + j]
+                if w != 0:
+                    board[i, j] = w
+
+    sim.setup(timestep=1.0)
+    a = sim.Population(d0 * d1, sim.SpikeSourceArray(spike_times=[1.0]), structure=sim.Grid2D(d0 / d1))
+    b = sim.Population(n_post, sim.IF_curr_exp())
+    prj = sim.Projection(a, b, sim.PoolDenseConnector(weights, **kwargs), sim.StaticSynapse(delay=2.0))
+    ours = {(int(i), int(j)): w for i, j, w in prj.get("weight", format="list")}
+    assert ours == board and min(board.values()) < 0 < max(board.values())
+    graph, _ = pynn_io.build(pynn_io.state)
+    for receptor, sign in (("excitatory", 1), ("inhibitory", -1)):
+        (ir,) = [q for q in graph.projections if q.receptor == receptor]
+        expected = sorted((i, j, abs(w)) for (i, j), w in board.items() if np.sign(w) == sign)
+        got = sorted(zip(ir.connector.pre.tolist(), ir.connector.post.tolist(), ir.connector.factor.tolist()))
+        assert [(i, j) for i, j, _ in got] == [(i, j) for i, j, _ in expected]
+        ratio = np.array([w for *_, w in got]) / np.array([w for *_, w in expected])  # the receptor's unit
+        np.testing.assert_allclose(ratio, ratio[0], rtol=1e-12)
+
+
+def test_pool_dense_connector_number_and_random_weights():
+    """One weight for every synapse (divided by the area by hand), and a RandomDistribution's draws in the
+    board's row order; pre neurons beyond the pooled shape reach nothing."""
+    sim.setup(timestep=1.0)
+    a = sim.Population(15, sim.SpikeSourceArray(spike_times=[1.0]), structure=sim.Grid2D(5 / 3))
+    b = sim.Population(2, sim.IF_curr_exp())
+    prj = sim.Projection(a, b, sim.PoolDenseConnector(0.8, pool_shape=2), sim.StaticSynapse())
+    conns = prj.get("weight", format="list")
+    # 5 x 3 pooled by 2: (2, 1) pooled positions; columns 0..3 of row 0..1 reach them, column 4 and row 2 not
+    reach = sorted(i for i in range(15) if i % 5 < 4 and i // 5 < 2)
+    assert sorted({int(i) for i, _, _ in conns}) == reach and len(conns) == 2 * len(reach)
+    assert {w for *_, w in conns} == {0.2}
+    rd = sim.RandomDistribution("uniform", (0.1, 0.5), rng=sim.NumpyRNG(seed=7))
+    prj = sim.Projection(a, b, sim.PoolDenseConnector(rd, pool_shape=2), sim.StaticSynapse())
+    draws = sim.RandomDistribution("uniform", (0.1, 0.5), rng=sim.NumpyRNG(seed=7)).next(2 * 1 * 2).reshape(2, 2)
+    w = {(int(i), int(j)): v for i, j, v in prj.get("weight", format="list")}
+    for i in reach:
+        for j in range(2):
+            assert w[i, j] == pytest.approx(draws[(i % 5) // 2, j] / 4)
+
+
+@pytest.mark.parametrize("bad, message", [
+    (lambda: (sim.Population(12, sim.SpikeSourceArray()), sim.PoolDenseConnector(1.0, pool_shape=2)), "Grid2D"),
+    (lambda: (sim.Population(12, sim.SpikeSourceArray(), structure=sim.Grid2D(4 / 3)),
+              sim.PoolDenseConnector(np.ones(5), pool_shape=2)), "need 2 pooled positions x 2 post neurons = 4"),
+    (lambda: (sim.Population(12, sim.SpikeSourceArray(), structure=sim.Grid2D(4 / 3)),
+              sim.PoolDenseConnector(1.0, positive_receptor_type="excitatory2")), "'excitatory2' does not exist"),
+    (lambda: (sim.Population(12, sim.SpikeSourceArray(), structure=sim.Grid2D(4 / 3)),
+              sim.PoolDenseConnector(1.0, pool_shape=(2, 2, 2))), "pool_shape must be"),
+])
+def test_pool_dense_connector_errors(bad, message):
+    sim.setup(timestep=1.0)
+    post = sim.Population(2, sim.IF_curr_exp())
+    with pytest.raises(sim.PyNNError, match=message):
+        pre, connector = bad()
+        sim.Projection(pre, post, connector, sim.StaticSynapse())
 
 
 def test_the_neo_output_draws_with_pyNNs_plotting(tmp_path):

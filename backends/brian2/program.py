@@ -37,7 +37,7 @@ from snn_graph.cache import build_cache_dir
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, current_offsets
 from snn_graph.models import FLUSH_THRESHOLD
-from snn_graph.program import Program, Recording, check_record_v
+from snn_graph.program import Program, Recording, check_record_syn, check_record_v
 
 from .models import RECEPTOR_VARIABLE, model_of
 
@@ -124,11 +124,12 @@ class Brian2Program(Program):
     target = "brian2"
 
     def __init__(self, graph: Graph, device: str = "runtime", codegen: str = "numpy", batch: int = 1,
-                 progress: bool | None = None, record_v=()):
+                 progress: bool | None = None, record_v=(), record_syn=()):
         super().__init__(graph)
         self.record_v = check_record_v(graph, record_v)
-        if self.record_v and device != "runtime":
-            raise GraphError("recording v runs on Brian2's runtime device", fix="use device runtime")
+        self.record_syn = check_record_syn(graph, record_syn)
+        if (self.record_v or self.record_syn) and device != "runtime":
+            raise GraphError("recording v or the synapses runs on Brian2's runtime device", fix="use device runtime")
         if graph.currents and device != "runtime":
             raise GraphError(f"current {graph.currents[0].label!r}: injected currents run on Brian2's runtime device",
                              fix="use device runtime")
@@ -219,7 +220,11 @@ class Brian2Program(Program):
         #: v after each step's update (when="end": the update runs before the thresholds, nothing later moves v)
         self.v_monitors = {n: b2.StateMonitor(self.groups[n], "v", record=True, when="end", name=f"p{k}_v")
                            for k, n in enumerate(self.graph.populations) if n in self.record_v}
-        self.net = b2.Network(*self.groups.values(), *self.monitors.values(), *objects, *self.v_monitors.values())
+        self.syn_monitors = {n: b2.StateMonitor(self.groups[n], ["I_exc", "I_inh"], record=True, when="end",
+                                                name=f"p{k}_syn")
+                             for k, n in enumerate(self.graph.populations) if n in self.record_syn}
+        self.net = b2.Network(*self.groups.values(), *self.monitors.values(), *objects, *self.v_monitors.values(),
+                              *self.syn_monitors.values())
         self.net.store("initial")
 
     # ------------------------------------------------------------------ running
@@ -260,6 +265,11 @@ class Brian2Program(Program):
             n = self.graph.populations[name].size
             for b, rec in enumerate(recs):
                 rec.v[name] = v[:, b * n:(b + 1) * n].astype(np.float64)
+        for name, mon in self.syn_monitors.items():  # (B * n, samples) twice -> per stream (steps, 2, n)
+            g = np.stack([np.asarray(mon.I_exc[:, self._v_seen:]).T, np.asarray(mon.I_inh[:, self._v_seen:]).T], 1)
+            n = self.graph.populations[name].size
+            for b, rec in enumerate(recs):
+                rec.syn[name] = g[:, :, b * n:(b + 1) * n].astype(np.float64)
         self._v_seen += n_steps
         return recs
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from snn_graph.graph import Graph, csr_indptr, current_offsets
 from snn_graph.errors import GraphError
-from snn_graph.program import Program, Recording, check_record_v
+from snn_graph.program import Program, Recording, check_record_syn, check_record_v
 
 from .semantics import RULES, Neurons, add_input, route_input
 
@@ -81,7 +81,7 @@ class ReferenceProgram(Program):
     PRECISIONS = ("float64", "fixed")
 
     def __init__(self, graph: Graph, record_v=(), progress: bool | None = None, precision: str = "float64",
-                 ring_buffer_shifts: dict | None = None):
+                 ring_buffer_shifts: dict | None = None, record_syn=()):
         super().__init__(graph)
         if precision not in self.PRECISIONS:
             raise GraphError(f"unknown precision {precision!r} of the reference",
@@ -103,6 +103,10 @@ class ReferenceProgram(Program):
         else:
             self.neurons = {n: _Neurons(p, self.dt) for n, p in graph.populations.items() if not p.is_source}
         self.record_v = check_record_v(graph, record_v)
+        self.record_syn = check_record_syn(graph, record_syn)
+        if self.record_syn and precision == "fixed":
+            raise GraphError("recording the synapses is offered at precision float64 (the fixed-point state is the "
+                             "board's words)", fix="record spikes and v, or run with precision float64")
         self.progress = progress
         self.max_delay = max((r.delay for r in self.routes), default=1)
         self.reset()
@@ -127,6 +131,7 @@ class ReferenceProgram(Program):
             src[name] = (bounds, idx)
         out = {n: ([], []) for n in self.graph.populations}
         v_trace = {n: np.zeros((n_steps, self.neurons[n].n)) for n in self.record_v}
+        syn_trace = {n: np.zeros((n_steps, 2, self.neurons[n].n)) for n in self.record_syn}
         injected = {}  # population -> its injected currents for steps k0 .. k0 + CURRENT_BLOCK - 1
         sizes = {n: p.size for n, p in self.graph.populations.items()}
         empty = np.zeros(0, dtype=np.int64)
@@ -154,6 +159,8 @@ class ReferenceProgram(Program):
                 fired_now[name] = pop.update(inputs[name])
                 if name in v_trace:
                     v_trace[name][k] = pop.v
+                if name in syn_trace:
+                    syn_trace[name][k] = pop.I["excitatory"], pop.I["inhibitory"]
             for name, fired in fired_now.items():
                 self.history[name][t % L] = fired
                 if len(fired):
@@ -164,7 +171,7 @@ class ReferenceProgram(Program):
                     self.history[name][t % L] = empty
         rec = {n: (np.concatenate(ts) if ts else empty.copy(), np.concatenate(ix) if ix else empty.copy())
                for n, (ts, ix) in out.items()}
-        return [Recording(self.dt, self.t, n_steps, rec, v_trace)]
+        return [Recording(self.dt, self.t, n_steps, rec, v_trace, syn_trace)]
 
     def _no_bar(self, n_steps: int):
         if self.progress is None:

@@ -32,7 +32,7 @@ import torch
 
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, current_offsets
-from snn_graph.program import Program, Recording, check_record_v
+from snn_graph.program import Program, Recording, check_record_syn, check_record_v
 
 from . import cells, cpu_kernel, engine
 from .models import model_of
@@ -95,12 +95,13 @@ class TorchProgram(Program):
 
     def __init__(self, graph: Graph, dtype: str = "float64", device: str = "cpu", batch: int = 1,
                  connectivity: str = "auto", kernel: str = "auto", chunk_elements: int = 1 << 24,
-                 progress: bool | None = None, record_v=()):
+                 progress: bool | None = None, record_v=(), record_syn=()):
         super().__init__(graph)
         self.record_v = check_record_v(graph, record_v)
-        if self.record_v and kernel in ("engine", "cpu"):
-            raise GraphError(f"recording v needs the tensor path, not kernel {kernel!r} (its neurons' state is not "
-                             "stepped where v could be read every step)", fix="use kernel='torch' (or auto)")
+        self.record_syn = check_record_syn(graph, record_syn)
+        if (self.record_v or self.record_syn) and kernel in ("engine", "cpu"):
+            raise GraphError(f"recording v or the synapses needs the tensor path, not kernel {kernel!r} (its neurons' "
+                             "state is not stepped where it could be read every step)", fix="use kernel='torch' (or auto)")
         if graph.currents and kernel in ("engine", "cpu"):
             raise GraphError(f"current {graph.currents[0].label!r}: injected currents run on the tensor path, not "
                              f"kernel {kernel!r}", fix="use kernel='torch' (or auto)")
@@ -125,6 +126,7 @@ class TorchProgram(Program):
         if kernel == "auto":
             compiled = all(model_of(p).engine is not None for p in graph.populations.values() if not p.is_source)
             kernel = "engine" if self.device.type == "cpu" and cpu_kernel.available() and not self.record_v \
+                and not self.record_syn \
                 and not graph.currents and compiled else "torch"
         self.kernel = kernel
         if kernel == "cpu":
@@ -349,6 +351,7 @@ class TorchProgram(Program):
         M, B = self.max_delay, self.batch
         self._bufs = {}  # fused blocks' spike buffers: name -> (array, column offset)
         self._traces = {}  # record_v populations: name -> (T, B, n) membrane after each step
+        self._syn_traces = {}  # record_syn populations: name -> (T, B, 2, n) synaptic state after each step
         hist = {}  # name -> (M + T, B, n): M steps of history, then this window
         src = {}  # source name -> (step, stream, neuron) of its spikes in steps start - M .. start + T - 1
         for p in self.graph.sources():
@@ -397,6 +400,8 @@ class TorchProgram(Program):
                 continue
             traces = {n: torch.empty(T, B, self.graph.populations[n].size, dtype=self.dtype, device=self.device)
                       for n in stage.pops if n in self.record_v}
+            syn = {n: torch.empty(T, B, 2, self.graph.populations[n].size, dtype=self.dtype, device=self.device)
+                   for n in stage.pops if n in self.record_syn}
             biases = {id(b): bias for b in stage.blocks if (bias := self._biases(b, start, T)) is not None}
             for k in range(T):
                 step_in = {}
@@ -420,7 +425,11 @@ class TorchProgram(Program):
                         hist[n][M + k] = s[:, b.slices[n]]
                         if n in traces:
                             traces[n][k] = b.state.v[:, b.slices[n]]
+                        if n in syn:  # LIF and CondLIF: I = (excitatory, inhibitory)
+                            syn[n][k, :, 0] = b.state.I[0][:, b.slices[n]]
+                            syn[n][k, :, 1] = b.state.I[1][:, b.slices[n]]
             self._traces.update(traces)
+            self._syn_traces.update(syn)
         for n, x in hist.items():
             if n in self.tail:
                 self.tail[n] = x[-M:].clone()
@@ -523,7 +532,8 @@ class TorchProgram(Program):
                 nz = torch.nonzero(hist[n][:, b, :]).cpu().numpy()
                 spikes[n] = (nz[:, 0].astype(np.int64) + start, nz[:, 1].astype(np.int64))
         v = {n: self._traces[n][:, b, :].cpu().numpy().astype(np.float64) for n in self.record_v}
-        return Recording(self.dt, start, T, spikes, v)
+        syn = {n: self._syn_traces[n][:, b].cpu().numpy().astype(np.float64) for n in self.record_syn}
+        return Recording(self.dt, start, T, spikes, v, syn)
 
 
 ENGINE_PIECE = 2048  # steps per compiled engine call
