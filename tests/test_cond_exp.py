@@ -116,15 +116,8 @@ def test_gsyn_is_the_hand_calculations_conductance(target):
 
 
 def _cond_gsyn(module, **setup):
-    module.setup(timestep=0.1, min_delay=0.1, max_delay=20.0, **setup)
-    src = module.Population(1, module.SpikeSourceArray(spike_times=[5.0, 5.5, 6.0, 30.0, 30.4]))
-    cell = module.Population(1, module.IF_cond_exp(**PARAMS), initial_values={"v": -66.0})
-    module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.02, delay=0.1))
-    module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.01, delay=4.0),
-                      receptor_type="inhibitory")
-    cell.record(["gsyn_exc", "gsyn_inh"])
-    module.run(50.0)
-    return {a.name: np.asarray(a.magnitude)[:, 0] for a in cell.get_data().segments[0].analogsignals}
+    seg = _cond_cell(module, [5.0, 5.5, 6.0, 30.0, 30.4], 4.0, ["gsyn_exc", "gsyn_inh"], 50.0, **setup)
+    return {a.name: np.asarray(a.magnitude)[:, 0] for a in seg.analogsignals}
 
 
 def test_gsyn_is_nests_conductance_times_the_boards_arrival_factor():
@@ -171,16 +164,22 @@ def test_defaults_and_names_are_spynnakers():
               "params: {e_rev: 1.0}}\nprojections:\n  - {pre: a, post: b, connector: {type: AllToAll}}\n")
 
 
-def _cond_run(module, **setup):
+def _cond_cell(module, spike_times, inh_delay: float, variables, duration: float, **setup):
+    """One IF_cond_exp cell driven by one source through both receptors (0.02 and 0.01 uS), at dt 0.1 ms:
+    the recorded segment."""
     module.setup(timestep=0.1, min_delay=0.1, max_delay=20.0, **setup)
-    src = module.Population(1, module.SpikeSourceArray(spike_times=[5.0, 5.5, 6.0, 6.5, 7.0, 30.0, 30.4, 30.8]))
+    src = module.Population(1, module.SpikeSourceArray(spike_times=spike_times))
     cell = module.Population(1, module.IF_cond_exp(**PARAMS), initial_values={"v": -66.0})
     module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.02, delay=0.1))
-    module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.01, delay=15.0),
+    module.Projection(src, cell, module.AllToAllConnector(), module.StaticSynapse(weight=0.01, delay=inh_delay),
                       receptor_type="inhibitory")
-    cell.record(["v", "spikes"])
-    module.run(60.0)
-    seg = cell.get_data().segments[0]
+    cell.record(variables)
+    module.run(duration)
+    return cell.get_data().segments[0]
+
+
+def _cond_run(module, **setup):
+    seg = _cond_cell(module, [5.0, 5.5, 6.0, 6.5, 7.0, 30.0, 30.4, 30.8], 15.0, ["v", "spikes"], 60.0, **setup)
     return np.asarray(seg.analogsignals[0].magnitude)[:, 0], np.asarray(seg.spiketrains[0].magnitude)
 
 
