@@ -27,6 +27,8 @@ counted (``corrupt_chunks``) and skipped.
 
 from __future__ import annotations
 
+import collections
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -115,9 +117,20 @@ def _from_dv(store) -> np.ndarray:
 
 
 class NetworkSource(Source):
-    """A DV network stream (TCP), read with dv-processing's ``NetworkReader``."""
+    """A DV network stream (TCP), read with dv-processing's ``NetworkReader``.
+
+    dv-processing's ``NetworkReader`` buffers what it has read from the socket in a queue of its own and
+    drops that queue when the connection closes, so a loop slower than the stream lost the whole tail of it
+    (a receiver taking 10 ms per 1 ms chunk got 1,703 of a 3 s stream's 40,336 events). So a guard thread
+    wakes every ``guard_s`` and moves whatever the reader holds into a queue of ours (the raw batches, each
+    stamped with the time it was taken); the loop takes from that queue first, and reads the reader itself
+    when it is empty, so a loop that keeps up gets each batch as soon as it is there. (A thread polling the
+    reader every 0.5 ms and decoding each batch cost the loop its latency, the two threads taking turns at
+    the GIL: p50 event -> decision 3.9 ms instead of 2.7, and deadline misses; benchmarks/live_latency.py.)"""
 
     name = "dv"
+    #: s: how often the guard thread looks, and how long the loop may leave the reader unread
+    guard_s = 0.01
 
     def __init__(self, host: str, port: int, connect_timeout_s: float = 5.0):
         super().__init__()
@@ -141,23 +154,57 @@ class NetworkSource(Source):
         res = self.reader.getEventResolution()
         self.sensor = (int(res[0]), int(res[1])) if res is not None else (128, 128)
         self.camera_name = self.reader.getCameraName()
+        self._lock = threading.Lock()  # one reader of the NetworkReader at a time, so the batches keep their order
+        self._kept: collections.deque = collections.deque()  # (store, taken at), what the guard took, oldest first
+        self._ended = False  # the connection closed and the reader is empty
+        self._stop = threading.Event()
+        self._guard = threading.Thread(target=self._keep, name=f"dv-guard-{port}", daemon=True)
+        self._guard.start()
 
-    def _next(self):
+    def _take(self):
+        """One batch from the reader (None: nothing now; sets ``_ended`` once the stream is over). Under the lock."""
         try:
             store = self.reader.getNextEventBatch()
         except RuntimeError as e:  # a packet the reader could not decode
             self.stats.corrupt_chunks += 1
             if len(self.stats.notes) < 5:
                 self.stats.notes.append(f"undecodable packet skipped: {e}")
-            store = None
+            return None
+        if store is None and not self.reader.isRunning():
+            self._ended = True
+        return store
+
+    def _keep(self) -> None:
+        """The guard thread: every ``guard_s``, whatever the reader holds into ``_kept``."""
+        while not self._stop.wait(self.guard_s):
+            with self._lock:
+                while not self._ended and (store := self._take()) is not None:
+                    self._kept.append((store, time.monotonic()))
+                if self._ended:
+                    return
+
+    def __next__(self) -> Chunk:
+        with self._lock:
+            if self._kept:
+                store, arrival = self._kept.popleft()
+            elif self._ended:
+                raise StopIteration
+            else:
+                store, arrival = self._take(), time.monotonic()
         if store is None:
-            if not self.reader.isRunning():
+            if self._ended:
                 raise StopIteration
             time.sleep(self.poll_s)
-            return None
-        return _from_dv(store)
+            return Chunk(np.zeros(0, EVENT_DTYPE), time.monotonic())
+        return Chunk(self._check(_from_dv(store)), arrival)
+
+    def _next(self):  # __next__ reads the reader and the guard's queue itself
+        raise NotImplementedError
 
     def close(self) -> None:
+        self._stop.set()
+        if self._guard.is_alive():
+            self._guard.join(1.0)
         self.reader = None
 
 

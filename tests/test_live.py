@@ -321,6 +321,39 @@ def test_stream_stalls_then_the_loop_ends_with_its_report(game, program, tmp_pat
         assert len(list(csv.DictReader(f))) == report["steps"]
 
 
+def test_a_slow_receiver_loses_nothing_of_a_dv_stream(tmp_path):
+    """A receiver five times slower than the stream it reads (5 ms per 1 ms chunk): every event of the file
+    arrives, in order and unchanged, although the stream has closed long before the receiver is through.
+    (dv-processing's NetworkReader drops what it has buffered when the connection closes: read at the loop's
+    pace, 1,703 of these 40,336 events came through.)"""
+    from events.synthetic import crossings
+
+    ev, _ = crossings(45)
+    ev = ev[ev["t"] < 3_000_000]
+    path = tmp_path / "stream.npy"
+    np.save(path, ev)
+    port = free_port()
+    peer = start_peer(path, port)
+    try:
+        source = NetworkSource("127.0.0.1", port)
+        got, arrivals = [], []
+        for chunk in source:
+            if len(chunk.events):
+                got.append(chunk.events)
+                arrivals.append(chunk.arrival_s)
+                time.sleep(0.005)
+        finished = time.monotonic()
+    finally:
+        peer.wait(10)
+    got = np.concatenate(got)
+    assert len(got) == len(ev) == 40336 and source.stats.dropped_events == 0
+    for k in ("x", "y", "t", "p"):
+        np.testing.assert_array_equal(got[k], ev[k])
+    # each chunk is stamped when it arrived, not when the slow receiver took it: the last arrived with the
+    # stream (3 s of it), seconds before the receiver was through (about 10 s of 5 ms naps)
+    assert finished - arrivals[-1] > 2.0
+
+
 def test_a_stream_that_is_not_a_dv_stream_is_a_clear_error():
     port = free_port()
     peer = start_peer("-", port, "--garbage")
