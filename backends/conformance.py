@@ -260,6 +260,29 @@ def alpha_synapses() -> tuple[Graph, np.ndarray, float]:
     return Graph(pops, projs, 0.5, "alpha_synapses"), noise(60.0, 200.0, 5, 1, 9), 200.0
 
 
+#: the models of the exact_threshold case (AlphaLIF, which the compiled engine does not take, only in its test)
+THRESHOLD_MODELS = {"lif": LIF, "tde": TDE, "cond": CondLIF, "delta": DeltaLIF, "alpha": AlphaLIF}
+
+
+def exact_threshold(models=("lif", "tde", "cond", "delta")) -> tuple[Graph, np.ndarray, float]:
+    """Membranes that land exactly on v_thresh (where ``v >= v_thresh`` and ``v > v_thresh`` part): in each
+    model, the bias holds alpha = i_offset R + v_rest = v_thresh exactly (2.5 nA x 4 MOhm), and with tau_m =
+    dt the closed form's factor exp(-1) < 1/2 rounds a membrane one ulp below alpha up onto it: v converges
+    onto the threshold exactly, after every reset. Neuron 0 starts on the threshold (a spike in step 0),
+    neuron 1 one nanovolt below (its first spike some steps later); both fire again and again. With
+    ``v > v_thresh`` none would fire. Their spikes drive a LIF beside the input's noise. The four models
+    of the case run on the compiled engine (torch's default kernel here)."""
+    on = dict(BASE, tau_m=1.0, i_offset=2.5)
+    start = {"v": [BASE["v_thresh"], BASE["v_thresh"] - 1e-9]}
+    pops = {"input": Population("input", (4,), SpikeSource()),
+            **{m: Population(m, (2,), THRESHOLD_MODELS[m](**on), initial=start) for m in models},
+            "out": Population("out", (1,), LIF(**BASE))}
+    projs = [Projection("input", "out", AllToAll(), "excitatory", 0.3, 1.0)]
+    projs += [Projection(m, "out", AllToAll(), "excitatory", 4.0, 1.0) for m in models]
+    graph = Graph(pops, projs, 1.0, "exact_threshold", metadata={"allow_unreached": True})
+    return graph, noise(20.0, 300.0, 4, 1, 5), 300.0
+
+
 @dataclass(frozen=True)
 class Case:
     name: str
@@ -284,6 +307,8 @@ CASES = (
          injected_currents),
     Case("alpha_synapses", "AlphaLIF: sPyNNaker's alpha synapse, single inputs and bursts, both receptors, dt 0.5",
          alpha_synapses),
+    Case("exact_threshold", "membranes landing exactly on v_thresh (>= fires, > would not): LIF, TDE, CondLIF, "
+         "DeltaLIF", exact_threshold),
 )
 
 

@@ -1,6 +1,8 @@
 """The conformance suite: its cases exercise what they say, it passes exact targets and fails a
 target that computes differently."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -43,7 +45,7 @@ def test_exact_targets_conform(target, capsys):
     if target == "lava" and lava_python() is None:
         pytest.skip("no .venv-lava: run make lava-env where a Python 3.10 is installed")
     assert main(["--conformance", target]) == 0
-    assert f"10 of 10 cases pass: {target} conforms" in capsys.readouterr().out
+    assert f"11 of 11 cases pass: {target} conforms" in capsys.readouterr().out
 
 
 def test_a_target_that_computes_otherwise_fails(capsys):
@@ -57,8 +59,8 @@ def test_a_target_that_computes_otherwise_fails(capsys):
     assert verdicts == {"every_connector": "FAIL", "tde_latch": "FAIL", "bursts_refractory": "pass",
                         "flush_delays": "FAIL", "delta_channels_sparse": "pass",
                         "izhikevich_regimes": "refused", "initial_state": "refused", "conductances": "refused", "injected_currents": "refused",
-                        "alpha_synapses": "refused"}, out
-    assert "2 of 10 cases pass" in out and "conforms" not in out
+                        "alpha_synapses": "refused", "exact_threshold": "refused"}, out
+    assert "2 of 11 cases pass" in out and "conforms" not in out
 
 
 def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
@@ -75,7 +77,7 @@ def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
     monkeypatch.setattr(conformance, "compile", refusing)
     assert main(["--conformance", "torch"]) == 1
     out = capsys.readouterr().out
-    assert "refused" in out and "9 of 10 cases pass" in out and "conforms" not in out
+    assert "refused" in out and "9 of 11 cases pass" in out and "conforms" not in out
 
 
 @pytest.mark.parametrize("kernel", ["engine", "cpu", "torch"])
@@ -129,3 +131,47 @@ def test_recorded_membranes_are_the_references_bit_for_bit(target):
         parts = [prog.step(early, half), prog.step(late, duration - half)]
         for n in names:
             assert np.array_equal(np.concatenate([p.v[n] for p in parts]), ref.v[n]), (case.name, n)
+
+
+def _hand_threshold_steps(n_steps: int, v0: float, dt=1.0, tau_m=1.0, cm=0.25, v_rest=-60.0, v_reset=-70.0,
+                          v_thresh=-50.0, tau_refrac=2.0, i_offset=2.5) -> list:
+    """DESIGN.md's LIF step for one neuron without input, in plain float arithmetic: alpha = I R + v_rest,
+    v <- alpha - exp(-dt/tau_m) (alpha - v) outside the refractory period, a spike where v >= v_thresh,
+    reset and ceil(tau_refrac / dt) refractory steps."""
+    alpha, e = i_offset * (tau_m / cm) + v_rest, math.exp(-dt / tau_m)
+    v, refract, out = v0, 0, []
+    for step in range(n_steps):
+        if refract <= 0:
+            v = alpha - e * (alpha - v)
+        else:
+            refract -= 1
+        if v >= v_thresh:
+            out.append(step)
+            v, refract = v_reset, math.ceil(tau_refrac / dt)
+    return out
+
+
+@pytest.mark.parametrize("kernel, models", [("engine", ("lif", "tde", "cond", "delta")), ("cpu", ("lif", "tde")),
+                                            ("torch", ("lif", "tde", "cond", "delta", "alpha"))],
+                         ids=["engine", "cpu", "torch"])
+def test_membranes_landing_on_the_threshold_fire_on_every_path(kernel, models):
+    """The exact_threshold case: every model's spikes are the hand calculation's, which lands v exactly on
+    v_thresh again and again, on the reference and on each of the torch target's kernels, with the models
+    each kernel takes (the fused CPU kernel: LIF and TDE; the tensor path: AlphaLIF too). A ``>`` for ``>=``
+    in any of them leaves these cells silent."""
+    from backends.conformance import exact_threshold
+
+    graph, events, duration = exact_threshold(models)
+    program = compile(graph, "torch", kernel=kernel)
+    if kernel == "cpu":
+        assert all(stage.fused for stage in program.stages if stage.blocks), "the fused kernel steps them"
+    want = {0: _hand_threshold_steps(300, -50.0), 1: _hand_threshold_steps(300, -50.0 - 1e-9)}
+    assert want[0][:2] == [0, 39] and want[1][0] > 0 and len(want[0]) == len(want[1]) == 8
+    ref = compile(graph, "reference").run(events, duration)
+    got = program.run(events, duration)
+    for m in models:
+        steps, idx = ref.spikes[m]
+        for k in (0, 1):
+            assert steps[idx == k].tolist() == want[k], (m, k)
+        assert np.array_equal(got.spikes[m][0], steps) and np.array_equal(got.spikes[m][1], idx), (m, kernel)
+    assert got.same_spikes(ref)

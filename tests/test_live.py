@@ -29,6 +29,7 @@ from closed_loop.policy import StrikePolicy
 from closed_loop.table_file import from_sim, load_table
 from closed_loop.live_sources import open_source
 from events.live import FileSource, NetworkSource, Source
+from events.packaging import AECP
 from snn_graph.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -388,6 +389,72 @@ class ScriptedSource(Source):
         if isinstance(item, BaseException):
             raise item
         return item
+
+
+class PacedSource(Source):
+    """``n`` chunks of 500 ON events each, chunk k due ``period_s`` x k after the first call and stamped
+    with that time (as a reader thread stamps what it took), each closing one AECP package of 500."""
+
+    name = "paced"
+
+    def __init__(self, n: int, period_s: float):
+        super().__init__()
+        self.n, self.period_s, self.k, self.t0 = n, period_s, 0, None
+
+    def __next__(self):
+        from events.live import Chunk
+        from snn_graph.program import make_events
+
+        if self.t0 is None:
+            self.t0 = time.monotonic()
+        if self.k == self.n:
+            raise StopIteration
+        due = self.t0 + self.k * self.period_s
+        if time.monotonic() < due:
+            time.sleep(due - time.monotonic())
+        rng = np.random.default_rng(self.k)
+        t = np.sort(rng.integers(0, int(self.period_s * 1e6), 500)) + int(self.k * self.period_s * 1e6)
+        ev = make_events(rng.integers(40, 90, 500), rng.integers(40, 90, 500), t, np.ones(500, int))
+        self.k += 1
+        return Chunk(self._check(ev), due)
+
+
+class SlowProgram:
+    """A program whose every step takes ``delay_s`` longer: a network too slow for its stream."""
+
+    def __init__(self, program, delay_s: float):
+        self._program, self.delay_s = program, delay_s
+
+    def __getattr__(self, name):
+        return getattr(self._program, name)
+
+    def step(self, *args, **kwargs):
+        time.sleep(self.delay_s)
+        return self._program.step(*args, **kwargs)
+
+
+#: packages of 500 events, whatever time they span: one per PacedSource chunk
+BY_COUNT = AECP(n_evt=500, dt_max_ms=10_000.0)
+
+
+def test_a_loop_that_keeps_up_misses_no_deadline(program):
+    """Twelve packages closing 50 ms apart, each stepped in a few ms by the warm network: none is decided
+    after the next one closed."""
+    program.run(PacedSource(1, 0.05).__next__().events, 60.0)  # compiled and warm before the clock runs
+    report = LiveLoop(program, PacedSource(12, 0.05), NullActuator(), from_sim(), packer=BY_COUNT).run()
+    assert report["steps"] == report["packages_closed"] == 12 and report["events_stepped"] == 12 * 500
+    assert report["deadline_misses"] == 0 and report["deadline_miss_fraction"] == 0.0
+
+
+def test_every_package_decided_after_the_next_one_closed_is_a_miss(program):
+    """Packages closing 10 ms apart and a network that takes 100 ms a step: while it steps one package the
+    next closes, so every decided package that has a next one misses its deadline (the next package's
+    close), and only the last has none to miss."""
+    report = LiveLoop(SlowProgram(program, 0.1), PacedSource(12, 0.01), NullActuator(), from_sim(),
+                      packer=BY_COUNT).run()
+    assert report["steps"] >= 2 and report["events_stepped"] == 12 * 500
+    assert report["deadline_misses"] == report["steps"] - 1
+    assert report["deadline_miss_fraction"] == 1.0
 
 
 def test_corrupt_chunks_are_counted_and_skipped(game, program):
