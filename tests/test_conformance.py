@@ -134,20 +134,21 @@ def test_recorded_membranes_are_the_references_bit_for_bit(target):
 
 
 def _hand_threshold_steps(n_steps: int, v0: float, dt=1.0, tau_m=1.0, cm=0.25, v_rest=-60.0, v_reset=-70.0,
-                          v_thresh=-50.0, tau_refrac=2.0, i_offset=2.5) -> list:
-    """DESIGN.md's LIF step for one neuron without input, in plain float arithmetic: alpha = I R + v_rest,
-    v <- alpha - exp(-dt/tau_m) (alpha - v) outside the refractory period, a spike where v >= v_thresh,
-    reset and ceil(tau_refrac / dt) refractory steps."""
-    alpha, e = i_offset * (tau_m / cm) + v_rest, math.exp(-dt / tau_m)
-    v, refract, out = v0, 0, []
+                          v_thresh=-50.0, tau_refrac=2.0, i_offset=2.5, real=float) -> list:
+    """DESIGN.md's LIF step for one neuron without input, in plain arithmetic of ``real`` (Python's float,
+    or np.float32): alpha = I R + v_rest, v <- alpha - exp(-dt/tau_m) (alpha - v) outside the refractory
+    period, a spike where v >= v_thresh, reset and ceil(tau_refrac / dt) refractory steps."""
+    alpha = real(real(i_offset) * real(tau_m / cm) + real(v_rest))
+    e, thr, reset = real(math.exp(-dt / tau_m)), real(v_thresh), real(v_reset)
+    v, refract, out = real(v0), 0, []
     for step in range(n_steps):
         if refract <= 0:
-            v = alpha - e * (alpha - v)
+            v = real(alpha - real(e * real(alpha - v)))
         else:
             refract -= 1
-        if v >= v_thresh:
+        if v >= thr:
             out.append(step)
-            v, refract = v_reset, math.ceil(tau_refrac / dt)
+            v, refract = reset, math.ceil(tau_refrac / dt)
     return out
 
 
@@ -175,3 +176,25 @@ def test_membranes_landing_on_the_threshold_fire_on_every_path(kernel, models):
             assert steps[idx == k].tolist() == want[k], (m, k)
         assert np.array_equal(got.spikes[m][0], steps) and np.array_equal(got.spikes[m][1], idx), (m, kernel)
     assert got.same_spikes(ref)
+
+
+@pytest.mark.parametrize("kernel, models", [("engine", ("lif", "tde", "cond", "delta")), ("cpu", ("lif", "tde")),
+                                            ("torch", ("lif", "tde", "cond", "delta", "alpha"))],
+                         ids=["engine", "cpu", "torch"])
+def test_float32_runs_in_float32_on_every_path(kernel, models):
+    """dtype float32 is float32 arithmetic on each kernel: on the exact_threshold case it gives the float32
+    hand calculation, which differs from float64's (one nanovolt below the threshold is the threshold itself
+    in float32, and a membrane converges onto it in fewer steps: every 18 steps, not 39)."""
+    import torch
+
+    from backends.conformance import exact_threshold
+
+    graph, events, duration = exact_threshold(models)
+    want = _hand_threshold_steps(300, -50.0 - 1e-9, real=np.float32)
+    assert want[:3] == [0, 18, 36] and want != _hand_threshold_steps(300, -50.0 - 1e-9)
+    program = compile(graph, "torch", dtype="float32", kernel=kernel)
+    assert program.dtype == torch.float32
+    got = program.run(events, duration)
+    for m in models:
+        steps, idx = got.spikes[m]
+        assert steps[idx == 0].tolist() == steps[idx == 1].tolist() == want, (m, kernel)

@@ -44,7 +44,8 @@ def _kernel(spikes, M, inp0, inp1, inp2, has0, has1, has2, is_tde,
     B = spikes.shape[1]
     n = spikes.shape[2]
     n_rec = rec_meta.shape[0]
-    rec_in = np.zeros((3, n))
+    rec_in = np.zeros((3, n), dtype=v.dtype)  # the state's precision throughout: a float64 literal or buffer
+    zero = rec_in[0, 0]  # would make a float32 run's arithmetic float64 (tests/test_conformance.py)
     rec_has = np.zeros(3, dtype=np.bool_)
     for k in range(T):
         for b in range(B):
@@ -56,15 +57,15 @@ def _kernel(spikes, M, inp0, inp1, inp2, has0, has1, has2, is_tde,
                     rec_in[r, :] = 0.0
                     rec_has[r] = True
                 for j in range(post_n):
-                    acc = 0.0
+                    acc = zero
                     for i in range(pre_n):
                         if spikes[M + k - d, b, pre_off + i] != 0:
                             acc += rec_w[w_off + i * post_n + j]
                     rec_in[r, post_off + j] += acc
             for j in range(n):
-                w0 = inp0[k, b, j] if has0 else 0.0
-                w1 = inp1[k, b, j] if has1 else 0.0
-                w2 = inp2[k, b, j] if has2 else 0.0
+                w0 = inp0[k, b, j] if has0 else zero
+                w1 = inp1[k, b, j] if has1 else zero
+                w2 = inp2[k, b, j] if has2 else zero
                 if rec_has[0]:
                     w0 = w0 + rec_in[0, j]
                 if rec_has[1]:

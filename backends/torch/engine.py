@@ -270,7 +270,7 @@ def _membrane(current, v, refract, R, v_rest, exp_tc, v_thresh, v_reset, T_refra
 def _decayed(i, decay):
     """A current after its decay, flushed to exactly 0 below one S16.15 unit."""
     d = i * decay
-    return 0.0 if abs(d) < FLUSH_THRESHOLD else d
+    return d - d if abs(d) < FLUSH_THRESHOLD else d  # a zero of the state's dtype
 
 
 def _update_tde(n, v, I0, I1, I2, m, to, w0a, w1a, w2a, rf, flags, c, T_refract):
@@ -295,7 +295,7 @@ def _update_tde(n, v, I0, I1, I2, m, to, w0a, w1a, w2a, rf, flags, c, T_refract)
         i2 = o2 + w2 * init2
         arm = (i1 >= LATCH_THRESHOLD) & (om == 0.0) & (ot == 0.0)
         ml = i0 if arm else om
-        mn = 0.0 if i1 < LATCH_THRESHOLD else ml
+        mn = ml - ml if i1 < LATCH_THRESHOLD else ml  # a zero of the state's dtype (0.0 would make float32 float64)
         drive = i1 * mn * scaling
         v2, rf2, fired = _membrane(drive - i2 + i_offset, ov, orf, R, v_rest, exp_tc, v_thresh, v_reset, T_refract)
         d0 = _decayed(i0, dec0)
