@@ -140,7 +140,7 @@ def _open_bytes(path) -> bytes:
         raise _err("no such event file", path, "check the path (relative paths start from the working directory)")
     if path.is_dir():
         raise _err("this is a folder, not an event file", path, "give the path of a file inside it")
-    n_bytes, most = path.stat().st_size, limits.limit("events") * _MAX_BYTES_PER_EVENT
+    n_bytes, most = path.stat().st_size, limits.limit("events") * _MAX_BYTES_PER_EVENT + _CONTAINER_BYTES
     if n_bytes > most:
         raise _err(f"the file is {n_bytes:,} bytes, more than an event file within the limit of "
                    f"{limits.limit('events'):,} events can be ({most:,} bytes)", path, limits.how_to_raise("events"))
@@ -218,6 +218,7 @@ def _short(e: Exception, limit: int = 160) -> str:
 
 
 _MAX_BYTES_PER_EVENT = 64  # no format here spends more bytes on one event (a file larger than the limit allows)
+_CONTAINER_BYTES = 1 << 20  # and a file's own headers and tables beside them (an HDF5 file of 100 events: 16 kB)
 
 
 def _check_npy_header(f, n_bytes: int, path, what: str) -> None:
@@ -313,6 +314,9 @@ def _read_h5(path, everything: bool = False):
             if len(set(lens.values())) != 1:
                 raise _err(f"events/x, y, t, p have different lengths {lens}", path,
                            "the file is corrupt or was written partly; write it again")
+            if limits.over("events", lens["t"]):  # from the datasets' shapes, before a compressed one is read
+                raise _err(f"the HDF5 file declares {lens['t']:,} events, more than the limit of "
+                           f"{limits.limit('events'):,}", path, limits.how_to_raise("events"))
             t_offset = int(f["t_offset"][()]) if "t_offset" in f else 0
             x, y, t, p = (g[k][:] for k in "xytp")
             extra = {k: f[k][()] for k in f.keys() if k != "events" and isinstance(f[k], h5py.Dataset)} \

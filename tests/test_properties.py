@@ -308,8 +308,10 @@ def test_event_files_beyond_the_limit_or_their_own_size_are_refused_before_loadi
     with pytest.raises(InputError, match="declares 2,000 events, more than the limit of 1,000"):
         read_events(p)
     monkeypatch.setenv("SNN_COMPILE_MAX_EVENTS", "100")  # the file alone is larger than 100 events can be
+    big = tmp_path / "big.raw"
+    big.write_bytes(b"% junk\n" * (300 << 10))  # 2.4 MB: over 100 x 64 bytes and a container's 1 MiB
     with pytest.raises(InputError, match="more than an event file within the limit of 100 events can be"):
-        read_events(p)
+        read_events(big)
 
 
 @pytest.mark.skipif(not NIR_FILES, reason="../shared/data/nir not found")

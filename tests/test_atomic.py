@@ -1,0 +1,80 @@
+"""Result files are written whole or not at all (snn_graph/atomic.py): a writer that fails, or is killed,
+mid-write leaves the previous file as it was and no temporary behind; the target never holds a partial
+file while the writer runs."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from snn_graph.atomic import atomic_open, atomic_path, remove_stale, write_text
+from snn_graph.program import Recording
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_a_writer_that_fails_midway_leaves_the_old_file_and_no_temporary(tmp_path):
+    target = tmp_path / "report.md"
+    write_text(target, "old report\n")
+    with pytest.raises(RuntimeError, match="disk full"):
+        with atomic_open(target) as f:
+            f.write("new report, first half")
+            f.flush()
+            assert target.read_text() == "old report\n"  # the target is untouched while the writer runs
+            raise RuntimeError("disk full")
+    assert target.read_text() == "old report\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md"]
+
+
+def test_a_recording_whose_write_fails_leaves_the_old_npz_loadable(tmp_path, monkeypatch):
+    target = tmp_path / "spikes.npz"
+    old = Recording(1.0, 0, 10, {"a": (np.array([1, 2]), np.array([0, 3]))})
+    old.to_npz(target)
+
+    def half_then_fail(file, **arrays):
+        with open(file, "wb") as f:
+            f.write(b"PK\x03\x04 half an archive")
+        raise OSError("no space left on device")
+
+    monkeypatch.setattr(np, "savez_compressed", half_then_fail)
+    with pytest.raises(OSError, match="no space left"):
+        Recording(1.0, 0, 10, {"a": (np.array([5]), np.array([1]))}).to_npz(target)
+    monkeypatch.undo()
+    back = Recording.from_npz(target)
+    assert back.same_spikes(old) and back.n_steps == 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["spikes.npz"]
+
+
+def test_a_writer_killed_midway_leaves_the_old_file(tmp_path):
+    """A separate process writes 64 MiB through atomic_open, slowly; SIGKILL mid-write: the target still
+    holds the old bytes, and the dead writer's temporary is what remove_stale removes."""
+    target = tmp_path / "big.bin"
+    target.write_bytes(b"old" * 1000)
+    code = (f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
+            "from snn_graph.atomic import atomic_open\n"
+            f"with atomic_open({str(target)!r}, 'wb') as f:\n"
+            "    for k in range(64):\n"
+            "        f.write(b'x' * (1 << 20)); f.flush(); print(k, flush=True); time.sleep(0.05)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    for _ in range(5):  # five MiB written, then killed
+        proc.stdout.readline()
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    assert target.read_bytes() == b"old" * 1000
+    left = [p for p in tmp_path.iterdir() if p != target]
+    assert len(left) == 1 and left[0].stat().st_size >= 5 << 20  # the dead writer's temporary
+    assert remove_stale(tmp_path) == left and sorted(tmp_path.iterdir()) == [target]
+
+
+def test_the_temporary_keeps_the_suffix_and_becomes_the_target(tmp_path):
+    target = tmp_path / "fig.npz"
+    with atomic_path(target) as tmp:
+        assert tmp.suffix == ".npz" and tmp.parent == target.parent and tmp != target
+        np.savez(tmp, x=np.arange(3))
+        assert not target.exists()
+    assert np.array_equal(np.load(target)["x"], np.arange(3)) and not tmp.exists()
