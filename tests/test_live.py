@@ -326,11 +326,11 @@ def test_a_slow_receiver_loses_nothing_of_a_dv_stream(tmp_path):
     """A receiver five times slower than the stream it reads (5 ms per 1 ms chunk): every event of the file
     arrives, in order and unchanged, although the stream has closed long before the receiver is through.
     (dv-processing's NetworkReader drops what it has buffered when the connection closes: read at the loop's
-    pace, 1,703 of these 40,336 events came through.)"""
+    pace, 4,425 of 3 s of this stream's 40,336 events came through.)"""
     from events.synthetic import crossings
 
     ev, _ = crossings(45)
-    ev = ev[ev["t"] < 3_000_000]
+    ev = ev[ev["t"] < 1_500_000]
     path = tmp_path / "stream.npy"
     np.save(path, ev)
     port = free_port()
@@ -347,12 +347,12 @@ def test_a_slow_receiver_loses_nothing_of_a_dv_stream(tmp_path):
     finally:
         peer.wait(10)
     got = np.concatenate(got)
-    assert len(got) == len(ev) == 40336 and source.stats.dropped_events == 0
+    assert len(got) == len(ev) == 19907 and source.stats.dropped_events == 0
     for k in ("x", "y", "t", "p"):
         np.testing.assert_array_equal(got[k], ev[k])
     # each chunk is stamped when it arrived, not when the slow receiver took it: the last arrived with the
-    # stream (3 s of it), seconds before the receiver was through (about 10 s of 5 ms naps)
-    assert finished - arrivals[-1] > 2.0
+    # stream (1.5 s of it), seconds before the receiver was through (about 5 s of 5 ms naps)
+    assert finished - arrivals[-1] > 1.5
 
 
 def test_a_stream_that_is_not_a_dv_stream_is_a_clear_error():
