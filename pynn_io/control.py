@@ -41,8 +41,8 @@ def _freeze_heap() -> None:
     """Moves the objects alive at ``setup()`` (numpy, torch, PyNN, the script's imports) out of the cyclic
     collector's sight until ``end()`` (``gc.freeze``): a network's tens of thousands of new objects (one
     ``ID`` per neuron, one spike-time ``Sequence`` per source) otherwise set off collections that walk that
-    whole heap again and again (0.24 s of the pinball script's 0.33 s before its first ``run()``;
-    benchmarks/pynn_overhead.py). A network set up before, and not ended, is collected first."""
+    whole heap again and again (about 0.16 s of the pinball deployment script's 0.24 s before its first
+    ``run()``: the collector on against off). A network set up before, and not ended, is collected first."""
     if gc.get_freeze_count():
         gc.unfreeze()
         gc.collect()
