@@ -129,7 +129,7 @@ class NetworkSource(Source):
     the GIL: p50 event -> decision 3.9 ms instead of 2.7, and deadline misses; benchmarks/live_latency.py.)"""
 
     name = "dv"
-    #: s: how often the guard thread looks, and how long the loop may leave the reader unread
+    #: s: how often the guard thread moves what the reader holds into our queue
     guard_s = 0.01
 
     def __init__(self, host: str, port: int, connect_timeout_s: float = 5.0):
@@ -197,9 +197,6 @@ class NetworkSource(Source):
             time.sleep(self.poll_s)
             return Chunk(np.zeros(0, EVENT_DTYPE), time.monotonic())
         return Chunk(self._check(_from_dv(store)), arrival)
-
-    def _next(self):  # __next__ reads the reader and the guard's queue itself
-        raise NotImplementedError
 
     def close(self) -> None:
         self._stop.set()

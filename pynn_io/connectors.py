@@ -132,7 +132,8 @@ class PoolDenseConnector(Connector):
       pre neuron ``i`` sits at ``(i % d0, i // d0)`` (sPyNNaker's raster order: dimension 0 varies fastest).
     - Pooling is by the stride (``pool_shape`` where no stride is given): pooled coordinate ``c // stride``
       per dimension, the pooled shape ``(d0 // s0, d1 // s1)``; a pre neuron beyond it reaches nothing.
-      Without ``pool_shape`` nothing is pooled.
+      Without ``pool_shape`` nothing is pooled (a pool of 1 x 1); a stride without a shape is refused (the
+      board would divide the coordinates of an unpooled table).
     - ``weights``: one number, a RandomDistribution (its ``next`` draws every weight at once), or one per
       (pooled position, post neuron): flattened, row ``k = p0 + p1 * P0`` of ``n_post`` (the board's index).
       Each is divided by the pool's area (``pool_shape``'s product).
@@ -145,10 +146,13 @@ class PoolDenseConnector(Connector):
     def __init__(self, weights, pool_shape=None, pool_stride=None, positive_receptor_type="excitatory",
                  negative_receptor_type="inhibitory", safe=True, verbose=False, callback=None):
         super().__init__(safe=safe, callback=callback)
+        if pool_shape is None and pool_stride is not None:
+            raise PyNNError("PoolDenseConnector: a pool_stride without a pool_shape",
+                            fix="give pool_shape too, or neither")
         self.weights = weights
-        self.pool_shape = _per_dimension(pool_shape, "pool_shape")
-        stride = pool_shape if pool_stride is None else pool_stride
-        self.pool_stride = _per_dimension(stride, "pool_stride")
+        self.pool_shape = _per_dimension(1 if pool_shape is None else pool_shape, "pool_shape")
+        self.pool_stride = _per_dimension(pool_shape if pool_stride is None else pool_stride, "pool_stride") \
+            if pool_shape is not None else self.pool_shape
         self.positive_receptor_type, self.negative_receptor_type = positive_receptor_type, negative_receptor_type
 
     def pre_shape(self, pre) -> tuple[int, int]:
@@ -165,8 +169,6 @@ class PoolDenseConnector(Connector):
         return int(d0), int(d1)
 
     def pooled_shape(self, shape) -> tuple[int, int]:
-        if self.pool_shape is None:
-            return tuple(shape)
         return tuple(int(d) // int(s) for d, s in zip(shape, self.pool_stride))
 
     def table(self, n_pooled: int, n_post: int) -> np.ndarray:
@@ -190,12 +192,9 @@ class PoolDenseConnector(Connector):
         """(pre, post, weight) of every connection, signed weights already divided by the area."""
         d0, d1 = shape
         P0, P1 = self.pooled_shape(shape)
-        table = self.table(P0 * P1, n_post)
-        if self.pool_shape is not None:
-            table = table / float(np.prod(self.pool_shape))
+        table = self.table(P0 * P1, n_post) / float(np.prod(self.pool_shape))
         i = np.arange(d0 * d1)
-        stride = self.pool_stride if self.pool_shape is not None else np.ones(2, np.int64)
-        p0, p1 = (i % d0) // stride[0], (i // d0) // stride[1]
+        p0, p1 = (i % d0) // self.pool_stride[0], (i // d0) // self.pool_stride[1]
         inside = (p0 < P0) & (p1 < P1)
         pre = i[inside]
         rows = table[(p0 + p1 * P0)[inside]]

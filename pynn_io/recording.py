@@ -55,7 +55,8 @@ class Recorder(recording.Recorder):
         state = simulator.state
         name = self._name()
         cols = self._indices(ids)
-        if getattr(variable, "name", variable) == "v":
+        signal = getattr(variable, "name", variable)
+        if signal == "v":
             traces, starts, first = state.v, state.v_start, self.population._initial["v"]
         else:  # the synapses start at rest
             traces, starts, first = state.syn, state.syn_start, np.zeros((2, self.population.size))
@@ -67,8 +68,8 @@ class Recorder(recording.Recorder):
         if clear:
             starts[name] = parts[-1][-1]
             traces[name] = []
-        if trace.ndim == 3:
-            trace = trace[:, SYN_ROW[variable.name]]
+        if signal != "v":
+            trace = trace[:, SYN_ROW[signal]]
         every = int(round(self.sampling_interval / state.dt))
         return trace[::every][:, cols], None
 

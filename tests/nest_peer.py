@@ -6,7 +6,7 @@ imports the test module in a child process (tests/nest_child.py), calls ``_fn(py
 and returns its result.
 """
 
-import importlib.util
+import importlib.metadata
 import pickle
 import subprocess
 import sys
@@ -16,7 +16,9 @@ import pytest
 
 
 def on_nest(test_file, function: str, *args, **kwargs):
-    if importlib.util.find_spec("nest") is None:
+    try:  # the distribution nest-simulator installs the module nest (tests/nest_child.py imports it)
+        importlib.metadata.version("nest-simulator")
+    except importlib.metadata.PackageNotFoundError:
         pytest.skip("nest-simulator is not installed (the test extra has it)")
     child = Path(__file__).with_name("nest_child.py")
     done = subprocess.run([sys.executable, str(child), str(Path(test_file).resolve()), function],

@@ -28,9 +28,10 @@ from closed_loop.loop import retime
 from closed_loop.policy import StrikePolicy
 from closed_loop.table_file import from_sim, load_table
 from closed_loop.live_sources import open_source
-from events.live import FileSource, NetworkSource, Source
+from events.live import Chunk, FileSource, NetworkSource, Source
 from events.packaging import AECP
 from snn_graph.errors import InputError
+from snn_graph.program import make_events
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
@@ -402,9 +403,6 @@ class PacedSource(Source):
         self.n, self.period_s, self.k, self.t0 = n, period_s, 0, None
 
     def __next__(self):
-        from events.live import Chunk
-        from snn_graph.program import make_events
-
         if self.t0 is None:
             self.t0 = time.monotonic()
         if self.k == self.n:
@@ -627,7 +625,6 @@ def test_any_bytes_decode_to_a_valid_message_or_none():
 def test_any_chunk_is_cut_to_what_lies_on_the_sensor_in_time_order():
     from hypothesis import given, settings
     from hypothesis import strategies as st
-    from snn_graph import make_events
 
     col = st.lists(st.tuples(st.integers(-5, 140), st.integers(-5, 140), st.integers(0, 2000), st.integers(0, 1)),
                    max_size=60)

@@ -631,6 +631,8 @@ def test_pool_dense_connector_number_and_random_weights():
               sim.PoolDenseConnector(1.0, positive_receptor_type="excitatory2")), "'excitatory2' does not exist"),
     (lambda: (sim.Population(12, sim.SpikeSourceArray(), structure=sim.Grid2D(4 / 3)),
               sim.PoolDenseConnector(1.0, pool_shape=(2, 2, 2))), "pool_shape must be"),
+    (lambda: (sim.Population(12, sim.SpikeSourceArray(), structure=sim.Grid2D(4 / 3)),
+              sim.PoolDenseConnector(1.0, pool_stride=2)), "a pool_stride without a pool_shape"),
 ])
 def test_pool_dense_connector_errors(bad, message):
     sim.setup(timestep=1.0)

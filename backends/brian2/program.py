@@ -233,7 +233,7 @@ class Brian2Program(Program):
         if self.net is not None:
             self.net.restore("initial")
             self._seen = {n: 0 for n in self.monitors}
-            self._v_seen = 0
+            self._state_seen = 0  # samples of the state monitors (v, synapses) already returned
 
     def _source_arrays(self, spikes, name):
         n = self.graph.populations[name].size
@@ -261,16 +261,17 @@ class Brian2Program(Program):
         for name, mon in self.monitors.items():
             self._seen[name] = mon.num_spikes
         for name, mon in self.v_monitors.items():  # (B * n, samples) -> per stream (steps, n)
-            v = np.asarray(mon.v[:, self._v_seen:]).T
+            v = np.asarray(mon.v[:, self._state_seen:]).T
             n = self.graph.populations[name].size
             for b, rec in enumerate(recs):
                 rec.v[name] = v[:, b * n:(b + 1) * n].astype(np.float64)
         for name, mon in self.syn_monitors.items():  # (B * n, samples) twice -> per stream (steps, 2, n)
-            g = np.stack([np.asarray(mon.I_exc[:, self._v_seen:]).T, np.asarray(mon.I_inh[:, self._v_seen:]).T], 1)
+            g = np.stack([np.asarray(mon.I_exc[:, self._state_seen:]).T, np.asarray(mon.I_inh[:, self._state_seen:]).T],
+                         1)
             n = self.graph.populations[name].size
             for b, rec in enumerate(recs):
                 rec.syn[name] = g[:, :, b * n:(b + 1) * n].astype(np.float64)
-        self._v_seen += n_steps
+        self._state_seen += n_steps
         return recs
 
     def _injected(self, t0: int, n_steps: int):

@@ -44,8 +44,10 @@ def _kernel(spikes, M, inp0, inp1, inp2, has0, has1, has2, is_tde,
     B = spikes.shape[1]
     n = spikes.shape[2]
     n_rec = rec_meta.shape[0]
-    rec_in = np.zeros((3, n), dtype=v.dtype)  # the state's precision throughout: a float64 literal or buffer
-    zero = rec_in[0, 0]  # would make a float32 run's arithmetic float64 (tests/test_conformance.py)
+    # in the state's precision throughout: a float64 buffer or literal would make a float32 run's arithmetic
+    # float64 (tests/test_conformance.py::test_float32_runs_in_float32_on_every_path)
+    rec_in = np.zeros((3, n), dtype=v.dtype)
+    zero = rec_in[0, 0]
     rec_has = np.zeros(3, dtype=np.bool_)
     for k in range(T):
         for b in range(B):
