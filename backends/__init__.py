@@ -84,6 +84,15 @@ TARGETS: dict[str, Target] = {
                 Option("record_v", "populations whose membrane potential is recorded (the tensor path steps them)"),
                 Option("record_syn", "populations whose synaptic state is recorded (the tensor path steps them)")),
                requires=("torch",)),
+        Target("norse", "backends.norse", "compile_norse",
+               "Norse (norse 1.1.0) cells and synapse modules, one torch.nn.Module, float64 (exact) or float32, "
+               "CPU or CUDA; trainable through snn_compile.norse",
+               (Option("dtype", "float64 (exact, default) or float32", ("float64", "float32"), ("float32",), flag=True),
+                Option("device", "cpu (default) or cuda (cuda:N for another GPU)", ("cpu", "cuda"), ("cuda",),
+                       flag=True, open=True),
+                Option("batch", "independent streams run side by side"), _PROGRESS,
+                Option("record_v", "populations whose membrane potential is recorded")),
+               requires=("norse",)),  # the norse extra brings torch with it
         Target("brian2", "backends.brian2", "compile_brian2",
                "Brian2 NeuronGroups/Synapses: device runtime (numpy, cython) or cpp_standalone",
                (Option("device", "runtime (default) or cpp_standalone", ("runtime", "cpp_standalone"), flag=True),

@@ -9,8 +9,8 @@ running the same B streams one after another (the same work), beside the
 most that splitting those streams over the cores allows. Torch runs on one
 thread (one core) unless --threads says more.
 
-    .venv/bin/python benchmarks/speed.py [--batches 1 2 16] [--threads 1] [--repeat 5] [--no-brian2] [--cython]
-        [--json OUT.json]
+    .venv/bin/python benchmarks/speed.py [--batches 1 2 16] [--threads 1] [--repeat 5] [--no-brian2] [--no-norse]
+        [--cython] [--json OUT.json]
 
 On the CPU the torch target runs its exact event-driven engine (``kernel="engine"``,
 the default) and, for comparison in the same run, the fused window kernel it
@@ -18,6 +18,9 @@ replaced (``kernel="cpu"``). Batched engine streams run on threads (all cores).
 The single-stream engine also runs the same input as the closed loop feeds it:
 ``step()`` once per 14 ms package, the packages cut before the timing (the
 loop hands over a package's events).
+
+The norse target (Norse cells stepped one step at a time from Python, float64 spike-identical)
+runs one stream and a batch of the largest --batches size, in float64 and float32, timed once.
 
 Brian2 runtime (numpy) runs the 8 inputs one after the other; Brian2
 cpp_standalone runs them as one batch of 8 streams in one binary: timed as a
@@ -87,11 +90,22 @@ def _in_packages(prog, packages):
         prog.step(events, n)
 
 
+def _runner(prog, inputs, B):
+    """(the timed call, simulated ms it covers, the streams): one stream runs the inputs one after another,
+    B streams run as one batch, stream b seeing input b mod len(inputs)."""
+    if B == 1:
+        return (lambda: [prog.run(e, d) for e, d in inputs]), sum(d for _, d in inputs), None
+    dur = max(d for _, d in inputs)
+    streams = [inputs[b % len(inputs)][0] for b in range(B)]
+    return (lambda: prog.run(streams, dur)), B * dur, streams
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 2, 16], help="torch batch sizes (default 1 2 16)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: one core)")
     ap.add_argument("--no-brian2", action="store_true", help="leave Brian2 out")
+    ap.add_argument("--no-norse", action="store_true", help="leave the norse target out")
     ap.add_argument("--cython", action="store_true", help="also Brian2 runtime with cython (compiles for minutes)")
     ap.add_argument("--json", metavar="OUT.json", help="also write the rows as JSON, to compare across commits")
     ap.add_argument("--repeat", type=int, default=5,
@@ -129,13 +143,7 @@ def main():
                 for B in args.batches:
                     prog = TorchProgram(graph, dtype=dtype, device=device, batch=B, progress=False, kernel=kernel)
                     dur = max(d for _, d in inputs)
-                    if B == 1:
-                        run = lambda: [prog.run(e, d) for e, d in inputs]  # noqa: E731
-                        total = sim_ms
-                    else:
-                        streams = [inputs[b % len(inputs)][0] for b in range(B)]
-                        run = lambda: prog.run(streams, dur)  # noqa: E731
-                        total = B * dur
+                    run, total, streams = _runner(prog, inputs, B)
                     run()  # warm-up (allocations, CUDA context)
                     if device == "cuda":
                         torch.cuda.synchronize()
@@ -155,6 +163,21 @@ def main():
                         pk()
                         wall = fastest(pk, args.repeat)
                         rows.append((f"{label}, step() per {PACKAGE_MS} ms package", 1, sim_ms, wall))
+
+    if torch is not None and not args.no_norse:
+        try:
+            from backends.norse import NorseProgram
+        except ImportError:  # the norse target is optional
+            NorseProgram = None
+        devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+        for device in devices if NorseProgram is not None else []:
+            for dtype in ("float64", "float32"):
+                for B in sorted({1, max(args.batches)}):
+                    prog = NorseProgram(graph, dtype=dtype, device=device, batch=B, progress=False)
+                    run, total, _ = _runner(prog, inputs, B)
+                    _, wall = timed(run)  # one timing: a row lasts seconds
+                    rows.append((f"norse {device} {dtype}" + ("" if B == 1 else f", batch {B} (aggregate)"), B,
+                                 total, wall))
 
     if not args.no_brian2:
         try:

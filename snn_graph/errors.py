@@ -71,7 +71,7 @@ def suggest(word: str, choices) -> str:
 
 #: top-level module -> the extra that installs it
 EXTRA_OF_MODULE = {
-    "torch": "torch", "numba": "torch", "llvmlite": "torch",
+    "torch": "torch", "numba": "torch", "llvmlite": "torch", "norse": "norse",
     "brian2": "brian2", "Cython": "brian2",
     "spynnaker": "spinnaker", "pyNN": "pynn",
     "nir": "nir", "scipy": "nir",

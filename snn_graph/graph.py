@@ -91,13 +91,17 @@ class Synapses:
     def __len__(self) -> int:
         return len(self.pre)
 
-    def by_delay(self):
-        """(delay, pre, post, weight) per distinct delay, ascending, synapses in CSR order (by pre
+    def delay_groups(self):
+        """(delay, synapse indices) per distinct delay, ascending, the indices in CSR order (by pre
         neuron, expansion order within one): the summation order every exact backend follows."""
         for d in np.unique(self.delay):
             sel = np.flatnonzero(self.delay == d)
-            order = sel[np.argsort(self.pre[sel], kind="stable")]
-            yield int(d), self.pre[order], self.post[order], self.weight[order]
+            yield int(d), sel[np.argsort(self.pre[sel], kind="stable")]
+
+    def by_delay(self):
+        """(delay, pre, post, weight) per distinct delay, ascending, synapses in CSR order (:meth:`delay_groups`)."""
+        for d, order in self.delay_groups():
+            yield d, self.pre[order], self.post[order], self.weight[order]
 
 
 def csr_indptr(pre: np.ndarray, n_pre: int) -> np.ndarray:

@@ -196,6 +196,11 @@ class Recording:
         return Recording(self.dt, start_step, stop_step - start_step, out)
 
     @staticmethod
+    def empty(dt: float, start_step: int, populations) -> "Recording":
+        """No steps: every population of ``populations`` without spikes (a package of zero steps)."""
+        return Recording(dt, start_step, 0, {n: (np.zeros(0, np.int64), np.zeros(0, np.int64)) for n in populations})
+
+    @staticmethod
     def concatenate(parts: list["Recording"]) -> "Recording":
         first = parts[0]
         spikes = {k: (np.concatenate([p.spikes[k][0] for p in parts]),

@@ -99,12 +99,12 @@ def test_cuda_without_a_gpu_is_a_clear_error(capsys):
 
 
 def test_check_compares_targets_per_population(capsys):
-    assert main([str(PINBALL_YAML), "--check", "reference,torch,torch:float32,brian2", "--duration", "150",
+    assert main([str(PINBALL_YAML), "--check", "reference,torch,torch:float32,brian2,norse", "--duration", "150",
                  "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "all exact targets are spike-identical to reference" in out
     line = next(l for l in out.splitlines() if l.startswith("ds_45"))
-    assert line.count("=") == 4  # identical on every target
+    assert line.count("=") == 5  # identical on every target
 
 
 def test_check_fails_when_an_exact_target_differs(monkeypatch, capsys):

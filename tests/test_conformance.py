@@ -37,7 +37,7 @@ EXACT = [t.name for t in TARGETS.values() if t.exact and t.name != "reference"]
 
 
 def test_the_registry_names_the_exact_targets():
-    assert EXACT == ["torch", "brian2", "lava"]
+    assert EXACT == ["torch", "norse", "brian2", "lava"]
 
 
 @pytest.mark.parametrize("target", EXACT)
@@ -106,7 +106,7 @@ def test_every_torch_kernel_conforms(kernel):
             assert np.array_equal(want.indices(pop), got.indices(pop)), (case.name, pop)
 
 
-@pytest.mark.parametrize("target", ["torch", "brian2"])
+@pytest.mark.parametrize("target", ["torch", "norse", "brian2"])
 def test_recorded_membranes_are_the_references_bit_for_bit(target):
     """Every case's v after every step, recorded by the target, is the reference's; split into two packages
     (step, step) it is the same as one run (checked on the cases whose state goes beyond v and the currents:
@@ -152,19 +152,25 @@ def _hand_threshold_steps(n_steps: int, v0: float, dt=1.0, tau_m=1.0, cm=0.25, v
     return out
 
 
-@pytest.mark.parametrize("kernel, models", [("engine", ("lif", "tde", "cond", "delta")), ("cpu", ("lif", "tde")),
-                                            ("torch", ("lif", "tde", "cond", "delta", "alpha"))],
-                         ids=["engine", "cpu", "torch"])
-def test_membranes_landing_on_the_threshold_fire_on_every_path(kernel, models):
+#: every exact path and the models it takes: the torch target's three kernels (the fused CPU kernel: LIF and TDE;
+#: the tensor path: AlphaLIF too) and the norse target
+PATHS = [("torch", {"kernel": "engine"}, ("lif", "tde", "cond", "delta")),
+         ("torch", {"kernel": "cpu"}, ("lif", "tde")),
+         ("torch", {"kernel": "torch"}, ("lif", "tde", "cond", "delta", "alpha")),
+         ("norse", {}, ("lif", "tde", "cond", "delta", "alpha"))]
+PATH_IDS = ["engine", "cpu", "torch", "norse"]
+
+
+@pytest.mark.parametrize("target, options, models", PATHS, ids=PATH_IDS)
+def test_membranes_landing_on_the_threshold_fire_on_every_path(target, options, models):
     """The exact_threshold case: every model's spikes are the hand calculation's, which lands v exactly on
-    v_thresh again and again, on the reference and on each of the torch target's kernels, with the models
-    each kernel takes (the fused CPU kernel: LIF and TDE; the tensor path: AlphaLIF too). A ``>`` for ``>=``
-    in any of them leaves these cells silent."""
+    v_thresh again and again, on the reference and on each exact path (:data:`PATHS`), with the models each
+    takes. A ``>`` for ``>=`` in any of them leaves these cells silent."""
     from backends.conformance import exact_threshold
 
     graph, events, duration = exact_threshold(models)
-    program = compile(graph, "torch", kernel=kernel)
-    if kernel == "cpu":
+    program = compile(graph, target, **options)
+    if options.get("kernel") == "cpu":
         assert all(stage.fused for stage in program.stages if stage.blocks), "the fused kernel steps them"
     want = {0: _hand_threshold_steps(300, -50.0), 1: _hand_threshold_steps(300, -50.0 - 1e-9)}
     assert want[0][:2] == [0, 39] and want[1][0] > 0 and len(want[0]) == len(want[1]) == 8
@@ -174,14 +180,12 @@ def test_membranes_landing_on_the_threshold_fire_on_every_path(kernel, models):
         steps, idx = ref.spikes[m]
         for k in (0, 1):
             assert steps[idx == k].tolist() == want[k], (m, k)
-        assert np.array_equal(got.spikes[m][0], steps) and np.array_equal(got.spikes[m][1], idx), (m, kernel)
+        assert np.array_equal(got.spikes[m][0], steps) and np.array_equal(got.spikes[m][1], idx), (m, options)
     assert got.same_spikes(ref)
 
 
-@pytest.mark.parametrize("kernel, models", [("engine", ("lif", "tde", "cond", "delta")), ("cpu", ("lif", "tde")),
-                                            ("torch", ("lif", "tde", "cond", "delta", "alpha"))],
-                         ids=["engine", "cpu", "torch"])
-def test_float32_runs_in_float32_on_every_path(kernel, models):
+@pytest.mark.parametrize("target, options, models", PATHS, ids=PATH_IDS)
+def test_float32_runs_in_float32_on_every_path(target, options, models):
     """dtype float32 is float32 arithmetic on each kernel: on the exact_threshold case it gives the float32
     hand calculation, which differs from float64's (one nanovolt below the threshold is the threshold itself
     in float32, and a membrane converges onto it in fewer steps: every 18 steps, not 39)."""
@@ -192,9 +196,13 @@ def test_float32_runs_in_float32_on_every_path(kernel, models):
     graph, events, duration = exact_threshold(models)
     want = _hand_threshold_steps(300, -50.0 - 1e-9, real=np.float32)
     assert want[:3] == [0, 18, 36] and want != _hand_threshold_steps(300, -50.0 - 1e-9)
-    program = compile(graph, "torch", dtype="float32", kernel=kernel)
+    program = compile(graph, target, dtype="float32", **options)
     assert program.dtype == torch.float32
     got = program.run(events, duration)
     for m in models:
         steps, idx = got.spikes[m]
-        assert steps[idx == 0].tolist() == steps[idx == 1].tolist() == want, (m, kernel)
+        assert steps[idx == 0].tolist() == steps[idx == 1].tolist() == want, (m, options)
+    if target == "norse":  # every state tensor of every cell is float32 (the refractory counter an integer)
+        state = program.state.cells
+        assert {t.dtype for s in state.values() for t in torch.utils._pytree.tree_leaves(s)} == \
+            {torch.float32, torch.int64}

@@ -224,8 +224,7 @@ class LavaProgram(Program):
     def _advance(self, spikes, n_steps):
         (spikes,) = spikes
         if n_steps == 0:
-            return [Recording(self.dt, self.t, 0, {n: (np.zeros(0, np.int64), np.zeros(0, np.int64))
-                                                    for n in self.graph.populations})]
+            return [Recording.empty(self.dt, self.t, self.graph.populations)]
         if self.runner is None:
             self._start()
         ident = {p["name"]: p["ident"] for p in self.meta["populations"]}

@@ -283,8 +283,7 @@ class TorchProgram(Program):
             bar.update(T)
         bar.close()
         if not parts[0]:
-            empty = {n: (np.zeros(0, np.int64), np.zeros(0, np.int64)) for n in self.graph.populations}
-            return [Recording(self.dt, self.t, 0, dict(empty)) for _ in range(self.batch)]
+            return [Recording.empty(self.dt, self.t, self.graph.populations) for _ in range(self.batch)]
         return [Recording.concatenate(p) for p in parts]
 
     def _advance_engine(self, spikes, n_steps):
