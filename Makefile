@@ -51,7 +51,7 @@ fresh-venv: $(STAMP)
 	$(PY) tools/fresh_venv.py
 
 test: $(STAMP) lava-env
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15  # the slowest tests named in every log: the suite keeps under 15 min
 
 # The board-arithmetic oracle: sPyNNaker's neuron C (../shared/spinnaker_c) compiled for ARMv5TE, run under
 # qemu-arm (Debian: gcc-arm-linux-gnueabi libc6-dev-armel-cross qemu-user); binaries in .cache/board_oracle.

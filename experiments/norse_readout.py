@@ -106,11 +106,13 @@ def direction_loss(z, angles_deg, lengths, torch):
 def train(graph: Graph, data: list, runs: list, epochs: int, lr: float, start: str = "flat", seed: int = 0,
           log=print):
     """The trained readout part (a NorseNetwork, from ``start``: :func:`readout_part`, flat with each factor drawn
-    from U(0.5, 1.5) by ``seed``) and its loss per epoch."""
+    from U(0.5, 1.5) by ``seed``) and its loss per epoch; with ``epochs=0``, the start and its loss."""
     import torch
 
     from backends.norse import to_module
 
+    if start not in ("gaussian", "flat"):
+        raise ValueError(f"unknown start {start!r}: gaussian or flat")
     part = readout_part(graph, start)
     trainable = {p.label: "post" for p in part.projections if p.pre != READOUT}
     module = to_module(part, surrogate="super", trainable=trainable, exact=False)
@@ -123,6 +125,9 @@ def train(graph: Graph, data: list, runs: list, epochs: int, lr: float, start: s
     angles = [a for a, _, _ in runs]
     lengths = [d for _, d, _ in data]
     opt = torch.optim.Adam(module.parameters(), lr=lr)
+    if epochs == 0:  # the loss of the start, and nothing learnt
+        with torch.no_grad():
+            return module, float(direction_loss(module(x)[0][READOUT], angles, lengths, torch))
     losses = []
     for epoch in range(epochs):
         opt.zero_grad()
@@ -250,8 +255,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     data = ds_spikes(graph, TRAIN, args.target)
     print(f"DS spikes of {len(TRAIN)} training crossings: {time.perf_counter() - t0:.1f} s")
-    _, first = train(graph, data, TRAIN, 1, 0.0, "gaussian", log=lambda *a: None)
-    result = {"train": {"crossings": len(TRAIN), "epochs": args.epochs, "gaussian_loss": first[0]}, "held_out": {},
+    _, first = train(graph, data, TRAIN, 0, 0.0, "gaussian")
+    result = {"train": {"crossings": len(TRAIN), "epochs": args.epochs, "gaussian_loss": first}, "held_out": {},
               "weights": {"gaussian": readout_matrix(graph).tolist()}}
     graphs = {"gaussian": graph}
     for start, lr in zip(STARTS, args.lr):

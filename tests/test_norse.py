@@ -15,7 +15,7 @@ from backends.norse import NorseNetwork, to_graph, to_module  # noqa: E402
 from backends.norse.models import NeuronCell  # noqa: E402
 from events.synthetic import moving_disc  # noqa: E402
 from snn_graph import (LIF, TDE, AllToAll, AlphaLIF, CondLIF, DeltaLIF, Graph, Izhikevich, OneToOne,  # noqa: E402
-                       Population, Projection, Sparse, SpikeSource)
+                       Population, PopulationToOne, Projection, Sparse, SpikeSource)
 from snn_graph.errors import GraphError  # noqa: E402
 from snn_graph.program import source_spikes  # noqa: E402
 
@@ -142,7 +142,8 @@ def test_to_graph_of_to_module_is_the_graph(pinball_graph):
     readout = [p.label for p in pinball_graph.projections if p.post == "angle_readout" and p.pre != p.post]
     assert len(readout) == 8
     for trainable in (None, {k: "post" for k in readout}, {readout[0]: "gain", readout[1]: "synapse"}):
-        assert to_graph(to_module(pinball_graph, trainable=trainable)) == pinball_graph
+        for dtype in ("float64", "float32"):  # float32 parameters hold rounded weights: still untouched
+            assert to_graph(to_module(pinball_graph, trainable=trainable, dtype=dtype)) == pinball_graph
     module = to_module(pinball_graph, trainable={k: "post" for k in readout})
     assert sum(p.numel() for p in module.parameters() if p.requires_grad) == 8 * 36
 
@@ -167,8 +168,9 @@ def test_changed_weights_written_back_run_on_the_reference_as_the_module_ran(how
     assert changed == ["in->lif", "in->tde:trig", "lif->out"]
     if how == "gain":
         assert all(not isinstance(p.connector, Sparse) for p in written.projections)
-    for k, p in enumerate(written.projections):  # each synapse's weight is the one the module used, to the bit
-        assert np.array_equal(written.expand(p).weight, module.projection_weights(k).detach().numpy()), p.label
+    for k, p in enumerate(written.projections):  # each trained synapse's weight is the one the module used, to the bit
+        if p.label in changed:
+            assert np.array_equal(written.expand(p).weight, module.projection_weights(k).detach().numpy()), p.label
     dump(written, tmp_path / "trained.yaml")
     for g in (written, load(tmp_path / "trained.yaml")):
         ref = compile(g, "reference").run(events, 120.0)
@@ -216,6 +218,23 @@ def test_refusals_say_what_and_how():
     assert to_graph(module.clamp_()).projections[0].connector.factor.min() == 0.0
     with pytest.raises(GraphError, match="not the one the module was built from"):
         to_graph(module, twice)
+    import dataclasses
+
+    other = dataclasses.replace(graph, projections=[dataclasses.replace(graph.projections[0], connector=PopulationToOne(0))]
+                                + graph.projections[1:])  # the same labels and sizes, other synapses
+    with pytest.raises(GraphError, match="not the one the module was built from"):
+        to_graph(module, other)
+    with pytest.raises(GraphError, match="a mapping"):
+        to_module(graph, trainable="in->lif")
+    x = torch.zeros(2, 4, dtype=torch.float64)
+    with pytest.raises(GraphError, match="'inptu', which is not a source") as e:
+        module.step({"inptu": x})
+    assert "input" in e.value.fix
+    _, state = module.step({"input": x})
+    with pytest.raises(GraphError, match=r"has shape \(3, 4\), the network steps \(2, 4\)"):
+        module.step({"input": torch.zeros(3, 4, dtype=torch.float64)}, state)
+    with pytest.raises(GraphError, match="stays on the device and dtype"):
+        module.to(torch.float32)
     with pytest.raises(GraphError, match="target 'norse' has no option 'record_syn'"):
         compile(graph, "norse", record_syn=["lif"])
     with pytest.raises(GraphError, match="unknown dtype 'float16'"):
@@ -223,6 +242,17 @@ def test_refusals_say_what_and_how():
     if not torch.cuda.is_available():
         with pytest.raises(GraphError, match="no CUDA GPU"):
             compile(graph, "norse", device="cuda")
+
+
+def test_forward_takes_a_mapping_or_the_one_sources_tensor():
+    graph = _every_model()
+    _, x = _input(graph)
+    module = to_module(graph)
+    with torch.no_grad():
+        a, _ = module(x)
+        b, state = module({"input": x})
+    assert state.t == len(x) and all(torch.equal(a[n], b[n]) for n in graph.populations)
+    assert int(a["lif"].sum()) == compile(graph, "reference").run(_input(graph)[0], 120.0).counts()["lif"]
 
 
 def test_batched_streams_are_independent_runs():

@@ -36,7 +36,7 @@ SURROGATES = ("super", "triangle", "tanh", "circ", "heavi_erfc", "heaviside")
 
 class LIFParameters(NamedTuple):
     """One population's discrete-time constants (``snn_graph.models.Constants``) as tensors, and Norse's
-    surrogate (``method``, ``alpha``). Fields past ``rho_reset`` belong to one model each."""
+    surrogate (``method``, ``alpha``). Fields past ``alpha`` belong to one model each."""
 
     init: tuple  # per receptor: I += w * init
     decay: tuple  # per receptor: I *= decay
@@ -130,14 +130,14 @@ def _membrane(current, v, rho, p: LIFParameters):
     return z, v, rho
 
 
-def lif_step(input: tuple, state: LIFState, p: LIFParameters, dt: float = 1.0):
+def lif_step(input: tuple, state: LIFState, p: LIFParameters, dt: float):
     """PyNN IF_curr_exp (and IF_curr_delta, whose constants make one-step currents)."""
     i = _arrive(state.i, input, p.init)  # step 1: this step's arrivals
     z, v, rho = _membrane(i[0] - i[1] + p.i_offset, state.v, state.rho, p)  # step 2
     return z, LIFState(v, _decay(i, p.decay), rho)  # step 3
 
 
-def cond_step(input: tuple, state: LIFState, p: LIFParameters, dt: float = 1.0):
+def cond_step(input: tuple, state: LIFState, p: LIFParameters, dt: float):
     """PyNN IF_cond_exp: the conductances times the driving force at this step's v, then the LIF membrane."""
     g = _arrive(state.i, input, p.init)
     exc = g[0] * (p.e_rev_E - state.v)
@@ -146,7 +146,7 @@ def cond_step(input: tuple, state: LIFState, p: LIFParameters, dt: float = 1.0):
     return z, LIFState(v, _decay(g, p.decay), rho)
 
 
-def tde_step(input: tuple, state: TDEState, p: LIFParameters, dt: float = 1.0):
+def tde_step(input: tuple, state: TDEState, p: LIFParameters, dt: float):
     """sPyNNaker IF_curr_exp_sEMD: the latch, then the LIF membrane with drive trigger x m x scaling."""
     i = _arrive(state.i, input, p.init)
     fac, trig, inh = i
@@ -158,7 +158,7 @@ def tde_step(input: tuple, state: TDEState, p: LIFParameters, dt: float = 1.0):
     return z, TDEState(v, _decay(i, p.decay), rho, m, trig)
 
 
-def izhikevich_step(input: tuple, state: IzhikevichState, p: LIFParameters, dt: float = 1.0):
+def izhikevich_step(input: tuple, state: IzhikevichState, p: LIFParameters, dt: float):
     """PyNN Izhikevich as sPyNNaker's IZK_curr_exp: the midpoint step of length h, v >= 30 fires, v = c, u += d;
     the step after a spike is 1.85 dt long."""
     i = _arrive(state.i, input, p.init)
@@ -178,7 +178,7 @@ def izhikevich_step(input: tuple, state: IzhikevichState, p: LIFParameters, dt: 
     return z, IzhikevichState(v, _decay(i, p.decay), u, h)
 
 
-def alpha_step(input: tuple, state: AlphaState, p: LIFParameters, dt: float = 1.0):
+def alpha_step(input: tuple, state: AlphaState, p: LIFParameters, dt: float):
     """PyNN IF_curr_alpha as sPyNNaker's alpha synapse: a positive input sets q, bumps exp and lin (times
     1 - 1/exp); the current is lin x exp; the LIF membrane; then lin grows by q dt/tau^2 and exp decays."""
     lin, ex, q = list(state.lin), list(state.exp), list(state.q)

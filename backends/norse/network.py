@@ -27,8 +27,9 @@ from snn_graph.graph import Graph, current_offsets
 from .functional import SURROGATES
 from .models import NeuronCell
 
-#: how a trainable projection's weights are parameters: one gain, one weight per post neuron (shared by every
-#: synapse onto it: the readout's 8 x 36 over the DS populations' projections), or one per synapse
+#: how a trainable projection's weights are parameters: one gain (a factor on the projection's weight), one factor
+#: per post neuron (shared by every synapse onto it: the readout's 8 x 36 over the DS populations' projections),
+#: or each synapse's weight
 GRANULARITIES = ("gain", "post", "synapse")
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 #: pre x post entries up to which exact=False sums a projection as a dense matrix product
@@ -39,6 +40,7 @@ class NetworkState(NamedTuple):
     t: int  # the next step
     cells: dict  # population -> its cell's state
     spikes: dict  # population -> its last spikes, newest first, as many steps as its longest delay
+    batch: int = 1  # the streams it holds
 
 
 class Synapses(torch.nn.Module):
@@ -117,7 +119,7 @@ class NorseNetwork(torch.nn.Module):
             if how == "gain":
                 factor = proj.connector.expand(graph.populations[proj.pre].shape, graph.populations[proj.post].shape)
                 self._factor[k] = torch.as_tensor(factor.factor, dtype=self.dtype, device=device)
-                self.weights[key] = torch.nn.Parameter(torch.tensor(float(proj.weight), dtype=self.dtype, device=device))
+                self.weights[key] = torch.nn.Parameter(torch.ones((), dtype=self.dtype, device=device))
             elif how == "post":
                 self._post[k] = torch.as_tensor(syn.post, device=device)
                 self.weights[key] = torch.nn.Parameter(torch.ones(sizes[proj.post], dtype=self.dtype, device=device))
@@ -129,8 +131,16 @@ class NorseNetwork(torch.nn.Module):
                                             sizes[proj.post], exact, device))
         self.memory = {n: max((r.delay for r in self.routes if r.pre_pop == n), default=0) for n in graph.populations}
         for route in self.routes:  # a route not trained holds what forward takes, once
-            route.register_buffer("fixed", route.prepare(self._fixed[route.projection][route.index]))
+            if route.projection not in self.train_spec:
+                route.register_buffer("fixed", route.prepare(self._fixed[route.projection][route.index]))
+        self._initial = {key: theta.detach().clone() for key, theta in self.weights.items()}  # to_graph's "unchanged"
         self._currents = {c.population for c in graph.currents}
+
+    def _apply(self, fn, recurse=True):
+        """``.to()``, ``.cuda()``, ``.double()``: the cells' constants and the synapses' weights are made for one
+        device and dtype, as Norse's parameter tuples are; moving part of them would compute nonsense."""
+        raise GraphError("a NorseNetwork stays on the device and dtype it was built for",
+                         fix="build it where you want it: to_module(graph, device='cuda', dtype='float32')")
 
     # ------------------------------------------------------------------ weights
     def projection_weights(self, k: int) -> torch.Tensor:
@@ -141,7 +151,7 @@ class NorseNetwork(torch.nn.Module):
             return self._fixed[k]
         theta = self.weights[parameter_name(self.graph, k)]
         if how == "gain":  # (weight x gain) x factor: what the graph holds after to_graph, operation for operation
-            return theta * self._factor[k]
+            return (self.graph.projections[k].weight * theta) * self._factor[k]
         if how == "post":
             return self._fixed[k] * theta[self._post[k]]
         return theta
@@ -160,7 +170,7 @@ class NorseNetwork(torch.nn.Module):
         cells = {n: cell.initial_state(probe) for n, cell in self.cells.items()}
         spikes = {n: tuple(torch.zeros(batch, self.graph.populations[n].size, dtype=self.dtype, device=self.device)
                            for _ in range(m)) for n, m in self.memory.items()}
-        return NetworkState(0, cells, spikes)
+        return NetworkState(0, cells, spikes, batch)
 
     def route_weights(self) -> list:
         """What each route's forward takes (:meth:`Synapses.prepare`), from the parameters as they are now."""
@@ -172,7 +182,16 @@ class NorseNetwork(torch.nn.Module):
         """One step: ``inputs`` maps each source population to its spikes (B, n) of this step (a missing source
         is silent). Returns the spikes (B, n) of every population and the new state. ``weights``: the routes'
         :meth:`route_weights`, where a caller stepping many times computes them once."""
-        batch = next(iter(inputs.values())).shape[0] if inputs else 1
+        unknown = [n for n in inputs if n not in self.sources]
+        if unknown:
+            raise GraphError(f"input for {unknown[0]!r}, which is not a source population of the network",
+                             fix=suggest(str(unknown[0]), self.sources))
+        batch = state.batch if state is not None else next(iter(inputs.values())).shape[0] if inputs else 1
+        bad = [n for n, x in inputs.items() if x.shape != (batch, self.graph.populations[n].size)]
+        if bad:
+            raise GraphError(f"input of {bad[0]!r} has shape {tuple(inputs[bad[0]].shape)}, the network steps "
+                             f"({batch}, {self.graph.populations[bad[0]].size})",
+                             fix="give each source (batch, its neurons) per step, the state's batch")
         state = self.initial_state(batch) if state is None else state
         weights = self.route_weights() if weights is None else weights
         arriving = {}  # (population, receptor) -> summed weights, routes added in the graph's order
@@ -188,7 +207,7 @@ class NorseNetwork(torch.nn.Module):
         for name in self.sources:
             x = inputs.get(name)
             out[name] = torch.zeros(batch, self.graph.populations[name].size, dtype=self.dtype,
-                                    device=self.device) if x is None else x.to(self.dtype)
+                                    device=self.device) if x is None else x.to(self.device, self.dtype)
         cells = {}
         for name, cell in self.cells.items():
             zero = None
@@ -205,7 +224,7 @@ class NorseNetwork(torch.nn.Module):
                 p = p._replace(i_offset=p.i_offset + torch.as_tensor(off, dtype=self.dtype, device=self.device))
             out[name], cells[name] = cell.activation(tuple(received), state.cells[name], p, cell.dt)
         spikes = {n: ((out[n],) + state.spikes[n][:-1]) if m else () for n, m in self.memory.items()}
-        return out, NetworkState(state.t + 1, cells, spikes)
+        return out, NetworkState(state.t + 1, cells, spikes, batch)
 
     def forward(self, x, state: NetworkState | None = None):
         """Steps over a time-first input: ``x`` a tensor (T, B, n) for the one source population, or a mapping
@@ -231,6 +250,9 @@ def _trainable(graph: Graph, trainable) -> dict:
     labels or indices (each ``synapse``), or None."""
     if trainable is None:
         return {}
+    if isinstance(trainable, (str, int)):
+        raise GraphError(f"trainable {trainable!r}: a mapping {{label or index: granularity}} or a list is wanted",
+                         fix=f"write trainable=[{trainable!r}] (each synapse) or {{{trainable!r}: 'post'}}")
     spec = dict(trainable) if isinstance(trainable, dict) else {t: "synapse" for t in trainable}
     labels = [p.label for p in graph.projections]
     out = {}
@@ -255,11 +277,10 @@ def _trainable(graph: Graph, trainable) -> dict:
 
 
 def parameter_name(graph: Graph, k: int) -> str:
-    """The key of projection ``k``'s parameter in ``NorseNetwork.weights``: its label (a '.' as '_'), or
-    ``projection_K`` where labels repeat."""
-    label = graph.projections[k].label
-    unique = sum(p.label == label for p in graph.projections) == 1
-    return label.replace(".", "_") if unique else f"projection_{k}"
+    """The key of projection ``k``'s parameter in ``NorseNetwork.weights``: its label (a '.' as '_', which torch's
+    keys cannot hold), or ``projection_K`` where two labels would give one key."""
+    keys = [p.label.replace(".", "_") for p in graph.projections]
+    return keys[k] if keys.count(keys[k]) == 1 else f"projection_{k}"
 
 
 def to_module(graph: Graph, surrogate: str = "super", trainable=None, *, alpha: float = 100.0,
@@ -272,34 +293,33 @@ def to_module(graph: Graph, surrogate: str = "super", trainable=None, *, alpha: 
 
 
 def to_graph(module: NorseNetwork, graph: Graph | None = None) -> Graph:
-    """``graph`` (default: the module's own) with the module's weights written in: a trained gain becomes the
-    projection's weight, trained synapses an explicit ``Sparse`` projection (the same synapses and delays, each
-    its weight). A projection whose weights did not change is kept as it was."""
+    """``graph`` (default: the module's own; else one equal to it) with the module's weights written in: a trained
+    gain multiplies the projection's weight, trained factors or synapses become an explicit ``Sparse`` projection
+    (the same synapses and delays, each its weight). A projection whose parameters did not change is kept."""
     graph = module.graph if graph is None else graph
-    if [p.label for p in graph.projections] != [p.label for p in module.graph.projections] or \
-            any(graph.populations[n].size != p.size for n, p in module.graph.populations.items()
-                if n in graph.populations) or set(graph.populations) != set(module.graph.populations):
+    if graph.populations != module.graph.populations or graph.projections != module.graph.projections:
         raise GraphError("to_graph: the graph is not the one the module was built from (its populations or "
                          "projections differ)", fix="pass the graph given to to_module, or none")
     projections = list(graph.projections)
     for k, proj in enumerate(graph.projections):
         how = module.train_spec.get(k)
-        if how is None:
+        key = parameter_name(graph, k)
+        if how is None or torch.equal(module.weights[key].detach(), module._initial[key]):
             continue
         with torch.no_grad():
             w = module.projection_weights(k).detach().cpu().to(torch.float64).numpy()
-            theta = module.weights[parameter_name(graph, k)].detach().cpu().to(torch.float64).numpy()
-        syn = graph.expand(proj)
-        if np.array_equal(w, syn.weight):
-            continue
-        if (w < 0).any() or not np.isfinite(w).all():
-            raise GraphError(f"to_graph: projection {proj.label!r} has {int((w < 0).sum())} negative (or non-finite) "
+        bad = (w < 0) | ~np.isfinite(w)
+        if bad.any():
+            raise GraphError(f"to_graph: projection {proj.label!r} has {int(bad.sum())} negative or non-finite "
                              "weights after training; weights are magnitudes, the receptor gives the sign",
                              fix="clamp the weights at 0 while training (module.clamp_()), or split the projection "
                                  "into an excitatory and an inhibitory one")
-        if how == "gain":
-            projections[k] = dataclasses.replace(proj, weight=float(theta))
+        if how == "gain":  # the product the module computed: weight x gain, in its dtype
+            with torch.no_grad():
+                weight = float(proj.weight * module.weights[key].detach().cpu().to(torch.float64))
+            projections[k] = dataclasses.replace(proj, weight=weight)
         else:
+            syn = graph.expand(proj)
             projections[k] = dataclasses.replace(proj, weight=1.0, connector=Sparse(
                 syn.pre, syn.post, w, syn.delay.astype(np.float64) * graph.dt))
     return dataclasses.replace(graph, projections=projections)
