@@ -34,7 +34,7 @@ import numpy as np
 
 from events.synthetic import moving_disc
 from pinball_model import load_pinball
-from pinball_model.decode import N_READOUT, readout_angles
+from pinball_model.decode import N_READOUT, readout_angles, readout_counts_by_window
 from snn_graph import AllToAll, Graph, Population, SpikeSource
 
 from .metrics import ang_diff
@@ -84,7 +84,7 @@ def dense_inputs(part: Graph, data: list, torch):
     for b, (_, _, spikes) in enumerate(data):
         for n, (steps, idx) in spikes.items():
             x[n][torch.as_tensor(steps), b, torch.as_tensor(idx)] = 1.0
-    return x, T
+    return x
 
 
 def direction_loss(z, angles_deg, lengths, torch):
@@ -121,13 +121,13 @@ def train(graph: Graph, data: list, runs: list, epochs: int, lr: float, start: s
         with torch.no_grad():
             for theta in module.weights.values():
                 theta.copy_(torch.as_tensor(rng.uniform(0.5, 1.5, theta.shape)))
-    x, _ = dense_inputs(part, data, torch)
+    x = dense_inputs(part, data, torch)
     angles = [a for a, _, _ in runs]
     lengths = [d for _, d, _ in data]
-    opt = torch.optim.Adam(module.parameters(), lr=lr)
     if epochs == 0:  # the loss of the start, and nothing learnt
         with torch.no_grad():
             return module, float(direction_loss(module(x)[0][READOUT], angles, lengths, torch))
+    opt = torch.optim.Adam(module.parameters(), lr=lr)
     losses = []
     for epoch in range(epochs):
         opt.zero_grad()
@@ -167,13 +167,10 @@ def readout_errors(graph: Graph, runs: list) -> dict:
     for angle, speed, offset in runs:
         events, duration = moving_disc(angle, speed, offset_px=offset)
         rec = program.run(events, duration)
-        t, i = rec.spikes[READOUT]
         edges = np.arange(0, int(duration) + WINDOW_MS, WINDOW_MS)
-        counts = np.zeros((len(edges) - 1, N_READOUT))
-        np.add.at(counts, (np.searchsorted(edges, t, side="right") - 1, i), 1)
-        ang = readout_angles(counts)
+        ang = readout_angles(readout_counts_by_window(rec, edges))
         have = np.isfinite(ang)
-        err = ang_diff(ang[have], np.full(have.sum(), angle))
+        err = ang_diff(ang[have], angle)
         mae.append(float(err.mean()) if len(err) else float("nan"))
         silent.append(float(1.0 - have.mean()))
         first = float(events["t"][0]) / 1000.0

@@ -108,13 +108,15 @@ class NorseNetwork(torch.nn.Module):
         self.sources = [p.name for p in graph.sources()]
         self.weights = torch.nn.ParameterDict()
         self.routes = torch.nn.ModuleList()
-        # projection -> its synapses' weights; a gain's connector factors; a per-post factor's post neurons
+        # trained projection -> its synapses' weights as built; a gain's connector factors; a factor's post neurons
         self._fixed, self._factor, self._post = {}, {}, {}
         sizes = {n: p.size for n, p in graph.populations.items()}
         for k, proj in enumerate(graph.projections):
             syn = graph.expand(proj)
-            self._fixed[k] = torch.as_tensor(syn.weight, dtype=self.dtype, device=device)
+            weight = torch.as_tensor(syn.weight, dtype=self.dtype, device=device)
             how = self.train_spec.get(k)
+            if how is not None:
+                self._fixed[k] = weight
             key = parameter_name(graph, k)
             if how == "gain":
                 factor = proj.connector.expand(graph.populations[proj.pre].shape, graph.populations[proj.post].shape)
@@ -124,15 +126,15 @@ class NorseNetwork(torch.nn.Module):
                 self._post[k] = torch.as_tensor(syn.post, device=device)
                 self.weights[key] = torch.nn.Parameter(torch.ones(sizes[proj.post], dtype=self.dtype, device=device))
             elif how == "synapse":
-                self.weights[key] = torch.nn.Parameter(self._fixed[k].clone())
+                self.weights[key] = torch.nn.Parameter(weight.clone())
             receptor = graph.populations[proj.post].model.receptors.index(proj.receptor)
             for d, index in syn.delay_groups():
-                self.routes.append(Synapses(k, proj.pre, proj.post, receptor, d, index, syn, sizes[proj.pre],
-                                            sizes[proj.post], exact, device))
+                route = Synapses(k, proj.pre, proj.post, receptor, d, index, syn, sizes[proj.pre], sizes[proj.post],
+                                 exact, device)
+                if how is None:  # a route not trained holds what forward takes, once
+                    route.register_buffer("fixed", route.prepare(weight[route.index]))
+                self.routes.append(route)
         self.memory = {n: max((r.delay for r in self.routes if r.pre_pop == n), default=0) for n in graph.populations}
-        for route in self.routes:  # a route not trained holds what forward takes, once
-            if route.projection not in self.train_spec:
-                route.register_buffer("fixed", route.prepare(self._fixed[route.projection][route.index]))
         self._initial = {key: theta.detach().clone() for key, theta in self.weights.items()}  # to_graph's "unchanged"
         self._currents = {c.population for c in graph.currents}
 
@@ -145,10 +147,12 @@ class NorseNetwork(torch.nn.Module):
     # ------------------------------------------------------------------ weights
     def projection_weights(self, k: int) -> torch.Tensor:
         """The weights of projection ``k``'s synapses in expansion order (``graph.expand``), as the module
-        computes them: the trainable parameters where it has them."""
+        computes them: the trainable parameters where it has them (a projection not trained: its expansion, made
+        again; the routes hold their own part of it)."""
         how = self.train_spec.get(k)
         if how is None:
-            return self._fixed[k]
+            return torch.as_tensor(self.graph.expand(self.graph.projections[k]).weight, dtype=self.dtype,
+                                   device=self.device)
         theta = self.weights[parameter_name(self.graph, k)]
         if how == "gain":  # (weight x gain) x factor: what the graph holds after to_graph, operation for operation
             return (self.graph.projections[k].weight * theta) * self._factor[k]
@@ -314,7 +318,7 @@ def to_graph(module: NorseNetwork, graph: Graph | None = None) -> Graph:
                              "weights after training; weights are magnitudes, the receptor gives the sign",
                              fix="clamp the weights at 0 while training (module.clamp_()), or split the projection "
                                  "into an excitatory and an inhibitory one")
-        if how == "gain":  # the product the module computed: weight x gain, in its dtype
+        if how == "gain":  # weight x gain in float64: the module's own product when it runs float64
             with torch.no_grad():
                 weight = float(proj.weight * module.weights[key].detach().cpu().to(torch.float64))
             projections[k] = dataclasses.replace(proj, weight=weight)

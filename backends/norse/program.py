@@ -51,21 +51,24 @@ class NorseProgram(Program):
             for start in range(self.t, self.t + n_steps, WINDOW):
                 T = min(WINDOW, self.t + n_steps - start)
                 x = {name: self._dense(spikes, name, start, T) for name in m.sources}
-                fired = {n: [] for n in self.graph.populations}
+                fired = {n: [] for n in m.cells}  # the sources' spikes are the input's own lists
                 v = {n: [] for n in self.record_v}
                 weights = m.route_weights()
                 for k in range(T):
                     z, self.state = m.step({n: x[n][k] for n in m.sources}, self.state, weights)
-                    for n, s in z.items():
-                        fired[n].append(s > 0)
+                    for n, s in fired.items():
+                        s.append(z[n] > 0)
                     for n in self.record_v:
                         v[n].append(self.state.cells[n].v)
                 fired = {n: torch.stack(s, dim=1).cpu() for n, s in fired.items()}  # (B, T, n)
                 v = {n: torch.stack(s, dim=1).cpu().numpy().astype(np.float64) for n, s in v.items()}
                 for b in range(self.batch):
                     rec = {}
-                    for n, s in fired.items():
-                        nz = torch.nonzero(s[b]).numpy()  # row-major: by step, then neuron
+                    for n in self.graph.populations:
+                        if n not in fired:
+                            rec[n] = _between(spikes[b][n], start, T)
+                            continue
+                        nz = torch.nonzero(fired[n][b]).numpy()  # row-major: by step, then neuron
                         rec[n] = (nz[:, 0].astype(np.int64) + start, nz[:, 1].astype(np.int64))
                     parts[b].append(Recording(self.dt, start, T, rec, {n: a[b] for n, a in v.items()}))
                 bar.update(T)
@@ -73,6 +76,7 @@ class NorseProgram(Program):
         if not parts[0]:
             return [Recording.empty(self.dt, self.t, self.graph.populations) for _ in range(self.batch)]
         return [Recording.concatenate(p) for p in parts]
+
 
     def _dense(self, spikes, name, start, T):
         """Source ``name``'s spikes of steps start .. start + T - 1 as a (T, B, n) 0/1 tensor."""
@@ -83,6 +87,13 @@ class NorseProgram(Program):
             lo, hi = np.searchsorted(steps, [start, start + T])
             x[torch.as_tensor(steps[lo:hi] - start), b, torch.as_tensor(idx[lo:hi])] = 1.0
         return x.to(m.device)
+
+
+def _between(spikes, start: int, T: int):
+    """(steps, neurons) of steps start .. start + T - 1 from a source's spike lists (sorted by step, then neuron)."""
+    steps, idx = spikes
+    lo, hi = np.searchsorted(steps, [start, start + T])
+    return steps[lo:hi], idx[lo:hi]
 
 
 def compile_norse(graph: Graph, **options) -> NorseProgram:
