@@ -16,9 +16,10 @@ LAVA_STAMP := $(LAVA)/.installed
 
 .PHONY: demo test bench clean lava-env mutants fuzz oracle fresh-venv
 
-$(STAMP): requirements.txt pyproject.toml
+$(STAMP): requirements.txt requirements-nodeps.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet --no-deps -r requirements-nodeps.txt  # its header says why
 	$(PY) -m pip install --quiet 'setuptools>=77'  # builds this package (PEP 639 licence metadata)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $@

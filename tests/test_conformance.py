@@ -80,6 +80,44 @@ def test_a_refused_graph_counts_as_a_failure(capsys, monkeypatch):
     assert "refused" in out and "9 of 11 cases pass" in out and "conforms" not in out
 
 
+def test_one_moved_spike_in_any_population_fails_its_case(capsys, monkeypatch):
+    """A target that is the reference but for one spike of one population per case: in even cases one spike
+    one step late, in odd cases one spike on the next neuron, always in the last population that spikes
+    (so the sources and the first layers agree). Every case must fail, with a cosine that says how close."""
+    from dataclasses import replace
+
+    from backends import conformance
+
+    real = conformance.compile
+    seen = []
+
+    class OneSpikeOff:
+        def __init__(self, graph):
+            self.graph, self.case = graph, len(seen)
+            seen.append(graph.name)
+
+        def run(self, events, duration):
+            rec = real(self.graph, "reference").run(events, duration)
+            name = [p for p, (t, _) in rec.spikes.items() if len(t)][-1]
+            t, i = (a.copy() for a in rec.spikes[name])
+            k = len(t) // 2
+            if self.case % 2 == 0:
+                t[k] += 1  # that spike, one step late
+            else:
+                i[k] = (i[k] + 1) % self.graph.populations[name].size
+            return replace(rec, spikes={**rec.spikes, name: (t, i)})
+
+    monkeypatch.setattr(conformance, "compile",
+                        lambda graph, target, **o: OneSpikeOff(graph) if target == "torch" else real(graph, target, **o))
+    assert main(["--conformance", "torch"]) == 1
+    out = capsys.readouterr().out
+    rows = out.splitlines()[2:-1]
+    assert len(rows) == len(seen) == 11
+    assert all(" FAIL cos " in r for r in rows), out
+    assert sum(float(r.split(" FAIL cos ")[1].split()[0]) > 0.99 for r in rows) >= 5, out  # one spike of many
+    assert out.splitlines()[-1] == "0 of 11 cases pass", out
+
+
 @pytest.mark.parametrize("kernel", ["engine", "cpu", "torch"])
 def test_every_torch_kernel_conforms(kernel):
     """The conformance cases through each torch path, not only the default one (the fused window kernel

@@ -131,7 +131,7 @@ def test_stock_nir_without_our_metadata_imports_from_weights_and_parameters(tmp_
     ev = noise_events(300.0, 200.0, size=8, seed=5)
     ra, rb = compile(g, "reference").run(ev, 200.0), compile(h, "reference").run(ev, 200.0)
     assert ra.counts()["out"] > 10
-    assert ra.counts() == rb.counts()
+    assert_same_spikes(ra, rb)
 
 
 def test_linear_chains_compose_like_pytorch_applies_them(tmp_path):
@@ -352,6 +352,53 @@ def test_the_nir_papers_cnn_imports_and_runs_identically_on_every_backend(tmp_pa
     assert "IF_curr_delta" in out.read_text()
 
 
+def _sinabs_layers(path, frames, torch):
+    """Sinabs's own from_nir of the file, run in float64 with NIR's IF (one spike per step, reset to v_reset,
+    no floor under the membrane): each IF layer's spikes, (T, n)."""
+    sinabs = pytest.importorskip("sinabs")
+    import sinabs.layers as sl
+    from sinabs.activation import MembraneReset, SingleSpike
+
+    default = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)  # the layers' state buffers
+    try:
+        net = sinabs.from_nir(nir.read(path), batch_size=1).double()
+        out = {}
+        for name, mod in net.named_children():
+            if isinstance(mod, sl.IAFSqueeze):
+                mod.spike_fn, mod.reset_fn, mod.min_v_mem = SingleSpike, MembraneReset(), None
+                # its spikes come out float32: cast them where they meet the next float64 layer
+                mod.register_forward_hook(lambda m, i, o, name=name: out.setdefault(name, o.double()))
+        with torch.no_grad():
+            net(torch.from_numpy(frames.astype(np.float64)))
+    finally:
+        torch.set_default_dtype(default)
+    return {n: s.reshape(len(frames), -1).numpy() for n, s in out.items()}
+
+
+def test_the_file_sinabs_wrote_imports_and_spikes_like_sinabs_runs_it():
+    """The NIR paper's CSNN, run by Sinabs 3.1.3 and by our reference from our import, spike for spike in all
+    five IF layers. Sinabs's own defaults (several spikes per step, reset by subtraction, a floor at -threshold)
+    are not NIR's IF and not the IR's, so its layers run with NIR's; and the import is given a leak of 1e-8 per
+    step (the default 10 s time constant, SpiNNaker's limit, leaks 1e-4 per step and moves spikes already in
+    the first layer)."""
+    torch = pytest.importorskip("torch")
+    path = real("cnn_sinabs.nir")
+    T = 60
+    frames = np.random.default_rng(1).random((T, 2, 34, 34)) < 0.05
+    theirs = _sinabs_layers(path, frames, torch)
+    t, c, y, x = np.nonzero(frames)
+    ev = make_events(x, y, t * 1000, c)
+    g = read_nir(path, if_tau_ms=1e8)
+    ref = compile(g, "reference").run(ev, float(T))
+    assert set(theirs) == {"1", "3", "6", "10", "12"}
+    _assert_shifted(ref, theirs, {"1": 1, "3": 2, "6": 3, "10": 4, "12": 5}, T, 0)
+    assert [int(theirs[n].sum()) > 100 for n in ("1", "3", "6", "10")] == [True] * 4 and theirs["12"].sum() > 0
+    leaky = compile(read_nir(path), "reference").run(ev, float(T))
+    first = _events_of(leaky.spikes["1"], 1) ^ _events_of(ref.spikes["1"], 1)
+    assert len(first) > 0  # the default leak is not NIR's IF: a user comparing with Sinabs needs --nir-if-tau
+
+
 def test_a_braille_recurrent_cubalif_graph_imports_runs_and_maps(tmp_path):
     g = read_nir(real("braille_noDelay_bias_zero.nir"), dt=1e-4, spike="per-step")
     assert any(p.recurrent and p.pre == p.post == "lif1.lif" for p in g.projections)
@@ -446,15 +493,20 @@ def test_cli_imports_exports_and_dumps(tmp_path, capsys):
     assert "--nir-extensions" in capsys.readouterr().err
 
 
-def test_the_norse_profile_reads_back_per_step_to_the_same_spikes(tmp_path):
+@pytest.mark.parametrize("stripped", [False, True], ids=["with-metadata", "stripped"])
+def test_the_norse_profile_reads_back_per_step_to_the_same_spikes(tmp_path, stripped):
     """Our norse export and our per-step import invert each other: the re-imported network, run by the
-    reference, spikes exactly as the original (a wrong tau, r, reset or threshold on either side breaks it)."""
+    reference, spikes exactly as the original (a wrong tau, r, reset or threshold on either side breaks it).
+    Stripped of our metadata, the import recovers the populations and convolutions from NIR's fields alone
+    (NIR does not say which polarity feeds a one-channel input, so that run sees ON events only)."""
     g = _maps_graph()
     ev, _ = moving_disc(45, 500)
-    ev = ev[ev["t"] < 150_000]
+    ev = ev[(ev["t"] < 150_000) & ((ev["p"] == 1) | (not stripped))]
     ref = compile(g, "reference").run(ev, 150.0)
     write_nir(g, tmp_path / "norse.nir", profile="norse")
-    back = read_nir(tmp_path / "norse.nir", dt=g.dt * 1e-3, spike="per-step")
+    if stripped:
+        strip_metadata(tmp_path / "norse.nir", tmp_path / "plain.nir")
+    back = read_nir(tmp_path / ("plain.nir" if stripped else "norse.nir"), dt=g.dt * 1e-3, spike="per-step")
     got = compile(back, "reference").run(ev, 150.0)
     for name in ("input", "filter_map", "segment_map"):
         assert len(ref.spikes[name][0]) > 100, name

@@ -28,6 +28,23 @@ SPYNNAKER_CLASS = {"SpikeSource": "SpikeSourceArray", "LIF": "IFCurrExpBase", "T
 SPYNNAKER_RECEPTORS = {"LIF": {"excitatory": "excitatory", "inhibitory": "inhibitory"},
                        "TDE": {"facilitation": "excitatory", "trigger": "excitatory2", "inhibitory": "inhibitory"}}
 SPYNNAKER_TARGETS = {"LIF": ["excitatory", "inhibitory"], "TDE": ["excitatory", "excitatory2", "inhibitory"]}
+#: The other models' cells: sPyNNaker's class names, the synapse types' receptors, the state variables
+SPYNNAKER_CLASS.update({"DeltaLIF": "IFCurrDelta", "AlphaLIF": "IFCurrAlpha", "CondLIF": "IFCondExpBase",
+                        "Izhikevich": "IzkCurrExpBase"})
+for _kind in ("DeltaLIF", "AlphaLIF", "CondLIF", "Izhikevich"):
+    SPYNNAKER_RECEPTORS[_kind] = SPYNNAKER_RECEPTORS["LIF"]
+    SPYNNAKER_TARGETS[_kind] = SPYNNAKER_TARGETS["LIF"]
+SPYNNAKER_STATE = {"v_init": "v", "u_init": "u"}
+
+
+def pynn_weight_per_ir(model, dt: float) -> float:
+    """The PyNN weight that does on the board what an IR weight of 1 does, from sPyNNaker's C: currents (nA)
+    and conductances (uS) are the IR's units; a delta weight W (input_type_delta.h) is the current W / dt
+    for one step, which lif_neuron_closed_form moves by (1 - exp(-dt / tau_m)) * (tau_m / cm) * W / dt,
+    and an IR DeltaLIF weight is the mV moved."""
+    if model.kind != "DeltaLIF":
+        return 1.0
+    return dt / ((1.0 - np.exp(-dt / model.tau_m)) * (model.tau_m / model.cm))
 
 
 def _no_board_env(tmp_path):
@@ -66,12 +83,14 @@ def assert_structurally_equal(graph, report, shifts):
         # independent of our translation table: sPyNNaker's own parameter names (read back from the
         # population) are PyNN's standard names, which the IR uses too, in the same units
         ir = pop.model.to_dict()
-        names = set(ir) - {"v_init"}
+        names = set(ir) - set(SPYNNAKER_STATE)
         assert names <= set(back["parameters"]), (name, names - set(back["parameters"]))
         for k in names:
             assert back["parameters"][k] == [float(ir[k])], (name, k)  # homogeneous, and the very value
-        v0 = ir["v_rest"] if ir.get("v_init") is None else ir["v_init"]
-        assert back["initial_values"]["v"] == [v0], name
+        v0 = ir.get("v_rest") if ir.get("v_init") is None else ir["v_init"]
+        for k, state in SPYNNAKER_STATE.items():
+            if k in ir:
+                assert back["initial_values"][state] == [v0 if state == "v" else ir[k]], (name, state)
         assert back["synapse_targets"] == SPYNNAKER_TARGETS[pop.model.kind]
     projs = {p["label"]: p for p in report["projections"]}
     labels = projection_labels(graph)
@@ -90,10 +109,12 @@ def assert_structurally_equal(graph, report, shifts):
         np.testing.assert_array_equal(got[:, 0], syn.pre[order])
         np.testing.assert_array_equal(got[:, 1], syn.post[order])
         np.testing.assert_array_equal(got[:, 3], syn.delay[order] * graph.dt)
-        # weights: exactly the 16-bit words we predict, within half a word of the IR weight
-        shift = shifts[proj.post][proj.receptor]
-        np.testing.assert_array_equal(got[:, 2], stored_weights(syn.weight[order], shift), err_msg=label)
-        assert np.all(np.abs(got[:, 2] - syn.weight[order]) <= 0.5 / weight_scale(shift) + 1e-12)
+        # weights: exactly the 16-bit words we predict, within half a word of the IR weight in PyNN's units
+        shift, g = shifts[proj.post][proj.receptor], pops[proj.post]["global_weight_scale"]
+        assert g == (1024.0 if post.model.kind == "CondLIF" else 1.0), label  # input_type_conductance.py
+        pynn = syn.weight[order] * pynn_weight_per_ir(post.model, graph.dt)
+        np.testing.assert_array_equal(got[:, 2], stored_weights(pynn * g, shift) / g, err_msg=label)
+        assert np.all(np.abs(got[:, 2] - pynn) <= 0.5 / (weight_scale(shift) * g) + 1e-12)
 
 
 def _tiny_tde_graph():
@@ -140,6 +161,39 @@ def test_the_unaltered_table_passes_the_same_check(tmp_path):
     write_deployment(g, tmp_path / "dep")
     report = map_deployment(tmp_path / "dep")
     assert_structurally_equal(g, report, shifts_from_report(report, g))
+
+
+def _every_model_graph():
+    """One population of each model the table translates (parameters away from every default), each fed by
+    an excitatory and an inhibitory projection of its own weights."""
+    from snn_graph import (LIF, AllToAll, AlphaLIF, CondLIF, DeltaLIF, Graph, Izhikevich, OneToOne,
+                           Population, Projection, SpikeSource)
+
+    base = dict(cm=0.3, tau_m=12.0, tau_refrac=2.0, v_rest=-61.0, v_reset=-71.0, v_thresh=-52.0, i_offset=0.05)
+    models = {"delta": DeltaLIF(**base, v_init=-63.0),
+              "alpha": AlphaLIF(**base, tau_syn_E=1.5, tau_syn_I=2.5),
+              "cond": CondLIF(**base, tau_syn_E=4.0, tau_syn_I=6.0, e_rev_E=-5.0, e_rev_I=-75.0),
+              "izk": Izhikevich(a=0.03, b=0.25, c=-60.0, d=6.0, i_offset=0.1, tau_syn_E=3.0, tau_syn_I=4.0,
+                                v_init=-66.0, u_init=-13.0),
+              "lif": LIF(**base, tau_syn_E=3.0, tau_syn_I=5.0)}
+    pops = {"src": Population("src", (6,), SpikeSource())}
+    projs = []
+    for k, (name, m) in enumerate(models.items()):
+        pops[name] = Population(name, (6,), m)
+        projs.append(Projection("src", name, OneToOne(), "excitatory", 0.4 + 0.1 * k, 1.0))
+        projs.append(Projection("src", name, AllToAll(), "inhibitory", 0.15 + 0.05 * k, 2.0))
+    return Graph(pops, projs, 1.0, "models")
+
+
+def test_every_model_is_structurally_the_ir_on_the_board_with_its_weights_in_pynn_units(tmp_path):
+    """DeltaLIF, AlphaLIF, CondLIF, Izhikevich and LIF as sPyNNaker builds them: its cell classes, parameters,
+    state, receptors, and the weights its synaptic words hold against what the board's C makes of them."""
+    g = _every_model_graph()
+    write_deployment(g, tmp_path / "dep")
+    report = map_deployment(tmp_path / "dep")
+    assert_structurally_equal(g, report, shifts_from_report(report, g))
+    delta = {p["label"]: p for p in report["projections"]}[projection_labels(g)[0]]
+    assert np.all(delta["connections"][:, 2] < 0.2)  # 0.4 mV on a 12 ms / 0.3 nF neuron is ~0.01 nA ms
 
 
 def test_translation_table_names_real_pynn_cells_and_receptors():

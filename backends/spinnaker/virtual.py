@@ -10,7 +10,8 @@ returns what sPyNNaker made of it:
 - ``projections``: label, pre, post, receptor and each connection's
   (pre, post, weight, delay) *as sPyNNaker encodes them for the board*
   (weights at the precision of the 16-bit synaptic words);
-- ``ring_buffer_shifts`` per population (sPyNNaker's own computation);
+- ``ring_buffer_shifts`` and ``global_weight_scale`` per population (sPyNNaker's own: a weight's
+  word is ``rint(w * scale * 2^(15 - shift))``);
 - the mapping: cores per population with neurons per core, chips used,
   routing-table entries per chip before and after compression (sPyNNaker's
   host-side pair compressor, the virtual-board default), SDRAM per chip, and
@@ -141,6 +142,9 @@ def _worker(deploy_dir: Path, out: Path) -> None:
             entry["ring_buffer_shifts"] = [int(s) for s in vertex.get_ring_buffer_shifts()]
             entry["synapse_targets"] = list(vertex.neuron_impl.get_synapse_targets()) \
                 if hasattr(vertex, "neuron_impl") else None
+            # the input type's factor on every weight before the shift (IF_cond_exp: 1024; currents: 1)
+            entry["global_weight_scale"] = float(vertex.neuron_impl.get_global_weight_scale()) \
+                if hasattr(vertex, "neuron_impl") else 1.0
         populations.append(entry)
 
     t_build = time.perf_counter() - t0
