@@ -69,21 +69,24 @@ bench: $(STAMP)
 	$(PY) benchmarks/loop_profile.py --out benchmarks/results/loop_profile.md
 
 # Mutation testing of the modules that carry the semantics ([tool.mutmut] in pyproject.toml names them and
-# the fast tests), not part of CI. All ~5,900 mutants take hours on 2 cores; SAMPLE=30 runs a seeded random
-# 30 per module (about 40 minutes) and the report gives each kill rate with its 95 % interval. Kill rates
-# and every survivor's diff: benchmarks/results/mutants.md. numba's JIT is off (it cannot compile mutmut's
-# rewritten functions); the tests may write into mutants/, mutmut's copy of the project.
+# the fast tests), not part of CI. All mutants take many hours on 2 cores; SAMPLE=30 runs a seeded random
+# 30 per module, ONLY=closed_loop.live,events.live keeps the modules whose names start so, and the report
+# gives each kill rate with its 95 % interval. Kill rates and every survivor's diff:
+# benchmarks/results/mutants.md (docs/mutation.md classes them). numba's JIT is off (it cannot compile
+# mutmut's rewritten functions); the tests may write into mutants/, mutmut's copy of the project.
 MUTANT_ENV := NUMBA_DISABLE_JIT=1 OMP_NUM_THREADS=1 SNN_COMPILE_ALLOW_CHECKOUT_WRITES=1
 mutants: $(STAMP)
 	$(PY) -m pip install --quiet -r requirements-mutants.txt
 	rm -rf mutants
+	[ -e shared ] || ln -s ../shared shared  # mutants/'s tests find ../shared's data here (removed after)
 ifdef SAMPLE
 	-$(MUTANT_ENV) $(VENV)/bin/mutmut run no-such-mutant > /dev/null 2>&1  # generates the mutants, runs none
-	$(MUTANT_ENV) $(VENV)/bin/mutmut run --max-children 2 $$($(PY) tools/mutation_report.py --pick $(SAMPLE))
+	$(MUTANT_ENV) $(VENV)/bin/mutmut run --max-children 2 $$($(PY) tools/mutation_report.py --pick $(SAMPLE) --only "$(ONLY)")
 else
 	$(MUTANT_ENV) $(VENV)/bin/mutmut run --max-children 2
 endif
 	$(PY) tools/mutation_report.py --out benchmarks/results/mutants.md
+	[ ! -L shared ] || rm shared
 
 clean:
 	rm -rf $(VENV) $(LAVA) .pytest_cache deploy demo_game reproduction mutants

@@ -29,8 +29,10 @@ network latency and the time already spent on this package (the loop knows
 how late it is); ``horizon="paper"`` leaves the last out (the paper's
 constant horizon, and decisions that do not depend on this machine's speed).
 
-The stream ending, stalling for ``stall_s``, a wall-time limit ``max_s``, or
-Ctrl-C end the run; every one of them returns and writes the report.
+The stream ending, stalling for ``stall_s`` (no new events for that long while
+the loop waits on the source: the time it spends stepping is not the stream's
+silence), a wall-time limit ``max_s``, or Ctrl-C end the run; every one of them
+returns and writes the report.
 """
 
 from __future__ import annotations
@@ -141,6 +143,7 @@ class LiveLoop:
         arrivals_t, arrivals_w = [], []   # newest event time (µs) of each chunk and its arrival
         newest_t = newest_w = None
         last_data = t_start = time.monotonic()
+        busy = 0.0  # s spent stepping since the last data: the loop's own work, not the stream's silence
         ended = "stream closed"
         bar = None
         if self.progress:
@@ -156,7 +159,7 @@ class LiveLoop:
                 now = chunk.arrival_s
                 ev = self.table.to_input(chunk.events) if len(chunk.events) else chunk.events
                 if len(chunk.events):
-                    last_data = now
+                    last_data, busy = now, 0.0
                     newest_t, newest_w = int(chunk.events["t"][-1]), now
                     if packager is None:
                         packager = StreamPackager(self.packer, int(chunk.events["t"][0]))
@@ -167,10 +170,12 @@ class LiveLoop:
                     cam_now = newest_t + int((time.monotonic() - newest_w) * 1e6 * rate)
                     closed = packager.feed(ev, cam_now) if len(ev) or cam_now > newest_t else []
                     if closed:
+                        t_busy = time.monotonic()
                         self._handle(closed, arrivals_t, arrivals_w, rate)
+                        busy += time.monotonic() - t_busy
                         if bar is not None:
                             bar.update(len(closed))
-                if now - last_data > self.stall_s:
+                if now - last_data - busy > self.stall_s:
                     ended = f"stream stalled for {self.stall_s:g} s"
                     break
                 if self.max_s is not None and now - t_start > self.max_s:

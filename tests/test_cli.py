@@ -2,11 +2,12 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from pinball_model import PINBALL_YAML
 from events.synthetic import moving_disc
 from snn_compile.cli import main
-from snn_graph import Recording
+from snn_graph import GraphError, Recording
 
 
 def test_summary_reports_the_papers_counts(capsys):
@@ -150,6 +151,24 @@ def test_check_fails_on_any_difference_of_a_target_that_claims_exactness(monkeyp
         out = capsys.readouterr().out
         assert code == (1 if exact else 0), (spec, out)
         assert ("NOT EQUIVALENT" in out) == exact, spec
+
+
+def test_the_cosine_of_rates_and_the_spec_parser_by_hand():
+    """Two silent populations are alike (1), a silent one and an active one are not (0), and (3, 4) vs
+    (4, 3) is 24/25; a spec is target[:variant], an unknown variant names the known ones, fewer than two
+    targets is refused."""
+    from backends.equivalence import cosine, parse_spec, parse_specs
+
+    assert cosine(np.zeros(3), np.zeros(3)) == 1.0
+    assert cosine(np.array([1.0, 0.0]), np.zeros(2)) == 0.0 and cosine(np.zeros(2), np.array([0.0, 2.0])) == 0.0
+    assert cosine(np.array([3.0, 4.0]), np.array([4.0, 3.0])) == pytest.approx(24 / 25, rel=1e-15)
+    assert parse_spec(" torch:float32 ") == ("torch:float32", "torch", {"dtype": "float32"})
+    assert parse_spec("brian2") == ("brian2", "brian2", {})
+    with pytest.raises(GraphError, match=r"unknown variant 'float16' of target 'torch'.*") as e:
+        parse_spec("torch:float16")
+    assert "torch:float32" in e.value.fix
+    with pytest.raises(GraphError, match="at least two targets"):
+        parse_specs(["reference", " "])
 
 
 def snn_graph_load():

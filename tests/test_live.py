@@ -290,6 +290,30 @@ def test_tcp_actuator_survives_refusal_and_a_board_that_hangs_up():
     act.close()
 
 
+def test_an_ack_round_trip_is_measured_in_ms_from_its_own_command():
+    """A board that answers each command 80 ms late: every round trip is at least 80 ms (and far below a
+    second: not µs, not s), and the median the report gives is the middle one."""
+    def late(data):
+        time.sleep(0.08)
+        return ack(data)
+
+    board = Listener("udp", reply=late)
+    act = UdpActuator("127.0.0.1", board.port)
+    try:
+        for _ in range(3):
+            act.send(True, False)
+            for _ in range(30):
+                time.sleep(0.01)
+                act.tick()
+        rtt = sorted(act.ack_rtt_ms)  # the commands' and the keep-alive pings'
+        assert act.acks == len(rtt) >= 3 and act.sent == 3, act.stats()
+        assert all(80.0 <= r < 1000.0 for r in rtt), rtt
+        assert act.stats()["ack_rtt_ms_median"] == rtt[len(rtt) // 2]
+    finally:
+        board.close()
+        act.close()
+
+
 def test_garbage_replies_are_counted_and_acks_still_count():
     replies = iter([b"\xff\xfe\x00", b"ACK x", b"", b"ACK 1\n"])
     board = Listener("udp", reply=lambda d: next(replies, b"ACK 9\n"))
@@ -444,15 +468,29 @@ def test_a_loop_that_keeps_up_misses_no_deadline(program):
     assert report["deadline_misses"] == 0 and report["deadline_miss_fraction"] == 0.0
 
 
-def test_every_package_decided_after_the_next_one_closed_is_a_miss(program):
+def test_every_package_decided_after_the_next_one_closed_is_a_miss(program, tmp_path):
     """Packages closing 10 ms apart and a network that takes 100 ms a step: while it steps one package the
     next closes, so every decided package that has a next one misses its deadline (the next package's
-    close), and only the last has none to miss."""
+    close), and only the last has none to miss. The figures are in ms: each step's close -> decision is at
+    least its 100 ms of sleep, and event -> decision (from the last event in hand) at least that; the package
+    file writes the same wall times as ms from the first arrival."""
     report = LiveLoop(SlowProgram(program, 0.1), PacedSource(12, 0.01), NullActuator(), from_sim(),
-                      packer=BY_COUNT).run()
+                      packer=BY_COUNT, out=tmp_path).run()
     assert report["steps"] >= 2 and report["events_stepped"] == 12 * 500
     assert report["deadline_misses"] == report["steps"] - 1
     assert report["deadline_miss_fraction"] == 1.0
+    close, event = report["latency_close_to_decision_ms"], report["latency_event_to_decision_ms"]
+    assert close["n"] == event["n"] == report["steps"]
+    assert 100.0 <= close["p50"] <= close["p99"] <= close["max"] < 10_000.0, close
+    assert event["p50"] >= close["p50"] and event["max"] >= close["max"], (event, close)
+    with open(tmp_path / "live_packages.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == report["steps"] and float(rows[0]["arrival_ms"]) == 0.0
+    loop = sorted(float(r["done_ms"]) - float(r["close_ms"]) for r in rows)
+    assert loop[0] >= 100.0 - 0.01 and abs(np.percentile(loop, 50) - close["p50"]) < 0.01
+    missed = [r["missed"] == "True" for r in rows]
+    assert sum(missed) == report["deadline_misses"] and all(
+        float(r["done_ms"]) > float(r["deadline_ms"]) for r, m in zip(rows, missed) if m)
 
 
 def test_corrupt_chunks_are_counted_and_skipped(game, program):
@@ -466,6 +504,21 @@ def test_corrupt_chunks_are_counted_and_skipped(game, program):
     report = LiveLoop(program, src, NullActuator(), from_sim()).run()
     assert report["source_stats"]["dropped_events"] == 80
     assert report["source_stats"]["events"] == 4000 and report["events_stepped"] == int((good["p"] == 1).sum())
+
+
+def test_a_network_slower_than_the_stall_limit_is_not_a_stalled_stream(program):
+    """The stall rule counts the time the loop waits on a silent source, not the time it spends stepping:
+    a network that takes 0.3 s a step behind a stall limit of 0.1 s, and a source that delivers at once
+    (then an empty read, then the rest), steps every event and ends when the stream closes."""
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.integers(0, 40_000, 2000))
+    ev = make_events(rng.integers(40, 90, 2000), rng.integers(40, 90, 2000), t, np.ones(2000, int))
+    src = ScriptedSource([ev[:1000], ev[:0], ev[1000:]])
+    report = LiveLoop(SlowProgram(program, 0.3), src, NullActuator(), from_sim(), packer=BY_COUNT,
+                      stall_s=0.1).run()
+    assert report["ended"] == "stream closed", report["ended"]
+    assert report["events_in"] == report["events_stepped"] == 2000
+    assert report["packages_closed"] == 4 == report["steps"] + report["packages_merged"]  # busy: merged
 
 
 def test_ctrl_c_writes_the_report_of_what_ran(game, program, tmp_path):

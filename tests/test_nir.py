@@ -181,6 +181,49 @@ def test_the_snntorch_profile_says_what_snntorch_cannot_hold(tmp_path):
         write_nir(bad, tmp_path / "x.nir", profile="snntorch")
 
 
+PER_STEP_PROBLEMS = {  # what a per-step framework cannot hold -> the words its refusal must use
+    "v_reset": (dict(v_reset=-70.0), "v_reset (-70) != v_rest (-60)"),
+    "i_offset": (dict(i_offset=0.1), "i_offset 0.1 != 0"),
+    "tau_refrac": (dict(tau_refrac=2.0), "tau_refrac 2 ms is 2 step(s)"),
+    "tau_syn": (dict(tau_syn_I=7.0), "tau_syn_E != tau_syn_I"),
+}
+
+
+def _one_layer(model):
+    pops = {"input": Population("input", (4,), SpikeSource()), "out": Population("out", (3,), model)}
+    return Graph(pops, [Projection("input", "out", AllToAll(), "excitatory", 0.5, 1.0)], 1.0, "one")
+
+
+@pytest.mark.parametrize("profile", ["snntorch", "norse"])
+@pytest.mark.parametrize("kind, problem", [("LIF", p) for p in PER_STEP_PROBLEMS] +
+                         [("DeltaLIF", p) for p in PER_STEP_PROBLEMS if p != "tau_syn"])  # no synapse time constant
+def test_each_per_step_profile_refuses_each_thing_its_framework_cannot_hold(tmp_path, profile, problem, kind):
+    """snnTorch and Norse reset to their zero, have no constant current, no refractory period and one synaptic
+    time constant: a population with any one of these is refused by name; without it the same layer writes
+    (and the exact profile writes them all)."""
+    base = dict(cm=0.25, tau_m=10.0, tau_refrac=0.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-50.0)
+    change, words = PER_STEP_PROBLEMS[problem]
+    make = (lambda **k: LIF(**{"tau_syn_E": 4.0, "tau_syn_I": 4.0, **k})) if kind == "LIF" else DeltaLIF
+    clean = _one_layer(make(**base))
+    write_nir(clean, tmp_path / "clean.nir", profile=profile)
+    bad = _one_layer(make(**{**base, **change}))
+    who = {"snntorch": "snnTorch", "norse": "Norse"}[profile]
+    with pytest.raises(NIRError) as e:
+        write_nir(bad, tmp_path / "bad.nir", profile=profile)
+    assert f"'out' cannot be written for {who}" in str(e.value) and words in str(e.value), str(e.value)
+    assert not (tmp_path / "bad.nir").exists()  # refused before anything is written
+    write_nir(bad, tmp_path / "exact.nir", profile="exact")
+
+
+def test_an_unknown_profile_and_tde_in_a_per_step_profile_are_refused(tmp_path):
+    with pytest.raises(NIRError, match="unknown NIR profile 'lava'"):
+        write_nir(lif_graph(), tmp_path / "x.nir", profile="lava")
+    for profile in ("snntorch", "norse"):
+        with pytest.raises(NIRError, match=f"{profile} has no TDE: population.s. tde"):
+            write_nir(small_graph(), tmp_path / "x.nir", profile=profile, extensions=True)
+    assert not (tmp_path / "x.nir").exists()
+
+
 def test_stock_nir_reads_our_extension_file(tmp_path):
     write_nir(small_graph(), tmp_path / "small.nir", extensions=True)
     g = nir.read(tmp_path / "small.nir")  # with nir's own type check

@@ -79,14 +79,16 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return c - h, c + h
 
 
-def pick(rows, per_module: int, seed: int) -> list[str]:
-    """A seeded random sample of up to ``per_module`` mutants of each module (all of a smaller one)."""
+def pick(rows, per_module: int, seed: int, only: tuple[str, ...] = ()) -> list[str]:
+    """A seeded random sample of up to ``per_module`` mutants of each module (all of a smaller one), of the
+    modules whose dotted names start with one of ``only`` (every module when empty)."""
     import random
 
     rng = random.Random(seed)
     by: dict[str, list[str]] = defaultdict(list)
     for module, name, _ in rows:
-        by[module].append(name)
+        if not only or module.startswith(only):
+            by[module].append(name)
     out = []
     for module in sorted(by):
         names = sorted(by[module])
@@ -99,6 +101,8 @@ def main(argv=None) -> int:
     ap.add_argument("--pick", type=int, metavar="N",
                     help="print a seeded sample of N mutant names per module (for `mutmut run NAMES`) and exit")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--only", default="", metavar="PREFIXES",
+                    help="with --pick: only the modules starting with one of these (comma-separated dotted names)")
     ap.add_argument("--mutmut", default=str(Path(sys.executable).with_name("mutmut")))
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/mutants.md"))
     ap.add_argument("--no-diffs", action="store_true", help="leave the survivors' diffs out")
@@ -108,7 +112,7 @@ def main(argv=None) -> int:
         print("no mutants on record: run `make mutants` first", file=sys.stderr)
         return 2
     if args.pick:
-        print(" ".join(pick(rows, args.pick, args.seed)))
+        print(" ".join(pick(rows, args.pick, args.seed, tuple(p for p in args.only.split(",") if p))))
         return 0
     per: dict[str, Counter] = defaultdict(Counter)
     for module, _, status in rows:
