@@ -116,7 +116,9 @@ def add_subcommands(sub) -> None:
                         "from a least-squares track, one strike per approach); the table file keeps its "
                         "strike-region size")
     p.add_argument("--hold-ms", type=float, default=100.0, help="how long the board holds a flipper up (default 100)")
-    p.add_argument("--stall-s", type=float, default=5.0, help="end when the stream is silent this long (default 5)")
+    p.add_argument("--stall-s", type=float, default=5.0,
+                   help="end when the stream is silent this long while the loop waits on it (default 5; "
+                        "stepping the network does not count)")
     p.add_argument("--max-s", type=float, help="end after this much wall time")
     p.add_argument("--episodes", type=int, default=3, help="--events sim: balls to play (default 3)")
     p.add_argument("--out", help="folder for live_report.md/.json and live_packages.csv")

@@ -78,3 +78,23 @@ def test_the_temporary_keeps_the_suffix_and_becomes_the_target(tmp_path):
         np.savez(tmp, x=np.arange(3))
         assert not target.exists()
     assert np.array_equal(np.load(target)["x"], np.arange(3)) and not tmp.exists()
+
+
+def test_a_temporary_of_a_running_writer_is_kept_and_only_the_dead_writers_go(tmp_path):
+    """remove_stale asks whether each temporary's writer still runs (signal 0: nothing is sent): this
+    process's own temporary stays (and this process is not signalled), a finished process's goes, and a
+    file that only looks like a temporary is not touched."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = int(done.stdout)
+    mine = tmp_path / f".table.csv.tmp-{os.getpid()}.csv"
+    gone = tmp_path / "sub" / f".table.csv.tmp-{dead}.csv"
+    other = tmp_path / ".notes.tmp-x"
+    gone.parent.mkdir()
+    for f in (mine, gone, other):
+        f.write_text("partial")
+    assert remove_stale(tmp_path) == [gone]
+    assert mine.exists() and other.exists() and not gone.exists()
+    assert remove_stale(tmp_path / "no such folder") == []

@@ -150,6 +150,7 @@ def test_check_fails_on_any_difference_of_a_target_that_claims_exactness(monkeyp
         code = check.check_targets(snn_graph_load(), ["reference", spec], *ball(), progress=False)
         out = capsys.readouterr().out
         assert code == (1 if exact else 0), (spec, out)
+        assert out.startswith(f"checking reference, {spec} on 'pinball'"), out  # the labels, as given
         assert ("NOT EQUIVALENT" in out) == exact, spec
 
 

@@ -74,3 +74,18 @@ def test_an_event_file_of_the_event_limit_is_read_and_one_more_is_refused(limit,
     path, _ = file_of(101)
     with pytest.raises(GraphError, match="101 events, more than the limit of 100|more than an event file within"):
         read_events(path)
+
+
+def test_a_limit_can_be_set_to_one_and_not_below(monkeypatch):
+    """The command line's --max-neurons N (limits.set_limit): 1 is the smallest limit (a one-neuron
+    population is then taken, two refused), 0 and below are refused with what was given."""
+    from snn_graph import limits
+
+    monkeypatch.setenv("SNN_COMPILE_MAX_NEURONS", "1000")  # so that the test's end restores what was there
+    limits.set_limit("neurons", 1)
+    assert Population("a", (1,), LIF()).size == 1
+    with pytest.raises(GraphError):
+        Population("b", (2,), LIF())
+    for bad in (0, -3):
+        with pytest.raises(ValueError, match=f"a neurons limit must be >= 1, got {bad}"):
+            limits.set_limit("neurons", bad)

@@ -582,6 +582,52 @@ def test_serial_actuator_writes_protocol_lines():
     act.close()
 
 
+def test_a_read_with_nothing_yet_is_an_empty_chunk_of_events():
+    """A source with nothing to give yet yields a chunk of no events that is still an event array
+    (x, y, t, p), stamped with the time it was read."""
+    class Quiet(Source):
+        def _next(self):
+            return None
+
+    before = time.monotonic()
+    chunk = next(Quiet())
+    assert len(chunk.events) == 0 and chunk.events.dtype == make_events([], [], [], []).dtype
+    assert before <= chunk.arrival_s <= time.monotonic()
+
+
+def test_sequence_numbers_wrap_at_32_bits_and_the_pending_acks_stay_bounded():
+    """The wire protocol's seq is a 32-bit counter (2**32 - 1 is followed by 0), and the send times kept
+    for round trips are bounded: a board that never answers does not grow them past 4,096 (the oldest go)."""
+    act = NullActuator()
+    act.seq = 2**32 - 1
+    act.send(True, False)
+    assert act.seq == 0
+    board = Listener("udp")  # takes every command, answers none
+    udp = UdpActuator("127.0.0.1", board.port)
+    try:
+        for _ in range(2100):
+            udp.send(True, True)
+        assert len(udp._sent_at) == 4096 and min(udp._sent_at) == 4200 - 4096
+    finally:
+        board.close()
+        udp.close()
+
+
+def test_each_actuator_spec_becomes_the_actuator_it_names():
+    """serial://PORT?baud=N opens PORT at N baud (115200 when not said), udp:// and tcp:// their own
+    socket kinds at that host and port, each holding the flipper for the hold_ms it was given."""
+    s = make_actuator("serial:///dev/ttyFAKE0?baud=9600", hold_ms=40.0)
+    assert type(s) is SerialActuator and (s.url, s.baud, s.hold_ms) == ("/dev/ttyFAKE0", 9600, 40.0)
+    assert make_actuator("serial:///dev/ttyFAKE0").baud == 115200
+    u, t = make_actuator("udp://127.0.0.1:9", hold_ms=30.0), make_actuator("tcp://127.0.0.1:9", hold_ms=20.0)
+    try:
+        assert type(u) is UdpActuator and (u.host, u.port, u.hold_ms) == ("127.0.0.1", 9, 30.0)
+        assert type(t) is TcpActuator and (t.host, t.port, t.hold_ms) == ("127.0.0.1", 9, 20.0)
+    finally:
+        u.close()
+        t.close()
+
+
 @pytest.mark.parametrize("spec, fix", [("udp://host", "needs a host and a port"), ("ftp://x:1", "unknown actuator"),
                                        ("serial://", "names no serial port"), ("tcp://:80", "host and a port")])
 def test_bad_actuator_spec_is_a_clear_error(spec, fix):

@@ -554,3 +554,15 @@ def test_network_consumes_real_recordings():
     assert ang[-1] - ang[0] == pytest.approx(step * (n_win - 1), abs=3.0)
     # one turn passes every direction: all 8 DS populations take part
     assert all(counts[ds_name(a)] > 0 for a in DIRECTIONS), counts
+
+
+def test_a_region_keeps_exactly_its_pixels_and_scales_them_by_hand():
+    """fit_to_input with a 4 x 6 region at (10, 20) of a 64 x 64 sensor, to an 8 x 8 input: pixels 10..13
+    and 20..25 are kept (the region's far edges 14 and 26 are not), x maps to floor((x - 10) * 8 / 4),
+    y to floor((y - 20) * 8 / 6), and times start at the first event kept, scaled."""
+    xs = [9, 10, 13, 14, 11, 12, 10]
+    ys = [22, 21, 25, 22, 19, 26, 20]
+    ev = make_events(xs, ys, [100, 200, 300, 400, 500, 600, 700], [1, 0, 1, 1, 1, 1, 0])
+    out = fit_to_input(ev, (64, 64), roi=(10, 20, 4, 6), out_size=8, time_scale=2.0)
+    assert out["x"].tolist() == [0, 6, 0] and out["y"].tolist() == [1, 6, 0]
+    assert out["t"].tolist() == [0, 200, 1000] and out["p"].tolist() == [0, 1, 0]

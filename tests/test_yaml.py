@@ -92,6 +92,15 @@ def test_pinball_yaml_equals_the_builder_and_round_trips():
     (lambda t: t.replace("tau_m: 10.0", "tau_m: fast"), "tau_m: fast", "LIF parameter tau_m must be a finite number"),
     (lambda t: t.replace("tau_m: 10.0", "v_init: low"), "v_init: low", "LIF parameter v_init must be a finite number"),
     (lambda t: t.replace("tau_m: 10.0", "v_init: true"), "v_init: true", "LIF parameter v_init must be a finite number"),
+    # the second projection's own line (a list item) for what is missing from it, a flag that is not a flag
+    (lambda t: t.replace("  - pre: layer\n    post: tde", "  - post: tde"), "- post: tde", "projection has no pre"),
+    (lambda t: t.replace("delay: 2.0", "delay: 2.0\n    recurrent: maybe"), "recurrent: maybe",
+     "recurrent must be true or false"),
+    # the network's name, its metadata and a population's params of the wrong kind
+    (lambda t: t.replace("name: small", "name: [small]"), "name: [small]", "the network's name must be text"),
+    (lambda t: t + "metadata: [1, 2]\n", "metadata: [1, 2]", "metadata must be a mapping"),
+    (lambda t: t.replace("    params:\n      tau_m: 10.0\n      cm: 0.25", "    params: 10.0"), "params: 10.0",
+     "params must be a mapping"),
 ])
 def test_bad_input_names_file_line_what_and_fix(tmp_path, change, needle, message):
     text = change(GOOD)
@@ -152,3 +161,13 @@ def test_connector_errors_are_connector_errors():
 
 def test_pinball_yaml_is_shipped_with_the_package():
     assert PINBALL_YAML.exists() and Path(PINBALL_YAML).suffix == ".yaml"
+
+
+def test_metadata_round_trips_and_short_lists_stay_inline():
+    """A graph's metadata is written and read back as it was; shapes and other short lists of numbers are
+    written inline ([8, 8]), as a person writes them."""
+    text = GOOD + "metadata:\n  study: pinball\n  window_ms: [5, 10]\n"
+    g = loads(text)
+    assert g.metadata == {"study": "pinball", "window_ms": [5, 10]}
+    out = dumps(g)
+    assert loads(out).metadata == g.metadata and "shape: [8, 8]" in out and "window_ms: [5, 10]" in out
