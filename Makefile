@@ -75,6 +75,7 @@ bench: $(STAMP)
 # benchmarks/results/mutants.md (docs/mutation.md classes them). numba's JIT is off (it cannot compile
 # mutmut's rewritten functions); the tests may write into mutants/, mutmut's copy of the project.
 MUTANT_ENV := NUMBA_DISABLE_JIT=1 OMP_NUM_THREADS=1 SNN_COMPILE_ALLOW_CHECKOUT_WRITES=1
+MUTANTS_OUT ?= benchmarks/results/mutants.md  # the ONLY=... run of docs/mutation.md wrote mutants_live_board_loaders.md
 mutants: $(STAMP)
 	$(PY) -m pip install --quiet -r requirements-mutants.txt
 	rm -rf mutants
@@ -85,7 +86,7 @@ ifdef SAMPLE
 else
 	$(MUTANT_ENV) $(VENV)/bin/mutmut run --max-children 2
 endif
-	$(PY) tools/mutation_report.py --out benchmarks/results/mutants.md
+	$(PY) tools/mutation_report.py --out $(MUTANTS_OUT)
 	[ ! -L shared ] || rm shared
 
 clean:
