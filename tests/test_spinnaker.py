@@ -193,7 +193,7 @@ def test_every_model_is_structurally_the_ir_on_the_board_with_its_weights_in_pyn
     report = map_deployment(tmp_path / "dep")
     assert_structurally_equal(g, report, shifts_from_report(report, g))
     delta = {p["label"]: p for p in report["projections"]}[projection_labels(g)[0]]
-    assert np.all(delta["connections"][:, 2] < 0.2)  # 0.4 mV on a 12 ms / 0.3 nF neuron is ~0.01 nA ms
+    assert np.all(delta["connections"][:, 2] < 0.2)  # 0.4 mV on a 12 ms / 0.3 nF neuron: 0.125 nA ms
 
 
 def test_translation_table_names_real_pynn_cells_and_receptors():
