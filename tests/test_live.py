@@ -31,7 +31,7 @@ from closed_loop.live_sources import open_source
 from events.live import Chunk, FileSource, NetworkSource, Source
 from events.packaging import AECP
 from snn_graph.errors import InputError
-from snn_graph.program import make_events
+from snn_graph.program import EVENT_DTYPE, make_events
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
@@ -591,7 +591,7 @@ def test_a_read_with_nothing_yet_is_an_empty_chunk_of_events():
 
     before = time.monotonic()
     chunk = next(Quiet())
-    assert len(chunk.events) == 0 and chunk.events.dtype == make_events([], [], [], []).dtype
+    assert len(chunk.events) == 0 and chunk.events.dtype == EVENT_DTYPE
     assert before <= chunk.arrival_s <= time.monotonic()
 
 

@@ -22,18 +22,17 @@ from snn_compile.cli import main as cli
 from snn_graph import GraphError
 
 ROOT = Path(__file__).resolve().parents[1]
-SPYNNAKER_CLASS = {"SpikeSource": "SpikeSourceArray", "LIF": "IFCurrExpBase", "TDE": "IFCurrExpSEMDBase"}
-#: What sPyNNaker calls each IR receptor, written from its synapse types (SynapseTypeExponential:
-#: excitatory, inhibitory; SynapseTypeSEMD: excitatory, excitatory2, inhibitory), not from our table.
-SPYNNAKER_RECEPTORS = {"LIF": {"excitatory": "excitatory", "inhibitory": "inhibitory"},
+SPYNNAKER_CLASS = {"SpikeSource": "SpikeSourceArray", "LIF": "IFCurrExpBase", "TDE": "IFCurrExpSEMDBase",
+                   "DeltaLIF": "IFCurrDelta", "AlphaLIF": "IFCurrAlpha", "CondLIF": "IFCondExpBase",
+                   "Izhikevich": "IzkCurrExpBase"}
+#: What sPyNNaker calls each IR receptor, written from its synapse types (SynapseTypeExponential, and the
+#: delta, alpha and conductance ones: excitatory, inhibitory; SynapseTypeSEMD: excitatory, excitatory2,
+#: inhibitory), not from our table.
+_TWO = {"excitatory": "excitatory", "inhibitory": "inhibitory"}
+SPYNNAKER_RECEPTORS = {"LIF": _TWO, "DeltaLIF": _TWO, "AlphaLIF": _TWO, "CondLIF": _TWO, "Izhikevich": _TWO,
                        "TDE": {"facilitation": "excitatory", "trigger": "excitatory2", "inhibitory": "inhibitory"}}
-SPYNNAKER_TARGETS = {"LIF": ["excitatory", "inhibitory"], "TDE": ["excitatory", "excitatory2", "inhibitory"]}
-#: The other models' cells: sPyNNaker's class names, the synapse types' receptors, the state variables
-SPYNNAKER_CLASS.update({"DeltaLIF": "IFCurrDelta", "AlphaLIF": "IFCurrAlpha", "CondLIF": "IFCondExpBase",
-                        "Izhikevich": "IzkCurrExpBase"})
-for _kind in ("DeltaLIF", "AlphaLIF", "CondLIF", "Izhikevich"):
-    SPYNNAKER_RECEPTORS[_kind] = SPYNNAKER_RECEPTORS["LIF"]
-    SPYNNAKER_TARGETS[_kind] = SPYNNAKER_TARGETS["LIF"]
+SPYNNAKER_TARGETS = {kind: list(r.values()) for kind, r in SPYNNAKER_RECEPTORS.items()}
+#: the state variables sPyNNaker starts from, by the IR's names for their initial values
 SPYNNAKER_STATE = {"v_init": "v", "u_init": "u"}
 
 
