@@ -78,7 +78,8 @@ def source_spikes(events: np.ndarray, pop: Population, dt: float) -> tuple[np.nd
         # one compiled pass; it stops at the first event that is not fine (outside the population, or
         # before t = 0), and the plain path below then says what is wrong with it
         steps, idx, bad = _spike_keys(events["x"], events["y"], events["t"], events["p"], _POLARITY_CODE[pol], w, h,
-                                      whole, int(dt_us) if whole else 1, dt_us, pop.size)
+                                      whole, int(dt_us) if whole else 1, dt_us, pop.size,
+                                      np.empty(len(events), np.int64), np.empty(len(events), np.int64))
         if bad < 0:
             return steps, idx
     events = check_events(events, f"input of {pop.name!r}")
@@ -122,34 +123,92 @@ def _integer_fields(dtype: np.dtype) -> bool:
     return all(f in names and dtype[f].shape == () and dtype[f].kind in "iu" for f in ("x", "y", "t", "p"))
 
 
-def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size):
-    """(steps, neurons) of integer-typed events, sorted by step then neuron, each pair once: the sorted
-    unique keys ``step * size + neuron``, in one pass. ``bad`` >= 0 when event ``bad`` has a negative time
-    or (kept by the polarity) lies outside the population."""
-    key = np.empty(len(t), np.int64)
+def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size, steps, neurons):
+    """(steps, neurons) of integer-typed events, sorted by step then neuron, each pair once, in one pass.
+    ``bad`` >= 0 when event ``bad`` has a negative time or (kept by the polarity) lies outside the
+    population.
+
+    Events in time order (a camera's, a file's, make_events') are deduplicated as they come, each neuron
+    stamped with the last step it was seen in, and each step's few distinct neurons put in order on their
+    own: no sort of the whole stream. Input out of time order falls back to the sorted unique keys
+    ``step * size + neuron`` of every event (a radix sort). ``steps`` and ``neurons`` hold len(t) each:
+    numpy's memory, which comes in huge pages (numba's does not, and first touching it costs more than
+    the pass itself on a stream of millions of events)."""
+    seen = np.full(size, -1, np.int64)  # per neuron, the last step it spiked in (while in time order)
     n = 0
-    for k in range(len(t)):
-        if t[k] < 0:
-            return key[:0], key[:0], k
+    in_order = True
+    last = np.int64(0)
+    step = np.int64(0)
+    t_lo = np.int64(0)  # the times of the last step computed, t_lo <= t < t_hi (whole-µs steps)
+    t_hi = np.int64(-1)
+    both = (pol == 0) | (pol == 3)
+    on_offset = h * w if pol == 3 else 0
+    for k in range(len(t)):  # branch-free where the input decides (polarity, repeats): a sensor's are random
+        tk = t[k]
         on = p[k] > 0
-        if (pol == 1 and not on) or (pol == 2 and on):
-            continue
+        keep = both | ((pol == 1) == on)
         xk, yk = np.int64(x[k]), np.int64(y[k])
-        if xk < 0 or xk >= w or yk < 0 or yk >= h:
-            return key[:0], key[:0], k
-        step = np.int64(t[k]) // dt_int if whole else np.int64(np.floor(t[k] / dt_us))
-        idx = yk * w + xk
-        if pol == 3 and on:
-            idx += h * w
-        key[n] = step * size + idx
-        n += 1
-    key = sorted_unique(key[:n])
-    steps = np.empty(key.shape[0], np.int64)
-    neurons = np.empty(key.shape[0], np.int64)
-    for k in range(key.shape[0]):
-        steps[k] = key[k] // size
-        neurons[k] = key[k] - steps[k] * size
-    return steps, neurons, -1
+        if (tk < 0) | (keep & ((xk < 0) | (xk >= w) | (yk < 0) | (yk >= h))):
+            return steps[:0], neurons[:0], k
+        if not whole:
+            step = np.int64(np.floor(tk / dt_us))
+        elif tk < t_lo or tk >= t_hi:  # a new step: one division per step, not per event
+            step = np.int64(tk) // dt_int
+            t_lo = step * dt_int
+            t_hi = t_lo + dt_int
+        if step < last:  # out of time order (rare): every event's key, sorted below
+            in_order = False
+            break
+        idx = yk * w + xk + on_offset * on
+        old = seen[idx]
+        fresh = keep & (old != step)
+        seen[idx] = max(old, step * keep - (not keep))  # step if kept (a step is never below -1)
+        last = max(last, step * keep)
+        steps[n] = step
+        neurons[n] = idx
+        n += fresh
+    if not in_order:
+        n = 0
+        for k in range(len(t)):
+            on = p[k] > 0
+            if both | ((pol == 1) == on):
+                if t[k] < 0 or x[k] < 0 or x[k] >= w or y[k] < 0 or y[k] >= h:
+                    return steps[:0], neurons[:0], k
+                steps[n] = np.int64(t[k]) // dt_int if whole else np.int64(np.floor(t[k] / dt_us))
+                neurons[n] = np.int64(y[k]) * w + np.int64(x[k]) + on_offset * on
+                n += 1
+            elif t[k] < 0:
+                return steps[:0], neurons[:0], k
+    if not in_order:  # the sorted unique keys step * size + neuron
+        key = sorted_unique(steps[:n] * size + neurons[:n])
+        n = key.shape[0]
+        for k in range(n):
+            steps[k] = key[k] // size
+            neurons[k] = key[k] - steps[k] * size
+    else:  # each step's neurons are distinct and in arrival order: put them in ascending order
+        mark = np.zeros(-(-size // 8) * 8, np.uint8)
+        words = mark.view(np.uint64)
+        ordered = np.empty(mark.shape[0] + 8, np.int64)
+        a = 0
+        while a < n:
+            b = a + 1
+            while b < n and steps[b] == steps[a]:
+                b += 1
+            if (b - a) * 512 > size:  # many: mark them and read the marks back in order, 8 at a time
+                for k in range(a, b):
+                    mark[neurons[k]] = 1
+                k = 0
+                for wd in range(words.shape[0]):
+                    if words[wd] != 0:
+                        for i in range(wd * 8, wd * 8 + 8):  # branch-free: a dense step's marks are random
+                            ordered[k] = i
+                            k += mark[i]
+                        words[wd] = 0
+                neurons[a:b] = ordered[:b - a]
+            elif b - a > 1:
+                neurons[a:b].sort()
+            a = b
+    return steps[:n], neurons[:n], -1
 
 
 try:

@@ -170,6 +170,51 @@ def test_all_to_all_blocks_sum_as_the_reference_does():
     assert len(want.times("out")) > 10 and len(want.times("alone")) > 3
 
 
+def test_identical_rows_are_delivered_from_a_table_of_running_sums():
+    """A block whose rows are all the same (a DS population into the angle readout) is delivered one
+    table row per step: what k spikes add, summed one spike after another. The table's rows equal a
+    running float sum made here by hand (k * w differs from it, so the shortcut would show); a block
+    with rows that differ (FromList factors) keeps adding row by row. Both, with 40 source neurons
+    firing together in a step, spike as the reference does."""
+    from snn_graph import AllToAll, FromList
+
+    lif = LIF(**{**LIF_PARAMS, "tau_syn_E": 7.0})
+    n_pre = 40
+    rows = [[i, j, 1.0 + 0.01 * i] for i in range(n_pre) for j in range(3)]  # each pre's own row
+
+    def graph(w):
+        pops = {"a": Population("a", (n_pre,), SpikeSource()), "same": Population("same", (3,), lif),
+                "differ": Population("differ", (3,), lif)}
+        return Graph(pops, [Projection("a", "same", AllToAll(), "excitatory", w, 1.0),
+                            Projection("a", "differ", FromList(connections=tuple(map(tuple, rows))), "excitatory",
+                                       w, 1.0)])
+
+    def burst(counts):  # counts[k] source neurons together in step 5 + 60 k
+        return {"a": events_at([(5 + 60 * k, x) for k, c in enumerate(counts) for x in range(c)], width=n_pre)}
+
+    # the weight (bisected on the reference) at which 30 spikes in one step fire "same" and 29 do not
+    lo, hi = 0.0, 0.7  # not a power of two: k * w then rounds
+    for _ in range(30):
+        w = (lo + hi) / 2
+        lo, hi = (lo, w) if len(ReferenceProgram(graph(w)).run(burst([30]), 60).times("same")) else (w, hi)
+    w = hi
+    prog = engine(graph(w))
+    net = prog.net
+    assert [tuple(b) for b in net.r_block] == [(0, 3), (0, 3)]
+    assert net.r_table_off[0] >= 0 and net.r_table_off[1] == -1
+    table = net.sums[net.r_table_off[0]:net.r_table_off[0] + (n_pre + 1) * 3].reshape(n_pre + 1, 3)
+    acc = 0.0
+    for k in range(n_pre + 1):
+        assert (table[k] == acc).all(), k
+        acc += w
+    assert any(float(table[k, 0]) != k * w for k in range(n_pre + 1))
+    counts = [40, 29, 30, 10, 31, 29]
+    want, got = same_as_reference(graph(w), burst(counts), 60 * len(counts))
+    fired = sorted({int(t) // 60 for t in want.times("same")})
+    assert fired == [0, 2, 4]  # the steps of 40, 30 and 31 spikes, not those of 29: the count decides
+    assert len(want.times("differ")) > 3
+
+
 def test_a_reset_forgets_parked_states_and_wakes_only_what_moves():
     """A reset rewrites nothing per neuron: it starts a new epoch, and a neuron woken after it
     starts from v_init, not from the state it was parked in before. Neurons whose first update

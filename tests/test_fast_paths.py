@@ -106,6 +106,29 @@ def test_compiled_spike_keys_match_the_numpy_path(monkeypatch, polarity, shape, 
         assert a.dtype == b.dtype and (a == b).all()
 
 
+@pytest.mark.parametrize("order", ["in time", "reversed", "one event late"])
+@pytest.mark.parametrize("n_events", [400, 4000, 200_000])
+def test_compiled_spike_keys_match_numpy_in_and_out_of_time_order(monkeypatch, order, n_events):
+    """The compiled pass deduplicates events in time order as they come and orders each step on its own
+    (by sorting a sparse step, by marks for a dense one); out of time order it sorts every key. Each way
+    gives numpy's sorted unique (step, neuron) pairs."""
+    rng = np.random.default_rng(n_events)
+    pop = Population("in", (64, 64), SpikeSource(polarity="positive"))
+    ev = make_events(rng.integers(0, 64, n_events), rng.integers(0, 64, n_events),
+                     rng.integers(0, 50_000, n_events), rng.integers(0, 2, n_events))
+    if order == "reversed":
+        ev = ev[::-1].copy()
+    elif order == "one event late":
+        k = n_events // 2
+        ev[[k, k + n_events // 4]] = ev[[k + n_events // 4, k]]
+    fast = program.source_spikes(ev, pop, 1.0)
+    monkeypatch.setattr(program, "_spike_keys", None)
+    slow = program.source_spikes(ev, pop, 1.0)
+    assert len(fast[0]) > n_events // 4
+    for a, b in zip(fast, slow):
+        assert a.dtype == b.dtype and (a == b).all()
+
+
 def test_an_event_outside_the_source_is_named_by_both_paths(monkeypatch):
     pop = Population("in", (16, 16), SpikeSource())
     ev = make_events([1, 3, 40], [2, 2, 3], [0, 5, 9], [1, 0, 1])
@@ -133,7 +156,8 @@ def test_split_by_population_keeps_each_populations_order():
     gidx = rng.integers(0, 60, 400)
     order = np.lexsort((gidx, times))
     times, gidx = times[order], gidx[order]
-    t, i, cuts = split_by_population(times, gidx, np.repeat(np.arange(4), np.diff(pop_off)), pop_off)
+    t, i, cuts = split_by_population(times, gidx, np.repeat(np.arange(4), np.diff(pop_off)), pop_off,
+                                     np.empty(450, np.int64), np.empty(450, np.int64))
     for k in range(4):
         sel = (gidx >= pop_off[k]) & (gidx < pop_off[k + 1])
         assert (t[cuts[k]:cuts[k + 1]] == times[sel]).all()

@@ -148,6 +148,36 @@ class Network:
         self.syn_post = np.concatenate(posts) if posts else np.zeros(0, np.int64)
         self.syn_w = (np.concatenate(weights) if weights else np.zeros(0)).astype(self.dtype)
         self.max_delay = max(delay, default=1)
+        tables = [_sums_table(ip, w.astype(self.dtype), nb) for ip, w, (_, nb) in zip(indptrs, weights, block)]
+        self.r_table_off = np.full(len(tables), -1, np.int64)
+        n_tab = 0
+        for q, tab in enumerate(tables):
+            if tab is not None:
+                self.r_table_off[q] = n_tab
+                n_tab += tab.size
+        self.sums = np.concatenate([t.ravel() for t in tables if t is not None] + [np.zeros(0, self.dtype)])
+
+
+#: entries one route's table of running sums may hold (a DS population into the angle readout: 463 x 36)
+SUMS_TABLE_MAX = 1 << 20
+
+
+def _sums_table(indptr: np.ndarray, weights: np.ndarray, nb: int):
+    """For an all-to-all block whose rows are all the same, bit for bit (a DS population's row into the
+    angle readout depends on its direction only): row k of the table is what k spikes add to each post,
+    summed one spike after another in the state's dtype, as the delivery would (k * w rounds otherwise).
+    The delivery then reads one row per step instead of adding every spike's row. None for other routes."""
+    n_rows = int(np.count_nonzero(np.diff(indptr)))
+    if nb == 0 or n_rows < 2 or (n_rows + 1) * nb > SUMS_TABLE_MAX:
+        return None
+    rows = weights.reshape(n_rows, nb)
+    bits = rows.view(np.int64 if rows.dtype.itemsize == 8 else np.int32)
+    if not (bits == bits[0]).all():
+        return None
+    table = np.zeros((n_rows + 1, nb), weights.dtype)
+    for k in range(n_rows):
+        table[k + 1] = table[k] + rows[0]  # one IEEE addition per element, in the dtype: the delivery's own
+    return table
 
 
 def _block(indptr: np.ndarray, post: np.ndarray) -> tuple[int, int]:
@@ -204,22 +234,31 @@ class Stream:
     def advance(self, t0: int, n_steps: int, src_steps: np.ndarray, src_idx: np.ndarray):
         """Steps t0 .. t0 + n_steps - 1; source spikes as (step, global index) sorted by step then index.
         Returns the spikes of every population as (step, global index), sorted the same way."""
-        return _advance(t0, n_steps, src_steps, src_idx, *self._args())
+        return _advance(t0, n_steps, src_steps, src_idx, *_outputs(len(src_idx), 2), *self._args())
 
     def advance_split(self, t0: int, n_steps: int, src_steps: np.ndarray, src_idx: np.ndarray):
         """``advance`` and then ``split_by_population`` in one compiled call (a closed loop's package)."""
-        return _advance_split(t0, n_steps, src_steps, src_idx, *self._args())
+        return _advance_split(t0, n_steps, src_steps, src_idx, *_outputs(len(src_idx), 4), *self._args())
 
     def _args(self):
         n = self.net
         return (n.pop_off, n.pop_of, n.kind, n.const, n.T_refract, n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay,
-                n.r_indptr_off, n.r_syn_off, n.r_shared, n.r_block, n.indptr, n.syn_post, n.syn_w, self.tmp,
+                n.r_indptr_off, n.r_syn_off, n.r_shared, n.r_block, n.r_table_off, n.sums, n.indptr, n.syn_post,
+                n.syn_w, self.tmp,
                 self.touched, self.touch, self.ring, self.bounds, self.spk, self.work, self.slot_flags, self.flagged,
                 *self._state())
 
     @property
     def active(self) -> int:
         return int(self.n_act.sum())
+
+
+def _outputs(n_src: int, n: int) -> list[np.ndarray]:
+    """``n`` int64 buffers for a call's spikes, sized for its source spikes and as many more again
+    (plus 1,024), which the call grows if it must. numpy's memory: it comes in huge pages, and first
+    touching numba's costs more than the stepping on an input of millions of events."""
+    cap = 1024 + 2 * n_src
+    return [np.empty(cap, np.int64) for _ in range(n)]
 
 
 def _activate(j, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
@@ -400,18 +439,15 @@ def _insertion_sort(a, n):
         a[j + 1] = x
 
 
-def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_refract,
+def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, pop_off, pop_of, kind, const, T_refract,
              r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
-             r_block, indptr, syn_post, syn_w,
+             r_block, r_table_off, sums, indptr, syn_post, syn_w,
              tmp, touched, touch, ring, bounds, spk, work, flags, flagged,
              store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
     L = ring.shape[0]
     P = pop_off.shape[0] - 1
     n_routes = r_pre_pop.shape[0]
     words = flags.view(np.uint64)
-    cap = 1024 + 4 * src_idx.shape[0]
-    out_t = np.empty(cap, np.int64)
-    out_i = np.empty(cap, np.int64)
     n_out = 0
     q_src = 0
     for k in range(n_steps):
@@ -433,6 +469,25 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
             so = r_syn_off[q]
             pre0 = pop_off[p]
             shared = r_shared[q]
+            if r_table_off[q] >= 0:
+                # identical rows: the table's row for this step's number of spiking rows, at once
+                j0 = post0 + r_block[q, 0]
+                nb = r_block[q, 1]
+                hits = 0
+                for u in range(a, b):
+                    i = ring[rs, u] - pre0
+                    hits += indptr[io + i + 1] > indptr[io + i]
+                if hits == 0:
+                    continue
+                work[1] += hits * nb
+                row = r_table_off[q] + hits * nb
+                for e in range(nb):
+                    x = slot_of[j0 + e]
+                    if x < 0:
+                        x = _activate(j0 + e, pop_of, pop_off, store, stamp, init, slot, slot_refract,
+                                      slot_neuron, slot_of, n_act)
+                    inp[np.uint64(x)] += sums[row + e]
+                continue
             if r_block[q, 1] > 0:
                 # an all-to-all block: each spike's row added over the posts' range at once (vectorised),
                 # summed apart from the other routes and then added, as a shared receptor's routes are
@@ -583,16 +638,20 @@ def _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, kind, const, T_re
     return out_t[:n_out], out_i[:n_out]
 
 
-def _advance_split(t0, n_steps, src_steps, src_idx, pop_off, pop_of, *rest):
-    times, gidx = _advance(t0, n_steps, src_steps, src_idx, pop_off, pop_of, *rest)
-    return split_by_population(times, gidx, pop_of, pop_off)
+def _advance_split(t0, n_steps, src_steps, src_idx, out_t, out_i, t_out, i_out, pop_off, pop_of, *rest):
+    times, gidx = _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, pop_off, pop_of, *rest)
+    if t_out.shape[0] < gidx.shape[0]:
+        t_out = np.empty(gidx.shape[0], np.int64)
+        i_out = np.empty(gidx.shape[0], np.int64)
+    return split_by_population(times, gidx, pop_of, pop_off, t_out, i_out)
 
 
-def split_by_population(times, gidx, pop_of, pop_off):
+def split_by_population(times, gidx, pop_of, pop_off, t_out, i_out):
     """Spikes (step, global index), sorted by step then index, split by population: the steps
     and local indices grouped by population (each group still sorted), and the cuts between
     the groups (a counting sort; ``pop_of``: each global index's population, ``pop_off``: the
-    populations' first global indices)."""
+    populations' first global indices). Written into ``t_out`` and ``i_out`` (at least as long as
+    ``gidx``), whose first len(gidx) entries are returned."""
     n_pop = pop_off.shape[0] - 1
     cuts = np.zeros(n_pop + 1, np.int64)
     for k in range(gidx.shape[0]):
@@ -600,14 +659,12 @@ def split_by_population(times, gidx, pop_of, pop_off):
     for p in range(n_pop):
         cuts[p + 1] += cuts[p]
     pos = cuts[:-1].copy()
-    t_out = np.empty(gidx.shape[0], np.int64)
-    i_out = np.empty(gidx.shape[0], np.int64)
     for k in range(gidx.shape[0]):
         p = pop_of[gidx[k]]
         t_out[pos[p]] = times[k]
         i_out[pos[p]] = gidx[k] - pop_off[p]
         pos[p] += 1
-    return t_out, i_out, cuts
+    return t_out[:gidx.shape[0]], i_out[:gidx.shape[0]], cuts
 
 
 if njit is not None:

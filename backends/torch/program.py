@@ -339,7 +339,9 @@ class TorchProgram(Program):
 
     def _engine_recording(self, times, gidx, n_steps):
         net = self.net
-        return self._split_recording(*engine.split_by_population(times, gidx, net.pop_of, net.pop_off), n_steps)
+        t_out, i_out = engine._outputs(len(gidx), 2)
+        return self._split_recording(*engine.split_by_population(times, gidx, net.pop_of, net.pop_off, t_out, i_out),
+                                     n_steps)
 
     def _split_recording(self, t_out, i_out, cuts, n_steps):
         c = cuts.tolist()  # Python ints slice faster than numpy's
