@@ -29,6 +29,18 @@ network latency and the time already spent on this package (the loop knows
 how late it is); ``horizon="paper"`` leaves the last out (the paper's
 constant horizon, and decisions that do not depend on this machine's speed).
 
+Under load (``grow``), a package's count grows, always to ``n0 * 2**k`` (n0 the packer's own count,
+k <= ``max_growth_log2``). At the first chunk the count is the smallest whose window, at that chunk's rate
+of packaged events, lasts ``headroom`` times what a step of that many events costs by the model a + b n
+(measured on the warm network before the stream starts, packages of n0 and 16 n0 events), and
+``headroom`` times the chunk's own span. After each step
+whose work (from the loop taking its chunk, or finishing the step before, to the decision), or the gap
+between the last two chunks (no package is decided before its chunk is in hand), was longer than its
+window / ``headroom``, the count becomes the smallest at or above the step's
+events times that excess; after a step that took less than a quarter of it, the count halves (not below
+n0). Every package still closes by count or ``dt_max`` and every event is stepped; each record keeps the
+count it closed at, and the report says how far packages grew.
+
 The stream ending, stalling for ``stall_s`` (no new events for that long while
 the loop waits on the source: the time it spends stepping is not the stream's
 silence), a wall-time limit ``max_s``, or Ctrl-C end the run; every one of them
@@ -39,8 +51,10 @@ from __future__ import annotations
 
 import bisect
 import csv
+import dataclasses
 import json
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -74,6 +88,7 @@ class PackageRecord:
     seen: bool
     close_index: int = -1  # the last of its packages in the order they closed
     deadline_s: float | None = None
+    n_evt: int | None = None  # the count its packages closed at (None: packaging without one)
 
     @property
     def latency_ms(self) -> float:
@@ -114,7 +129,8 @@ class LiveLoop:
     def __init__(self, program, source, actuator, table, packer=None, behind: str = "merge",
                  stall_s: float = 5.0, max_s: float | None = None, latency_ms: float | None = None,
                  horizon: str = "measured", out=None, progress: bool = False, phi_source: str = "readout",
-                 track_n: int = 4, rearm_px: float = 0.0):
+                 track_n: int = 4, rearm_px: float = 0.0, grow: bool = False, headroom: float = 2.0,
+                 max_growth_log2: int = 6):
         if behind not in BEHIND:
             raise ValueError(f"behind must be one of {BEHIND}, got {behind!r}")
         if horizon not in HORIZONS:
@@ -132,9 +148,72 @@ class LiveLoop:
         self.records: list[PackageRecord] = []
         self.closes: list[float] = []   # wall time every package closed (merged or not)
         self.dropped_packages = 0
+        n0 = getattr(self.packer, "n_evt", None)
+        self.grow = bool(grow) and n0 is not None
+        if self.grow and (headroom <= 0 or max_growth_log2 < 0):
+            raise ValueError(f"grow needs headroom > 0 and max_growth_log2 >= 0, got {headroom}, {max_growth_log2}")
+        self.headroom, self.max_growth_log2 = float(headroom), int(max_growth_log2)
+        self.cost_a = self.cost_b = 0.0  # a step of n events costs a + b n seconds (measured by warm_up)
+        self._count = n0
+        self._gap = 0.0  # s between the last two chunks with events
 
     # ------------------------------------------------------------------
+    def warm_up(self) -> None:
+        """Step the network, the decoder and the policy on two made-up packages (n0 and 16 n0 random ON
+        events over one window) before the stream starts, so the first real package does not pay for
+        caches and compiled code; with ``grow``, their costs give the model a + b n. Nothing is sent and
+        the loop starts from a fresh state afterwards."""
+        n0 = getattr(self.packer, "n_evt", None) or 500
+        h, w = self.table.input_size, self.table.input_size
+        rng = np.random.default_rng(0)
+        from snn_graph.program import make_events
+
+        costs = []
+        for n in (n0, n0, 16 * n0):  # the first call warms the caches; the other two are timed
+            self.program.reset()
+            self.decoder.reset()
+            self.policy.reset()
+            ev = make_events(rng.integers(0, w, n), rng.integers(0, h, n), np.sort(rng.integers(0, 1000, n)),
+                             np.ones(n, np.int64))
+            t0 = time.monotonic()
+            rec = self.program.step(retime(ev, 0, 1000, self.program.t, 1, self.program.dt), self.program.dt)
+            state = self.decoder.decode(rec, 0.0, 0.001)
+            self.policy.act(state, 0.001, horizon_s=0.001 + self.latency_s)
+            costs.append((n, time.monotonic() - t0))
+        (n1, c1), (n2, c2) = costs[1:]
+        self.cost_b = max((c2 - c1) / (n2 - n1), 0.0)
+        self.cost_a = max(c1 - self.cost_b * n1, 0.0)
+
+    def _power_count(self, n: float) -> int:
+        """The smallest n0 * 2**k at or above ``n`` (k at most max_growth_log2)."""
+        n0 = self.packer.n_evt
+        for k in range(self.max_growth_log2 + 1):
+            if (n0 << k) >= n:
+                return n0 << k
+        return n0 << self.max_growth_log2
+
+    def _first_count(self, rate_per_s: float, span_s: float) -> int:
+        """The count for the first chunk's rate of packaged events, by the warm-up's cost model, and no
+        shorter than the chunk's own span (the next chunk is not in hand before then)."""
+        n0 = self.packer.n_evt
+        for k in range(self.max_growth_log2 + 1):
+            if (n0 << k) >= self.headroom * max(self.cost_a + self.cost_b * (n0 << k), span_s) * rate_per_s:
+                return n0 << k
+        return n0 << self.max_growth_log2
+
+    def _next_count(self, current: int, n_events: int, cost_s: float, window_s: float) -> int:
+        """The count after a step of ``n_events`` over a ``window_s`` window that cost ``cost_s``."""
+        if n_events <= 0 or window_s <= 0:
+            return current
+        excess = cost_s * self.headroom / window_s
+        if excess > 1.0:
+            return max(current, self._power_count(n_events * excess))
+        if excess < 0.25:
+            return max(self.packer.n_evt, current // 2)
+        return current
+
     def run(self) -> dict:
+        self.warm_up()
         self.program.reset()
         self.decoder.reset()
         self.policy.reset()
@@ -142,6 +221,7 @@ class LiveLoop:
         packager = None
         arrivals_t, arrivals_w = [], []   # newest event time (µs) of each chunk and its arrival
         newest_t = newest_w = None
+        counted = False
         last_data = t_start = time.monotonic()
         busy = 0.0  # s spent stepping since the last data: the loop's own work, not the stream's silence
         ended = "stream closed"
@@ -157,6 +237,9 @@ class LiveLoop:
                 except StopIteration:
                     break
                 now = chunk.arrival_s
+                self._t_work = time.monotonic()  # the loop's work on this chunk starts (crop, packaging, steps)
+                if len(chunk.events):  # no package can be decided before the chunk that closes it is in hand
+                    self._gap = now - last_data
                 ev = self.table.to_input(chunk.events) if len(chunk.events) else chunk.events
                 if len(chunk.events):
                     last_data, busy = now, 0.0
@@ -166,8 +249,16 @@ class LiveLoop:
                     arrivals_t.append(newest_t)
                     arrivals_w.append(now)
                 self.actuator.tick()
+                if self.grow and len(ev) > 1 and packager is not None and not self.records and not counted:
+                    counted = True  # the first chunk's rate sets the first count
+                    on = int(np.count_nonzero(ev["p"] == 1)) if self.packer.positive_only else len(ev)
+                    span_us = max(int(ev["t"][-1]) - int(ev["t"][0]), 1)
+                    packager.packer = dataclasses.replace(
+                        self.packer, n_evt=self._first_count(on / span_us * 1e6 * rate, span_us / 1e6 / rate))
+                self._packager = packager
                 if packager is not None:
                     cam_now = newest_t + int((time.monotonic() - newest_w) * 1e6 * rate)
+                    self._count = getattr(packager.packer, "n_evt", None)  # what closes in this feed closes at
                     closed = packager.feed(ev, cam_now) if len(ev) or cam_now > newest_t else []
                     if closed:
                         t_busy = time.monotonic()
@@ -232,9 +323,15 @@ class LiveLoop:
         if left or right:
             self.actuator.send(left, right)
             sent = time.monotonic()
+        if self.grow:  # the count follows what this step cost against its window
+            packer = self._packager.packer
+            n = self._next_count(packer.n_evt, len(pk), max(done - self._t_work, self._gap), dur_s / rate)
+            self._t_work = done  # a chunk's next package is charged from here
+            if n != packer.n_evt:
+                self._packager.packer = dataclasses.replace(packer, n_evt=n)
         self.records.append(PackageRecord(len(self.records), pk.t_start_us, pk.t_end_us, len(pk), len(closed),
                                           arrival, self.closes[-1], done, sent, left, right, state is not None,
-                                          len(self.closes) - 1))
+                                          len(self.closes) - 1, n_evt=self._count))
         # forget arrivals the next packages can no longer need
         k = bisect.bisect_left(arrivals_t, pk.t_start_us)
         if k > 256:
@@ -256,6 +353,7 @@ class LiveLoop:
             "source": getattr(self.source, "name", "source"), "packaging": type(self.packer).__name__,
             "behind_policy": self.behind,
             "packages_closed": len(self.closes), "steps": len(recs),
+            "package_growth": self._growth(),
             "packages_merged": merged if self.behind == "merge" else 0,
             "packages_dropped": self.dropped_packages,
             "deadline_misses": missed, "deadline_miss_fraction": missed / len(with_deadline) if with_deadline else 0.0,
@@ -269,6 +367,13 @@ class LiveLoop:
             **stats, "source_stats": src, "game": self.source.game_metrics() if hasattr(self.source, "game_metrics")
             else None,
         }
+
+    def _growth(self) -> dict:
+        """How far packages grew under load: the steps stepped at each count, and the cost model."""
+        counts = Counter(r.n_evt for r in self.records if r.n_evt is not None)
+        return {"enabled": self.grow, "n_evt": getattr(self.packer, "n_evt", None),
+                "n_evt_max": max(counts, default=None), "steps_by_n_evt": {str(k): v for k, v in sorted(counts.items())},
+                "step_cost_ms": {"fixed": self.cost_a * 1000.0, "per_1000_events": self.cost_b * 1e6}}
 
     def write(self, report: dict) -> None:
         """``live_report.json``, ``live_report.md`` and ``live_packages.csv`` in ``out``, each written
@@ -304,6 +409,11 @@ def summary_lines(r: dict) -> list[str]:
         f"ended: {r['ended']} after {r['wall_s']:.1f} s on {r['backend']} ({r['source']} -> {r['actuator']})",
         f"packages: {r['packages_closed']} closed, {r['steps']} network steps; behind policy '{r['behind_policy']}': "
         f"{r['packages_merged']} merged, {r['packages_dropped']} dropped",
+        *([f"packages grew under load: {g['n_evt']} -> up to {g['n_evt_max']} events (steps by count: "
+           + ", ".join(f"{k}: {v}" for k, v in g["steps_by_n_evt"].items())
+           + f"; a step costs {g['step_cost_ms']['fixed']:.2f} ms + {g['step_cost_ms']['per_1000_events']:.3f} ms "
+             "per 1,000 events)"]
+          if (g := r.get("package_growth")) and g["enabled"] and g["n_evt_max"] != g["n_evt"] else []),
         f"deadline misses: {r['deadline_misses']} ({100 * r['deadline_miss_fraction']:.1f} % of packages with a "
         f"next package)",
         f"event -> decision: {_fmt(r['latency_event_to_decision_ms'])}",

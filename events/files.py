@@ -571,6 +571,19 @@ def fit_to_input(events: np.ndarray, sensor_size: tuple[int, int], roi: tuple[in
                          f"{sw}x{sh} sensor", fix=f"choose 0 <= x0, x0 + w <= {sw}, 0 <= y0, y0 + h <= {sh}")
     if time_scale <= 0:
         raise InputError(f"time_scale must be positive, got {time_scale}", fix="use e.g. 10 to slow motion tenfold")
+    fields = [events.dtype[f] for f in ("x", "y", "t", "p")]
+    if _fit_pass is not None and all(f.kind in "iu" for f in fields):
+        # one compiled pass (the live loop crops every chunk); its output is in the input's order
+        first = -1
+        if t0_us is None:  # the first event kept
+            inside = _first_inside(events["x"], events["y"], x0, y0, w, h)
+            first = int(events["t"][inside]) if inside >= 0 else 0
+        out = np.empty(len(events), EVENT_DTYPE)
+        n, in_order = _fit_pass(events["x"], events["y"], events["t"], events["p"], x0, y0, w, h, int(out_size),
+                                int(t0_us) if t0_us is not None else first, float(time_scale),
+                                out["x"], out["y"], out["t"], out["p"])
+        out = out[:n]
+        return out if in_order else out[np.argsort(out["t"], kind="stable")]
     x = events["x"].astype(np.int64)
     y = events["y"].astype(np.int64)
     keep = (x >= x0) & (x < x0 + w) & (y >= y0) & (y < y0 + h)
@@ -582,6 +595,50 @@ def fit_to_input(events: np.ndarray, sensor_size: tuple[int, int], roi: tuple[in
     t = np.rint((ev["t"].astype(np.int64) - int(t0_us)) * float(time_scale)).astype(np.int64)
     keep_t = t >= 0
     return make_events(xs[keep_t], ys[keep_t], t[keep_t], ev["p"][keep_t])
+
+
+def _first_inside_py(x, y, x0, y0, w, h):
+    """The index of the first event inside the region, -1 if none."""
+    for k in range(x.shape[0]):
+        if x0 <= x[k] < x0 + w and y0 <= y[k] < y0 + h:
+            return k
+    return -1
+
+
+def _fit_pass_py(x, y, t, p, x0, y0, w, h, out_size, t0, scale, ox, oy, ot, op):
+    """fit_to_input's numpy operations per event, in one pass, for integer fields: the events inside the
+    region, their coordinates scaled (floor), their times round((t - t0) * scale) (half to even, in
+    float64) and those at or after 0 kept, written to ``ox .. op``. Returns how many, and whether their
+    times are in order (else the caller sorts them, as make_events would)."""
+    n = 0
+    in_order = True
+    last = np.int64(0)
+    for k in range(t.shape[0]):
+        xk = np.int64(x[k])
+        yk = np.int64(y[k])
+        if xk < x0 or xk >= x0 + w or yk < y0 or yk >= y0 + h:
+            continue
+        tk = np.int64(np.rint(np.float64(np.int64(t[k]) - t0) * scale))
+        if tk < 0:
+            continue
+        if n and tk < last:
+            in_order = False
+        last = tk
+        ox[n] = ((xk - x0) * out_size) // w
+        oy[n] = ((yk - y0) * out_size) // h
+        ot[n] = tk
+        op[n] = p[k]
+        n += 1
+    return n, in_order
+
+
+try:
+    from numba import njit
+
+    _fit_pass = njit(cache=True, nogil=True)(_fit_pass_py)
+    _first_inside = njit(cache=True, nogil=True)(_first_inside_py)
+except ImportError:  # the numpy path serves every input
+    _fit_pass = _first_inside = None
 
 
 @dataclass

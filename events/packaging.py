@@ -101,31 +101,54 @@ class StreamPackager:
     def __init__(self, packer, t0_us: int = 0):
         self.packer = packer
         self.start = int(t0_us)
-        self.buf = np.zeros(0, EVENT_DTYPE)
+        # the waiting events are _store[_lo:_hi]: appended in place, amortised; a full store is replaced,
+        # never overwritten, so the packages handed out (views into it) keep their events
+        self._store = np.zeros(0, EVENT_DTYPE)
+        self._lo = self._hi = 0
         self.dt_us = None if packer.dt_max_ms is None else int(round(packer.dt_max_ms * 1000))
 
+    @property
+    def buf(self) -> np.ndarray:
+        """The events waiting for their package (a view)."""
+        return self._store[self._lo:self._hi]
+
+    def _append(self, events: np.ndarray, keep: np.ndarray | None) -> None:
+        m = len(events) if keep is None else int(np.count_nonzero(keep))
+        if self._hi + m > len(self._store):
+            n = self._hi - self._lo
+            store = np.empty(max(2 * (n + m), 4096), EVENT_DTYPE)
+            store[:n] = self._store[self._lo:self._hi]
+            self._store, self._lo, self._hi = store, 0, n
+        dest = self._store[self._hi:self._hi + m]
+        if keep is None:
+            dest[:] = events
+        else:
+            np.compress(keep, events, out=dest)
+        self._hi += m
+
     def feed(self, events: np.ndarray, now_us: int | None = None) -> list[Package]:
-        if self.packer.positive_only and len(events):
-            events = events[events["p"] == 1]
         if len(events):
-            self.buf = np.concatenate([self.buf, events]) if len(self.buf) else events.copy()
-        now = int(now_us) if now_us is not None else (int(self.buf["t"][-1]) if len(self.buf) else self.start)
+            self._append(events, events["p"] == 1 if self.packer.positive_only else None)
+        store = self._store
+        now = int(now_us) if now_us is not None else (int(store["t"][self._hi - 1]) if self._hi > self._lo
+                                                       else self.start)
         out = []
         n_evt = self.packer.n_evt
         while True:
             end = self.start + self.dt_us if self.dt_us is not None else None
-            if n_evt is not None and len(self.buf) >= n_evt:
-                t_n = int(self.buf["t"][n_evt - 1])
+            lo = self._lo
+            if n_evt is not None and self._hi - lo >= n_evt:
+                t_n = int(store["t"][lo + n_evt - 1])
                 if end is None or t_n < end:  # the count is reached inside the window
                     # exactly n_evt events; others sharing the last one's microsecond
                     # open the next package, which therefore starts at t_n
-                    out.append(Package(self.buf[:n_evt], self.start, t_n + 1))
-                    self.buf, self.start = self.buf[n_evt:], t_n
+                    out.append(Package(store[lo:lo + n_evt], self.start, t_n + 1))
+                    self._lo, self.start = lo + n_evt, t_n
                     continue
             if end is not None and end <= now:
-                cut = int(np.searchsorted(self.buf["t"], end, side="left"))
-                out.append(Package(self.buf[:cut], self.start, end))
-                self.buf, self.start = self.buf[cut:], end
+                cut = lo + int(np.searchsorted(store["t"][lo:self._hi], end, side="left"))
+                out.append(Package(store[lo:cut], self.start, end))
+                self._lo, self.start = cut, end
                 continue
             break
         return out
@@ -135,10 +158,11 @@ class StreamPackager:
         package possibly short."""
         out = self.feed(np.zeros(0, EVENT_DTYPE), end_us if end_us is not None else
                         (int(self.buf["t"][-1]) + 1 if len(self.buf) else self.start))
-        if len(self.buf):
-            t_end = int(self.buf["t"][-1]) + 1 if end_us is None else max(int(end_us), int(self.buf["t"][-1]) + 1)
-            out.append(Package(self.buf, self.start, t_end))
-            self.buf, self.start = np.zeros(0, EVENT_DTYPE), t_end
+        buf = self.buf
+        if len(buf):
+            t_end = int(buf["t"][-1]) + 1 if end_us is None else max(int(end_us), int(buf["t"][-1]) + 1)
+            out.append(Package(buf, self.start, t_end))
+            self._lo, self.start = self._hi, t_end
         return out
 
 

@@ -13,6 +13,7 @@ SOURCE: ``dv://HOST:PORT`` (a DV network stream), ``camera`` (dv-processing),
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 from closed_loop.loop import LOOPS
@@ -59,7 +60,7 @@ def cmd_live(args) -> int:
     tracked = {k: v for k, v in loop_settings(args.loop).items() if k in ("phi_source", "track_n", "rearm_px")}
     loop = LiveLoop(program, source, actuator, table, packer, behind=args.behind, stall_s=args.stall_s,
                     max_s=args.max_s, horizon=args.horizon, out=args.out, progress=not args.quiet and sys.stderr.isatty(),
-                    **tracked)
+                    grow=args.grow, **tracked)
     report = loop.run()
     for line in summary_lines(report):
         print(line)
@@ -105,6 +106,10 @@ def add_subcommands(sub) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="replay pace: k times wall-clock speed (default 1)")
     p.add_argument("--packaging", choices=["aecp", "cti"], default="aecp", help="event packaging (default aecp)")
     p.add_argument("--n-evt", type=int, default=500, help="AECP events per package (default 500)")
+    p.add_argument("--grow", action=argparse.BooleanOptionalAction, default=True,
+                   help="under load, let an AECP package's count grow by powers of two (up to 64 x --n-evt) so "
+                        "that a package lasts twice the step it costs; the report says how far (default on; "
+                        "--no-grow keeps --n-evt)")
     p.add_argument("--dt-max", type=float, default=16.7, help="AECP/CTI window in ms (default 16.7)")
     p.add_argument("--behind", choices=["merge", "drop"], default="merge",
                    help="when packages queue up: merge them into one step (default) or step only the newest")

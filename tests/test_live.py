@@ -417,14 +417,14 @@ class ScriptedSource(Source):
 
 
 class PacedSource(Source):
-    """``n`` chunks of 500 ON events each, chunk k due ``period_s`` x k after the first call and stamped
-    with that time (as a reader thread stamps what it took), each closing one AECP package of 500."""
+    """``n`` chunks of ``size`` (500) ON events each, chunk k due ``period_s`` x k after the first call and
+    stamped with that time (as a reader thread stamps what it took); 500 close one AECP package of 500."""
 
     name = "paced"
 
-    def __init__(self, n: int, period_s: float):
+    def __init__(self, n: int, period_s: float, size: int = 500):
         super().__init__()
-        self.n, self.period_s, self.k, self.t0 = n, period_s, 0, None
+        self.n, self.period_s, self.k, self.t0, self.size = n, period_s, 0, None, size
 
     def __next__(self):
         if self.t0 is None:
@@ -435,8 +435,9 @@ class PacedSource(Source):
         if time.monotonic() < due:
             time.sleep(due - time.monotonic())
         rng = np.random.default_rng(self.k)
-        t = np.sort(rng.integers(0, int(self.period_s * 1e6), 500)) + int(self.k * self.period_s * 1e6)
-        ev = make_events(rng.integers(40, 90, 500), rng.integers(40, 90, 500), t, np.ones(500, int))
+        n = self.size
+        t = np.sort(rng.integers(0, int(self.period_s * 1e6), n)) + int(self.k * self.period_s * 1e6)
+        ev = make_events(rng.integers(40, 90, n), rng.integers(40, 90, n), t, np.ones(n, int))
         self.k += 1
         return Chunk(self._check(ev), due)
 
@@ -491,6 +492,51 @@ def test_every_package_decided_after_the_next_one_closed_is_a_miss(program, tmp_
     missed = [r["missed"] == "True" for r in rows]
     assert sum(missed) == report["deadline_misses"] and all(
         float(r["done_ms"]) > float(r["deadline_ms"]) for r, m in zip(rows, missed) if m)
+
+
+def test_the_package_count_rules_by_hand(program):
+    """The growth rule's three parts with a cost model set by hand (headroom 2, n0 500, at most 64 x):
+    the first count must last twice max(a + b n, the chunk's span) at the chunk's rate; a step that cost
+    more than its window / 2 sets the count to the power of two at or above its events times the excess;
+    one that cost under a quarter of that halves it, never below n0; the count never passes 64 x n0."""
+    loop = LiveLoop(program, PacedSource(1, 0.01), NullActuator(), from_sim(), packer=BY_COUNT, grow=True)
+    loop.cost_a, loop.cost_b = 0.0005, 1e-7  # 0.5 ms + 0.1 ms per 1,000 events
+    # 1e6 events/s, a 1 ms chunk: 500 needs 2 * max(0.55, 1) ms * 1e6/s = 2,000 events, 1,000 needs 2,000
+    assert loop._first_count(1e6, 0.001) == 2000
+    assert loop._first_count(1e6, 0.0001) == 2000  # 2 * (0.5 + 0.2) ms * 1e6/s = 1,400 <= 2,000
+    assert loop._first_count(1e4, 0.0001) == 500  # 2 * 0.55 ms * 1e4/s = 11 events
+    assert loop._first_count(1e9, 0.001) == 32000  # nothing keeps up: the largest
+    assert loop._next_count(2000, 2000, 0.003, 0.002) == 8000  # excess 3: 6,000 -> 8,000
+    assert loop._next_count(8000, 8000, 0.001, 0.02) == 4000  # excess 0.1: halved
+    assert loop._next_count(4000, 4000, 0.002, 0.01) == 4000  # excess 0.4: kept
+    assert loop._next_count(500, 500, 0.0, 1.0) == 500  # never below n0
+    assert loop._next_count(32000, 32000, 1.0, 0.001) == 32000  # never above 64 x n0
+    assert loop._next_count(8000, 500, 0.003, 0.002) == 8000  # a short step after growth keeps the count
+    assert loop._next_count(2000, 0, 1.0, 0.001) == 2000  # an empty package says nothing
+
+
+def test_packages_grow_until_a_slow_network_keeps_up(program, tmp_path):
+    """400,000 ON events/s in 20 ms chunks and a network that takes 10 ms more a step: packages of 500
+    (1.25 ms) all miss; grown, a package lasts at least twice the chunk gap (16,000 events, 40 ms), every
+    event is still stepped, at most the first steps miss, and the report and the package file say which
+    count each step closed at."""
+    def run(grow, out=None):
+        return LiveLoop(SlowProgram(program, 0.01), PacedSource(30, 0.02, size=8000), NullActuator(), from_sim(),
+                        packer=BY_COUNT, grow=grow, out=out).run()
+
+    fixed = run(False)
+    assert fixed["events_stepped"] == 30 * 8000 and fixed["package_growth"]["enabled"] is False
+    assert fixed["deadline_miss_fraction"] > 0.9, fixed["deadline_misses"]
+    grown = run(True, tmp_path)
+    g = grown["package_growth"]
+    assert grown["events_stepped"] == 30 * 8000 and g["enabled"] and g["n_evt"] == 500
+    assert g["n_evt_max"] >= 16000 and sum(g["steps_by_n_evt"].values()) == grown["steps"]
+    assert grown["deadline_misses"] <= 2 < grown["steps"] - 2, (grown["deadline_misses"], grown["steps"])
+    with open(tmp_path / "live_packages.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert max(int(r["n_evt"]) for r in rows) == g["n_evt_max"]
+    assert all(int(r["events"]) == int(r["n_evt"]) * int(r["packages"]) for r in rows[:-1])
+    assert "packages grew under load: 500 -> up to" in (tmp_path / "live_report.md").read_text()
 
 
 def test_corrupt_chunks_are_counted_and_skipped(game, program):

@@ -566,3 +566,28 @@ def test_a_region_keeps_exactly_its_pixels_and_scales_them_by_hand():
     out = fit_to_input(ev, (64, 64), roi=(10, 20, 4, 6), out_size=8, time_scale=2.0)
     assert out["x"].tolist() == [0, 6, 0] and out["y"].tolist() == [1, 6, 0]
     assert out["t"].tolist() == [0, 200, 1000] and out["p"].tolist() == [0, 1, 0]
+
+
+@pytest.mark.parametrize("t0_us, time_scale", [(None, 1.0), (0, 1.0), (5_000, 0.5), (None, 2.5)])
+@pytest.mark.parametrize("order", ["in time", "shuffled"])
+def test_the_compiled_crop_gives_the_numpy_path_s_events(monkeypatch, t0_us, time_scale, order):
+    """fit_to_input's one compiled pass (integer fields: every chunk of the live loop) and its numpy
+    operations give the same array: the region's events, coordinates floored, times rounded half to even
+    (odd differences times 0.5 and 2.5 land on halves) and those before t0 left out, in time order."""
+    import events.files as files
+
+    rng = np.random.default_rng(len(order) + int(time_scale * 10))
+    n = 20_000
+    ev = np.zeros(n, EVENT_DTYPE)
+    ev["x"], ev["y"] = rng.integers(0, 640, n), rng.integers(0, 480, n)
+    ev["t"], ev["p"] = np.sort(rng.integers(1_000, 60_000, n)), rng.integers(0, 2, n)
+    if order == "shuffled":
+        ev = ev[rng.permutation(n)]
+    fast = fit_to_input(ev, (640, 480), roi=(100, 50, 300, 200), out_size=128, time_scale=time_scale, t0_us=t0_us)
+    monkeypatch.setattr(files, "_fit_pass", None)
+    slow = fit_to_input(ev, (640, 480), roi=(100, 50, 300, 200), out_size=128, time_scale=time_scale, t0_us=t0_us)
+    assert fast.dtype == slow.dtype and len(fast) == len(slow) > n // 10
+    for f in ("x", "y", "t", "p"):
+        assert (fast[f] == slow[f]).all(), f
+    if t0_us == 5_000:
+        assert len(slow) < int(((ev["x"] >= 100) & (ev["x"] < 400) & (ev["y"] >= 50) & (ev["y"] < 250)).sum())
