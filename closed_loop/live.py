@@ -156,6 +156,7 @@ class LiveLoop:
         self.cost_a = self.cost_b = 0.0  # a step of n events costs a + b n seconds (measured by warm_up)
         self._count = n0
         self._gap = 0.0  # s between the last two chunks with events
+        self._shown, self._so_far = 0, [0, 0, 0]  # the progress bar's: records counted; events, merged, missed
 
     # ------------------------------------------------------------------
     def warm_up(self) -> None:
@@ -226,6 +227,7 @@ class LiveLoop:
         busy = 0.0  # s spent stepping since the last data: the loop's own work, not the stream's silence
         ended = "stream closed"
         bar = None
+        shown = 0.0
         if self.progress:
             from tqdm import tqdm
 
@@ -266,6 +268,9 @@ class LiveLoop:
                         busy += time.monotonic() - t_busy
                         if bar is not None:
                             bar.update(len(closed))
+                            if time.monotonic() - shown > 0.25:  # the load, four times a second
+                                shown = time.monotonic()
+                                bar.set_postfix_str(self._load_line(shown - t_start), refresh=False)
                 if now - last_data - busy > self.stall_s:
                     ended = f"stream stalled for {self.stall_s:g} s"
                     break
@@ -336,6 +341,21 @@ class LiveLoop:
         k = bisect.bisect_left(arrivals_t, pk.t_start_us)
         if k > 256:
             del arrivals_t[:k - 1], arrivals_w[:k - 1]
+
+    def _load_line(self, elapsed_s: float) -> str:
+        """What the progress bar shows while the loop runs: events stepped per second, the packages merged
+        (they waited for the loop) and the deadlines missed so far, and the package count."""
+        recs, k = self.records, self._shown
+        while k < len(recs) and recs[k].close_index + 1 < len(self.closes):  # those whose deadline is known
+            r = recs[k]
+            self._so_far[0] += r.events
+            self._so_far[1] += r.packages - 1
+            self._so_far[2] += r.done_s > self.closes[r.close_index + 1]
+            k += 1
+        self._shown = k
+        events, merged, missed = self._so_far
+        return (f"{events / max(elapsed_s, 1e-9) / 1e6:.2f} M ev/s, {merged} merged, {missed} missed"
+                + (f", n_evt {self._count}" if self._count is not None else ""))
 
     # ------------------------------------------------------------------
     def report(self, ended: str, wall_s: float) -> dict:

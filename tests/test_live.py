@@ -788,3 +788,16 @@ def test_any_chunk_is_cut_to_what_lies_on_the_sensor_in_time_order():
             assert np.all(np.diff(allev["t"]) >= 0)
 
     check()
+
+
+def test_the_load_line_counts_what_the_report_counts(program):
+    """The progress bar's line while the loop runs: events stepped per second, packages merged and
+    deadlines missed so far, over the steps whose next close is known (all but the last, at the end),
+    and the package count; a network too slow for its stream misses, and the line says how often."""
+    loop = LiveLoop(SlowProgram(program, 0.05), PacedSource(8, 0.01), NullActuator(), from_sim(), packer=BY_COUNT)
+    report = loop.run()
+    last = loop.records[-1]
+    assert report["deadline_misses"] >= 2
+    assert loop._load_line(0.001) == (f"{(report['events_stepped'] - last.events) / 0.001 / 1e6:.2f} M ev/s, "
+                                    f"{report['packages_merged'] - (last.packages - 1)} merged, "
+                                    f"{report['deadline_misses']} missed, n_evt 500")
