@@ -3,12 +3,16 @@
 One run, every CPU backend on the same inputs:
 
 - event rate: the sP network (RF 3, 128 x 128) on a ball crossing at 500 px/s
-  alone, then with 1, 10 and 100 Hz per pixel of background noise added;
+  alone, then with 1, 10, 100, 300 and 1,000 Hz per pixel of background noise
+  added (10^4 to 10^7 events/s);
 - network size: the ball alone on the builder's RF 3, 5, 7, 9 and 11
   variants, and on a 256 x 256 input (the ball scaled to it).
 
 Backends: the reference, the torch engine (the CPU default), the torch
-window kernel it replaced, and Brian2 runtime (numpy) with ``--brian2``.
+window kernel it replaced, and Brian2 runtime (numpy) with ``--brian2``. Beside
+them, the machine's limit: a compiled kernel that only turns the events into the
+input's spikes and scatters each into the first layer (no neuron is updated),
+on the same events.
 Writes a table (Markdown) and a PNG plot. Not a test: shared, noisy machines.
 
     .venv/bin/python benchmarks/scaling.py [--duration 441] [--brian2] [--out benchmarks/results/scaling]
@@ -33,6 +37,37 @@ def merged(a, b):
     return make_events(ev["x"], ev["y"], ev["t"], ev["p"])
 
 
+def scatter_only(graph):
+    """The machine's limit: the events to the input's spikes (snn_graph.program.source_spikes), and each
+    spike added into its first-layer synapses; nothing else."""
+    from numba import njit
+
+    from snn_graph.graph import csr_indptr
+    from snn_graph.program import _crop, source_spikes
+
+    src = graph.sources()[0]
+    proj = next(p for p in graph.projections if p.pre == src.name)
+    syn = graph.expand(proj)
+    order = np.lexsort((np.arange(len(syn.pre)), syn.pre))
+    pre, post, w = (np.asarray(a)[order] for a in (syn.pre, syn.post, syn.weight))
+    indptr = csr_indptr(pre, src.size).astype(np.int64)
+    post, w = post.astype(np.int64), w.astype(np.float64)
+    acc = np.zeros(graph.populations[proj.post].size)
+
+    @njit(cache=False, nogil=True)
+    def scatter(idx, indptr, post, w, acc):
+        for i in idx:
+            for s in range(indptr[i], indptr[i + 1]):
+                acc[post[s]] += w[s]
+
+    class Limit:
+        def run(self, events, duration_ms):
+            _, idx = source_spikes(_crop(events, duration_ms * 1000.0), src, graph.dt)  # as Program.run does
+            scatter(idx, indptr, post, w, acc)
+
+    return Limit()
+
+
 def backends(with_brian2: bool):
     from backends import compile
 
@@ -41,6 +76,7 @@ def backends(with_brian2: bool):
            "torch window kernel (before)": lambda g: compile(g, "torch", kernel="cpu", progress=False)}
     if with_brian2:
         out["brian2 runtime numpy"] = lambda g: compile(g, "brian2", progress=False)
+    out["limit: events to the first layer only"] = scatter_only
     return out
 
 
@@ -50,7 +86,7 @@ def cases(duration_ms: float):
     ball = ball[ball["t"] < d * 1000]
     g3 = build_pinball()
     yield "event rate", "ball", g3, ball, d
-    for hz in (1, 10, 100):
+    for hz in (1, 10, 100, 300, 1000):
         yield "event rate", f"ball + {hz} Hz/px noise", g3, merged(ball, noise_events(hz, d, seed=hz)), d
     for rf in (5, 7, 9, 11):
         yield "network size", f"RF {rf}", build_pinball(rf_size=rf), ball, d

@@ -333,7 +333,8 @@ def _crop(events, end_us: float):
         return [_crop(e, end_us) for e in events]
     if isinstance(events, dict):
         return {k: _crop(e, end_us) for k, e in events.items()}
-    if isinstance(events, np.ndarray) and events.dtype.names and "t" in events.dtype.names:
+    if isinstance(events, np.ndarray) and events.dtype.names and "t" in events.dtype.names and len(events) \
+            and events["t"].max() >= end_us:  # (a max allocates nothing: millions of events cost one pass)
         late = events["t"] >= end_us
         if late.any():
             import warnings

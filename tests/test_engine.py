@@ -255,3 +255,38 @@ def test_a_call_cut_into_pieces_equals_one_call(monkeypatch):
     assert all(r.n_steps == 400 for r in got) and alone.n_steps == 400
     assert got[0].same_spikes(want[0]) and got[1].same_spikes(want[1]) and alone.same_spikes(want[0])
     assert len(want[0].times("n")) == 4  # spikes in several pieces (7, 42, 49, 302)
+
+
+@pytest.mark.parametrize("order", ["in time", "one event late"])
+def test_a_run_converted_while_it_steps_equals_the_reference(monkeypatch, order):
+    """A run of one stream with many events converts piece k + 1's events to spikes on a second core while
+    the engine steps piece k (pieces of 7 steps here, the last short). In time order that path runs, and
+    the pinball network's spikes under 10 Hz/px of noise equal the reference's; out of time order the run
+    takes the plain path (and equals the reference too)."""
+    import backends.torch.program as torch_program
+    from events.synthetic import moving_disc, noise_events
+    from pinball_model import build_pinball
+    from snn_graph import make_events
+
+    g = build_pinball()
+    ball, _ = moving_disc(45, 500)
+    ev = np.concatenate([ball[ball["t"] < 150_000], noise_events(10, 150, seed=4)])
+    ev = make_events(ev["x"], ev["y"], ev["t"], ev["p"])
+    if order == "one event late":
+        k = len(ev) // 2
+        ev[[k, k + 5000]] = ev[[k + 5000, k]]
+    want = ReferenceProgram(g).run(ev, 150)
+    monkeypatch.setattr(torch_program, "PIPELINE_EVENTS", 1000)
+    monkeypatch.setattr(torch_program, "PIPELINE_PIECE", 7)
+    monkeypatch.setattr(torch_program, "_CORES", 2)
+    prog = engine(g)
+    pieces = []
+    real = prog.streams[0].advance
+    monkeypatch.setattr(prog.streams[0], "advance", lambda t0, n, *a: pieces.append((t0, n)) or real(t0, n, *a))
+    got = prog.run(ev, 150)
+    assert got.same_spikes(want) and got.n_steps == 150 and prog.t == 150
+    assert sum(len(want.times(p)) for p in g.populations) > 15_000
+    if order == "in time":
+        assert pieces == [(t, min(7, 150 - t)) for t in range(0, 150, 7)]
+    else:
+        assert pieces == []  # the plain path: one call that also splits (advance_split)

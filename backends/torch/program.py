@@ -32,7 +32,7 @@ import torch
 
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, current_offsets
-from snn_graph.program import Program, Recording, check_record_syn, check_record_v
+from snn_graph.program import Program, Recording, _crop, check_record_syn, check_record_v, source_spikes
 
 from . import cells, cpu_kernel, engine
 from .models import model_of
@@ -250,6 +250,65 @@ class TorchProgram(Program):
         return cells.Params(**common, **params)
 
     # ------------------------------------------------------------------ state
+    def run(self, events, duration_ms: float):
+        """As Program.run; one stream of many events on the engine is converted to spikes in pieces on a
+        second core while the engine steps the piece before (``_run_pipelined``)."""
+        if (self.kernel == "engine" and self.batch == 1 and _CORES > 1 and isinstance(events, np.ndarray)
+                and events.dtype.names and len(events) >= PIPELINE_EVENTS and len(self._sources) == 1):
+            recs = self._run_pipelined(_crop(events, duration_ms * 1000.0), duration_ms)
+            if recs is not None:
+                return recs
+        return super().run(events, duration_ms)
+
+    def _run_pipelined(self, events, duration_ms: float):
+        """The run in pieces of PIPELINE_PIECE steps: piece k + 1's events become spikes (source_spikes,
+        on the pool's thread) while the engine steps piece k; both release the GIL. For events in time
+        order on whole-µs steps only (None otherwise: the caller runs the plain way, which also says what
+        is wrong with an input). The spikes are the plain run's: each piece's events are exactly its
+        steps' (cut where the steps' times begin), and the engine's state carries over between calls."""
+        dt_us = self.dt * 1000.0
+        n_steps = int(round(duration_ms / self.dt))
+        t = events["t"]
+        if dt_us != int(dt_us) or abs(duration_ms / self.dt - n_steps) > 1e-9 or not _in_time_order(t):
+            return None
+        src = self._sources[0]
+        off = self.net.offsets[src.name]
+        bounds = np.arange(0, n_steps + PIPELINE_PIECE, PIPELINE_PIECE).clip(max=n_steps)
+        cuts = np.searchsorted(t, bounds * int(dt_us), side="left")
+
+        def spikes(k):
+            steps, idx = source_spikes(events[cuts[k]:cuts[k + 1]], src, self.dt)
+            return steps, idx + off
+
+        self.reset()
+        global _POOL
+        if _POOL is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _POOL = ThreadPoolExecutor(max_workers=_CORES - 1, thread_name_prefix="snn-engine")
+        quiet = self.progress is False or (self.progress is None and n_steps < 2000)
+        bar = None
+        if not quiet:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_steps, desc="torch engine", unit="step", leave=False, disable=None)
+        stream, ts, ix = self.streams[0], [], []
+        nxt = _POOL.submit(spikes, 0)
+        for k in range(len(bounds) - 1):
+            steps, gidx = nxt.result()
+            if k + 2 < len(bounds):
+                nxt = _POOL.submit(spikes, k + 1)
+            ot, oi = stream.advance(int(bounds[k]), int(bounds[k + 1] - bounds[k]), steps, gidx)
+            ts.append(ot)
+            ix.append(oi)
+            if bar is not None:
+                bar.update(int(bounds[k + 1] - bounds[k]))
+        if bar is not None:
+            bar.close()
+        rec = self._engine_recording(np.concatenate(ts), np.concatenate(ix), n_steps)
+        self.t = n_steps
+        return rec
+
     def reset(self):
         self.t = 0
         if self.kernel == "engine":
@@ -538,6 +597,23 @@ class TorchProgram(Program):
 
 
 ENGINE_PIECE = 2048  # steps per compiled engine call
+PIPELINE_EVENTS = 200_000  # a run of one stream with this many events converts them while it steps
+PIPELINE_PIECE = 64  # steps per converted piece
+
+
+def _in_time_order_py(t) -> bool:
+    for k in range(1, t.shape[0]):
+        if t[k] < t[k - 1]:
+            return False
+    return True
+
+
+try:
+    from numba import njit
+
+    _in_time_order = njit(cache=True, nogil=True)(_in_time_order_py)
+except ImportError:
+    _in_time_order = _in_time_order_py
 
 
 def stream_shares(n: int) -> list[range]:
