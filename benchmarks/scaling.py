@@ -15,7 +15,7 @@ input's spikes and scatters each into the first layer (no neuron is updated),
 on the same events.
 Writes a table (Markdown) and a PNG plot. Not a test: shared, noisy machines.
 
-    .venv/bin/python benchmarks/scaling.py [--duration 441] [--brian2] [--out benchmarks/results/scaling]
+    .venv/bin/python benchmarks/scaling.py [--duration 441] [--repeat 3] [--brian2] [--out benchmarks/results/scaling]
 """
 
 from __future__ import annotations
@@ -99,6 +99,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=441.0, help="simulated ms per case at most (default 441)")
     ap.add_argument("--brian2", action="store_true", help="also Brian2 runtime (numpy; slow)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs per case, the fastest kept (default 3)")
     ap.add_argument("--out", default="benchmarks/results/scaling", help="table and plot path stem")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
@@ -108,9 +109,11 @@ def main():
         for name, make in makers.items():
             prog = make(graph)
             prog.run(events, d)  # warm-up: compilation, caches
-            t0 = time.perf_counter()
-            prog.run(events, d)
-            wall = time.perf_counter() - t0
+            wall = float("inf")
+            for _ in range(args.repeat):  # the fastest of the runs: the machine is shared
+                t0 = time.perf_counter()
+                prog.run(events, d)
+                wall = min(wall, time.perf_counter() - t0)
             rows.append(dict(group=group, case=label, backend=name, neurons=graph.n_neurons,
                              events_per_s=len(events) / (d / 1000.0), x_real_time=d / 1000.0 / wall))
             print(f"{group:<13} {label:<24} {name:<30} {graph.n_neurons:>8,} neurons "
