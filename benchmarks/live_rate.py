@@ -83,7 +83,8 @@ def pooled(reports: list[dict]) -> dict:
             "p99": float(np.percentile(lat, 99)) if len(lat) else None,
             "merged": sum(r["packages_merged"] for r in reports),
             "n_evt_max": max((r["package_growth"]["n_evt_max"] or 0) for r in reports),
-            "events_in": sum(r["events_in"] for r in reports), "events_stepped": sum(r["events_stepped"] for r in reports)}
+            "events_in": sum(r["events_in"] for r in reports),
+            "events_stepped": sum(r["events_stepped"] for r in reports)}
 
 
 def file_runs(program, table, speed, grow, repeats):
@@ -190,8 +191,8 @@ def main():
              f"`benchmarks/live_rate.py --repeats {args.repeats}`, torch backend, 2 cores. The recording: "
              f"{n_dec:,} events in 50 ms (10.8 M events/s); reading and decoding the RAW file: "
              f"{decode_s * 1000:.0f} ms ({n_dec / decode_s / 1e6:.1f} M events/s). Packages of all repeats pooled.", "",
-             "| source | speed | packaging | steps | deadline misses | on time | event -> decision p50 / p99 ms | merged "
-             "| largest count | events |", "|---|---|---|---|---|---|---|---|---|---|", *rows, "",
+             "| source | speed | packaging | steps | deadline misses | on time | event -> decision p50 / p99 ms "
+             "| merged | largest count | events |", "|---|---|---|---|---|---|---|---|---|---|", *rows, "",
              "Fastest speed that holds the deadline (>= 99 % on time, pooled, from the file) over "
              f"{args.search}: fixed 500: x{fastest['fixed 500']}, grow: x{fastest['grow']}.", "",
              f"Where a package's time goes at x1 with growth ({n_pk} packages, mean per package):", "",

@@ -62,6 +62,7 @@ import numpy as np
 
 from events.packaging import AECP, Package, StreamPackager
 from snn_graph.atomic import atomic_open, write_text
+from snn_graph.program import make_events
 from snn_graph.cache import provenance
 
 from .decoder import LoopDecoder
@@ -167,8 +168,6 @@ class LiveLoop:
         n0 = getattr(self.packer, "n_evt", None) or 500
         h, w = self.table.input_size, self.table.input_size
         rng = np.random.default_rng(0)
-        from snn_graph.program import make_events
-
         costs = []
         for n in (n0, n0, 16 * n0):  # the first call warms the caches; the other two are timed
             self.program.reset()
@@ -185,22 +184,16 @@ class LiveLoop:
         self.cost_b = max((c2 - c1) / (n2 - n1), 0.0)
         self.cost_a = max(c1 - self.cost_b * n1, 0.0)
 
-    def _power_count(self, n: float) -> int:
-        """The smallest n0 * 2**k at or above ``n`` (k at most max_growth_log2)."""
-        n0 = self.packer.n_evt
-        for k in range(self.max_growth_log2 + 1):
-            if (n0 << k) >= n:
-                return n0 << k
-        return n0 << self.max_growth_log2
+    def _counts(self) -> list[int]:
+        """The counts a package may close at: n0 * 2**k, k = 0 .. max_growth_log2."""
+        return [self.packer.n_evt << k for k in range(self.max_growth_log2 + 1)]
 
     def _first_count(self, rate_per_s: float, span_s: float) -> int:
         """The count for the first chunk's rate of packaged events, by the warm-up's cost model, and no
         shorter than the chunk's own span (the next chunk is not in hand before then)."""
-        n0 = self.packer.n_evt
-        for k in range(self.max_growth_log2 + 1):
-            if (n0 << k) >= self.headroom * max(self.cost_a + self.cost_b * (n0 << k), span_s) * rate_per_s:
-                return n0 << k
-        return n0 << self.max_growth_log2
+        counts = self._counts()
+        return next((n for n in counts if n >= self.headroom * max(self.cost_a + self.cost_b * n, span_s) * rate_per_s),
+                    counts[-1])
 
     def _next_count(self, current: int, n_events: int, cost_s: float, window_s: float) -> int:
         """The count after a step of ``n_events`` over a ``window_s`` window that cost ``cost_s``."""
@@ -208,7 +201,8 @@ class LiveLoop:
             return current
         excess = cost_s * self.headroom / window_s
         if excess > 1.0:
-            return max(current, self._power_count(n_events * excess))
+            counts = self._counts()
+            return max(current, next((n for n in counts if n >= n_events * excess), counts[-1]))
         if excess < 0.25:
             return max(self.packer.n_evt, current // 2)
         return current
@@ -251,20 +245,19 @@ class LiveLoop:
                     arrivals_t.append(newest_t)
                     arrivals_w.append(now)
                 self.actuator.tick()
-                if self.grow and len(ev) > 1 and packager is not None and not self.records and not counted:
+                if self.grow and not counted and len(ev) > 1 and packager is not None:
                     counted = True  # the first chunk's rate sets the first count
                     on = int(np.count_nonzero(ev["p"] == 1)) if self.packer.positive_only else len(ev)
                     span_us = max(int(ev["t"][-1]) - int(ev["t"][0]), 1)
                     packager.packer = dataclasses.replace(
                         self.packer, n_evt=self._first_count(on / span_us * 1e6 * rate, span_us / 1e6 / rate))
-                self._packager = packager
                 if packager is not None:
                     cam_now = newest_t + int((time.monotonic() - newest_w) * 1e6 * rate)
                     self._count = getattr(packager.packer, "n_evt", None)  # what closes in this feed closes at
                     closed = packager.feed(ev, cam_now) if len(ev) or cam_now > newest_t else []
                     if closed:
                         t_busy = time.monotonic()
-                        self._handle(closed, arrivals_t, arrivals_w, rate)
+                        self._handle(closed, arrivals_t, arrivals_w, rate, packager)
                         busy += time.monotonic() - t_busy
                         if bar is not None:
                             bar.update(len(closed))
@@ -280,7 +273,7 @@ class LiveLoop:
             if packager is not None:  # the last, possibly short, package: nothing that arrived is left out
                 rest = packager.flush()
                 if rest:
-                    self._handle(rest, arrivals_t, arrivals_w, rate)
+                    self._handle(rest, arrivals_t, arrivals_w, rate, packager)
         except KeyboardInterrupt:
             ended = "interrupted (Ctrl-C)"
         finally:
@@ -295,8 +288,9 @@ class LiveLoop:
         return report
 
     # ------------------------------------------------------------------
-    def _handle(self, closed: list[Package], arrivals_t, arrivals_w, rate: float) -> None:
-        """Step the network on the packages that closed, by the ``behind`` policy."""
+    def _handle(self, closed: list[Package], arrivals_t, arrivals_w, rate: float, packager: StreamPackager) -> None:
+        """Step the network on the packages that closed, by the ``behind`` policy (and, with ``grow``, set
+        the packager's next count)."""
         t_seen = time.monotonic()
 
         def wall_of(t_us: int) -> float:
@@ -329,11 +323,10 @@ class LiveLoop:
             self.actuator.send(left, right)
             sent = time.monotonic()
         if self.grow:  # the count follows what this step cost against its window
-            packer = self._packager.packer
-            n = self._next_count(packer.n_evt, len(pk), max(done - self._t_work, self._gap), dur_s / rate)
+            n = self._next_count(packager.packer.n_evt, len(pk), max(done - self._t_work, self._gap), dur_s / rate)
             self._t_work = done  # a chunk's next package is charged from here
-            if n != packer.n_evt:
-                self._packager.packer = dataclasses.replace(packer, n_evt=n)
+            if n != packager.packer.n_evt:
+                packager.packer = dataclasses.replace(packager.packer, n_evt=n)
         self.records.append(PackageRecord(len(self.records), pk.t_start_us, pk.t_end_us, len(pk), len(closed),
                                           arrival, self.closes[-1], done, sent, left, right, state is not None,
                                           len(self.closes) - 1, n_evt=self._count))
@@ -392,7 +385,8 @@ class LiveLoop:
         """How far packages grew under load: the steps stepped at each count, and the cost model."""
         counts = Counter(r.n_evt for r in self.records if r.n_evt is not None)
         return {"enabled": self.grow, "n_evt": getattr(self.packer, "n_evt", None),
-                "n_evt_max": max(counts, default=None), "steps_by_n_evt": {str(k): v for k, v in sorted(counts.items())},
+                "n_evt_max": max(counts, default=None),
+                "steps_by_n_evt": {str(k): v for k, v in sorted(counts.items())},
                 "step_cost_ms": {"fixed": self.cost_a * 1000.0, "per_1000_events": self.cost_b * 1e6}}
 
     def write(self, report: dict) -> None:
