@@ -501,6 +501,8 @@ def test_the_package_count_rules_by_hand(program):
     one that cost under a quarter of that halves it, never below n0; the count never passes 64 x n0."""
     loop = LiveLoop(program, PacedSource(1, 0.01), NullActuator(), from_sim(), packer=BY_COUNT, grow=True)
     loop.cost_a, loop.cost_b = 0.0005, 1e-7  # 0.5 ms + 0.1 ms per 1,000 events
+    cost = loop._growth()["step_cost_ms"]  # the report's figures, in ms
+    assert cost["fixed"] == pytest.approx(0.5) and cost["per_1000_events"] == pytest.approx(0.1)
     # 1e6 events/s, a 1 ms chunk: 500 needs 2 * max(0.55, 1) ms * 1e6/s = 2,000 events, 1,000 needs 2,000
     assert loop._first_count(1e6, 0.001) == 2000
     assert loop._first_count(1e6, 0.0001) == 2000  # 2 * (0.5 + 0.2) ms * 1e6/s = 1,400 <= 2,000
