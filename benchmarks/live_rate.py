@@ -192,7 +192,7 @@ def main():
              f"{n_dec:,} events in 50 ms (10.8 M events/s); reading and decoding the RAW file: "
              f"{decode_s * 1000:.0f} ms ({n_dec / decode_s / 1e6:.1f} M events/s). Packages of all repeats pooled.", "",
              "| source | speed | packaging | steps | deadline misses | on time | event -> decision p50 / p99 ms "
-             "| merged | largest count | events |", "|---|---|---|---|---|---|---|---|---|---|", *rows, "",
+             "| merged | largest count | ON events stepped, of all in |", "|---|---|---|---|---|---|---|---|---|---|", *rows, "",
              "Fastest speed that holds the deadline (>= 99 % on time, pooled, from the file) over "
              f"{args.search}: fixed 500: x{fastest['fixed 500']}, grow: x{fastest['grow']}.", "",
              f"Where a package's time goes at x1 with growth ({n_pk} packages, mean per package):", "",
