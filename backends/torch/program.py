@@ -281,11 +281,7 @@ class TorchProgram(Program):
             return steps, idx + off
 
         self.reset()
-        global _POOL
-        if _POOL is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            _POOL = ThreadPoolExecutor(max_workers=_CORES - 1, thread_name_prefix="snn-engine")
+        pool = _pool()
         quiet = self.progress is False or (self.progress is None and n_steps < 2000)
         bar = None
         if not quiet:
@@ -293,11 +289,11 @@ class TorchProgram(Program):
 
             bar = tqdm(total=n_steps, desc="torch engine", unit="step", leave=False, disable=None)
         stream, ts, ix = self.streams[0], [], []
-        nxt = _POOL.submit(spikes, 0)
+        nxt = pool.submit(spikes, 0)
         for k in range(len(bounds) - 1):
             steps, gidx = nxt.result()
             if k + 2 < len(bounds):
-                nxt = _POOL.submit(spikes, k + 1)
+                nxt = pool.submit(spikes, k + 1)
             ot, oi = stream.advance(int(bounds[k]), int(bounds[k + 1] - bounds[k]), steps, gidx)
             ts.append(ot)
             ix.append(oi)
@@ -626,20 +622,26 @@ def _parallel(fn, n: int) -> list:
     """``[fn(b) for b in range(n)]`` on all cores: the streams cut into one contiguous share per core, the
     calling thread running the first share and the pool's threads the others. Shares, not a queue of
     streams: a queue lets a thread that woke first take a second stream while a core sits idle."""
-    global _POOL
     parts = stream_shares(n) if n > 1 else [range(n)]  # n = 1: a closed loop's package, every package
     if len(parts) == 1:
         return [fn(b) for b in range(n)]
-    if _POOL is None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        _POOL = ThreadPoolExecutor(max_workers=_CORES - 1, thread_name_prefix="snn-engine")
+    pool = _pool()
     share = lambda c: [fn(b) for b in parts[c]]  # noqa: E731
-    futures = [_POOL.submit(share, c) for c in range(1, len(parts))]
+    futures = [pool.submit(share, c) for c in range(1, len(parts))]
     out = share(0)
     for f in futures:
         out += f.result()
     return out
+
+
+def _pool():
+    """The engine's threads beside the calling one (one per other core), made on first use."""
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=_CORES - 1, thread_name_prefix="snn-engine")
+    return _POOL
 
 
 _POOL = None
