@@ -202,7 +202,7 @@ def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size, steps, neu
                     if words[wd] != 0:
                         for i in range(wd * 8, wd * 8 + 8):  # branch-free: a dense step's marks are random
                             ordered[k] = i
-                            k += mark[i]
+                            k += np.int64(mark[i])  # (a uint8 sum would wrap in plain Python)
                         words[wd] = 0
                 neurons[a:b] = ordered[:b - a]
             elif b - a > 1:
