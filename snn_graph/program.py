@@ -159,7 +159,7 @@ def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size, steps, neu
         if step < last:  # out of time order (rare): every event's key, sorted below
             in_order = False
             break
-        idx = yk * w + xk + on_offset * on
+        idx = (yk * w + xk + on_offset * on) * keep  # an event the polarity leaves out may lie off the population
         old = seen[idx]
         fresh = keep & (old != step)
         seen[idx] = max(old, step * keep - (not keep))  # step if kept (a step is never below -1)

@@ -197,3 +197,15 @@ def test_compiled_retime_matches_the_numpy_path(monkeypatch, dt):
         assert fast.dtype == slow.dtype and (fast == slow).all()
         lo = step0 * dt * 1000.0
         assert (fast["t"] >= np.floor(lo)).all() and (fast["t"] <= lo + d * dt * 1000.0 - 1).all()
+
+
+def test_events_the_polarity_leaves_out_may_lie_off_the_population(monkeypatch):
+    """An OFF event outside an ON-only source is not an error (it is left out before its place matters),
+    and the compiled pass must not touch memory for it: far-off coordinates among ON events give the
+    numpy path's spikes."""
+    pop = Population("in", (16, 16), SpikeSource(polarity="positive"))
+    ev = make_events([1, 3000, 5, 30000, 2], [2, 2, 3, 30000, 2], [0, 5, 9, 12, 2000], [1, 0, 1, 0, 1])
+    fast = program.source_spikes(ev, pop, 1.0)
+    monkeypatch.setattr(program, "_spike_keys", None)
+    slow = program.source_spikes(ev, pop, 1.0)
+    assert fast[0].tolist() == slow[0].tolist() == [0, 0, 2] and fast[1].tolist() == slow[1].tolist() == [33, 53, 34]
