@@ -170,7 +170,7 @@ def test_all_to_all_blocks_sum_as_the_reference_does():
     assert len(want.times("out")) > 10 and len(want.times("alone")) > 3
 
 
-def test_identical_rows_are_delivered_from_a_table_of_running_sums():
+def test_identical_rows_are_delivered_from_a_table_of_running_sums(monkeypatch):
     """A block whose rows are all the same (a DS population into the angle readout) is delivered one
     table row per step: what k spikes add, summed one spike after another. The table's rows equal a
     running float sum made here by hand (k * w differs from it, so the shortcut would show); a block
@@ -208,6 +208,13 @@ def test_identical_rows_are_delivered_from_a_table_of_running_sums():
         assert (table[k] == acc).all(), k
         acc += w
     assert any(float(table[k, 0]) != k * w for k in range(n_pre + 1))
+    # the table's size limit: (rows + 1) x posts entries at most
+    from backends.torch import engine as engine_module
+
+    indptr = np.arange(0, 3 * (n_pre + 1), 3)
+    for limit, table in (((n_pre + 1) * 3, True), ((n_pre + 1) * 3 - 1, False)):
+        monkeypatch.setattr(engine_module, "SUMS_TABLE_MAX", limit)
+        assert (engine_module._sums_table(indptr, np.full(3 * n_pre, w), 3) is not None) == table
     counts = [40, 29, 30, 10, 31, 29]
     want, got = same_as_reference(graph(w), burst(counts), 60 * len(counts))
     fired = sorted({int(t) // 60 for t in want.times("same")})

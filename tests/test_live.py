@@ -23,6 +23,7 @@ import serial
 from closed_loop.actuators import (NullActuator, SerialActuator, TcpActuator, UdpActuator, decode, encode,
                                    make_actuator)
 from closed_loop.decoder import LoopDecoder
+import closed_loop.live as live
 from closed_loop.live import LiveLoop
 from closed_loop.loop import retime
 from closed_loop.policy import StrikePolicy
@@ -515,6 +516,65 @@ def test_the_package_count_rules_by_hand(program):
     assert loop._next_count(32000, 32000, 1.0, 0.001) == 32000  # never above 64 x n0
     assert loop._next_count(8000, 500, 0.003, 0.002) == 8000  # a short step after growth keeps the count
     assert loop._next_count(2000, 0, 1.0, 0.001) == 2000  # an empty package says nothing
+    assert loop._next_count(2000, 1000, 0.001, 0.0) == 2000  # nor does a package without a window
+    assert loop._next_count(500, 500, 10.0, 0.001) == 32000  # far behind: the largest count at once
+    loop.cost_b = 1e-6  # 0.5 ms + 1 ms per 1,000 events: the per-event part now decides
+    # 3e5 events/s: 500 would need 2 * 1.0 ms * 3e5/s = 600 events; 1,000 needs 2 * 1.5 ms * 3e5/s = 900
+    assert loop._first_count(3e5, 0.0001) == 1000
+
+
+def test_the_growth_report_counts_the_steps_at_each_count(program):
+    """``package_growth``: whether growth was on, the packer's own count, the largest count a step closed
+    at and how many steps closed at each (records made here by hand; a record without a count, as CTI's,
+    is left out)."""
+    loop = LiveLoop(program, PacedSource(1, 0.01), NullActuator(), from_sim(), packer=BY_COUNT, grow=True)
+    for k, n in enumerate([500, 2000, 2000, 8000, None, 2000]):
+        loop.records.append(live.PackageRecord(k, 0, 1, 10, 1, 0.0, 0.0, 0.001, None, False, False, True, k, n_evt=n))
+    g = loop._growth()
+    assert (g["enabled"], g["n_evt"], g["n_evt_max"]) == (True, 500, 8000)
+    assert g["steps_by_n_evt"] == {"500": 1, "2000": 3, "8000": 1}
+
+
+def test_the_load_line_without_a_count_and_with_merges(program):
+    """Packaging without a count (CTI) leaves the count out of the load line; a source whose every chunk
+    closes two packages has every step merged, and the line counts them as the report does."""
+    from events.packaging import CTI
+
+    assert LiveLoop(program, PacedSource(1, 0.01), NullActuator(), from_sim(),
+                    packer=CTI(10.0))._load_line(1.0) == "0.00 M ev/s, 0 merged, 0 missed"
+    loop = LiveLoop(program, PacedSource(6, 0.01, size=1000), NullActuator(), from_sim(), packer=BY_COUNT)
+    report = loop.run()
+    last = loop.records[-1]
+    assert report["packages_merged"] >= 5
+    assert f"{report['packages_merged'] - (last.packages - 1)} merged" in loop._load_line(1.0)
+
+
+class CostlyProgram(SlowProgram):
+    """A stand-in whose step takes 1 ms plus 0.5 µs per event more, and that keeps what each step got."""
+
+    def __init__(self, program):
+        super().__init__(program, 0.0)
+        self.calls = []
+
+    def step(self, events, duration_ms=None):
+        self.calls.append((events.copy(), self._program.t, duration_ms))
+        time.sleep(0.001 + 0.5e-6 * len(events))
+        return self._program.step(events, duration_ms)
+
+
+def test_the_warm_up_steps_made_up_packages_and_measures_their_cost(program):
+    """Before the stream the loop steps a package of n0, then n0 and 16 n0 random ON events, each over one
+    step of the network, and fits a + b n to the last two: a stand-in that costs 1 ms + 0.5 µs per event
+    (plus the network's own) reads as that. The loop then starts from a fresh program."""
+    stand_in = CostlyProgram(program)
+    loop = LiveLoop(stand_in, PacedSource(1, 0.01), NullActuator(), from_sim(), packer=BY_COUNT, grow=True)
+    loop.warm_up()
+    assert [len(ev) for ev, _, _ in stand_in.calls] == [500, 500, 8000]
+    for ev, t, duration in stand_in.calls:
+        assert duration == program.dt and (ev["p"] == 1).all() and t == 0  # one step, from a reset program
+        assert (ev["t"] // 1000 == 0).all() and len(np.unique(ev["y"])) > 50 and len(np.unique(ev["x"])) > 50
+    assert 0.3e-6 < loop.cost_b < 3e-6, loop.cost_b
+    assert 0.5e-3 < loop.cost_a < 5e-3, loop.cost_a
 
 
 def test_packages_grow_until_a_slow_network_keeps_up(program, tmp_path):
