@@ -546,7 +546,7 @@ def test_the_load_line_without_a_count_and_with_merges(program):
     report = loop.run()
     last = loop.records[-1]
     assert report["packages_merged"] >= 5
-    assert f"{report['packages_merged'] - (last.packages - 1)} merged" in loop._load_line(1.0)
+    assert f", {report['packages_merged'] - (last.packages - 1)} merged, " in loop._load_line(1.0)
 
 
 class CostlyProgram(SlowProgram):
