@@ -87,26 +87,32 @@ def pooled(reports: list[dict]) -> dict:
             "events_stepped": sum(r["events_stepped"] for r in reports)}
 
 
-def file_runs(program, table, speed, grow, repeats):
-    from events.live import FileSource
+def replayed(program, table, sources, grow, **loop_kw) -> list[dict]:
+    """The live loop over each source of ``sources`` (an iterable that opens them one by one), its report
+    with the per-package latencies added."""
     from closed_loop.live import LiveLoop
 
     out = []
-    for _ in range(repeats):
-        src = FileSource(str(DOT), realtime=True, speed=speed)
-        loop = LiveLoop(program, src, _null(), table, grow=grow)
+    for src in sources:
+        loop = LiveLoop(program, src, _null(), table, grow=grow, **loop_kw)
         r = loop.run()
         r["_latencies"] = [x.latency_ms for x in loop.records]
         out.append(r)
     return out
 
 
-def dv_runs(program, table, speed, grow, repeats):
-    from closed_loop.live import LiveLoop
+def file_runs(program, table, speed, grow, repeats):
+    from events.live import FileSource
+
+    return replayed(program, table, (FileSource(str(DOT), realtime=True, speed=speed) for _ in range(repeats)), grow)
+
+
+def served(speed, repeats):
+    """The recording served over the DV network protocol (``snn-pinball serve-events``, its own process),
+    once per repeat; each yields the source connected to it, the server stopped after."""
     from events.live import NetworkSource
 
     exe = Path(sys.executable).parent / "snn-pinball"
-    out = []
     for _ in range(repeats):
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
@@ -121,14 +127,14 @@ def dv_runs(program, table, speed, grow, repeats):
                     break
                 except Exception:  # noqa: BLE001 - not listening yet
                     time.sleep(0.1)
-            loop = LiveLoop(program, src, _null(), table, grow=grow, stall_s=2.0)
-            r = loop.run()
-            r["_latencies"] = [x.latency_ms for x in loop.records]
-            out.append(r)
+            yield src
         finally:
             server.kill()
             server.wait()
-    return out
+
+
+def dv_runs(program, table, speed, grow, repeats):
+    return replayed(program, table, served(speed, repeats), grow, stall_s=2.0)
 
 
 def _null():

@@ -167,7 +167,7 @@ def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size, steps, neu
         steps[n] = step
         neurons[n] = idx
         n += fresh
-    if not in_order:
+    if not in_order:  # every kept event's key, then the sorted unique keys step * size + neuron
         n = 0
         for k in range(len(t)):
             on = p[k] > 0
@@ -179,7 +179,6 @@ def _spike_keys_py(x, y, t, p, pol, w, h, whole, dt_int, dt_us, size, steps, neu
                 n += 1
             elif t[k] < 0:
                 return steps[:0], neurons[:0], k
-    if not in_order:  # the sorted unique keys step * size + neuron
         key = sorted_unique(steps[:n] * size + neurons[:n])
         n = key.shape[0]
         for k in range(n):

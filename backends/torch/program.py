@@ -282,12 +282,7 @@ class TorchProgram(Program):
 
         self.reset()
         pool = _pool()
-        quiet = self.progress is False or (self.progress is None and n_steps < 2000)
-        bar = None
-        if not quiet:
-            from tqdm import tqdm
-
-            bar = tqdm(total=n_steps, desc="torch engine", unit="step", leave=False, disable=None)
+        bar = self._engine_bar(n_steps)
         stream, ts, ix = self.streams[0], [], []
         nxt = pool.submit(spikes, 0)
         for k in range(len(bounds) - 1):
@@ -359,11 +354,7 @@ class TorchProgram(Program):
         if n_steps <= ENGINE_PIECE:  # one piece (a closed loop's package): one compiled call per stream
             return _parallel(lambda b: self._split_recording(
                 *self.streams[b].advance_split(self.t, n_steps, *src[b]), n_steps), self.batch)
-        # a short call makes no bar at all: building one costs as much as a package
-        quiet = self.progress is False or (self.progress is None and n_steps < 2000)
-        if not quiet:
-            from tqdm import tqdm
-        bar = None if quiet else tqdm(total=n_steps, desc="torch engine", unit="step", leave=False, disable=None)
+        bar = self._engine_bar(n_steps)
         outs = [([], []) for _ in range(self.batch)]
 
         def piece(b, t0, n, last):
@@ -386,6 +377,15 @@ class TorchProgram(Program):
             bar.close()
         return recs
 
+    def _engine_bar(self, n_steps):
+        """The engine's progress bar over ``n_steps``, or None: a short call makes no bar at all (building
+        one costs as much as a package)."""
+        if self.progress is False or (self.progress is None and n_steps < 2000):
+            return None
+        from tqdm import tqdm
+
+        return tqdm(total=n_steps, desc="torch engine", unit="step", leave=False, disable=None)
+
     def _map(self, fn, items):
         """The streams' source spikes on the engine's threads (a batch's conversion is per stream too)."""
         if self.kernel != "engine":
@@ -394,7 +394,7 @@ class TorchProgram(Program):
 
     def _engine_recording(self, times, gidx, n_steps):
         net = self.net
-        t_out, i_out = engine._outputs(len(gidx), 2)
+        t_out, i_out = np.empty(len(gidx), np.int64), np.empty(len(gidx), np.int64)
         return self._split_recording(*engine.split_by_population(times, gidx, net.pop_of, net.pop_off, t_out, i_out),
                                      n_steps)
 
