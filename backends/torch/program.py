@@ -253,12 +253,14 @@ class TorchProgram(Program):
     def run(self, events, duration_ms: float):
         """As Program.run; one stream of many events on the engine is converted to spikes in pieces on a
         second core while the engine steps the piece before (``_run_pipelined``)."""
+        events = _crop(events, duration_ms * 1000.0)  # here, so its warning names the caller's line
         if (self.kernel == "engine" and self.batch == 1 and _CORES > 1 and isinstance(events, np.ndarray)
                 and events.dtype.names and len(events) >= PIPELINE_EVENTS and len(self._sources) == 1):
-            recs = self._run_pipelined(_crop(events, duration_ms * 1000.0), duration_ms)
+            recs = self._run_pipelined(events, duration_ms)
             if recs is not None:
                 return recs
-        return super().run(events, duration_ms)
+        self.reset()
+        return self.step(events, duration_ms)
 
     def _run_pipelined(self, events, duration_ms: float):
         """The run in pieces of PIPELINE_PIECE steps: piece k + 1's events become spikes (source_spikes,
