@@ -52,6 +52,7 @@ from sim.display import Display
 from events.packaging import AECP, StreamPackager
 from sim.pinball import PinballSim
 from sim.pipeline import EventPipeline
+from snn_graph.program import EVENT_DTYPE
 from pinball_model.state import BallState
 
 from .decoder import LoopDecoder
@@ -103,36 +104,36 @@ def retime(events: np.ndarray, t_start_us: int, t_end_us: int, step0: int, n_ste
            dt_ms: float = 1.0) -> np.ndarray:
     """Map event times from ``[t_start, t_end)`` (µs) linearly onto the
     program's steps ``[step0, step0 + n_steps)``; order is kept."""
-    out = events.copy()
-    if not len(out):
-        return out
+    if not len(events):
+        return events.copy()
     a = step0 * dt_ms * 1000.0
     span_new = n_steps * dt_ms * 1000.0
     span_old = max(t_end_us - t_start_us, 1)
-    if _retime_t is not None and events.dtype["t"].kind in "iu":
-        out["t"] = _retime_t(events["t"], float(t_start_us), a, span_new / span_old, a + span_new - 1)
-        return out
+    if _retimed is not None and events.dtype == EVENT_DTYPE:
+        return _retimed(events, float(t_start_us), a, span_new / span_old, a + span_new - 1)
+    out = events.copy()
     t = a + (events["t"].astype(np.float64) - t_start_us) * (span_new / span_old)
     out["t"] = np.clip(np.floor(t), a, a + span_new - 1).astype(np.int64)
     return out
 
 
-def _retime_t_py(t, t0, a, scale, last):
-    """The new times of integer times ``t``: floor(a + (t - t0) * scale) within [a, last], the numpy path's
-    operations in its order, one pass (a closed loop retimes every package)."""
-    out = np.empty(t.shape[0], np.int64)
-    for k in range(t.shape[0]):
-        v = math.floor(a + (np.float64(t[k]) - t0) * scale)
-        out[k] = np.int64(min(max(v, a), last))
+def _retimed_py(events, t0, a, scale, last):
+    """A copy of ``events`` (``EVENT_DTYPE``) with the new times floor(a + (t - t0) * scale) within
+    [a, last], the numpy path's operations in its order, one pass (a closed loop retimes every package)."""
+    out = np.empty(events.shape[0], EVENT_DTYPE)
+    for k in range(events.shape[0]):
+        out[k] = events[k]
+        v = math.floor(a + (np.float64(events[k]["t"]) - t0) * scale)
+        out[k]["t"] = np.int64(min(max(v, a), last))
     return out
 
 
 try:
     from numba import njit
 
-    _retime_t = njit(cache=True, nogil=True)(_retime_t_py)
+    _retimed = njit(cache=True, nogil=True)(_retimed_py)
 except ImportError:  # the numpy path serves
-    _retime_t = None
+    _retimed = None
 
 
 @dataclass

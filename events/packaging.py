@@ -112,23 +112,28 @@ class StreamPackager:
         """The events waiting for their package (a view)."""
         return self._store[self._lo:self._hi]
 
-    def _append(self, events: np.ndarray, keep: np.ndarray | None) -> None:
-        m = len(events) if keep is None else int(np.count_nonzero(keep))
-        if self._hi + m > len(self._store):
+    def _append(self, events: np.ndarray) -> None:
+        """Append ``events`` (their ON events with ``positive_only``) to the waiting ones."""
+        if self._hi + len(events) > len(self._store):
             n = self._hi - self._lo
-            store = np.empty(max(2 * (n + m), 4096), EVENT_DTYPE)
+            store = np.empty(max(2 * (n + len(events)), 4096), EVENT_DTYPE)
             store[:n] = self._store[self._lo:self._hi]
             self._store, self._lo, self._hi = store, 0, n
-        dest = self._store[self._hi:self._hi + m]
-        if keep is None:
-            dest[:] = events
+        dest = self._store[self._hi:]
+        if not self.packer.positive_only:
+            dest[:len(events)] = events
+            self._hi += len(events)
+        elif _copy_on is not None and events.dtype == EVENT_DTYPE:
+            self._hi += _copy_on(events, dest)
         else:
-            np.compress(keep, events, out=dest)
-        self._hi += m
+            keep = events["p"] == 1
+            m = int(np.count_nonzero(keep))
+            np.compress(keep, events, out=dest[:m])
+            self._hi += m
 
     def feed(self, events: np.ndarray, now_us: int | None = None) -> list[Package]:
         if len(events):
-            self._append(events, events["p"] == 1 if self.packer.positive_only else None)
+            self._append(events)
         store = self._store
         now = int(now_us) if now_us is not None else (int(store["t"][self._hi - 1]) if self._hi > self._lo
                                                        else self.start)
@@ -199,3 +204,21 @@ def packer_from_name(name: str, n_evt: int = 500, dt_ms: float = 16.7, positive_
     if name == "aecp":
         return AECP(n_evt, dt_ms, True if positive_only is None else positive_only)
     raise ValueError(f"unknown packaging {name!r}; known: cti, count, aecp")
+
+
+def _copy_on_py(events, dest):
+    """Copy the ON events (``p == 1``) of ``events`` to the start of ``dest``, in order; their count."""
+    m = 0
+    for k in range(events.shape[0]):
+        if events[k]["p"] == 1:
+            dest[m] = events[k]
+            m += 1
+    return m
+
+
+try:
+    from numba import njit
+
+    _copy_on = njit(cache=True, nogil=True)(_copy_on_py)
+except ImportError:  # np.compress serves
+    _copy_on = None

@@ -13,7 +13,7 @@ import numpy as np
 from snn_graph import Recording
 from snn_graph.connectors import wrap_deg
 
-from .builder import DIRECTIONS, ds_name
+from .builder import DIRECTIONS, DS_POPULATIONS, ds_name
 from .state import DecodedState
 
 N_READOUT = 36
@@ -21,7 +21,7 @@ N_READOUT = 36
 
 def ds_counts(rec: Recording) -> dict[int, int]:
     """Spike count of each DS population, keyed by preferred direction (deg)."""
-    return {a: int(len(rec.times(ds_name(a)))) for a in DIRECTIONS}
+    return {a: int(len(rec.times(name))) for a, name in zip(DIRECTIONS, DS_POPULATIONS)}
 
 
 def ds_counts_by_window(rec: Recording, edges: np.ndarray) -> np.ndarray:
@@ -73,19 +73,22 @@ def readout_peaks(rec: Recording) -> list[float]:
     return [10.0 * j for j in np.flatnonzero(c == c.max())]
 
 
+#: the readout neurons' preferred angles (rad), and their sines and cosines
+_PHI = np.deg2rad(np.arange(N_READOUT) * 360.0 / N_READOUT)
+_SIN_PHI, _COS_PHI = np.sin(_PHI), np.cos(_PHI)
+
+
 def readout_angle(rec: Recording) -> float | None:
     """Population-vector estimate of the direction from the readout (deg, 0..360)."""
-    c = readout_counts(rec).astype(np.float64)
-    if c.sum() == 0:
+    if not len(rec.indices("angle_readout")):
         return None
-    phi = np.deg2rad(np.arange(N_READOUT) * 360.0 / N_READOUT)
-    return float(np.rad2deg(np.arctan2((c * np.sin(phi)).sum(), (c * np.cos(phi)).sum())) % 360.0)
+    c = readout_counts(rec).astype(np.float64)
+    return float(np.rad2deg(np.arctan2((c * _SIN_PHI).sum(), (c * _COS_PHI).sum())) % 360.0)
 
 
 def readout_angles(readout: np.ndarray) -> np.ndarray:
     """``readout_angle`` of each window from ``readout_counts_by_window``'s counts; nan where silent."""
-    phi = np.deg2rad(np.arange(N_READOUT) * 360.0 / N_READOUT)
-    s, c = readout @ np.sin(phi), readout @ np.cos(phi)
+    s, c = readout @ _SIN_PHI, readout @ _COS_PHI
     ang = np.rad2deg(np.arctan2(s, c)) % 360.0
     return np.where(readout.sum(axis=1) > 0, ang, np.nan)
 
@@ -201,9 +204,8 @@ def coarse_direction(rec: Recording, fallback_ds: bool = True) -> int | None:
     """Coarse direction (one of the 8, deg): the most active ``ds_wta`` neuron
     (ties: the first in ``WTA_DIRECTIONS`` order); when the WTA is silent and
     ``fallback_ds``, the most active DS population; None when all are silent."""
-    c = wta_counts(rec)
-    if c.max() > 0:
-        return WTA_DIRECTIONS[int(np.argmax(c))]
+    if len(rec.indices("ds_wta")):
+        return WTA_DIRECTIONS[int(np.argmax(wta_counts(rec)))]
     return winning_direction(rec) if fallback_ds else None
 
 

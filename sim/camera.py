@@ -131,15 +131,16 @@ class EventCamera:
 
     # -- input -------------------------------------------------------------
     def set_frame(self, img: np.ndarray, t_s: float) -> None:
-        p = self.params
         img = np.asarray(img)
         if img.shape != self.shape:
             raise ValueError(f"display image has shape {img.shape}, the camera ROI is {self.shape}")
-        dn = np.clip(img.ravel(), 0.0, None) * p.white_dn
+        lum = img.ravel()
+        if lum.dtype != np.float32 and lum.dtype != np.float64:  # other images are read as float64
+            lum = lum.astype(np.float64)
         if self.L is None:  # at rest on the first image; memorised level a random fraction below
-            self.Y, self.tau = np.empty(len(dn)), np.zeros(len(dn))
-            self._dn = np.full(len(dn), np.nan, dn.dtype)  # equal to no level: every pixel is set
-            self._set_levels(dn)
+            self.Y, self.tau = np.empty(len(lum)), np.zeros(len(lum))
+            self._dn = np.full(len(lum), np.nan, lum.dtype)  # equal to no level: every pixel is set
+            self._set_levels(lum)
             self.L = self.Y.copy()
             self.M = self.L - self._phase * self.theta_on
             self.last = np.full(self.L.shape, -1.0)
@@ -147,16 +148,17 @@ class EventCamera:
             return
         if t_s > self.t + 1e-12:
             raise ValueError("set_frame: advance the camera to the frame's time first")
-        self._set_levels(dn)
+        self._set_levels(lum)
 
-    def _set_levels(self, dn):
-        """The pixels whose level changed get their log level ``lin_log(dn)`` and time constant
-        (v2e: darker pixels are slower), in one compiled pass, computed in the frame's precision."""
+    def _set_levels(self, lum):
+        """The pixels whose level ``dn = max(lum, 0) * white_dn`` changed get their log level
+        ``lin_log(dn)`` and time constant (v2e: darker pixels are slower), in one compiled pass,
+        computed in the frame's precision."""
         p = self.params
-        if self._consts is None or self._consts.dtype != dn.dtype:
+        if self._consts is None or self._consts.dtype != lum.dtype:
             tau0 = 1.0 / (2.0 * math.pi * p.cutoff_hz) if p.cutoff_hz else 0.0
-            self._consts = np.array([20.0, 275.0, 1e-3, 1.0, tau0], dn.dtype)
-        _update_pixels(dn, self._dn, self.Y, self.tau, p.lin_log_dn, math.log(p.lin_log_dn),
+            self._consts = np.array([20.0, 275.0, 1e-3, 1.0, tau0, 0.0, p.white_dn], lum.dtype)
+        _update_pixels(lum, self._dn, self.Y, self.tau, p.lin_log_dn, math.log(p.lin_log_dn),
                        p.cutoff_hz is not None, self._consts)
 
     # -- events ------------------------------------------------------------
@@ -186,22 +188,24 @@ class EventCamera:
             nidx = self.rng.integers(0, self.L.size, n)
             tn = t0 + self.rng.random(n) * dt
             npol = (self.rng.random(n) < 0.5).astype(np.int8)
-            np.add.at(self.M, nidx, np.where(npol == 1, self.theta_on[nidx], -self.theta_off[nidx]))
         else:
             nidx, tn, npol = _NO_PIX, _NO_T, _NO_POL
         self.t = t1
-        x, y, t_us, pol = _sorted_events(self._ev_pix, self._ev_t, count, nidx, tn, npol, self.shape[1])
+        x, y, t_us, pol = _sorted_events(self._ev_pix, self._ev_t, count, nidx, tn, npol, self.shape[1],
+                                         self.M, self.theta_on, self.theta_off)
         ev = np.empty(len(t_us), EVENT_DTYPE)
         ev["x"], ev["y"], ev["t"], ev["p"] = x, y, t_us, pol
         return ev
 
 
-def _update_pixels(dn, dn_old, Y, tau, lin_dn, log_lin_dn, lowpass, c):
-    """``_set_levels`` for the pixels whose display level ``dn`` differs from ``dn_old``; ``c``: the
-    constants 20, 275, 1e-3, 1 and tau0 of the time constant, in ``dn``'s type (the precision numpy
-    gives ``(dn + 20) / 275`` on the frame)."""
-    for i in range(dn.shape[0]):
-        d = dn[i]
+def _update_pixels(lum, dn_old, Y, tau, lin_dn, log_lin_dn, lowpass, c):
+    """``_set_levels`` for the pixels whose display level ``dn`` (luminance ``lum`` clipped at 0, NaN
+    kept, times white) differs from ``dn_old``; ``c``: the constants 20, 275, 1e-3, 1 and tau0 of the
+    time constant, 0 and white, in ``lum``'s type (the precision numpy gives ``(dn + 20) / 275`` on the
+    frame)."""
+    for i in range(lum.shape[0]):
+        x = lum[i]
+        d = (c[5] if x < c[5] else x) * c[6]
         if d == dn_old[i]:
             continue
         dn_old[i] = d
@@ -215,9 +219,11 @@ def _update_pixels(dn, dn_old, Y, tau, lin_dn, log_lin_dn, lowpass, c):
 _NO_PIX, _NO_T, _NO_POL = np.zeros(0, np.int64), np.zeros(0, np.float64), np.zeros(0, np.int8)
 
 
-def _sorted_events(e_pix, e_t, count, nidx, tn, npol, cols):
+def _sorted_events(e_pix, e_t, count, nidx, tn, npol, cols, M, theta_on, theta_off):
     """The pixel pass's events (rows ON, OFF, leak), then the shot-noise events, as (x, y, t µs,
-    p) sorted stably by the time rounded to µs (the order ``make_events`` gives; a radix sort)."""
+    p) sorted stably by the time rounded to µs (the order ``make_events`` gives; a radix sort).
+    Each shot-noise event also resets its pixel's memorised level ``M`` by its threshold, in the
+    events' order."""
     n = count[0] + count[1] + count[2] + nidx.shape[0]
     pix = np.empty(n, np.int64)
     t_us = np.empty(n, np.int64)
@@ -230,6 +236,7 @@ def _sorted_events(e_pix, e_t, count, nidx, tn, npol, cols):
             pol[j] = 0 if c == 1 else 1
             j += 1
     for q in range(nidx.shape[0]):
+        M[nidx[q]] += theta_on[nidx[q]] if npol[q] == 1 else -theta_off[nidx[q]]
         pix[j] = nidx[q]
         t_us[j] = np.int64(np.rint(tn[q] * 1e6))
         pol[j] = npol[q]

@@ -25,6 +25,7 @@ regime), ``wall_contacts``; the episode ends when the ball drains.
 from __future__ import annotations
 
 import bisect
+import collections
 import math
 from dataclasses import asdict, dataclass, field
 
@@ -41,6 +42,8 @@ GROUND_TRUTH_DTYPE = np.dtype([
     ("contact", "u1"), ("episode", "<i4"),
 ])
 CONTACT_HIT = 16  # a flipper struck the ball during an activation
+#: physics sub-steps of the past kept for ``scene(t_s)`` when the ground truth is not logged
+GT_KEPT = 65
 REGIMES = ("binary", "solid")
 
 
@@ -218,8 +221,9 @@ class PinballSim:
         self.flippers = [_Flipper(self.table.left, self.regime, self.fps, self.swing_frames, self.hold_frames),
                          _Flipper(self.table.right, self.regime, self.fps, self.swing_frames, self.hold_frames)]
         self.episodes: list[EpisodeStats] = []
-        self._gt: list[tuple] = []
-        self._gt_t: list[float] = []
+        # every sub-step when logging the ground truth, else the last GT_KEPT (what ``scene`` looks back on)
+        self._gt = [] if self.log_ground_truth else collections.deque(maxlen=GT_KEPT)
+        self._gt_t = [] if self.log_ground_truth else collections.deque(maxlen=GT_KEPT)
         self._touching = [False, False]
         self._new_ball()
         return self._info(False, False, False)
@@ -367,9 +371,6 @@ class PinballSim:
         return vx, vy
 
     def _log(self, contact):
-        if not self.log_ground_truth:
-            self._gt_t[:] = self._gt_t[-64:]
-            self._gt[:] = self._gt[-64:]
         lf, rf = self.flippers
         self._gt_t.append(self.t)
         self._gt.append((self.t * 1000.0, self.x, self.y, self.vx, self.vy, math.hypot(self.vx, self.vy),
@@ -383,7 +384,7 @@ class PinballSim:
     # -- outputs ---------------------------------------------------------
     def ground_truth(self) -> np.ndarray:
         """Ground truth, one row per physics sub-step (``GROUND_TRUTH_DTYPE``)."""
-        return np.array(self._gt, dtype=GROUND_TRUTH_DTYPE)
+        return np.array(list(self._gt), dtype=GROUND_TRUTH_DTYPE)
 
     def scene(self, t_s: float | None = None) -> Scene:
         """The playfield at time ``t_s`` (default now): the latest physics

@@ -49,6 +49,8 @@ class EventPipeline:
         parts.append(self.camera.advance(t_s))
         self.t = t_s
         parts = [p for p in parts if len(p)]
+        if len(parts) == 1:  # the camera's own array (a new one per call)
+            return parts[0]
         return np.concatenate(parts) if parts else np.zeros(0, EVENT_DTYPE)
 
     def step(self, left: bool = False, right: bool = False):

@@ -16,11 +16,24 @@ except ImportError:  # the same loops run as plain Python
     njit = None
 
 
+#: at most this many keys are sorted by insertion
+SMALL = 32
+
+
 def stable_order(keys):
     """The stable sorting permutation of int64 ``keys`` (``np.argsort(keys, kind="stable")``)."""
     n = keys.shape[0]
     order = np.arange(n)
     if n < 2:
+        return order
+    if n <= SMALL:  # an insertion sort, stable: fewer steps than a pass over the radix's 256 buckets
+        for k in range(1, n):
+            o = order[k]
+            j = k - 1
+            while j >= 0 and keys[order[j]] > keys[o]:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = o
         return order
     lo = keys.min()
     span = keys.max() - lo

@@ -54,7 +54,8 @@ def test_pixel_pass_resumes_with_grown_buffers_to_the_same_events():
     assert len(a) == len(b) and (a == b).all()  # the leak drift is applied once, not again on resume
 
 
-@pytest.mark.parametrize("n, span", [(0, 1), (1, 1), (7, 1), (500, 300), (3000, 17_000), (1000, 2 ** 40)])
+@pytest.mark.parametrize("n, span", [(0, 1), (1, 1), (7, 1), (20, 4), (32, 10_000), (33, 10_000), (500, 300),
+                                     (3000, 17_000), (1000, 2 ** 40)])
 def test_radix_sorts_are_numpys_stable_sort_and_unique(n, span):
     rng = np.random.default_rng(n)
     keys = rng.integers(0, span, n) + 10 ** 9
@@ -192,7 +193,7 @@ def test_compiled_retime_matches_the_numpy_path(monkeypatch, dt):
         step0, d = int(rng.integers(0, 10**6)), int(rng.integers(1, 30))
         fast = loop.retime(ev, ts, te, step0, d, dt)
         with monkeypatch.context() as m:
-            m.setattr(loop, "_retime_t", None)
+            m.setattr(loop, "_retimed", None)
             slow = loop.retime(ev, ts, te, step0, d, dt)
         assert fast.dtype == slow.dtype and (fast == slow).all()
         lo = step0 * dt * 1000.0
