@@ -90,6 +90,42 @@ def test_changed_pixels_get_the_log_level_and_time_constant_of_set_frame():
     np.testing.assert_array_equal(cam.tau, 1.0 / (2.0 * math.pi * 300.0) / np.clip((dn + 20.0) / 275.0, 1e-3, 1.0))
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.uint8])
+@pytest.mark.parametrize("first", [True, False])
+def test_set_frame_levels_are_the_clipped_luminance_of_any_image_in_its_precision(dtype, first):
+    """``dn = clip(img, 0, None) * white``, as numpy computes it on the image (float32 stays float32, an
+    integer image becomes float64), then v2e's log level and time constant; negative light is dark, NaN stays
+    NaN. On the first image every pixel is set; on a later one the changed ones are."""
+    cam = EventCamera("evk4", shape=(4, 4), seed=0, white_dn=200.0)
+    if not first:
+        cam.set_frame(np.full((4, 4), 0.3, np.float32), 0.0)
+        cam.advance(0.001)
+    if dtype is np.uint8:
+        img = np.arange(16, dtype=np.uint8).reshape(4, 4) % 3
+    else:
+        img = np.linspace(-0.5, 1.2, 16).astype(dtype).reshape(4, 4)
+        img[3, 3] = np.nan
+    cam.set_frame(img, 0.001 if not first else 0.0)
+    dn = np.clip(img.ravel(), 0.0, None) * 200.0
+    assert dn.dtype == (np.float64 if dtype is np.uint8 else dtype)
+    np.testing.assert_array_equal(cam.Y, lin_log(dn))
+    np.testing.assert_array_equal(cam.tau, 1.0 / (2.0 * math.pi * 300.0) / np.clip((dn + 20.0) / 275.0, 1e-3, 1.0))
+
+
+def test_shot_noise_events_reset_their_pixels_memorised_level():
+    """A shot-noise event moves its pixel's memorised level M by its threshold: up for ON, down for OFF.
+    On a still image with no leak, one call's events are all shot noise."""
+    cam = EventCamera("evk4", shape=(16, 16), seed=3, shot_noise_hz=20.0, leak_rate_hz=0.0)
+    cam.set_frame(np.full((16, 16), 0.4), 0.0)
+    m0 = cam.M.copy()
+    ev = cam.advance(0.01)
+    assert 20 < len(ev) < 200 and 0 < (ev["p"] == 1).sum() < len(ev)
+    pix = ev["y"].astype(np.int64) * 16 + ev["x"]
+    want = m0.copy()
+    np.add.at(want, pix, np.where(ev["p"] == 1, cam.theta_on[pix], -cam.theta_off[pix]))
+    np.testing.assert_allclose(cam.M, want, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("polarity, shape", [("both", (128, 128)), ("both", (100,)), ("positive", (64, 64)),
                                              ("negative", (64, 64)), ("channels", (2, 32, 32))])
 @pytest.mark.parametrize("dt", [1.0, 0.1, 0.3])

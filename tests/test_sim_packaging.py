@@ -67,3 +67,20 @@ def test_delivery_stamps_events_at_package_close():
     assert np.array_equal(np.sort(delivered(pk, "original")["t"]), np.sort(ev[ev["p"] == 1]["t"]))
     with pytest.raises(ValueError):
         AECP(0, 10.0)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_positive_only_packages_hold_the_on_events_in_order(monkeypatch, compiled):
+    from events import packaging
+
+    if not compiled:
+        monkeypatch.setattr(packaging, "_copy_on", None)
+    ev = stream(5)
+    s, got = StreamPackager(AECP(n_evt=37, dt_max_ms=3.0)), []
+    for lo in range(0, len(ev), 97):  # chunks that straddle packages and grow the store
+        got += s.feed(ev[lo:lo + 97], int(ev["t"][min(lo + 97, len(ev)) - 1]))
+    got += s.flush(61_000)
+    on = ev[ev["p"] == 1]
+    out = np.concatenate([p.events for p in got])
+    assert out.dtype == ev.dtype and len(out) == len(on) and (out == on).all()
+    assert all(len(p) <= 37 for p in got) and sum(len(p) == 37 for p in got) >= 10

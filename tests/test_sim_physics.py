@@ -166,3 +166,23 @@ def test_same_seed_same_game_and_new_ball_per_episode():
     assert m["episodes"] == len(a.episodes) and m["actions"] > 0
     assert m["hits"] + m["misses"] <= m["actions"]
     assert a.ground_truth()["speed"].max() <= 1000.0 + 1e-9
+
+
+def test_the_scene_of_the_recent_past_is_the_logged_ground_truths():
+    """Without the ground truth logged, ``scene(t)`` still looks back over the last ``GT_KEPT`` physics
+    sub-steps (the display's refresh times lie there) and gives what the full log gives; further back it
+    gives the oldest kept row."""
+    from sim.pinball import GT_KEPT
+
+    full, kept = PinballSim("binary", seed=2), PinballSim("binary", seed=2, log_ground_truth=False)
+    for k in range(40):
+        full.step(left=k % 9 == 0)
+        kept.step(left=k % 9 == 0)
+    gt = full.ground_truth()
+    assert len(gt) > 2 * GT_KEPT
+    recent = gt["t_ms"][-GT_KEPT:] / 1000.0
+    for t in list(recent[::7]) + [float(recent[-1]) + 1e-4]:
+        assert kept.scene(float(t)) == full.scene(float(t))
+    oldest = float(recent[0])
+    assert kept.scene(oldest - 0.05).ball == full.scene(oldest).ball != full.scene(oldest - 0.05).ball
+    assert len(kept.ground_truth()) == GT_KEPT
