@@ -293,6 +293,16 @@ def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chu
     import dv_processing as dv
 
     src = FileSource(path, realtime=True, speed=speed, chunk_us=chunk_us, events=events, sensor_size=sensor_size)
+    # every chunk's store is built before the stream starts: dv-processing fills one an event at a time
+    # (about 0.4 µs each), which, done while serving, held the replay near 2.5 M events/s
+    stores = collections.deque()
+    for a, b in zip(src._cuts[:-1].tolist(), src._cuts[1:].tolist()):
+        if b > a:
+            ev = src.ev[a:b]
+            store = dv.EventStore()
+            for x, y, t, p in zip(ev["x"].tolist(), ev["y"].tolist(), ev["t"].tolist(), ev["p"].tolist()):
+                store.push_back(t, x, y, bool(p))
+            stores.append(store)
     stream = dv.io.Stream.EventStream(0, "events", camera_name, src.sensor)
     writer = dv.io.NetworkWriter(host, int(port), stream)
     log(f"serving {path} ({len(src.ev):,} events, {src.duration_s:.2f} s, sensor {src.sensor[0]}x{src.sensor[1]}) "
@@ -305,14 +315,10 @@ def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chu
         time.sleep(0.01)
     n = 0
     for chunk in src:
-        ev = chunk.events
-        if not len(ev):
+        if not len(chunk.events):
             continue
-        store = dv.EventStore()
-        for x, y, t, p in zip(ev["x"].tolist(), ev["y"].tolist(), ev["t"].tolist(), ev["p"].tolist()):
-            store.push_back(t, x, y, bool(p))
-        writer.writeEvents(store)
-        n += len(ev)
+        writer.writeEvents(stores.popleft())  # the store of this chunk: the same cuts, in the same order
+        n += len(chunk.events)
     while writer.getQueuedPacketCount() > 0 and writer.getClientCount() > 0:
         time.sleep(0.01)
     time.sleep(0.2)  # the last packets leave the socket
