@@ -97,3 +97,57 @@ def test_a_temporary_of_a_running_writer_is_kept_and_only_the_dead_writers_go(tm
     assert remove_stale(tmp_path) == [gone]
     assert mine.exists() and other.exists() and not gone.exists()
     assert remove_stale(tmp_path / "no such folder") == []
+
+
+def test_write_bytes_writes_the_bytes_whole_and_leaves_no_temporary(tmp_path):
+    from snn_graph.atomic import write_bytes
+
+    target = tmp_path / "blob.bin"
+    target.write_bytes(b"old")
+    assert write_bytes(target, b"\x00\x01new") == target
+    assert target.read_bytes() == b"\x00\x01new" and [p.name for p in tmp_path.iterdir()] == ["blob.bin"]
+
+
+def test_savefig_passes_its_options_to_matplotlib(tmp_path):
+    """A 2 x 1 inch figure saved at dpi 50 is 100 x 50 pixels, at dpi 80 160 x 80 (the PNG header's size)."""
+    import struct
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from snn_graph.atomic import savefig
+
+    fig = plt.figure(figsize=(2, 1))
+    for dpi, size in ((50, (100, 50)), (80, (160, 80))):
+        path = savefig(fig, tmp_path / f"f{dpi}.png", dpi=dpi)
+        assert struct.unpack(">II", path.read_bytes()[16:24]) == size
+    plt.close(fig)
+
+
+def test_remove_stale_goes_on_past_another_users_writer_and_a_file_already_gone(tmp_path, monkeypatch):
+    """A temporary whose writer belongs to another user (``os.kill`` refused) is kept and the search goes on
+    to the rest (the folders below are searched after the top one); a temporary that another cleaner removed
+    meanwhile is no error."""
+    import snn_graph.atomic as atomic
+
+    (tmp_path / "sub").mkdir()
+    theirs = tmp_path / ".a.tmp-111.npz"
+    dead = tmp_path / "sub" / ".b.tmp-222.npz"
+    gone = tmp_path / "sub" / ".c.tmp-333.npz"
+    for f in (theirs, dead, gone):
+        f.write_bytes(b"x")
+
+    def kill(pid, sig):
+        assert sig == 0  # a probe, never a signal
+        if pid == 111:
+            raise PermissionError
+        if pid == 333:
+            gone.unlink()  # another cleaner took it between the listing and the removal
+        raise ProcessLookupError
+
+    monkeypatch.setattr(atomic.os, "kill", kill)
+    removed = atomic.remove_stale(tmp_path)
+    assert sorted(p.name for p in removed) == [".b.tmp-222.npz", ".c.tmp-333.npz"]
+    assert theirs.exists() and not dead.exists() and not gone.exists()

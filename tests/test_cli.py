@@ -172,6 +172,96 @@ def test_the_cosine_of_rates_and_the_spec_parser_by_hand():
         parse_specs(["reference", " "])
 
 
+def test_the_check_table_by_hand(monkeypatch, capsys):
+    """``--check``'s printout on recordings made by hand: the header and one row per population in layer
+    order, each target's spike count and "=" where its trains are the first target's (same steps and the
+    same neurons), else the cosine of the per-neuron counts; every target compiled with its variant's
+    options and the progress setting; exit 1, naming each difference, only when an exact target differs."""
+    import re
+    import time
+
+    import backends.equivalence as check
+    from backends.conformance import every_connector
+
+    g = every_connector()
+    pops = list(g.layer_order())
+    b, c = pops[1], pops[2]
+    base = {p: (np.array([1, 2, 5]), np.array([0, 1, 0])) for p in pops}
+    moved = dict(base, **{b: (np.array([1, 2, 5]), np.array([0, 0, 0]))})  # same steps, other neurons
+    both = dict(moved, **{c: (np.array([3]), np.array([1]))})
+    spikes = {"reference": base, "torch": moved, "torch:float32": moved, "brian2": both}
+    compiled = []
+
+    def fake_compile(graph, target, **options):
+        label = target + (":float32" if options.get("dtype") == "float32" else "")
+        compiled.append((label, options))
+
+        class Run:
+            def run(self, events, duration_ms):
+                return Recording(1.0, 0, 10, spikes[label])
+        return Run()
+
+    monkeypatch.setattr(check, "compile", fake_compile)
+    progress = object()
+    labels = ["reference", "torch", "torch:float32", "brian2"]
+    t0 = time.perf_counter()
+    assert check.check_targets(g, labels, None, 10.0, progress=progress) == 1
+    elapsed = time.perf_counter() - t0
+    out = capsys.readouterr().out.splitlines()
+    assert compiled == [("reference", {"progress": progress}), ("torch", {"progress": progress}),
+                        ("torch:float32", {"dtype": "float32", "progress": progress}),
+                        ("brian2", {"progress": progress})]
+    assert out[0] == f"checking reference, torch, torch:float32, brian2 on {g.name!r}: the given events, 10 ms"
+    for line, label in zip(out[1:5], labels):
+        m = re.fullmatch(r"  ran (.{24}) +(\d+\.\d\d) s", line)
+        assert m and m.group(1).rstrip() == label and 0 <= float(m.group(2)) <= elapsed + 0.01, line
+    assert out[5] == ""
+    assert out[6] == ("population".ljust(16) + "".join(x.rjust(24) for x in labels)
+                      + "   (spike count; = identical to reference, cos: cosine similarity of rates)")
+    rows = {line[:16].rstrip(): line for line in out[7:7 + len(pops)]}
+    assert list(rows) == pops
+
+    def cell(n, mark):
+        return f"{n:>10} {mark:>12}".rjust(24)
+
+    # b: (3, 0) spikes per neuron against the base's (2, 1): cosine 6 / (3 sqrt(5)) = 0.8944
+    assert rows[pops[0]] == pops[0].ljust(16) + cell(3, "=") * 4
+    assert rows[b] == b.ljust(16) + cell(3, "=") + cell(3, "cos 0.8944") * 3
+    # c: one spike of neuron 1 against (2, 1): cosine 1 / sqrt(5) = 0.4472
+    assert rows[c] == c.ljust(16) + cell(3, "=") * 3 + cell(1, "cos 0.4472")
+    assert out[7 + len(pops)] == ""
+    # torch:float32 claims no exactness: its difference is reported, not failed
+    assert out[-1] == f"NOT EQUIVALENT: torch differs on {b}, brian2 differs on {b}, brian2 differs on {c}"
+    # a base that claims no exactness fails nothing; the first spec's label, variant and all, is the base
+    compiled.clear()
+    assert check.check_targets(g, ["torch:float32", "torch"], None, 10.0, what="a ball", progress=False) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"checking torch:float32, torch on {g.name!r}: a ball, 10 ms"
+    assert out[-1] == "all exact targets are spike-identical to torch:float32"
+
+
+def test_the_errors_of_a_check_spec_and_of_a_model_without_a_spinnaker_cell_say_what_and_how():
+    """The refusals a user meets first, word for word: too few targets, an unknown variant (with every
+    variant of the target, as the registry's options list them: dtype, then device), a model sPyNNaker has no
+    cell for (named with its population when one is given)."""
+    from backends.equivalence import parse_spec, parse_specs
+    from backends.spinnaker.translation import cell_type
+
+    with pytest.raises(GraphError) as e:
+        parse_specs(["reference"])
+    assert (e.value.what, e.value.fix) == ("--check needs at least two targets", "e.g. --check reference,torch,brian2")
+    with pytest.raises(GraphError) as e:
+        parse_spec("torch:float16")
+    assert e.value.fix == "use one of torch:float64, torch:float32, torch:cpu, torch:cuda"
+    with pytest.raises(GraphError) as e:
+        cell_type("Nope", "readout")
+    assert e.value.what == "population 'readout': model 'Nope' has no SpiNNaker translation"
+    assert e.value.fix.startswith("add it to backends/spinnaker/translation.py (known: ")
+    with pytest.raises(GraphError) as e:
+        cell_type("Nope")
+    assert e.value.what == "model 'Nope' has no SpiNNaker translation"
+
+
 def snn_graph_load():
     from snn_graph import load
 

@@ -89,3 +89,15 @@ def test_a_limit_can_be_set_to_one_and_not_below(monkeypatch):
     for bad in (0, -3):
         with pytest.raises(ValueError, match=f"a neurons limit must be >= 1, got {bad}"):
             limits.set_limit("neurons", bad)
+
+
+@pytest.mark.parametrize("text", ["abc", "0", "-5", ""])
+def test_a_limit_variable_that_is_no_positive_number_leaves_the_default(monkeypatch, text):
+    """``SNN_COMPILE_MAX_EVENTS=abc`` (or 0, or a negative number, or empty) is no limit a user meant:
+    the default, 300,000,000 events, holds; a positive number, even one written as a float, is taken."""
+    from snn_graph import limits
+
+    monkeypatch.setenv("SNN_COMPILE_MAX_EVENTS", text)
+    assert limits.limit("events") == 300_000_000
+    monkeypatch.setenv("SNN_COMPILE_MAX_EVENTS", "2.5e3")
+    assert limits.limit("events") == 2500
