@@ -27,7 +27,7 @@ from __future__ import annotations
 import bisect
 import collections
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
