@@ -2,7 +2,8 @@
 
 Every source is an iterator of ``Chunk(events, arrival_s)``: ``events`` an
 ``EVENT_DTYPE`` array in the sensor's pixels and the camera's clock (µs),
-``arrival_s`` the ``time.monotonic()`` at which the chunk was in hand. A
+``arrival_s`` the ``time.monotonic()`` at which the chunk was in hand (for a
+paced replay, the time it was due, however late the loop reads it). A
 source yields an *empty* chunk when ``poll_s`` passes without data, so the
 loop can keep time, and stops (``StopIteration``) when the stream closes.
 ``stats`` counts what was skipped.
@@ -68,6 +69,7 @@ class Source:
     def __init__(self):
         self.stats = SourceStats()
         self._t_last = -1
+        self._due = None  # the wall time the chunk being read was due, on a paced replay
 
     def __iter__(self):
         return self
@@ -77,7 +79,10 @@ class Source:
         now = time.monotonic()
         if ev is None:
             return Chunk(np.zeros(0, EVENT_DTYPE), now)
-        return Chunk(self._check(ev), now)
+        due, self._due = self._due, None
+        # a paced replay's chunk was there from its due time on, however late the loop asks for it (as a
+        # sensor's events wait in its driver's buffer): its latency and deadline count from then
+        return Chunk(self._check(ev), now if due is None else min(now, due))
 
     def _check(self, ev: np.ndarray) -> np.ndarray:
         self.stats.chunks += 1
@@ -108,6 +113,7 @@ class Source:
             return False
         if wait > 0:
             time.sleep(wait)
+        self._due = due
         return True
 
 

@@ -864,3 +864,23 @@ def test_the_load_line_counts_what_the_report_counts(program):
     assert loop._load_line(0.001) == (f"{(report['events_stepped'] - last.events) / 0.001 / 1e6:.2f} M ev/s, "
                                     f"{report['packages_merged'] - (last.packages - 1)} merged, "
                                     f"{report['deadline_misses']} missed, n_evt 500")
+
+
+def test_a_paced_replay_read_late_stamps_each_chunk_with_its_due_time():
+    """A replay's chunk k is due one chunk after chunk k - 1; a loop that asks late (busy stepping) gets the
+    chunks it missed at once, each stamped with the time it was due, as a sensor's events wait in its
+    driver's buffer, so that their latency and deadline count the wait."""
+    from events.live import FileSource
+
+    n = 100
+    ev = make_events(np.arange(n) % 64, np.zeros(n, int), np.arange(n) * 100, np.ones(n, int))  # 10 ms
+    src = FileSource("replay", realtime=True, speed=1.0, chunk_us=1000, events=ev, sensor_size=(64, 1))
+    first = next(src)
+    assert len(first.events) == 10
+    time.sleep(0.02)
+    asked = time.monotonic()
+    late = [next(src) for _ in range(5)]
+    assert time.monotonic() - asked < 0.005  # overdue: handed over at once
+    for k, c in enumerate(late, start=1):
+        assert len(c.events) == 10
+        assert c.arrival_s == pytest.approx(first.arrival_s + k * 1e-3, abs=2e-4)
