@@ -185,3 +185,34 @@ def test_the_numpy_only_step_rules_use_the_irs_constants():
 
     assert semantics.FLUSH_THRESHOLD == FLUSH_THRESHOLD and semantics.LATCH_THRESHOLD == LATCH_THRESHOLD
     assert "import snn_graph" not in open(semantics.__file__).read()
+
+
+def test_the_fixed_point_reference_starts_each_neuron_at_its_own_initial_v_in_integer_state():
+    """``initial: {v: [...]}`` holds on the board too: of two LIF neurons with no input, the one started above
+    threshold (-45 mV against -50) fires in the first step and the one started at rest never does. The
+    state is s16.15 bits, integers: the membrane, the refractory count and the multiplier."""
+    from snn_graph import loads
+
+    g = loads("""
+        populations:
+          src: {shape: [1], model: SpikeSource}
+          cells: {shape: [2], model: LIF, params: {v_thresh: -50.0, v_rest: -65.0}, initial: {v: [-45.0, -65.0]}}
+        projections:
+          - {pre: src, post: cells, connector: {type: AllToAll}, weight: 0.0}
+        """)
+    prog = ReferenceProgram(g, precision="fixed")
+    rec = prog.run(make_events([], [], [], []), 5.0)
+    assert rec.indices("cells").tolist() == [0] and rec.times("cells").tolist() == [0]
+    cells = prog.neurons["cells"]
+    for name in ("v_bits", "refract", "m"):
+        assert getattr(cells, name).dtype == np.int64, name
+
+
+def test_kdivk_divides_accum_bits_as_the_boards_udiv64():
+    """maths-util.h's kdivk: one ulp over one ulp is 1.0 (2^15 bits), 3.5 / 0.5 is 7.0; a zero divisor traps."""
+    from backends.reference import fixed_point as fp
+
+    assert fp.kdivk(1, 1) == 1 << 15
+    assert fp.kdivk(fp.s1615(3.5), fp.s1615(0.5)) == fp.s1615(7.0)
+    with pytest.raises(ZeroDivisionError):
+        fp.kdivk(fp.s1615(1.0), 0)

@@ -171,3 +171,30 @@ def test_metadata_round_trips_and_short_lists_stay_inline():
     assert g.metadata == {"study": "pinball", "window_ms": [5, 10]}
     out = dumps(g)
     assert loads(out).metadata == g.metadata and "shape: [8, 8]" in out and "window_ms: [5, 10]" in out
+
+
+def test_the_model_errors_a_user_meets_say_what_and_how_word_for_word():
+    """An unknown model or parameter suggests the nearest name; a name-valued parameter given a number, an
+    Izhikevich synaptic time constant of 0, and a reset at the spike threshold are refused with the value
+    given and the fix."""
+    from snn_graph.models import Izhikevich, make_model
+
+    with pytest.raises(GraphError) as e:
+        make_model("LIFF", {})
+    assert e.value.what == "unknown model 'LIFF'" and e.value.fix.startswith("did you mean 'LIF'?")
+    with pytest.raises(GraphError) as e:
+        make_model("LIF", {"tau_n": 5.0})
+    assert e.value.what == "unknown LIF parameter 'tau_n'" and e.value.fix.startswith("did you mean 'tau_m'?")
+    with pytest.raises(GraphError) as e:
+        make_model("SpikeSource", {"polarity": 3})
+    assert (e.value.what, e.value.fix) == ("SpikeSource parameter polarity must be a name, got 3",
+                                           "write polarity: <name>")
+    assert make_model("LIF", {"tau_m": 7}).tau_m == 7.0  # a whole number is a number
+    for name in ("tau_syn_E", "tau_syn_I"):
+        with pytest.raises(GraphError) as e:
+            Izhikevich(**{name: 0.0})
+        assert (e.value.what, e.value.fix) == (f"Izhikevich parameter {name} must be > 0, got 0.0",
+                                               f"give {name} a positive value")
+    with pytest.raises(GraphError) as e:
+        Izhikevich(c=30.0)
+    assert e.value.what.endswith("fire every step") and e.value.fix == "set c below 30 mV"
