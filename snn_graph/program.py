@@ -375,7 +375,12 @@ class Program(ABC):
     def run(self, events, duration_ms: float):
         """Simulate ``duration_ms`` from a fresh state; events at or after the end are left out (with a warning)."""
         self.reset()
-        return self.step(_crop(events, duration_ms * 1000.0), duration_ms)
+        return self._run(_crop(events, duration_ms * 1000.0), duration_ms)
+
+    def _run(self, events, duration_ms: float):
+        """``run`` from the fresh state, of events already cropped to it: one step of the whole run (a target
+        may run it another way)."""
+        return self.step(events, duration_ms)
 
     def step(self, events, duration_ms: float | None = None):
         batched = isinstance(events, (list, tuple))

@@ -246,3 +246,18 @@ def test_events_the_polarity_leaves_out_may_lie_off_the_population(monkeypatch):
     monkeypatch.setattr(program, "_spike_keys", None)
     slow = program.source_spikes(ev, pop, 1.0)
     assert fast[0].tolist() == slow[0].tolist() == [0, 0, 2] and fast[1].tolist() == slow[1].tolist() == [33, 53, 34]
+
+
+@pytest.mark.parametrize("target", ["reference", "torch"])
+def test_events_past_the_run_are_left_out_with_a_warning_at_the_callers_line(target):
+    """``run`` crops what lies at or after its end, and says so where the user called it (not inside a target)."""
+    from backends import compile
+    from backends.conformance import every_connector
+
+    g = every_connector()
+    ev = make_events([1, 2, 3], [0, 1, 2], [1000, 5000, 9000], [1, 1, 1])
+    prog = compile(g, target)
+    with pytest.warns(UserWarning, match="1 events at or after 8 ms are outside the run") as w:
+        rec = prog.run(ev, 8.0)
+    assert w[0].filename == __file__
+    assert rec.n_steps == 8

@@ -32,7 +32,7 @@ import torch
 
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph, current_offsets
-from snn_graph.program import Program, Recording, _crop, check_record_syn, check_record_v, source_spikes
+from snn_graph.program import Program, Recording, check_record_syn, check_record_v, source_spikes
 
 from . import cells, cpu_kernel, engine
 from .models import model_of
@@ -250,21 +250,19 @@ class TorchProgram(Program):
         return cells.Params(**common, **params)
 
     # ------------------------------------------------------------------ state
-    def run(self, events, duration_ms: float):
-        """As Program.run; one stream of many events on the engine is converted to spikes in pieces on a
+    def _run(self, events, duration_ms: float):
+        """As Program's; one stream of many events on the engine is converted to spikes in pieces on a
         second core while the engine steps the piece before (``_run_pipelined``)."""
-        events = _crop(events, duration_ms * 1000.0)  # here, so its warning names the caller's line
         if (self.kernel == "engine" and self.batch == 1 and _CORES > 1 and isinstance(events, np.ndarray)
                 and events.dtype.names and len(events) >= PIPELINE_EVENTS and len(self._sources) == 1):
             recs = self._run_pipelined(events, duration_ms)
             if recs is not None:
                 return recs
-        self.reset()
         return self.step(events, duration_ms)
 
     def _run_pipelined(self, events, duration_ms: float):
-        """The run in pieces of PIPELINE_PIECE steps: piece k + 1's events become spikes (source_spikes,
-        on the pool's thread) while the engine steps piece k; both release the GIL. For events in time
+        """The run, from the fresh state, in pieces of PIPELINE_PIECE steps: piece k + 1's events become spikes
+        (source_spikes, on the pool's thread) while the engine steps piece k; both release the GIL. For events in time
         order on whole-µs steps only (None otherwise: the caller runs the plain way, which also says what
         is wrong with an input). The spikes are the plain run's: each piece's events are exactly its
         steps' (cut where the steps' times begin), and the engine's state carries over between calls."""
@@ -282,7 +280,6 @@ class TorchProgram(Program):
             steps, idx = source_spikes(events[cuts[k]:cuts[k + 1]], src, self.dt)
             return steps, idx + off
 
-        self.reset()
         pool = _pool()
         bar = self._engine_bar(n_steps)
         stream, ts, ix = self.streams[0], [], []
