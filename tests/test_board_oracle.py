@@ -33,9 +33,10 @@ _V = {name: np.vectorize(getattr(fp, name), otypes=[np.int64]) for name in ("exp
 
 def test_expk_and_expulr_equal_spinn_commons_over_their_whole_range():
     """Every argument from below the lower saturation to above the upper one, in steps of 7 (the
-    tables' and series' indices all change within 7 units), plus every argument a decay of dt/tau
+    tables' and series' indices all change within 7 units), each side of both saturations, plus every argument a decay of dt/tau
     with dt 0.1 or 1 ms and tau up to 100 ms asks for."""
-    sweep = np.arange(fp.EXP_MIN_ARG - 50, fp.EXP_MAX_ARG + 50, 7)
+    edges = [e + k for e in (fp.EXP_MIN_ARG, fp.EXP_MAX_ARG) for k in (-1, 0, 1)]  # where saturation starts
+    sweep = np.union1d(np.arange(fp.EXP_MIN_ARG - 50, fp.EXP_MAX_ARG + 50, 7), edges)
     decays = -np.arange(0, 32768 * 10)
     for args in (sweep, decays):
         for name in ("expk", "expulr"):

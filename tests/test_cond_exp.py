@@ -85,6 +85,26 @@ def test_the_step_is_the_boards_c_transcribed_by_hand():
     assert not np.allclose(as_currents, want_v)
 
 
+def test_the_reversal_potentials_are_the_models_own():
+    """e_rev_E = -20 mV and e_rev_I = -70 mV, not PyNN's defaults (0 and -70): the hand step with those
+    potentials; with e_rev_E at the rest potential an excitatory input moves nothing."""
+    p = dict(PARAMS, e_rev_E=-20.0, e_rev_I=-70.0, i_offset=0.0)
+    ev = _events()
+    exc = {s + 1: 0.012 * (EXC_STEPS.count(s) + INH_STEPS.count(s)) for s in set(EXC_STEPS + INH_STEPS)}
+    inh = {s + 2: 0.004 * (EXC_STEPS.count(s) + INH_STEPS.count(s)) for s in set(EXC_STEPS + INH_STEPS)}
+    want_v, _ = _hand(exc, inh, 60, -66.0, p=p)
+    g = _graph()
+    g.populations["cell"] = Population("cell", (1,), CondLIF(**p, v_init=-66.0))
+    rec = compile(g, "reference", record_v=["cell"]).run(ev, 60.0)
+    np.testing.assert_array_equal(rec.v["cell"][:, 0], want_v)
+    assert not np.allclose(want_v, _hand(exc, inh, 60, -66.0, p=dict(p, e_rev_E=0.0))[0])
+    at_rest = dict(p, e_rev_E=p["v_rest"])
+    g.populations["cell"] = Population("cell", (1,), CondLIF(**at_rest, v_init=p["v_rest"]))
+    g.projections = g.projections[:1]
+    rec = compile(g, "reference", record_v=["cell"]).run(ev, 60.0)
+    assert np.all(rec.v["cell"][:, 0] == p["v_rest"])
+
+
 @pytest.mark.parametrize("target", ["reference", "torch", "brian2"])
 def test_gsyn_is_the_hand_calculations_conductance(target):
     """record(["gsyn_exc", "gsyn_inh"]) through the PyNN front end: the conductances of the hand transcription

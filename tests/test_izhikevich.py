@@ -99,8 +99,10 @@ projections:
         loads("dt: 1.0\npopulations:\n  n: {shape: [1], model: Izhikevich, params: {tau_m: 5}}\nprojections: []\n")
     with pytest.raises(GraphError, match="c .* >= the threshold 30"):
         Izhikevich(c=30.0)
-    with pytest.raises(GraphError, match="(?s)no fixed-point prediction.*FIXED_MODELS in backends/reference/fixed_point.py"):
+    with pytest.raises(GraphError, match="model 'Izhikevich' has no fixed-point prediction") as e:
         compile(_one_neuron(Izhikevich()), "reference", precision="fixed")
+    assert e.value.fix == ("run it with precision float64, or add its core's arithmetic to FIXED_MODELS in "
+                           "backends/reference/fixed_point.py (known: LIF, DeltaLIF, TDE)")
 
 
 def test_the_defaults_threshold_and_names_are_spynnakers():

@@ -20,6 +20,15 @@ def test_constants_follow_the_board_formulas():
     assert LATCH_THRESHOLD == 0.001007080078125 and FLUSH_THRESHOLD == 2**-15
 
 
+def test_refractory_steps_are_the_ceiling_of_tau_refrac_over_dt_at_dt_0_1():
+    """DESIGN.md: T_refract = ceil(tau_refrac / dt). 1.1 / 0.1 is 11.000000000000002 in floats: 11 steps, not
+    12; 0.25 ms is two and a half steps: 3 (a refractory period is never cut short); 2 ms, 20."""
+    from snn_graph import DeltaLIF
+
+    for model in (LIF, DeltaLIF):
+        assert [model(tau_refrac=t).constants(0.1).T_refract for t in (1.1, 0.25, 2.0, 0.0)] == [11, 3, 20, 0], model
+
+
 def test_lif_with_constant_current_fires_when_the_closed_form_says():
     tau, theta, v_rest, v_reset, T = 10.0, -50.0, -60.0, -70.0, 2
     lif = LIF(tau_m=tau, cm=0.25, v_rest=v_rest, v_reset=v_reset, v_thresh=theta, tau_refrac=2.0, i_offset=0.3)
@@ -216,3 +225,16 @@ def test_kdivk_divides_accum_bits_as_the_boards_udiv64():
     assert fp.kdivk(fp.s1615(3.5), fp.s1615(0.5)) == fp.s1615(7.0)
     with pytest.raises(ZeroDivisionError):
         fp.kdivk(fp.s1615(1.0), 0)
+
+
+def test_the_accum_multiply_of_words_held_in_int32_arrays_is_done_in_64_bits():
+    """accum x accum on the board multiplies in 64 bits, then shifts and keeps 32: (2^30 x 2^16) >> 15 is
+    2^31, which wraps to -2^31, whether the words come as Python ints or in int32 arrays (as read from a
+    file); int32 arithmetic would have wrapped the product itself to 0."""
+    from backends.reference import fixed_point as fp
+
+    assert fp.mul(2**30, 2**16) == -2**31
+    a = np.array([2**30, -2**30, 3], dtype=np.int32)
+    got = fp.mul(a, 2**16)
+    assert got.tolist() == [-2**31, -2**31, 6]
+    assert fp.mul(2**16, a).tolist() == [-2**31, -2**31, 6]

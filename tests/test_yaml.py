@@ -198,3 +198,16 @@ def test_the_model_errors_a_user_meets_say_what_and_how_word_for_word():
     with pytest.raises(GraphError) as e:
         Izhikevich(c=30.0)
     assert e.value.what.endswith("fire every step") and e.value.fix == "set c below 30 mV"
+    from snn_graph import LIF, SpikeSource
+
+    cases = [(lambda: SpikeSource(polarity="on"), "unknown polarity 'on'",
+              "use one of positive, negative, both, channels"),
+             (lambda: LIF(tau_m=-1.0), "LIF parameter tau_m must be > 0, got -1.0", "give tau_m a positive value"),
+             (lambda: LIF(cm=0.0), "LIF parameter cm must be > 0, got 0.0", "give cm a positive value"),
+             (lambda: LIF(tau_refrac=-0.5), "tau_refrac must be >= 0, got -0.5", "use tau_refrac >= 0"),
+             (lambda: LIF(v_reset=-50.0, v_thresh=-50.0),
+              "v_reset (-50.0) >= v_thresh (-50.0): the neuron would fire every step", "set v_reset below v_thresh")]
+    for make, what, fix in cases:
+        with pytest.raises(GraphError) as e:
+            make()
+        assert (e.value.what, e.value.fix) == (what, fix)

@@ -235,10 +235,10 @@ def ring_buffer_shifts(graph: Graph) -> dict[str, dict[str, int]]:
     With varying delays it uses a statistical bound (Poisson rates, 5 sigma)
     instead; we then keep the worst case above, which can only give a larger
     shift (coarser weights, never saturation) — the structural test says which.
-    Weights are PyNN's (:func:`pynn_weight_factor`).
+    Weights are PyNN's (:func:`pynn_weight_factor`). The largest weight never exceeds the sum (each
+    projection's term is its largest weight times a fan-in of at least 1), so the sum is the bound.
     """
     totals: dict[str, dict[str, float]] = {}
-    biggest: dict[str, dict[str, float]] = {}
     for proj in graph.projections:
         syn = graph.expand(proj)
         if len(syn) == 0:
@@ -247,15 +247,8 @@ def ring_buffer_shifts(graph: Graph) -> dict[str, dict[str, int]]:
         w_max = float(np.abs(syn.weight).max()) * pynn_weight_factor(graph, proj.post)
         t = totals.setdefault(proj.post, {})
         t[proj.receptor] = t.get(proj.receptor, 0.0) + w_max * fan_in
-        b = biggest.setdefault(proj.post, {})
-        b[proj.receptor] = max(b.get(proj.receptor, 0.0), w_max)
-    shifts = {}
-    for name, pop in graph.populations.items():
-        if pop.is_source:
-            continue
-        shifts[name] = {r: _power(max(totals.get(name, {}).get(r, 0.0), biggest.get(name, {}).get(r, 0.0)))
-                        for r in pop.model.receptors}
-    return shifts
+    return {name: {r: _power(totals.get(name, {}).get(r, 0.0)) for r in pop.model.receptors}
+            for name, pop in graph.populations.items() if not pop.is_source}
 
 
 def weight_scale(shift: int) -> float:
