@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from snn_graph.errors import InputError
-from snn_graph.program import EVENT_DTYPE, make_events
+from snn_graph.program import EVENT_DTYPE
 
 
 @dataclass
@@ -118,8 +118,14 @@ class Source:
 
 
 def _from_dv(store) -> np.ndarray:
+    """A dv-processing ``EventStore`` as our event array. A store is in time order (dv refuses an event
+    older than the last), so it is copied field by field, not sorted: ``make_events``' sort cost 0.3 ms
+    per 1 ms chunk of the spinning dot, 10 times the copy. Out of order all the same (a packet the
+    reader decoded wrong), ``Source._check`` drops and counts what runs backwards."""
     a = store.numpy()
-    return make_events(a["x"], a["y"], a["timestamp"], (a["polarity"] > 0).astype(np.int8))
+    ev = np.empty(len(a), EVENT_DTYPE)
+    ev["x"], ev["y"], ev["t"], ev["p"] = a["x"], a["y"], a["timestamp"], a["polarity"] > 0
+    return ev
 
 
 class NetworkSource(Source):
@@ -137,6 +143,12 @@ class NetworkSource(Source):
     name = "dv"
     #: s: how often the guard thread moves what the reader holds into our queue
     guard_s = 0.01
+    #: s: how often the reader is asked while it holds nothing (an empty chunk goes to the loop after
+    #: ``poll_s`` of that). A batch that comes during a nap waits for its end, unseen by the latency (a
+    #: batch is stamped when it is read): napping the whole 2 ms, batches of the spinning dot at x1 waited
+    #: 2.5-5.5 ms (p50) from the server's write to the read, the loop fell up to 22 batches behind and
+    #: missed deadlines; asked every 0.2 ms, 0.8-1.3 ms and no miss (docs/live.md)
+    read_s = 0.0002
 
     def __init__(self, host: str, port: int, connect_timeout_s: float = 5.0):
         super().__init__()
@@ -168,14 +180,16 @@ class NetworkSource(Source):
         self._guard.start()
 
     def _take(self):
-        """One batch from the reader (None: nothing now; sets ``_ended`` once the stream is over). Under the lock."""
-        try:
-            store = self.reader.getNextEventBatch()
-        except RuntimeError as e:  # a packet the reader could not decode
-            self.stats.corrupt_chunks += 1
-            if len(self.stats.notes) < 5:
-                self.stats.notes.append(f"undecodable packet skipped: {e}")
-            return None
+        """One batch from the reader, undecodable packets skipped (None: nothing now; sets ``_ended`` once
+        the stream is over). Under the lock."""
+        while True:
+            try:
+                store = self.reader.getNextEventBatch()
+                break
+            except RuntimeError as e:  # a packet the reader could not decode: counted, and the next one read
+                self.stats.corrupt_chunks += 1
+                if len(self.stats.notes) < 5:
+                    self.stats.notes.append(f"undecodable packet skipped: {e}")
         if store is None and not self.reader.isRunning():
             self._ended = True
         return store
@@ -190,19 +204,22 @@ class NetworkSource(Source):
                     return
 
     def __next__(self) -> Chunk:
-        with self._lock:
-            if self._kept:
-                store, arrival = self._kept.popleft()
-            elif self._ended:
-                raise StopIteration
-            else:
-                store, arrival = self._take(), time.monotonic()
-        if store is None:
+        give_up = time.monotonic() + self.poll_s
+        while True:
+            with self._lock:
+                if self._kept:
+                    store, arrival = self._kept.popleft()
+                elif self._ended:
+                    raise StopIteration
+                else:
+                    store, arrival = self._take(), time.monotonic()
+            if store is not None:
+                return Chunk(self._check(_from_dv(store)), arrival)
             if self._ended:
                 raise StopIteration
-            time.sleep(self.poll_s)
-            return Chunk(np.zeros(0, EVENT_DTYPE), time.monotonic())
-        return Chunk(self._check(_from_dv(store)), arrival)
+            if time.monotonic() >= give_up:
+                return Chunk(np.zeros(0, EVENT_DTYPE), time.monotonic())
+            time.sleep(self.read_s)
 
     def close(self) -> None:
         self._stop.set()
