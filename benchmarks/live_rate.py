@@ -77,10 +77,15 @@ def pooled(reports: list[dict]) -> dict:
     with_deadline = sum(r["steps"] - 1 for r in reports)
     missed = sum(r["deadline_misses"] for r in reports)
     lat = np.concatenate([np.asarray(r["_latencies"]) for r in reports]) if reports else np.zeros(0)
+    # without each replay's last package of events: over DV the stream does not say it ended (the server
+    # hangs up 0.2 s later), so that package closes on AECP's 16.7 ms limit, not on its count
+    inner = np.concatenate([np.asarray(r["_latencies"][:r["_last_events"]]) for r in reports]) if reports \
+        else np.zeros(0)
     return {"runs": len(reports), "steps": sum(r["steps"] for r in reports), "with_deadline": with_deadline,
             "missed": missed, "on_time": 1.0 - missed / with_deadline if with_deadline else 1.0,
             "p50": float(np.percentile(lat, 50)) if len(lat) else None,
             "p99": float(np.percentile(lat, 99)) if len(lat) else None,
+            "p99_but_last": float(np.percentile(inner, 99)) if len(inner) else None,
             "merged": sum(r["packages_merged"] for r in reports),
             "n_evt_max": max((r["package_growth"]["n_evt_max"] or 0) for r in reports),
             "events_in": sum(r["events_in"] for r in reports),
@@ -97,6 +102,7 @@ def replayed(program, table, sources, grow, **loop_kw) -> list[dict]:
         loop = LiveLoop(program, src, _null(), table, grow=grow, **loop_kw)
         r = loop.run()
         r["_latencies"] = [x.latency_ms for x in loop.records]
+        r["_last_events"] = max((x.index for x in loop.records if x.events), default=0)
         out.append(r)
     return out
 
@@ -137,6 +143,10 @@ def dv_runs(program, table, speed, grow, repeats):
     return replayed(program, table, served(speed, repeats), grow, stall_s=2.0)
 
 
+def _speed(speed) -> str:
+    return "none of them" if speed is None else f"x{speed:g}"
+
+
 def _null():
     from closed_loop.actuators import make_actuator
 
@@ -175,7 +185,7 @@ def main():
                 results[f"{via} x{speed:g} {'grow' if grow else 'fixed 500'}"] = p
                 rows.append(f"| {via} | x{speed:g} | {'grow' if grow else 'fixed 500'} | {p['steps']} | "
                             f"{p['missed']} of {p['with_deadline']} | {100 * p['on_time']:.1f} % | "
-                            f"{p['p50']:.2f} / {p['p99']:.2f} | {p['merged']} | {p['n_evt_max']} | "
+                            f"{p['p50']:.2f} / {p['p99']:.2f} / {p['p99_but_last']:.2f} | {p['merged']} | {p['n_evt_max']} | "
                             f"{p['events_stepped']:,} of {p['events_in']:,} in |")
                 print(rows[-1], flush=True)
     fastest = {}
@@ -197,10 +207,13 @@ def main():
              f"`benchmarks/live_rate.py --repeats {args.repeats}`, torch backend, 2 cores. The recording: "
              f"{n_dec:,} events in 50 ms (10.8 M events/s); reading and decoding the RAW file: "
              f"{decode_s * 1000:.0f} ms ({n_dec / decode_s / 1e6:.1f} M events/s). Packages of all repeats pooled.", "",
-             "| source | speed | packaging | steps | deadline misses | on time | event -> decision p50 / p99 ms "
+             "Each replay's last package holds the recording's last events; over DV, which does not say that the "
+             "stream ended, it closes on AECP's 16.7 ms limit. The third latency figure leaves it out (and the empty packages after it).", "",
+             "| source | speed | packaging | steps | deadline misses | on time | event -> decision p50 / p99 / "
+             "p99 but each replay's last ms "
              "| merged | largest count | ON events stepped, of all in |", "|---|---|---|---|---|---|---|---|---|---|", *rows, "",
              "Fastest speed that holds the deadline (>= 99 % on time, pooled, from the file) over "
-             f"{args.search}: fixed 500: x{fastest['fixed 500']}, grow: x{fastest['grow']}.", "",
+             f"{args.search}: fixed 500: {_speed(fastest['fixed 500'])}, grow: {_speed(fastest['grow'])}.", "",
              f"Where a package's time goes at x1 with growth ({n_pk} packages, mean per package):", "",
              "| stage | ms per package |", "|---|---|",
              *[f"| {k} | {1000 * v / max(n_pk, 1):.3f} |" for k, v in stages.items()], ""]

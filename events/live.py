@@ -145,9 +145,9 @@ class NetworkSource(Source):
     guard_s = 0.01
     #: s: how often the reader is asked while it holds nothing (an empty chunk goes to the loop after
     #: ``poll_s`` of that). A batch that comes during a nap waits for its end, unseen by the latency (a
-    #: batch is stamped when it is read): napping the whole 2 ms, batches of the spinning dot at x1 waited
-    #: 2.5-5.5 ms (p50) from the server's write to the read, the loop fell up to 22 batches behind and
-    #: missed deadlines; asked every 0.2 ms, 0.8-1.3 ms and no miss (docs/live.md)
+    #: batch is stamped when it is read): asked every 2 ms, batches of the spinning dot at x1 waited
+    #: 2.0-3.3 ms (p50 per run) from the server's write to the read; every 0.2 ms, 0.6-1.4 ms
+    #: (benchmarks/dv_transport.py, docs/live.md)
     read_s = 0.0002
 
     def __init__(self, host: str, port: int, connect_timeout_s: float = 5.0):
