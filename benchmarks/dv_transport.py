@@ -14,11 +14,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -49,20 +47,12 @@ os._exit(0)
 
 
 def one_run(program, table, server_py: Path, out: Path) -> dict:
-    from benchmarks.live_rate import DOT, _null
+    from benchmarks.live_rate import DOT, _null, connect, free_port
     from closed_loop.live import LiveLoop
-    from events.live import NetworkSource
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     server = subprocess.Popen([sys.executable, str(server_py), str(DOT), str(port), str(out)])
-    for _ in range(100):  # the server needs a moment to listen
-        try:
-            src = NetworkSource("127.0.0.1", port)
-            break
-        except Exception:  # noqa: BLE001 - not listening yet
-            time.sleep(0.1)
+    src = connect(port)
     reads = []
 
     class Logged:

@@ -116,27 +116,34 @@ def file_runs(program, table, speed, grow, repeats):
 def served(speed, repeats):
     """The recording served over the DV network protocol (``snn-pinball serve-events``, its own process),
     once per repeat; each yields the source connected to it, the server stopped after."""
-    from events.live import NetworkSource
-
     exe = Path(sys.executable).parent / "snn-pinball"
     for _ in range(repeats):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
+        port = free_port()
         server = subprocess.Popen([str(exe), "serve-events", str(DOT), "--port", str(port), "--speed", str(speed)],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
-            src = None
-            for _ in range(100):  # the server needs a moment to listen
-                try:
-                    src = NetworkSource("127.0.0.1", port)
-                    break
-                except Exception:  # noqa: BLE001 - not listening yet
-                    time.sleep(0.1)
-            yield src
+            yield connect(port)
         finally:
             server.kill()
             server.wait()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def connect(port: int):
+    """A ``NetworkSource`` on a server just started on this machine: it needs a moment to listen."""
+    from events.live import NetworkSource
+
+    for _ in range(99):
+        try:
+            return NetworkSource("127.0.0.1", port)
+        except Exception:  # noqa: BLE001 - not listening yet
+            time.sleep(0.1)
+    return NetworkSource("127.0.0.1", port)  # the last try says why it failed
 
 
 def dv_runs(program, table, speed, grow, repeats):
