@@ -201,7 +201,8 @@ def test_the_guard_keeps_what_a_busy_loop_has_not_read_when_the_stream_closes(re
     assert src.stats.events == 6 and src.stats.dropped_events == 0
 
 
-def test_a_loop_that_keeps_up_reads_the_reader_itself_and_the_stream_ends_when_it_closes(reader):
+def test_a_loop_in_time_reads_the_reader_itself_and_the_stream_ends_when_it_closes(reader):
+    # (not named "keeps up": [tool.mutmut] leaves the real-time tests of that name out of its selection)
     src = NetworkSource("127.0.0.1", 7777)
     src.guard_s = 60.0  # no guard: only the loop reads (the guard thread already waits on the old value)
     src._stop.set()
@@ -236,6 +237,23 @@ def test_an_undecodable_packet_is_counted_skipped_and_noted(reader):
     chunks = drain(src)
     assert [c.events["t"].tolist() for c in chunks] == [[1], [2]]
     assert src.stats.corrupt_chunks == 1 and src.stats.notes == ["undecodable packet skipped: bad flatbuffer"]
+
+
+def test_a_read_with_nothing_waits_up_to_poll_s_for_a_batch_before_the_empty_chunk(reader):
+    """Asked while the reader holds nothing, the source keeps asking (every ``read_s``) for up to
+    ``poll_s``: a batch that comes 50 ms into a 0.5 s wait is the answer to that read, at once."""
+    src = NetworkSource("127.0.0.1", 7777)
+    src._stop.set()  # no guard
+    src.poll_s = 0.5
+    rd = reader.made[0]
+    threading.Timer(0.05, lambda: rd.batches.append(store_of([7]))).start()
+    t0 = time.monotonic()
+    chunk = next(src)
+    waited = time.monotonic() - t0
+    assert chunk.events["t"].tolist() == [7] and 0.04 <= waited < 0.4
+    src.poll_s = 0.01
+    t0 = time.monotonic()
+    assert len(next(src).events) == 0 and time.monotonic() - t0 >= 0.01
 
 
 def test_the_notes_keep_the_first_five_undecodable_packets_and_the_count_all(reader):
