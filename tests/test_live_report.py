@@ -90,3 +90,60 @@ def test_the_json_report_says_what_wrote_it(tmp_path):
     assert got["written_by"].startswith(f"snn-compile {project_version()} (source fingerprint ")
     assert got["deadline_misses"] == 3 and got["package_growth"]["steps_by_n_evt"] == {"500": 60, "1000": 30, "2000": 10}
     assert (tmp_path / "live_packages.csv").read_text().splitlines()[0].startswith("index,t_start_us,t_end_us,")
+
+
+class _Named:
+    """A source with a name, its statistics and (optionally) a game's counts."""
+
+    def __init__(self, name=None, game=None):
+        from events.live import SourceStats
+
+        if name is not None:
+            self.name = name
+        if game is not None:
+            self.game_metrics = lambda: game
+        self.stats = SourceStats(chunks=4, events=900)
+
+
+def _loop(records, closes, source):
+    """A LiveLoop holding only what ``report`` reads, its packages written by hand."""
+    from types import SimpleNamespace
+
+    from closed_loop.actuators import NullActuator
+    from closed_loop.live import LiveLoop
+    from events.packaging import AECP
+
+    loop = LiveLoop.__new__(LiveLoop)
+    loop.records, loop.closes, loop.source = records, closes, source
+    loop.actuator, loop.packer, loop.behind, loop.dropped_packages = NullActuator(), AECP(), "merge", 0
+    loop.program, loop.table = SimpleNamespace(target="reference"), SimpleNamespace(name="hand")
+    loop.grow, loop.cost_a, loop.cost_b, loop.latency_s = False, 0.0, 0.0, 0.004
+    return loop
+
+
+def test_the_report_of_three_packages_by_hand():
+    """Closes at 1, 2 and 3 s. Package 0 (closed first) done at 1.5 s, before the next close: on time.
+    Package 1 (two merged, closed second) done at 3.5 s, after the next close at 3 s: a miss. Package 2 has
+    no next close, so no deadline: 1 miss of 2. Latencies: done - arrival = 500, 1000, 250 ms."""
+    from closed_loop.live import PackageRecord
+
+    recs = [PackageRecord(0, 0, 1000, 100, 1, 1.0, 1.0, 1.5, None, False, False, True, close_index=0),
+            PackageRecord(1, 1000, 3000, 300, 2, 2.5, 3.0, 3.5, 3.6, True, False, False, close_index=1),
+            PackageRecord(2, 3000, 4000, 50, 1, 3.75, 3.9, 4.0, None, False, False, True, close_index=2)]
+    r = _loop(recs, [1.0, 2.0, 3.0], _Named("dv", game={"episodes": 1})).report("stream closed", 4.2)
+    assert [x.deadline_s for x in recs] == [2.0, 3.0, None] and [x.missed for x in recs] == [False, True, False]
+    assert (r["deadline_misses"], r["deadline_miss_fraction"], r["packages_merged"], r["steps"]) == (1, 0.5, 1, 3)
+    assert r["packages_closed"] == 3 and r["events_stepped"] == 450 and r["events_in"] == 900
+    assert r["ball_seen_fraction"] == pytest.approx(2 / 3)
+    assert r["latency_event_to_decision_ms"]["p50"] == pytest.approx(500.0)
+    assert r["latency_event_to_decision_ms"]["max"] == pytest.approx(1000.0)
+    assert r["latency_event_to_command_ms"] == {"n": 1, "p50": pytest.approx(1100.0), "p95": pytest.approx(1100.0),
+                                               "p99": pytest.approx(1100.0), "max": pytest.approx(1100.0)}
+    assert r["commands"] == {"left": 1, "right": 0} and r["network_latency_ms"] == pytest.approx(4.0)
+    assert (r["source"], r["game"], r["table"], r["backend"]) == ("dv", {"episodes": 1}, "hand", "reference")
+
+
+def test_the_report_of_no_package_from_a_source_without_a_name():
+    r = _loop([], [], _Named()).report("stream stalled for 5 s", 5.0)
+    assert (r["steps"], r["deadline_misses"], r["deadline_miss_fraction"], r["ball_seen_fraction"]) == (0, 0, 0.0, 0.0)
+    assert r["source"] == "source" and r["game"] is None
