@@ -574,7 +574,11 @@ def test_the_warm_up_steps_made_up_packages_and_measures_their_cost(program):
     for ev, t, duration in stand_in.calls:
         assert duration == program.dt and (ev["p"] == 1).all() and t == 0  # one step, from a reset program
         assert (ev["t"] // 1000 == 0).all() and len(np.unique(ev["y"])) > 50 and len(np.unique(ev["x"])) > 50
-    assert 0.3e-6 < loop.cost_b < 3e-6, loop.cost_b
+    import numba
+
+    # the network's own per-event cost is in b too: tens of ns compiled, microseconds in plain Python (the
+    # mutation runs turn numba's JIT off)
+    assert 0.3e-6 < loop.cost_b < (30e-6 if numba.config.DISABLE_JIT else 3e-6), loop.cost_b
     assert 0.5e-3 < loop.cost_a < 1.0, loop.cost_a
 
 
