@@ -119,9 +119,9 @@ class Source:
 
 def _from_dv(store) -> np.ndarray:
     """A dv-processing ``EventStore`` as our event array. A store is in time order (dv refuses an event
-    older than the last), so it is copied field by field, not sorted: ``make_events``' sort cost 0.3 ms
-    per 1 ms chunk of the spinning dot, 10 times the copy. Out of order all the same (a packet the
-    reader decoded wrong), ``Source._check`` drops and counts what runs backwards."""
+    older than the last), so it is copied field by field, not sorted: through ``make_events``, which
+    sorts, a 1 ms chunk of the spinning dot took 0.30 ms, copied 0.08 ms. Out of order all the same (a
+    packet the reader decoded wrong), ``Source._check`` drops and counts what runs backwards."""
     a = store.numpy()
     ev = np.empty(len(a), EVENT_DTYPE)
     ev["x"], ev["y"], ev["t"], ev["p"] = a["x"], a["y"], a["timestamp"], a["polarity"] > 0
