@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 import events.live as live
-from events.live import FileSource, NetworkSource, Source
+from events.live import FileSource, NetworkSource
 from snn_graph.errors import InputError
 from snn_graph.program import make_events
+from test_live import ScriptedSource, free_port  # the live tests' scripted source and free port
 
 
 def store_of(ts, x0=0):
@@ -90,19 +91,8 @@ def drain(src, limit_s=2.0):
 
 # ------------------------------------------------------------------------------------------ every chunk
 
-class Listed(Source):
-    def __init__(self, chunks):
-        super().__init__()
-        self.chunks = list(chunks)
-
-    def _next(self):
-        if not self.chunks:
-            raise StopIteration
-        return self.chunks.pop(0)
-
-
 def test_each_chunk_read_is_counted_and_the_counts_are_reported_by_name():
-    src = Listed([make_events([1, 2], [1, 1], [10, 20], [1, 0]), make_events([], [], [], []),
+    src = ScriptedSource([make_events([1, 2], [1, 1], [10, 20], [1, 0]), make_events([], [], [], []),
                   make_events([3, 500], [1, 1], [30, 40], [1, 1])])
     got = [c.events for c in src]
     assert [len(g) for g in got] == [2, 0, 1]
@@ -110,8 +100,8 @@ def test_each_chunk_read_is_counted_and_the_counts_are_reported_by_name():
 
 
 def test_a_chunk_of_two_whose_second_event_runs_backwards_keeps_the_first():
-    src = Listed([make_events([1, 2], [1, 1], [50, 60], [1, 1])])
-    src.chunks[0]["t"] = [50, 40]  # make_events sorts: undo it
+    src = ScriptedSource([make_events([1, 2], [1, 1], [50, 60], [1, 1])])
+    src.items[0]["t"] = [50, 40]  # make_events sorts: undo it
     (chunk,) = list(src)
     assert chunk.events["t"].tolist() == [50] and src.stats.dropped_events == 1
 
@@ -279,14 +269,6 @@ def test_closing_the_network_source_stops_its_guard(reader):
 
 # ------------------------------------------------------------------------------------------ the replay server
 
-def _port():
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_serve_file_serves_a_recording_with_quiet_spells_whole_and_returns_while_the_client_stays():
     """A recording on disk with two quiet spells (chunks with no event), at the default pace: every event,
     in order, times unchanged, the stream named as DV names an event stream and sized as it was told; and
@@ -300,7 +282,7 @@ def test_serve_file_serves_a_recording_with_quiet_spells_whole_and_returns_while
     ev = make_events(rng.integers(0, 640, len(t)), rng.integers(0, 480, len(t)), t, rng.integers(0, 2, len(t)))
     path = Path(tempfile.mkdtemp()) / "quiet.npy"
     np.save(path, ev)
-    port, served = _port(), []
+    port, served = free_port(), []
     server = threading.Thread(target=lambda: served.append(live.serve_file(
         path, port, sensor_size=(1280, 720), wait_client_s=10.0, log=lambda *a: None)), daemon=True)
     server.start()
@@ -328,7 +310,7 @@ def test_serve_file_publishes_every_event_in_order_at_the_replays_clock():
     n = 3000
     ev = make_events(rng.integers(0, 200, n), rng.integers(0, 100, n), np.sort(rng.integers(0, 40_000, n)),
                      rng.integers(0, 2, n))
-    port, said, served = _port(), [], []
+    port, said, served = free_port(), [], []
     server = threading.Thread(target=lambda: served.append(live.serve_file(
         "mem.npy", port, speed=2.0, events=ev, sensor_size=(200, 100), wait_client_s=10.0, log=said.append)),
         daemon=True)
@@ -357,7 +339,7 @@ def test_serve_file_without_a_client_stops_after_its_wait():
     said = []
     ev = make_events([1], [1], [0], [1])
     t0 = time.monotonic()
-    assert live.serve_file("one.npy", _port(), events=ev, wait_client_s=0.2, log=said.append) == 0
+    assert live.serve_file("one.npy", free_port(), events=ev, wait_client_s=0.2, log=said.append) == 0
     assert 0.2 <= time.monotonic() - t0 < 5.0 and said[-1] == "no client connected; stopping"
 
 
