@@ -212,7 +212,6 @@ class LiveLoop:
         self.program.reset()
         self.decoder.reset()
         self.policy.reset()
-        rate = 1.0  # camera µs per wall µs: sources deliver the wall clock's pace (FileSource stretches time)
         packager = None
         arrivals_t, arrivals_w = [], []   # newest event time (µs) of each chunk and its arrival
         newest_t = newest_w = None
@@ -250,14 +249,14 @@ class LiveLoop:
                     on = int(np.count_nonzero(ev["p"] == 1)) if self.packer.positive_only else len(ev)
                     span_us = max(int(ev["t"][-1]) - int(ev["t"][0]), 1)
                     packager.packer = dataclasses.replace(
-                        self.packer, n_evt=self._first_count(on / span_us * 1e6 * rate, span_us / 1e6 / rate))
+                        self.packer, n_evt=self._first_count(on / span_us * 1e6, span_us / 1e6))
                 if packager is not None:
-                    cam_now = newest_t + int((time.monotonic() - newest_w) * 1e6 * rate)
+                    cam_now = newest_t + int((time.monotonic() - newest_w) * 1e6)
                     self._count = getattr(packager.packer, "n_evt", None)  # what closes in this feed closes at
                     closed = packager.feed(ev, cam_now) if len(ev) or cam_now > newest_t else []
                     if closed:
                         t_busy = time.monotonic()
-                        self._handle(closed, arrivals_t, arrivals_w, rate, packager)
+                        self._handle(closed, arrivals_t, arrivals_w, packager)
                         busy += time.monotonic() - t_busy
                         if bar is not None:
                             bar.update(len(closed))
@@ -273,7 +272,7 @@ class LiveLoop:
             if packager is not None:  # the last, possibly short, package: nothing that arrived is left out
                 rest = packager.flush()
                 if rest:
-                    self._handle(rest, arrivals_t, arrivals_w, rate, packager)
+                    self._handle(rest, arrivals_t, arrivals_w, packager)
         except KeyboardInterrupt:
             ended = "interrupted (Ctrl-C)"
         finally:
@@ -288,7 +287,7 @@ class LiveLoop:
         return report
 
     # ------------------------------------------------------------------
-    def _handle(self, closed: list[Package], arrivals_t, arrivals_w, rate: float, packager: StreamPackager) -> None:
+    def _handle(self, closed: list[Package], arrivals_t, arrivals_w, packager: StreamPackager) -> None:
         """Step the network on the packages that closed, by the ``behind`` policy (and, with ``grow``, set
         the packager's next count)."""
         t_seen = time.monotonic()
@@ -299,7 +298,7 @@ class LiveLoop:
             k = bisect.bisect_left(arrivals_t, t_us)
             w = arrivals_w[k] if k < len(arrivals_w) else t_seen
             if k > 0:
-                w = min(w, arrivals_w[k - 1] + (t_us - arrivals_t[k - 1]) / (1e6 * rate))
+                w = min(w, arrivals_w[k - 1] + (t_us - arrivals_t[k - 1]) / 1e6)
             return min(w, t_seen)
 
         self.closes.extend(wall_of(p.t_end_us - 1) for p in closed)
@@ -323,7 +322,7 @@ class LiveLoop:
             self.actuator.send(left, right)
             sent = time.monotonic()
         if self.grow:  # the count follows what this step cost against its window
-            n = self._next_count(packager.packer.n_evt, len(pk), max(done - self._t_work, self._gap), dur_s / rate)
+            n = self._next_count(packager.packer.n_evt, len(pk), max(done - self._t_work, self._gap), dur_s)
             self._t_work = done  # a chunk's next package is charged from here
             if n != packager.packer.n_evt:
                 packager.packer = dataclasses.replace(packager.packer, n_evt=n)

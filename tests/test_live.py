@@ -515,6 +515,7 @@ def test_the_package_count_rules_by_hand(program):
     assert loop._next_count(500, 500, 0.0, 1.0) == 500  # never below n0
     assert loop._next_count(32000, 32000, 1.0, 0.001) == 32000  # never above 64 x n0
     assert loop._next_count(8000, 500, 0.003, 0.002) == 8000  # a short step after growth keeps the count
+    assert loop._next_count(500, 1, 1.0, 0.001) == 2000  # one event that cost 2,000 x its window: far behind
     assert loop._next_count(2000, 0, 1.0, 0.001) == 2000  # an empty package says nothing
     assert loop._next_count(2000, 1000, 0.001, 0.0) == 2000  # nor does a package without a window
     assert loop._next_count(500, 500, 10.0, 0.001) == 32000  # far behind: the largest count at once
