@@ -35,9 +35,19 @@ def test_runtime_numpy_is_spike_identical(pinball_graph, reference_recordings):
     assert_identical(got, reference_recordings)
 
 
-def test_cpp_standalone_is_spike_identical(pinball_graph, reference_recordings):
-    got = Brian2Program(pinball_graph, device="cpp_standalone", batch=len(NAMES)).run(streams(), DURATION)
-    assert_identical(got, reference_recordings)
+def test_cpp_standalone_is_spike_identical_and_reuses_its_compiled_project(pinball_graph, reference_recordings):
+    """Spike-identical; and a new input of the same network, of another duration, rebuilds main.cpp at most
+    (the duration lives there): no code object is compiled again, and the new run is spike-identical too."""
+    from backends.brian2.program import cache_root
+
+    prog = Brian2Program(pinball_graph, device="cpp_standalone", batch=len(NAMES))
+    assert_identical(prog.run(streams(), DURATION), reference_recordings)  # compiles if the cache is cold
+    objects = sorted((cache_root() / "standalone" / f"{pinball_graph.name}_b{len(NAMES)}" / "code_objects").glob("*.o"))
+    before = {p: p.stat().st_mtime_ns for p in objects}
+    again = prog.run(streams()[::-1], DURATION + 10.0)  # other input order, other duration
+    assert len(objects) > 50
+    assert {p: p.stat().st_mtime_ns for p in objects} == before
+    assert_identical(again[::-1], reference_recordings)
 
 
 def test_runtime_streaming_equals_one_run(pinball_graph):
@@ -59,16 +69,22 @@ def test_standalone_refuses_streaming_and_bad_options_are_clear(pinball_graph):
         Brian2Program(pinball_graph, codegen="fortran")
 
 
-@pytest.mark.filterwarnings("ignore:.*outside the run:UserWarning")
-def test_standalone_reuses_the_compiled_project(pinball_graph):
-    """A new input of the same network rebuilds main.cpp at most (the duration lives there)."""
-    from backends.brian2.program import cache_root
 
-    prog = Brian2Program(pinball_graph, device="cpp_standalone", batch=len(NAMES))
-    prog.run(streams(), 50.0)  # compiles if the cache is cold
-    objects = sorted((cache_root() / "standalone" / f"{pinball_graph.name}_b{len(NAMES)}" / "code_objects").glob("*.o"))
-    before = {p: p.stat().st_mtime_ns for p in objects}
-    got = prog.run(streams()[::-1], 60.0)  # other input, other duration
-    assert len(objects) > 50
-    assert {p: p.stat().st_mtime_ns for p in objects} == before
-    assert sum(got[0].counts().values()) > 0  # the noise stream, first now
+
+def test_make_runs_one_compiler_per_cpu_unless_told(monkeypatch):
+    """Unlimited, make starts every code object's compiler at once (the pinball project has 206 of them);
+    SNN_COMPILE_MAKE_JOBS overrides the CPU count, 0 is make's unlimited -j, anything else is refused."""
+    import os
+
+    from backends.brian2.program import make_jobs
+
+    monkeypatch.delenv("SNN_COMPILE_MAKE_JOBS", raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2})
+    assert make_jobs() == ["-j", "3"]
+    monkeypatch.setenv("SNN_COMPILE_MAKE_JOBS", "8")
+    assert make_jobs() == ["-j", "8"]
+    monkeypatch.setenv("SNN_COMPILE_MAKE_JOBS", "0")
+    assert make_jobs() == ["-j"]
+    monkeypatch.setenv("SNN_COMPILE_MAKE_JOBS", "two")
+    with pytest.raises(GraphError, match="SNN_COMPILE_MAKE_JOBS must be a whole number of jobs, got 'two'"):
+        make_jobs()

@@ -47,6 +47,22 @@ CODEGEN = ("numpy", "cython")
 EXACT_FLAGS = ["-w", "-O2", "-ffp-contract=off", "-fno-fast-math"]
 
 
+def make_jobs() -> list[str]:
+    """``make``'s jobs for a standalone build: SNN_COMPILE_MAKE_JOBS if set (0: make's unlimited ``-j``,
+    Brian2's own default), else one per CPU this process may use. Unlimited, the pinball project starts
+    its 206 compilers (one per code object) at once: on 2 cores its cold build took 80-93 s, against 57-62 s
+    two at a time (benchmarks/brian2_make_jobs.py)."""
+    import os
+
+    env = os.environ.get("SNN_COMPILE_MAKE_JOBS", "").strip()
+    if env:
+        if not env.isdigit():
+            raise GraphError(f"SNN_COMPILE_MAKE_JOBS must be a whole number of jobs, got {env!r}",
+                             fix="set it to 1 or more (0: as many as make starts)")
+        return ["-j"] if int(env) == 0 else ["-j", env]
+    return ["-j", str(len(os.sched_getaffinity(0)))]
+
+
 def cache_root() -> Path:
     """Compiled Brian2 code is kept inside the project (``.cache/brian2``) unless SNN_COMPILE_BUILD_CACHE says where."""
     return build_cache_dir("brian2")
@@ -360,6 +376,7 @@ class Brian2Program(Program):
         b2.set_device("cpp_standalone", directory=str(directory), build_on_run=False)
         self._configure()
         b2.prefs.devices.cpp_standalone.openmp_threads = 0
+        b2.prefs.devices.cpp_standalone.extra_make_args_unix = make_jobs()
         groups, monitors, objects = self._objects(lambda name: _padded(*source_arrays[name], n_steps * self.dt))
         net = b2.Network(*groups.values(), *monitors.values(), *objects)
         net.run(n_steps * self.dt * b2.ms, report=None)
