@@ -53,13 +53,27 @@ def pinball():
 
 
 @needs_lava
-@pytest.mark.parametrize("angle", [0, 45, 90, 135, 180, 225, 270, 315])
-def test_the_sp_network_is_spike_identical_in_every_direction(pinball, angle):
-    ev, _ = moving_disc(angle, 500)
-    ev = ev[ev["t"] < 500_000]
-    ref = compile(pinball, "reference").run(ev, 500.0)
-    assert ref.counts()[f"ds_{angle}"] > 0
-    assert_same(ref, compile(pinball, "lava").run(ev, 500.0))
+def test_the_sp_network_is_spike_identical_in_every_direction(pinball):
+    """The ball crossing in each of the eight directions, one after another (500 ms each), in one Lava run
+    (its start-up, 2.6 s, paid once): each direction's detector fires, and every window is the reference's."""
+    angles = [0, 45, 90, 135, 180, 225, 270, 315]
+    parts = []
+    for k, angle in enumerate(angles):
+        ev, _ = moving_disc(angle, 500)
+        ev = ev[ev["t"] < 500_000].copy()
+        ev["t"] += k * 500_000
+        parts.append(ev)
+    ev = np.concatenate(parts)
+    duration = 500.0 * len(angles)
+    ref = compile(pinball, "reference").run(ev, duration)
+    got = compile(pinball, "lava").run(ev, duration)
+    for k, angle in enumerate(angles):
+        want, mine = ref.window(500 * k, 500 * (k + 1)), got.window(500 * k, 500 * (k + 1))
+        assert want.counts()[f"ds_{angle}"] > 0, angle
+        for n in want.spikes:
+            assert np.array_equal(want.spikes[n][0], mine.spikes[n][0]), (angle, n)
+            assert np.array_equal(want.spikes[n][1], mine.spikes[n][1]), (angle, n)
+    assert_same(ref, got)
 
 
 @needs_lava

@@ -84,7 +84,9 @@ def make_env(path: Path, wheel: Path, constraints: Path, extras: str = "") -> tu
     path of the pinball.yaml it installed."""
     venv.create(path, with_pip=True)
     py = path / "bin" / "python"
-    sh([py, "-m", "pip", "install", "--quiet", "-c", constraints, f"{wheel}{extras}"])
+    # --no-compile: pip byte-compiles every module it installs (torch's thousands) unless told not to; the
+    # bytecode is a cache Python writes on first import, and nothing here depends on it
+    sh([py, "-m", "pip", "install", "--quiet", "--no-compile", "-c", constraints, f"{wheel}{extras}"])
     yaml = sh([py, "-c", "import pinball_model, pathlib; print(pathlib.Path(pinball_model.__file__).parent / "
                          "'pinball.yaml')"], cwd=path).stdout.strip()
     check(f"pinball.yaml comes from the installed wheel ({path.name})", yaml.startswith(str(path)), yaml)
