@@ -178,7 +178,7 @@ class LiveLoop:
             t0 = time.monotonic()
             rec = self.program.step(retime(ev, 0, 1000, self.program.t, 1, self.program.dt), self.program.dt)
             state = self.decoder.decode(rec, 0.0, 0.001)
-            self.policy.act(state, 0.001, horizon_s=0.001 + self.latency_s)
+            self.policy.act(state, 0.001)
             costs.append((n, time.monotonic() - t0))
         (n1, c1), (n2, c2) = costs[1:]
         self.cost_b = max((c2 - c1) / (n2 - n1), 0.0)
@@ -233,10 +233,9 @@ class LiveLoop:
                     break
                 now = chunk.arrival_s
                 self._t_work = time.monotonic()  # the loop's work on this chunk starts (crop, packaging, steps)
-                if len(chunk.events):  # no package can be decided before the chunk that closes it is in hand
-                    self._gap = now - last_data
-                ev = self.table.to_input(chunk.events) if len(chunk.events) else chunk.events
+                ev = self.table.to_input(chunk.events)
                 if len(chunk.events):
+                    self._gap = now - last_data  # no package can be decided before the chunk that closes it is in hand
                     last_data, busy = now, 0.0
                     newest_t, newest_w = int(chunk.events["t"][-1]), now
                     if packager is None:

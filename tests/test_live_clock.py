@@ -160,7 +160,8 @@ def test_merged_packages_by_hand(clock, tmp_path):
     - Chunk 2 (300 events) closes nothing. At the end of the stream they are flushed as D (2,998 .. 3,599):
       camera time 3,598 came 600 us after chunk 1, at 1.0026; stepped 1.020 -> 1.0246.
     Deadlines (the next close): A's is 1.001 and BC's is 1.0026, so both are missed; D has none."""
-    loop = loop_on(clock, CHUNKS, out=tmp_path)
+    out = tmp_path / "runs" / "first"  # made with its parents
+    loop = loop_on(clock, CHUNKS, out=out)
     r = loop.run()
     warm, steps = loop.program.calls[:3], loop.program.calls[3:]
     assert warm == [(500, 0, 1.0), (500, 0, 1.0), (8000, 0, 1.0)]  # each from a reset network
@@ -191,7 +192,8 @@ def test_merged_packages_by_hand(clock, tmp_path):
     assert r["commands"] == {"left": 1, "right": 0} and r["commands_sent"] == 1
     assert r["wall_s"] == pytest.approx(1.0246 - 0.030) and r["ended"] == "stream closed"
     assert r["package_growth"]["enabled"] is False and r["package_growth"]["steps_by_n_evt"] == {"500": 3}
-    rows = (tmp_path / "live_packages.csv").read_text().splitlines()
+    assert (r["source"], r["packaging"], r["behind_policy"], r["backend"]) == ("clocked", "AECP", "merge", "stand-in")
+    rows = (out / "live_packages.csv").read_text().splitlines()
     assert rows[0].split(",")[5:10] == ["arrival_ms", "close_ms", "done_ms", "sent_ms", "left"]
     assert [row.split(",")[5:9] for row in rows[1:]] == [["0.0", "0.0", "5.0", "5.5"], ["2.0", "2.0", "11.5", ""],
                                                         ["2.6", "2.6", "24.6", ""]]
@@ -237,27 +239,81 @@ def test_empty_packages_closed_by_time_arrive_when_the_last_of_them_closed(clock
     assert r["packages_merged"] == 4 and r["steps"] == 2
 
 
+def test_empty_packages_dropped_leave_the_last_to_step(clock):
+    """The same stream with ``behind="drop"``: four of the five empty windows are dropped, the last
+    (4,998 .. 5,998 us) is stepped alone over 1 ms and arrives when it closed."""
+    loop = loop_on(clock, [(1.000, on_events(2 * np.arange(500))), (1.004, on_events([]))], a=0.0042,
+                   packer=AECP(n_evt=500, dt_max_ms=1.0), behind="drop")
+    r = loop.run()
+    assert loop.program.calls[3:] == [(500, 0, 1.0), (0, 1, 1.0)]
+    last = loop.records[1]
+    assert (last.t_start_us, last.t_end_us, last.events, last.packages) == (4998, 5998, 0, 1)
+    assert (last.arrival_s, last.close_s) == pytest.approx((1.004999, 1.004999))
+    assert (r["packages_dropped"], r["packages_merged"], r["steps"]) == (4, 0, 2)
+
+
+def test_a_stall_counts_the_silence_not_the_loops_own_stepping(clock):
+    """A step costs 0.3 s, the stall limit is 0.1 s. After the chunk at 1.0 s the loop steps and sends its
+    command until 1.3015 s; an empty read at 1.35 s is 0.35 s after the data but only 0.0485 s of it silence
+    the loop waited through; the one at 1.45 s is 0.1485 s of silence, so the run ends there, stalled, with
+    its report."""
+    loop = loop_on(clock, [(1.000, on_events(2 * np.arange(500))), (1.35, on_events([])), (1.45, on_events([])),
+                           (1.5, on_events(1000 + np.arange(500)))], a=0.3, stall_s=0.1)
+    r = loop.run()
+    assert r["ended"] == "stream stalled for 0.1 s" and r["steps"] == 1 and r["events_in"] == 500
+
+
+def test_the_time_limit_ends_the_run_with_its_report(clock):
+    """``max_s`` 0.5: the chunk at 1.0 s is 0.97 s after the start (the warm-up ended at 30 ms): the run ends
+    after stepping it."""
+    loop = loop_on(clock, CHUNKS, max_s=0.5)
+    r = loop.run()
+    assert r["ended"] == "time limit 0.5 s" and r["steps"] == 1 and r["events_in"] == 500
+
+
+def test_an_interrupt_from_the_keyboard_ends_the_run_with_its_report(clock, tmp_path):
+    class Interrupted(ClockedSource):
+        def __next__(self):
+            if len(self.items) == 2:
+                raise KeyboardInterrupt
+            return super().__next__()
+
+    loop = loop_on(clock, [], out=tmp_path)
+    loop.source = Interrupted(clock, CHUNKS)
+    r = loop.run()
+    assert r["ended"] == "interrupted (Ctrl-C)" and r["steps"] == 1
+    assert '"ended": "interrupted (Ctrl-C)"' in (tmp_path / "live_report.json").read_text()
+
+
+def test_the_loop_hands_its_latency_and_re_arm_distance_to_the_policy(clock):
+    loop = LiveLoop(StandInNetwork(clock, 0.0, 0.0), ClockedSource(clock, []), NullActuator(), from_sim(),
+                    latency_ms=7.0, rearm_px=3.0)
+    assert (loop.policy.latency_s, loop.policy.rearm_px) == (0.007, 3.0)
+
+
 def test_packages_grow_from_the_first_chunks_on_rate_by_hand(clock):
-    """Steps cost 1 ms + 1 us per event; the warm-up measures exactly that. Chunk 0: 200 events in 995 us,
-    half of them ON, so the packaged (ON) rate is 100 / 995 us = 100,503/s. Then 500 events must last
-    2 x max(1.5 ms, 0.995 ms) x 100,503/s = 302 events, and the first count is 500 (counting the OFF events too,
-    the rate would double, and the count would be 1,000).
-    - Chunk 1 at 1.010 s: 900 ON events close two packages of 500 at once, merged (1,000 events, 0 .. 1,900 us),
-      stepped in 2 ms. The step's work is the 10 ms since the chunk before. At headroom 2 that is
-      10 ms x 2 / 1.9 ms = 10.5 times its window, so the count becomes the power-of-two multiple of 500 at or
-      above 1,000 x 10.5: 16,000.
+    """Steps cost 1 ms + 1 us per event; the warm-up measures exactly that. Chunk 0: 380 events over 1,000 us
+    (the first at 0, the second at 500), half of them ON, so the packaged (ON) rate is 190 / 1 ms = 190,000/s.
+    At headroom 2, 500 events would need 2 x max(1.5 ms, 1 ms) x 190,000/s = 570, 1,000 need 760: the first
+    count is 1,000. (Counting the OFF events too, or the span from the second event, the rate doubles and
+    the count would be 4,000.)
+    - Chunk 1 at 1.010 s: 1,810 ON events close two packages of 1,000 at once, merged (2,000 events,
+      0 .. 2,811 us), stepped in 3 ms. The step's work is the 10 ms since the chunk before:
+      10 ms x 2 / 2.811 ms = 7.1 times its window, so the count becomes the power-of-two multiple of 500 at or
+      above 2,000 x 7.1: 16,000.
     - Chunk 2's 300 events close nothing at 16,000 and are flushed, recorded at the count they closed at."""
-    half_on = np.arange(200) % 2 == 0
-    chunks = [(1.000, on_events(5 * np.arange(200), half_on.astype(int))),
-              (1.010, on_events(1000 + np.arange(900))), (1.030, on_events(2000 + np.arange(300)))]
+    t0 = np.concatenate([[0, 500], np.linspace(501, 1000, 378).astype(int)])
+    on = (np.arange(380) % 2 == 0).astype(int)
+    chunks = [(1.000, on_events(t0, on)), (1.010, on_events(1001 + np.arange(1810))),
+              (1.030, on_events(3000 + np.arange(300)))]
     loop = loop_on(clock, chunks, a=0.001, b=1e-6, grow=True)
     r = loop.run()
     assert loop.cost_a == pytest.approx(0.001) and loop.cost_b == pytest.approx(1e-6)
     assert [(x.t_start_us, x.t_end_us, x.events, x.packages, x.n_evt) for x in loop.records] == [
-        (0, 1900, 1000, 2, 500), (1899, 2300, 300, 1, 16000)]
+        (0, 2811, 2000, 2, 1000), (2810, 3300, 300, 1, 16000)]
     g = r["package_growth"]
-    assert (g["n_evt"], g["n_evt_max"], g["steps_by_n_evt"]) == (500, 16000, {"500": 1, "16000": 1})
-    assert r["events_in"] == 1400 and r["events_stepped"] == 1300  # the 100 OFF events are not packaged
+    assert (g["n_evt"], g["n_evt_max"], g["steps_by_n_evt"]) == (500, 16000, {"1000": 1, "16000": 1})
+    assert r["events_in"] == 2490 and r["events_stepped"] == 2300  # the 190 OFF events are not packaged
 
 
 def test_the_progress_bar_counts_packages_and_shows_the_load_at_once(clock, capsys):
@@ -275,6 +331,7 @@ def test_the_load_line_counts_each_decided_package_once(clock):
     two packages, missed); over 1 us of elapsed time that is 1,500 events per us. Asked again, the line counts
     nothing twice."""
     loop = loop_on(clock, CHUNKS)
+    assert loop._load_line(1.0) == "0.00 M ev/s, 0 merged, 0 missed, n_evt 500"  # before the first package
     loop.run()
     want = "1500.00 M ev/s, 1 merged, 2 missed, n_evt 500"
     assert loop._load_line(1e-6) == want and loop._load_line(1e-6) == want
