@@ -304,7 +304,14 @@ class CameraSource(Source):
         return _from_dv(store)
 
 
-_WRITERS: list = []
+def _release_when_alone(writer, poll_s: float = 0.05) -> None:
+    """Hold a ``dv.io.NetworkWriter`` until its last client has gone, then let it go. Its destructor
+    blocks while a client is connected, so ``serve_file`` cannot drop it on return; and while it exists
+    one of its threads spins a whole core (measured with dv-processing 2.0.4: 1.0 core with no client, with
+    one, idle or writing), so it must not outlive its client either. In a test session that served in
+    process, each writer kept for good took a core from every later test."""
+    while writer.getClientCount() > 0:
+        time.sleep(poll_s)
 
 
 def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chunk_us: int = 1000,
@@ -345,8 +352,8 @@ def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chu
     while writer.getQueuedPacketCount() > 0 and writer.getClientCount() > 0:
         time.sleep(0.01)
     time.sleep(0.2)  # the last packets leave the socket
-    # the writer's destructor blocks while a client is connected: it lives until the process ends
-    # (the command-line caller leaves with os._exit once this returns)
-    _WRITERS.append(writer)
+    # returns while the client stays: the writer lives on that thread until the client leaves (the
+    # command-line caller leaves with os._exit once this returns)
+    threading.Thread(target=_release_when_alone, args=(writer,), name="dv-writer", daemon=True).start()
     log(f"served {n:,} events")
     return n

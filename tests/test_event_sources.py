@@ -335,6 +335,35 @@ def test_serve_file_publishes_every_event_in_order_at_the_replays_clock():
                     "waiting for a client", f"served {n:,} events"]
 
 
+def test_serve_file_lets_its_writer_go_once_the_client_has_left():
+    """dv-processing's writer spins a core for as long as it exists, and its destructor blocks while a
+    client is connected. So ``serve_file`` returns while its client stays, and its writer goes when the
+    client leaves: afterwards nothing of it runs (kept for good, each writer served in a test session took
+    a core from every later test)."""
+    ev = make_events(np.arange(50) % 20, np.arange(50) % 10, np.arange(50) * 100, np.ones(50, int))
+    port, before = free_port(), set(threading.enumerate())
+    server = threading.Thread(target=live.serve_file, args=("mem.npy", port),
+                              kwargs=dict(events=ev, sensor_size=(20, 10), wait_client_s=10.0, log=lambda *a: None),
+                              daemon=True)
+    server.start()
+    src = NetworkSource("127.0.0.1", port)
+    try:
+        got, t_end = 0, time.monotonic() + 10.0
+        while got < len(ev) and time.monotonic() < t_end:
+            got += len(next(src).events)
+        server.join(5.0)
+        assert got == len(ev) and not server.is_alive()
+        (writer,) = [t for t in set(threading.enumerate()) - before if t.name == "dv-writer"]
+        assert writer.is_alive()  # the client is still connected
+    finally:
+        src.close()
+    writer.join(5.0)
+    assert not writer.is_alive()
+    c0 = time.process_time()
+    time.sleep(0.5)
+    assert time.process_time() - c0 < 0.25, "a thread still spins after the client left"
+
+
 def test_serve_file_without_a_client_stops_after_its_wait():
     said = []
     ev = make_events([1], [1], [0], [1])
