@@ -88,3 +88,12 @@ def test_make_runs_one_compiler_per_cpu_unless_told(monkeypatch):
     monkeypatch.setenv("SNN_COMPILE_MAKE_JOBS", "two")
     with pytest.raises(GraphError, match="SNN_COMPILE_MAKE_JOBS must be a whole number of jobs, got 'two'"):
         make_jobs()
+
+
+@pytest.mark.filterwarnings("ignore:.*outside the run:UserWarning")
+def test_a_bad_make_job_count_is_refused_before_the_build_starts(pinball_graph, monkeypatch):
+    """Refused in this process, with its fix, not as the tail of the build worker's traceback."""
+    monkeypatch.setenv("SNN_COMPILE_MAKE_JOBS", "-1")
+    with pytest.raises(GraphError, match="SNN_COMPILE_MAKE_JOBS must be a whole number") as e:
+        Brian2Program(pinball_graph, device="cpp_standalone").run(streams()[0], 5.0)
+    assert "Traceback" not in str(e.value) and "build or run failed" not in str(e.value)

@@ -347,6 +347,7 @@ class Brian2Program(Program):
         if self.t != 0:
             raise GraphError("the Brian2 cpp_standalone device runs a whole recording at once; it cannot "
                              "continue from an earlier package", fix="use run(), or device='runtime' for step()")
+        make_jobs()  # a bad SNN_COMPILE_MAKE_JOBS is refused here, in one line, not in the worker's traceback
         with tempfile.TemporaryDirectory() as tmp:
             job = Path(tmp) / "job.npz"
             arrays = {"graph": np.array(dumps(self.graph)), "batch": np.int64(self.batch),
