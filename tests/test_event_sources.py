@@ -89,6 +89,14 @@ def drain(src, limit_s=2.0):
     return out
 
 
+def take(src, n, limit_s=10.0) -> np.ndarray:
+    """The first ``n`` events of a stream that stays open (all that came within ``limit_s``), in one array."""
+    got, t_end = [], time.monotonic() + limit_s
+    while sum(map(len, got)) < n and time.monotonic() < t_end:
+        got.append(next(src).events)
+    return np.concatenate(got)
+
+
 # ------------------------------------------------------------------------------------------ every chunk
 
 def test_each_chunk_read_is_counted_and_the_counts_are_reported_by_name():
@@ -289,14 +297,11 @@ def test_serve_file_serves_a_recording_with_quiet_spells_whole_and_returns_while
     src = NetworkSource("127.0.0.1", port)
     try:
         assert src.sensor == (1280, 720) and src.reader.getStreamDefinition().mName == "events"
-        got, t_end = [], time.monotonic() + 10.0
-        while sum(map(len, got)) < len(ev) and time.monotonic() < t_end:
-            got.append(next(src).events)
+        got = take(src, len(ev))
         server.join(5.0)
         assert not server.is_alive(), "serve_file waited for the client to leave"
     finally:
         src.close()
-    got = np.concatenate(got)
     for k in ("x", "y", "t", "p"):
         assert got[k].tolist() == ev[k].tolist(), k
     assert served == [len(ev)]
@@ -318,13 +323,10 @@ def test_serve_file_publishes_every_event_in_order_at_the_replays_clock():
     src = NetworkSource("127.0.0.1", port)
     try:
         assert src.sensor == (200, 100) and src.camera_name == "snn-pinball-replay"
-        got, t_end = [], time.monotonic() + 10.0
-        while sum(map(len, got)) < n and time.monotonic() < t_end:
-            got.append(next(src).events)
+        got = take(src, n)
     finally:
         src.close()
     server.join(10.0)
-    got = np.concatenate(got)
     t0 = int(ev["t"][0])
     assert got["t"].tolist() == [t0 + round((t - t0) / 2) for t in ev["t"].tolist()]
     for k in ("x", "y", "p"):
@@ -348,11 +350,9 @@ def test_serve_file_lets_its_writer_go_once_the_client_has_left():
     server.start()
     src = NetworkSource("127.0.0.1", port)
     try:
-        got, t_end = 0, time.monotonic() + 10.0
-        while got < len(ev) and time.monotonic() < t_end:
-            got += len(next(src).events)
+        got = take(src, len(ev))
         server.join(5.0)
-        assert got == len(ev) and not server.is_alive()
+        assert len(got) == len(ev) and not server.is_alive()
         (writer,) = [t for t in set(threading.enumerate()) - before if t.name == "dv-writer"]
         assert writer.is_alive()  # the client is still connected
     finally:
