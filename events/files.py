@@ -152,6 +152,7 @@ def _open_bytes(path) -> bytes:
 
 
 def _read_raw(path, data: bytes, declared: str | None, allow_truncated: bool):
+    """Decode a RAW file; ``declared`` is evt2, evt21 or evt3, or None / 'raw' to follow the header."""
     try:
         header = prophesee.parse_header(data)
     except prophesee.FormatError as e:
@@ -201,13 +202,19 @@ def _read_raw(path, data: bytes, declared: str | None, allow_truncated: bool):
     return enc, header, x, y, t, p, notes
 
 
-def _read_dat(path, data: bytes):
+def _read_dat(path, data: bytes, allow_truncated: bool):
+    notes = []
     try:
         header = prophesee.parse_header(data)
-        x, y, t, p = prophesee.decode_dat(data[header.n_bytes:], header.n_bytes)
+        payload = data[header.n_bytes:]
+        partial = (len(payload) - 2) % 8 if len(payload) > 2 else 0  # after the event type and size bytes
+        if partial and allow_truncated:
+            payload = payload[:len(payload) - partial]
+            notes.append("dropped a partial 8-byte event at the end (truncated file)")
+        x, y, t, p = prophesee.decode_dat(payload, header.n_bytes)
     except prophesee.FormatError as e:
         raise _err(e.what, path, e.fix) from None
-    return header, x, y, t, p
+    return header, x, y, t, p, notes
 
 
 def _short(e: Exception, limit: int = 160) -> str:
@@ -317,6 +324,10 @@ def _read_h5(path, everything: bool = False):
             if limits.over("events", lens["t"]):  # from the datasets' shapes, before a compressed one is read
                 raise _err(f"the HDF5 file declares {lens['t']:,} events, more than the limit of "
                            f"{limits.limit('events'):,}", path, limits.how_to_raise("events"))
+            missing = _missing_filters(g)
+            if missing:  # h5py's own error names neither the filter nor the fix
+                raise _err(f"events/x, y, t, p are compressed with {', '.join(missing)}, which h5py cannot "
+                           "decode here", path, "pip install hdf5plugin (DSEC files use Blosc), then read it again")
             t_offset = int(f["t_offset"][()]) if "t_offset" in f else 0
             x, y, t, p = (g[k][:] for k in "xytp")
             extra = {k: f[k][()] for k in f.keys() if k != "events" and isinstance(f[k], h5py.Dataset)} \
@@ -326,10 +337,6 @@ def _read_h5(path, everything: bool = False):
     except InputError:
         raise
     except OSError as e:
-        text = str(e)
-        if "filter" in text.lower() or "blosc" in text.lower():
-            raise _err(f"the HDF5 file is compressed with a filter h5py lacks ({text})", path,
-                       "pip install hdf5plugin (DSEC files use Blosc)") from None
         raise _err(f"cannot read the HDF5 file ({_short(e)})", path,
                    "the file is truncated or not HDF5; copy or write it again") from None
     except Exception as e:
@@ -339,6 +346,20 @@ def _read_h5(path, everything: bool = False):
     if everything:
         return {"events": ev, **extra}
     return ev
+
+
+def _missing_filters(group) -> list[str]:
+    """The compression filters of ``group``'s x, y, t, p that this h5py cannot decode, as 'name (filter N)'."""
+    from h5py import h5z
+
+    missing = set()
+    for k in "xytp":
+        plist = group[k].id.get_create_plist()
+        for i in range(plist.get_nfilters()):
+            code, _flags, _values, name = plist.get_filter(i)
+            if not h5z.filter_avail(code):
+                missing.add(f"{name.decode('latin-1') or 'a filter'} (filter {code})")
+    return sorted(missing)
 
 
 def _check_ms_to_idx(ms_to_idx, t_rel, path):
@@ -392,7 +413,7 @@ def _as_events(ev: np.ndarray, path) -> np.ndarray:
                        "store p as 1 (ON) / 0 (OFF), or -1 for OFF")
     if len(ev) and ((ev["x"] < 0).any() or (ev["y"] < 0).any()):
         raise _err("negative pixel coordinates", path, "the x and y columns hold pixel indices from 0; check them")
-    return check_events(ev, str(path))
+    return ev
 
 
 def _load(path, format=None, allow_truncated=False, sensor_size=None):
@@ -416,13 +437,12 @@ def _load(path, format=None, allow_truncated=False, sensor_size=None):
     notes: list[str] = []
     size, size_source = None, "unknown"
     if fmt in ("raw", "evt2", "evt21", "evt3"):
-        enc, hdr, x, y, t, p, notes = _read_raw(path, data, declared if declared != "raw" else None,
-                                                allow_truncated)
+        enc, hdr, x, y, t, p, notes = _read_raw(path, data, declared, allow_truncated)
         fmt, header = enc, hdr.fields
         size, size_source = hdr.sensor_size()
         ev = _raw_events(path, x, y, t, p, sensor_size or size, notes)
     elif fmt == "dat":
-        hdr, x, y, t, p = _read_dat(path, data)
+        hdr, x, y, t, p, notes = _read_dat(path, data, allow_truncated)
         header = hdr.fields
         size, size_source = hdr.sensor_size()
         ev = _raw_events(path, x, y, t, p, sensor_size or size, notes)
@@ -475,7 +495,7 @@ def read_events(path, format: str | None = None, *, allow_truncated: bool = Fals
 
     ``format``: one of ``FORMATS`` (or 'raw' to let the RAW header choose the
     EVT version); None decides from magic bytes, header and suffix.
-    ``allow_truncated``: drop a partial last word of a RAW file instead of
+    ``allow_truncated``: drop a partial last word of a RAW or DAT file instead of
     refusing it. ``sensor_size`` (width, height) overrides the header's for
     the bounds check of RAW/DAT decoding.
     """
@@ -513,31 +533,32 @@ def write_events(path, events: np.ndarray, **extra) -> Path:
         with atomic_path(path) as tmp:
             np.save(tmp, ev, allow_pickle=False)
     elif fmt == "npz":
-        if "events" in extra:
-            raise _err("'events' is the key of the events themselves", path, "name the extra array differently")
         with atomic_path(path) as tmp:
             np.savez_compressed(tmp, events=ev, **{k: np.asarray(v) for k, v in extra.items()})
     else:
+        ev = ev[np.argsort(ev["t"], kind="stable")]
+        t_offset = int(ev["t"][0]) if len(ev) else 0
+        rel = ev["t"] - t_offset
+        if len(rel) and rel[-1] >= 2 ** 32:  # refused before anything is written, naming the user's path
+            raise _err(f"the events span {rel[-1] / 1e6:.0f} s, more than DSEC's uint32 µs times hold (71 min)",
+                       path, "split the recording into parts shorter than 71 minutes")
+        for k in extra:
+            if k in ("t_offset", "ms_to_idx"):  # (an extra named 'events' is refused by Python itself)
+                raise _err(f"{k!r} is part of the DSEC layout", path, "name the extra array differently")
         with atomic_path(path) as tmp:
-            _write_h5(tmp, ev, extra)
+            _write_h5(tmp, ev, rel.astype(np.uint32), t_offset, extra)
     return path
 
 
-def _write_h5(path, ev, extra):
+def _write_h5(path, ev, rel, t_offset, extra):
+    """``ev`` sorted by time, ``rel`` its times from ``t_offset``, as DSEC's uint32 µs."""
     import h5py
 
-    ev = ev[np.argsort(ev["t"], kind="stable")]
-    t_offset = int(ev["t"][0]) if len(ev) else 0
-    rel = ev["t"] - t_offset
-    if len(rel) and rel[-1] >= 2 ** 32:
-        raise _err(f"the events span {rel[-1] / 1e6:.0f} s, more than DSEC's uint32 µs times hold (71 min)", path,
-                   "split the recording into parts shorter than 71 minutes")
-    rel = rel.astype(np.uint32)
     n_ms = int(rel[-1]) // 1000 + 1 if len(rel) else 0
     ms_to_idx = np.searchsorted(rel, np.arange(n_ms, dtype=np.int64) * 1000, side="left").astype(np.uint64)
     with h5py.File(path, "w") as f:
         g = f.create_group("events")
-        kw = dict(compression="gzip", compression_opts=4) if len(ev) else {}
+        kw = dict(compression="gzip") if len(ev) else {}  # (level 4, h5py's default)
         g.create_dataset("x", data=ev["x"].astype(np.uint16), **kw)
         g.create_dataset("y", data=ev["y"].astype(np.uint16), **kw)
         g.create_dataset("t", data=rel, **kw)
@@ -545,8 +566,6 @@ def _write_h5(path, ev, extra):
         f.create_dataset("t_offset", data=np.int64(t_offset))
         f.create_dataset("ms_to_idx", data=ms_to_idx, **kw)
         for k, v in extra.items():
-            if k in ("events", "t_offset", "ms_to_idx"):
-                raise _err(f"{k!r} is part of the DSEC layout", path, "name the extra array differently")
             f.create_dataset(k, data=np.asarray(v))
 
 

@@ -72,8 +72,9 @@ def test_an_event_file_of_the_event_limit_is_read_and_one_more_is_refused(limit,
     got = read_events(path)
     assert len(got) == 100 and np.array_equal(got["t"], ev["t"])
     path, _ = file_of(101)
-    with pytest.raises(GraphError, match="101 events, more than the limit of 100|more than an event file within"):
+    with pytest.raises(GraphError, match="101 events, more than the limit of 100|more than an event file within") as e:
         read_events(path)
+    assert e.value.fix == "if this size is meant, raise the limit: --max-events N or SNN_COMPILE_MAX_EVENTS=N"
 
 
 def test_a_limit_can_be_set_to_one_and_not_below(monkeypatch):

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from events.files import (FORMATS, blob_trajectory, describe, detect_format, fit_to_input, read_event_arrays,
-                             read_events, spinning_dot_input, write_events)
+                             read_events, read_events_and_info, spinning_dot_input, write_events)
+from events.formats import prophesee
 from snn_graph import make_events
 from snn_graph.errors import InputError
 from snn_graph.program import EVENT_DTYPE
@@ -321,7 +322,7 @@ def test_aedat4_through_aedat(tmp_path):
     back = read_events(path)
     assert np.array_equal(back, ev)
     info = describe(path)
-    assert info.format == "aedat4" and info.sensor_size == (128, 96)
+    assert (info.format, info.sensor_size, info.size_source) == ("aedat4", (128, 96), "AEDAT 4 stream info")
 
 
 # ----------------------------------------------------------------------------- broken files
@@ -591,3 +592,402 @@ def test_the_compiled_crop_gives_the_numpy_path_s_events(monkeypatch, t0_us, tim
         assert (fast[f] == slow[f]).all(), f
     if t0_us == 5_000:
         assert len(slow) < int(((ev["x"] >= 100) & (ev["x"] < 400) & (ev["y"] >= 50) & (ev["y"] < 250)).sum())
+
+
+# ----------------------------------------------------------------------------- each refusal: what, where, how
+
+def refused(path, *, what, fix, read=read_events, **kw):
+    """``read(path)`` refuses with an InputError that names the file, says ``what`` and gives ``fix`` (each
+    a phrase of the message, case kept: it is what the user reads)."""
+    with pytest.raises(InputError) as e:
+        read(path, **kw)
+    assert str(path) in str(e.value), str(e.value)
+    assert what in e.value.what, e.value.what
+    assert fix in (e.value.fix or ""), e.value.fix
+    return e.value
+
+
+def dsec_file(path, **datasets):
+    """An HDF5 file in DSEC's layout, written with h5py, each array as given (``events_x=...``)."""
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(path, "w") as f:
+        for key, (data, kw) in datasets.items():
+            f.create_dataset(key.replace("_", "/", 1) if key.startswith("events_") else key, data=data, **kw)
+    return path
+
+
+def test_an_hdf5_file_compressed_with_a_filter_h5py_lacks_names_the_filter_and_the_plugin(tmp_path):
+    """A DSEC file is Blosc-compressed; without the plugin, HDF5's own error names only a plugin folder
+    ("can't open directory ..."). Here LZF (filter 32000, built into h5py) is taken out of HDF5's registry."""
+    h5py = pytest.importorskip("h5py")
+    arrays = {f"events_{k}": (np.arange(10, dtype=np.uint16), {"compression": "lzf"}) for k in "xytp"}
+    path = dsec_file(tmp_path / "lzf.h5", **arrays)
+    assert h5py.h5z.unregister_filter(h5py.h5z.FILTER_LZF)
+    try:
+        refused(path, what="compressed with lzf (filter 32000), which h5py cannot decode here",
+                fix="pip install hdf5plugin")
+    finally:
+        h5py.h5z._register_lzf()
+    assert read_events(path)["x"].tolist() == list(range(10))
+
+
+def test_an_hdf5_file_without_h5py_asks_for_the_events_extra(tmp_path, monkeypatch):
+    path = write_events(tmp_path / "ev.h5", sample_events(10))
+    monkeypatch.setitem(__import__("sys").modules, "h5py", None)  # `import h5py` raises ImportError
+    refused(path, what="needs the h5py package", fix="pip install 'snn-compile[events]'")
+
+
+def test_hdf5_files_outside_the_dsec_layout_are_refused_with_what_they_hold(tmp_path):
+    ten = (np.arange(10, dtype=np.uint16), {})
+    refused(dsec_file(tmp_path / "other.h5", frames=ten, imu=ten), what="(top level has frames, imu)",
+            fix="write it with write_events(path.h5, events)")
+    refused(dsec_file(tmp_path / "part.h5", events_x=ten, events_y=ten, events_t=ten,
+                      events_p=(np.zeros(9, np.uint8), {})),
+            what="events/x, y, t, p have different lengths {'x': 10, 'y': 10, 't': 10, 'p': 9}",
+            fix="written partly")
+
+
+def test_an_hdf5_index_that_does_not_index_its_events_is_refused(tmp_path):
+    """DSEC's ms_to_idx[ms]: the first event at or after ms * 1000 µs (times relative to t_offset)."""
+    t = np.array([0, 400, 1500, 2100, 2900], np.uint32)
+    arrays = {f"events_{k}": (np.zeros(5, np.uint16) if k != "t" else t, {}) for k in "xytp"}
+    good = dsec_file(tmp_path / "good.h5", ms_to_idx=(np.array([0, 2, 3], np.uint64), {}), **arrays)
+    assert read_events(good)["t"].tolist() == t.tolist()
+    bad = dsec_file(tmp_path / "bad.h5", ms_to_idx=(np.array([0, 1, 3], np.uint64), {}), **arrays)
+    refused(bad, what="ms_to_idx does not index the events' times", fix="write it again with write_events()")
+
+
+def test_a_cut_hdf5_file_is_refused_with_h5py_s_reason(tmp_path):
+    data = write_events(tmp_path / "good.h5", sample_events(5000)).read_bytes()
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(data[:len(data) // 2])
+    err = refused(cut, what="cannot read the HDF5 file (OSError: ", fix="truncated or not HDF5")
+    assert "truncated file" in err.what  # h5py's own words, kept in the message
+
+
+def test_the_hdf5_writer_compresses_every_array_and_refuses_what_dsec_cannot_hold(tmp_path):
+    h5py = pytest.importorskip("h5py")
+    path = write_events(tmp_path / "ev.h5", sample_events(100))
+    with h5py.File(path) as f:
+        assert {k: f[k].compression for k in ("events/x", "events/y", "events/t", "events/p", "ms_to_idx")} \
+            == dict.fromkeys(("events/x", "events/y", "events/t", "events/p", "ms_to_idx"), "gzip")
+    span = make_events([0, 1], [0, 1], [5, 5 + 2 ** 32], [0, 1])  # 4295 s: one µs over uint32's range
+    refused(tmp_path / "long.h5", read=write_events, events=span,
+            what="the events span 4295 s, more than DSEC's uint32 µs times hold (71 min)",
+            fix="split the recording into parts shorter than 71 minutes")
+    refused(tmp_path / "keys.h5", read=write_events, events=sample_events(3), t_offset=np.int64(7),
+            what="'t_offset' is part of the DSEC layout", fix="name the extra array differently")
+    assert not (tmp_path / "long.h5").exists() and not (tmp_path / "keys.h5").exists()
+    write_events(tmp_path / "at.h5", make_events([0, 1], [0, 1], [5, 4 + 2 ** 32], [0, 1]))  # at it: taken
+
+
+def test_npz_files_refuse_a_missing_events_key_and_read_a_table_of_four_columns(tmp_path):
+    np.savez(tmp_path / "other.npz", frames=np.zeros(3), imu=np.zeros(2))
+    refused(tmp_path / "other.npz", read=read_event_arrays, what="no 'events' array (it has frames, imu)",
+            fix="store the events under the key 'events'")
+    np.savez(tmp_path / "flat.npz", events=np.arange(5))
+    refused(tmp_path / "flat.npz", what="expected a structured numpy array with fields x, y, t, p",
+            fix="make_events(x, y, t, p)")
+    table = np.array([[3, 4, 200, 1], [1, 2, 100, 0]], dtype=np.int32)
+    np.savez(tmp_path / "table.npz", events=table)
+    ev = read_events(tmp_path / "table.npz")
+    assert ev[["x", "y", "t", "p"]].tolist() == [(1, 2, 100, 0), (3, 4, 200, 1)]
+
+
+def test_the_writer_refuses_a_path_without_suffix(tmp_path):
+    with pytest.raises(InputError) as e:
+        write_events(tmp_path / "noext", sample_events(3))
+    assert (e.value.what, e.value.fix) == ("cannot write events as 'a file without suffix'",
+                                           "use a .npy, .npz or .h5 suffix")
+
+
+def test_an_aedat4_file_without_events_names_the_streams_it_has(tmp_path):
+    pytest.importorskip("aedat")
+    dv = pytest.importorskip("dv_processing")
+    path = tmp_path / "frames.aedat4"
+    config = dv.io.MonoCameraWriter.Config("DVXplorer")
+    config.addFrameStream((32, 24))
+    config.addImuStream()
+    writer = dv.io.MonoCameraWriter(str(path), config)
+    writer.writeFrame(dv.Frame(1000, np.zeros((24, 32), np.uint8)))
+    del writer  # closes the file
+    refused(path, what="has no event stream (only frame, imus)", fix="record with the event output enabled")
+
+
+def test_describe_follows_the_declared_format_and_refuses_a_cut_file_unless_allowed(tmp_path):
+    data = need(EVT3).read_bytes()
+    bare = tmp_path / "bare.raw"
+    bare.write_bytes(data[data.index(b"% system_ID 48\n") + 15:])
+    assert describe(bare, format="evt3").n_events == 219_596
+    cut = tmp_path / "cut.raw"
+    cut.write_bytes(data[:-1])
+    refused(cut, read=describe, what="not a whole number of 2-byte words", fix="allow_truncated=True")
+    assert describe(cut, allow_truncated=True).notes == ["dropped a partial 2-byte word at the end (truncated file)"]
+
+
+def test_describe_prints_what_a_user_needs_to_know_of_the_file():
+    """The spinning dot's header names the Gen3 plugin (640 x 480); its README counts 539,481 events in 50 ms;
+    expelliarmus counts the ON events."""
+    expelliarmus = pytest.importorskip("expelliarmus")
+    n_on = int((expelliarmus.Wizard(encoding="evt2").read(str(need(EVT2)))["p"] == 1).sum())
+    lines = str(describe(EVT2)).splitlines()
+    assert lines[1:4] == ["  sensor      640x480 (sensor of plugin hal_plugin_gen3_fx3)",
+                          f"  events      539,481 ({n_on:,} ON, {539_481 - n_on:,} OFF)", "  duration    50.000 ms"]
+
+
+# ----------------------------------------------------------------------------- the decoders' own rules, by hand
+
+def dat_bytes(records, ev_type=0x00):
+    """A DAT file: header, event type and size (8), then (t, x, y, p) records as Prophesee's DAT spec lays
+    them out: uint32 t (µs), uint32 x[13:0] y[27:14] p[31:28]."""
+    body = np.array([[t, x | (y << 14) | (p << 28)] for t, x, y, p in records], np.uint32).reshape(-1)
+    return b"% Data file containing CD events.\n% Width 304\n% Height 240\n" + bytes([ev_type, 8]) + body.tobytes()
+
+
+def test_every_decoder_returns_int64_columns():
+    """The module's contract: (x, y, t, p) as int64 arrays, whatever the word size of the format."""
+    th, cd = (0x8 << 28) | 1, (1 << 28) | (5 << 22) | (7 << 11) | 9
+    evt21 = np.array([(0x8 << 60) | (1 << 32), (1 << 60) | (5 << 54) | (7 << 43) | (9 << 32) | 0b11], np.uint64)
+    evt3 = np.array([(0x8 << 12) | 1, (0x0 << 12) | 9, (0x2 << 12) | (1 << 11) | 7], "<u2")
+    for cols in (prophesee.decode_evt2(np.array([th, cd], "<u4").tobytes()), prophesee.decode_evt21(evt21.tobytes()),
+                 prophesee.decode_evt3(evt3.tobytes()), prophesee.decode_dat(dat_bytes([(64, 7, 9, 1)])[-10:])):
+        assert [c.dtype for c in cols] == [np.dtype(np.int64)] * 4
+        assert cols[0][0] == 7 and cols[1][0] == 9 and cols[3][0] == 1
+
+
+def test_evt2_and_evt21_time_wraps_after_2_to_the_34_us():
+    """TIME_HIGH holds time bits 33..6 (28 bits): after 0x0FFFFFFF comes 0, 2^34 µs later (4 h 46 min)."""
+    hi = 0x0FFFFFFF
+    evt2 = np.array([(0x8 << 28) | hi, (1 << 28) | (5 << 22) | (3 << 11) | 4,
+                     (0x8 << 28) | 0, (0 << 28) | (2 << 22) | (6 << 11) | 8], "<u4")
+    x, y, t, p = prophesee.decode_evt2(evt2.tobytes())
+    assert t.tolist() == [(hi << 6) + 5, (1 << 34) + 2] and x.tolist() == [3, 6] and p.tolist() == [1, 0]
+    evt21 = np.array([(0x8 << 60) | (hi << 32), (1 << 60) | (5 << 54) | (32 << 43) | (4 << 32) | 0b101,
+                      (0x8 << 60), (2 << 54) | (64 << 43) | (8 << 32) | (1 << 31)], np.uint64)
+    x, y, t, p = prophesee.decode_evt21(evt21.tobytes())
+    assert t.tolist() == [(hi << 6) + 5] * 2 + [(1 << 34) + 2] and x.tolist() == [32, 34, 95]
+    assert y.tolist() == [4, 4, 8] and p.tolist() == [1, 1, 0]
+
+
+def test_evt3_keeps_the_low_time_bits_under_a_repeated_time_high_and_clears_them_under_a_new_one():
+    """OpenEB's EVT 3.0 decoder: a TIME_HIGH equal to the last keeps TIME_LOW's bits, a different one sets
+    them to 0 until the next TIME_LOW."""
+    w = lambda typ, v: (typ << 12) | v  # noqa: E731
+    words = [w(0x8, 3), w(0x6, 0x100), w(0x0, 2), w(0x2, 1),   # (3 << 12) + 0x100
+             w(0x8, 3), w(0x2, 2),                           # the same high: low kept
+             w(0x8, 4), w(0x2, 3),                           # a new high: low cleared
+             w(0x6, 0x005), w(0x2, 4)]
+    x, y, t, p = prophesee.decode_evt3(np.array(words, "<u2").tobytes())
+    assert t.tolist() == [(3 << 12) + 0x100, (3 << 12) + 0x100, 4 << 12, (4 << 12) + 5]
+    assert x.tolist() == [1, 2, 3, 4] and y.tolist() == [2] * 4
+
+
+def test_a_partial_word_names_the_format_and_the_file_s_byte():
+    with pytest.raises(prophesee.FormatError) as e:
+        prophesee.decode_evt3(b"\x00\x80\x05", offset=10)
+    assert e.value.what == ("the EVT3 data is 3 bytes, not a whole number of 2-byte words (the last 1 bytes "
+                            "after byte 12 are a partial word)")
+
+
+def test_dat_files_of_no_events_of_type_0x0c_and_cut_ones(tmp_path):
+    """Prophesee DAT: CD events have type 0x00 (older files) or 0x0C, 8 bytes each."""
+    empty = tmp_path / "empty.dat"
+    empty.write_bytes(dat_bytes([]))
+    assert len(read_events(empty)) == 0
+    newer = tmp_path / "newer.dat"
+    newer.write_bytes(dat_bytes([(10, 1, 2, 1), (20, 3, 4, 0)], ev_type=0x0C))
+    assert read_events(newer)[["x", "y", "t", "p"]].tolist() == [(1, 2, 10, 1), (3, 4, 20, 0)]
+    cut = tmp_path / "cut.dat"
+    cut.write_bytes(newer.read_bytes()[:-3])
+    refused(cut, what="the DAT data is 13 bytes, not a whole number of 8-byte words", fix="allow_truncated=True")
+    assert read_events(cut, allow_truncated=True)[["x", "t"]].tolist() == [(1, 10)]
+    assert describe(cut, allow_truncated=True).notes == ["dropped a partial 8-byte event at the end (truncated file)"]
+    header_only = tmp_path / "header.dat"
+    header_only.write_bytes(dat_bytes([])[:-2])
+    refused(header_only, what="the DAT file has a header but no event type/size bytes after it",
+            fix="the file is truncated or empty: copy it again from the source")
+    bad_p = tmp_path / "p.dat"
+    bad_p.write_bytes(dat_bytes([(10, 1, 2, 1), (20, 3, 4, 3)]))  # 59-byte header, 2 bytes, one 8-byte event
+    refused(bad_p, what="DAT event 1 (byte 69) has polarity 3", fix="the file is corrupt or holds another event type")
+
+
+def evt2_words(*words):
+    return b"% evt 2.0\n% geometry 64x48\n" + np.array(words, "<u4").tobytes()
+
+
+def cd2(t_low, x, y, p=1):
+    return (p << 28) | (t_low << 22) | (x << 11) | y
+
+
+@pytest.mark.parametrize("name, data, what, fix", [
+    ("open.raw", b"% evt 2.0", "the text header never ends (no newline after a '%' line)",
+     "the file is truncated inside its header; copy it again from the source"),
+    ("evt4.raw", b"% evt 4.0\n\x00\x00", "the RAW header states encoding 'evt4.0', which is not read",
+     "convert the recording to EVT 3.0 or EVT 2.0 with Metavision (metavision_file_to_raw)"),
+    ("plain.raw", b"% camera gen3\n\x00\x00\x00\x00", "a RAW file without '% evt' or '% format' header line",
+     "pass format='evt2', 'evt21' or 'evt3' (the camera's encoding)"),
+    ("bare.raw", b"\x00\x00\x00\x80", "a RAW file without '% evt' or '% format' header line",
+     "pass format='evt2', 'evt21' or 'evt3' (the camera's encoding)"),
+    # 27-byte header, then words 0 (TIME_HIGH) and 1 (type 0x3, which EVT 2.0 does not define)
+    ("type3.raw", evt2_words((0x8 << 28) | 1, 0x3 << 28), "word 1 (byte 31) has type 0x3, which EVT2 does not "
+     "define (1 such words of 2)", "the file is corrupt or is not EVT2: check the header's '% evt' / '% format' "
+     "line, or pass the right format= (evt2, evt21, evt3)"),
+    # 20 events at x = 100 on a 64-px-wide sensor: more than a handful of glitches
+    ("outside.raw", evt2_words((0x8 << 28) | 1, *[cd2(k, 100, 5) for k in range(20)]),
+     "20 of 20 decoded events lie outside the 64x48 sensor (first: x=100, y=5)",
+     "the file is corrupt, or its header states the wrong encoding or geometry: pass the right format= or "
+     "sensor_size=(width, height)"),
+])
+def test_each_refusal_of_a_raw_file_says_what_and_how_to_fix_it(tmp_path, name, data, what, fix):
+    path = tmp_path / name
+    path.write_bytes(data)
+    err = refused(path, what=what, fix=fix)
+    assert err.fix == fix
+
+
+def test_an_evt21_word_of_an_undefined_type_is_named_by_its_byte_in_the_file(tmp_path):
+    head = b"% format EVT21;endianness=little;height=480;width=640\n% end\n"
+    words = np.array([(0x8 << 60) | (1 << 32), (1 << 60) | (3 << 43) | (4 << 32) | 1, 0x3 << 60], np.uint64)
+    path = tmp_path / "bad21.raw"
+    path.write_bytes(head + words.tobytes())
+    refused(path, what=f"word 2 (byte {len(head) + 2 * 8}) has type 0x3, which EVT21 does not define",
+            fix="format= (evt2, evt21, evt3)")
+
+
+def test_a_few_events_outside_the_sensor_are_dropped_and_said(tmp_path):
+    """A handful of glitch words (at most 10, or 1 in 1000): dropped, as Prophesee's decoders do."""
+    path = tmp_path / "glitch.raw"
+    path.write_bytes(evt2_words((0x8 << 28) | 1, cd2(1, 3, 4), *[cd2(2, 100, 5)] * 10, cd2(3, 6, 7)))
+    ev, info = read_events_and_info(path)
+    assert ev[["x", "y", "t"]].tolist() == [(3, 4, 65), (6, 7, 67)]
+    assert info.notes == ["dropped 10 events outside the sensor"]
+
+
+def test_evt2_skips_its_trigger_and_other_words():
+    """EVT 2.0 types 0xA (EXT_TRIGGER) and 0xE (OTHERS) carry no CD event; 0x2 is not defined."""
+    words = np.array([(0x8 << 28) | 1, 0xA << 28, cd2(1, 3, 4), 0xE << 28, cd2(2, 5, 6, 0)], "<u4")
+    x, y, t, p = prophesee.decode_evt2(words.tobytes())
+    assert (x.tolist(), t.tolist(), p.tolist()) == ([3, 5], [65, 66], [1, 0])
+
+
+def test_the_header_ends_at_percent_end_even_when_the_data_starts_with_a_percent_sign(tmp_path):
+    """OpenEB closes the header with '% end'; the first data byte may then be 0x25 ('%'): here the low byte
+    of an event word with y = 0x25."""
+    path = tmp_path / "end.raw"
+    path.write_bytes(b"% evt 2.0\n% geometry 64x48\n% end\n"
+                     + np.array([cd2(0, 1, 0x25), (0x8 << 28) | 2, cd2(7, 2, 0x25)], "<u4").tobytes())
+    assert read_events(path)[["x", "y", "t"]].tolist() == [(2, 0x25, 135)]
+
+
+@pytest.mark.parametrize("options, size, source", [
+    ("% format EVT21;height=480;width=640", (640, 480), "header format line"),
+    ("% format EVT21\n% geometry 1280X720", (1280, 720), "header geometry line"),
+    ("% format EVT21\n% plugin_name hal_plugin_imx636_evk4", (1280, 720), "sensor of plugin hal_plugin_imx636_evk4"),
+])
+def test_the_sensor_size_comes_from_the_header_and_says_which_line(options, size, source):
+    head = prophesee.parse_header(f"{options}\n% end\n".encode())
+    assert head.sensor_size() == (size, source)
+
+
+def test_format_options_split_each_key_at_its_first_equals_sign():
+    head = prophesee.parse_header(b"% format EVT21;Endianness=legacy;note=a=b;height=720\n")
+    assert head.format_options() == {"endianness": "legacy", "note": "a=b", "height": "720"}
+
+
+def test_a_dat_file_s_size_comes_from_its_width_and_height_lines(tmp_path):
+    path = tmp_path / "cd.dat"
+    path.write_bytes(dat_bytes([(10, 1, 2, 1)]))
+    assert (describe(path).sensor_size, describe(path).size_source) == ((304, 240), "header width/height lines")
+
+
+def test_the_file_and_folder_refusals_say_what_and_how(tmp_path):
+    refused(tmp_path, what="this is a folder, not an event file", fix="give the path of a file inside it")
+    empty = tmp_path / "empty.npy"
+    empty.write_bytes(b"")
+    refused(empty, what="the event file is empty (0 bytes)", fix="the recording or copy failed; record or copy it "
+            "again")
+    odd_p = tmp_path / "odd_p.npy"
+    np.save(odd_p, np.array([[1, 1, 10, 0], [2, 2, 20, 2]]))
+    refused(odd_p, what="polarity values [0, 2] are not ON/OFF", fix="store p as 1 (ON) / 0 (OFF), or -1 for OFF")
+    bad_head = tmp_path / "head.npy"
+    bad_head.write_bytes(b"\x93NUMPY\x01\x00\x10\x00{'descr': <i8 \n")
+    refused(bad_head, what="cannot read the .npy header (", fix="the file is truncated or corrupt; write it again "
+            "with write_events()")
+
+
+def spinning_blob(centre, radius=40.0, rev_per_s=20.0, ms=50, size=(640, 480), jitter=0.0, seed=0):
+    """Events of a 3 x 3 px blob going round a circle, 30 events every 100 µs, and two at the corners of a
+    ``size`` sensor (so that a file of them has that size); with ``jitter``, the blob's distance from the
+    centre alternates radius ± jitter bin by bin (500 µs)."""
+    rng = np.random.default_rng(seed)
+    t = np.repeat(np.arange(0, ms * 1000, 100), 30)
+    r = radius + jitter * np.where((t // 500) % 2 == 0, 1.0, -1.0)
+    ang = 2 * np.pi * rev_per_s * t / 1e6
+    x = np.round(centre[0] + r * np.cos(ang)) + rng.integers(-1, 2, len(t))
+    y = np.round(centre[1] - r * np.sin(ang)) + rng.integers(-1, 2, len(t))
+    x, y = np.r_[0, size[0] - 1, x], np.r_[0, size[1] - 1, y]
+    return make_events(x.astype(int), y.astype(int), np.r_[0, 0, t], rng.integers(0, 2, len(t) + 2))
+
+
+def test_blob_trajectory_measures_a_drawn_circle_and_its_misfit():
+    """Radius 40 px, 20 rev/s: 5,027 px/s; a path 1 px in and out of the circle, bin by bin, misses it by 1 px."""
+    traj = blob_trajectory(spinning_blob((200, 200), jitter=1.0))
+    assert traj.radius == pytest.approx(40, abs=0.5) and traj.rev_per_s == pytest.approx(20, rel=0.01)
+    assert traj.fit_rms_px == pytest.approx(1.0, abs=0.2)
+    with pytest.raises(InputError) as e:
+        blob_trajectory(spinning_blob((200, 200))[2:21])
+    assert (e.value.what, e.value.fix) == ("only 19 events: too few to find a moving blob",
+                                           "give a recording (or window) with a moving object in it")
+    with pytest.raises(InputError) as e:
+        blob_trajectory(spinning_blob((200, 200), ms=2))  # 4 bins of 500 µs
+    assert (e.value.what, e.value.fix) == ("only 4 time bins of 500 µs hold 20+ events: cannot fit a path",
+                                           "use a longer recording or a larger bin_us")
+
+
+@pytest.mark.parametrize("cx, x0", [(60, 0), (580, 640 - 256), (320, 320 - 128)])
+def test_the_spinning_dot_window_is_centred_on_the_circle_as_far_as_the_sensor_allows(tmp_path, cx, x0):
+    path = write_events(tmp_path / "dot.npy", spinning_blob((cx, 240)))
+    fitted = spinning_dot_input(path, window=256, format="npy")
+    assert fitted.roi == (x0, 240 - 128, 256, 256)
+
+
+def test_the_spinning_dot_window_that_the_refusal_asks_for_is_taken_and_one_less_is_not(tmp_path):
+    path = write_events(tmp_path / "dot.npy", spinning_blob((320, 240), radius=100))
+    with pytest.raises(InputError) as e:
+        spinning_dot_input(path, window=200)
+    assert e.value.what == "the circle (radius 100 px) does not fit a 200-px window"
+    need_px = int(e.value.fix.removeprefix("use window >= "))
+    assert 2 * (100 + 13) <= need_px <= 2 * (100 + 15) + 2  # the radius and the dot, as the docstring says
+    spinning_dot_input(path, window=need_px)
+    with pytest.raises(InputError):
+        spinning_dot_input(path, window=need_px - 2)
+
+
+def test_a_dat_file_drops_a_few_events_outside_its_sensor_and_refuses_many(tmp_path):
+    """The DAT header's 304 x 240 bounds the decoding, as a RAW header's does."""
+    few = tmp_path / "few.dat"
+    few.write_bytes(dat_bytes([(10, 1, 2, 1), (20, 400, 2, 1), (30, 3, 4, 0)]))
+    ev, info = read_events_and_info(few)
+    assert ev[["x", "t"]].tolist() == [(1, 10), (3, 30)] and info.notes == ["dropped 1 events outside the sensor"]
+    many = tmp_path / "many.dat"
+    many.write_bytes(dat_bytes([(10 * k, 1, 300, 1) for k in range(11)]))
+    refused(many, what="11 of 11 decoded events lie outside the 304x240 sensor (first: x=1, y=300)",
+            fix="pass the right format= or sensor_size=(width, height)")
+    assert len(read_events(many, sensor_size=(304, 301))) == 11
+
+
+def test_a_time_scale_that_is_not_positive_is_refused_with_an_example():
+    for bad in (0.0, -2.0):
+        with pytest.raises(InputError) as e:
+            fit_to_input(sample_events(10), (64, 48), time_scale=bad)
+        assert (e.value.what, e.value.fix) == (f"time_scale must be positive, got {bad}",
+                                               "use e.g. 10 to slow motion tenfold")
+
+
+def test_a_region_with_no_event_in_it_gives_no_events_on_either_path(monkeypatch):
+    """Float columns take the numpy path (the compiled pass is for integer ones); both give nothing."""
+    ev = sample_events(50, size=(64, 48))
+    floats = ev.astype([("x", "f8"), ("y", "f8"), ("t", "f8"), ("p", "f8")])
+    for events in (ev, floats):
+        out = fit_to_input(events, (128, 96), roi=(64, 48, 64, 48), out_size=16)
+        assert len(out) == 0 and out.dtype == EVENT_DTYPE
