@@ -180,7 +180,12 @@ def from_dict(doc, file: str | None = None) -> Graph:
     if isinstance(name, (list, dict)):
         raise GraphError(f"the network's name must be text, got {name!r}", Location(file, _line(doc, "name")),
                          "write name: my_network")
-    currents = [_current(c, file, Location(file, _line(doc, "currents"))) for c in (doc.get("currents") or [])]
+    currents_doc = doc.get("currents") or []
+    if not isinstance(currents_doc, list):
+        raise GraphError("'currents' must be a list", Location(file, _line(doc, "currents")),
+                         "write each current as '- {population: cells, steps: [10], amplitudes: [0.5]}'")
+    lines = getattr(currents_doc, "item_lines", [None] * len(currents_doc))  # none in a dict built in Python
+    currents = [_current(c, file, Location(file, line)) for c, line in zip(currents_doc, lines)]
     return Graph(populations, projections, float(dt), str(name),
                  _plain(metadata), source_file=file, currents=currents)
 

@@ -5,6 +5,7 @@ import pytest
 
 from pinball_model import PINBALL_YAML, build_pinball, load_pinball
 from snn_graph import ConnectorError, GraphError, dumps, load, loads
+from snn_graph.errors import Location
 
 GOOD = """\
 format: snn-graph/1
@@ -166,11 +167,15 @@ def test_pinball_yaml_is_shipped_with_the_package():
 def test_metadata_round_trips_and_short_lists_stay_inline():
     """A graph's metadata is written and read back as it was; shapes and other short lists of numbers are
     written inline ([8, 8]), as a person writes them."""
-    text = GOOD + "metadata:\n  study: pinball\n  window_ms: [5, 10]\n"
+    text = GOOD + "metadata:\n  study: pinball\n  window_ms: [5, 10]\n  kernel: [1, 2, 3, 4, 5, 6, 7, 8, 9]\n" \
+        "  long: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]\n"
     g = loads(text)
-    assert g.metadata == {"study": "pinball", "window_ms": [5, 10]}
+    assert g.metadata == {"study": "pinball", "window_ms": [5, 10], "kernel": list(range(1, 10)),
+                          "long": list(range(1, 11))}
     out = dumps(g)
     assert loads(out).metadata == g.metadata and "shape: [8, 8]" in out and "window_ms: [5, 10]" in out
+    # up to nine numbers (a 3 x 3 kernel) on one line; a longer list one item a line
+    assert "kernel: [1, 2, 3, 4, 5, 6, 7, 8, 9]\n" in out and "  long:\n  - 1\n  - 2\n" in out
 
 
 def test_the_model_errors_a_user_meets_say_what_and_how_word_for_word():
@@ -211,3 +216,163 @@ def test_the_model_errors_a_user_meets_say_what_and_how_word_for_word():
         with pytest.raises(GraphError) as e:
             make()
         assert (e.value.what, e.value.fix) == (what, fix)
+
+
+CURRENTS = """\
+populations:
+  cells: {shape: [4], model: LIF}
+projections: []
+currents:
+  - {population: cells, steps: [10, 50], amplitudes: [0.5, 0.0], neurons: [1, 3], name: pulse}
+  - {population: cells, steps: [0], amplitudes: [0.25]}
+"""
+
+
+def test_step_currents_load_as_written_and_dump_back():
+    """A current's amplitude holds from its step until the next change; neurons left out means all."""
+    g = loads(CURRENTS, "net.yaml")
+    pulse, dc = g.currents
+    assert (pulse.population, pulse.steps.tolist(), pulse.amplitudes.tolist(), pulse.neurons.tolist(), pulse.name) \
+        == ("cells", [10, 50], [0.5, 0.0], [1, 3], "pulse")
+    assert (dc.steps.tolist(), dc.amplitudes.tolist(), dc.neurons, dc.name) == ([0], [0.25], None, "")
+    text = dumps(g)
+    assert "currents:\n- name: pulse\n  population: cells\n  steps: [10, 50]\n  amplitudes: [0.5, 0.0]\n" \
+           "  neurons: [1, 3]\n- population: cells\n  steps: [0]\n  amplitudes: [0.25]\n" in text
+
+
+@pytest.mark.parametrize("item, message, fix", [
+    ("[cells, 10]", "a current is a mapping with population, steps and amplitudes",
+     "write - {population: cells, steps: [10, 50], amplitudes: [0.5, 0.0]}"),
+    ("{population: cells, steps: [10]}", "a current is a mapping with population, steps and amplitudes",
+     "write - {population: cells"),
+    ("{population: cells, steps: [10], amplitudes: [1], when: 3}", "unknown current key 'when'", "known:"),
+    ("{population: cells, steps: 10, amplitudes: [1]}", "current steps must be a list of numbers",
+     "write steps: [...]"),
+    ("{population: cells, steps: [10], amplitudes: [yes]}", "current amplitudes must be a list of numbers",
+     "write amplitudes: [...]"),
+    ("{population: cells, steps: [10], amplitudes: [1], neurons: [a]}", "current neurons must be a list of numbers",
+     "write neurons: [...]"),
+    ("{population: cells, steps: [10, 5], amplitudes: [1, 2], name: late}",
+     "current 'late': steps must be whole, >= 0 and increasing", "sort the change times"),
+])
+def test_a_bad_current_is_refused_at_its_own_line(item, message, fix):
+    text = CURRENTS + f"  - {item}\n"
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (e.value.where.file, e.value.where.line) == ("net.yaml", 7)
+    assert e.value.what.startswith(message) and fix in e.value.fix, (e.value.what, e.value.fix)
+
+
+def test_currents_that_are_no_list_are_refused_at_their_key():
+    with pytest.raises(GraphError) as e:
+        loads(CURRENTS.split("currents:")[0] + "currents: {population: cells}\n", "net.yaml")
+    assert (str(e.value.where), e.value.what) == ("net.yaml:4", "'currents' must be a list")
+
+
+@pytest.mark.parametrize("old, new, what, fix", [
+    ("  - pre: layer\n    post: tde\n    receptor: facilitation\n    connector: {type: Neighbour, dx: 0, dy: 0}\n"
+     "    weight: 0.2\n    delay: 2.0\n", "  - [layer, tde]\n",
+     "a projection must be a mapping with pre, post and connector",
+     "write - {pre: a, post: b, connector: {type: OneToOne}}"),
+    ("receptor: facilitation", "receptor: [facilitation]", "projection receptor must be a name, got ['facilitation']",
+     "write receptor: excitatory"),
+    ("    receptor: facilitation", "    name: [f]\n    receptor: facilitation", "projection name must be a name, got "
+     "['f']", "write name: my_projection"),
+])
+def test_a_projection_of_the_wrong_kind_is_refused_with_its_fix(old, new, what, fix):
+    text = GOOD.replace(old, new)
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (e.value.what, e.value.fix, e.value.where) == (what, fix, Location("net.yaml",
+                                                                             line_of(text, new.strip().split("\n")[0])))
+
+
+def test_a_network_file_that_cannot_be_read_is_named_with_the_fix(tmp_path):
+    with pytest.raises(GraphError) as e:
+        load(tmp_path / "nope.yaml")
+    assert (e.value.what, str(e.value.where), e.value.fix) == (
+        "cannot read network file: No such file or directory", str(tmp_path / "nope.yaml"), "check the path")
+
+
+LAYER = "  layer:\n    shape: [4, 4]\n    model: LIF\n    params:\n      tau_m: 10.0\n      cm: 0.25\n"
+
+
+@pytest.mark.parametrize("new, line_needle, what, fix", [
+    ("  layer: 5\n", "layer: 5", "population 'layer' must be a mapping with shape and model",
+     "write {shape: [64, 64], model: LIF, params: {...}}"),
+    (LAYER + "    colour: red\n", "colour: red", "unknown population 'layer' key 'colour'", "known: "),
+    (LAYER.replace("    model: LIF\n", ""), "  layer:", "population 'layer' has no model", "add model: ..."),
+    (LAYER.replace("[4, 4]", "[4, a]"), "[4, a]", "population 'layer': shape must be a list of integers, got [4, 'a']",
+     "write shape: [64, 64]"),
+    (LAYER.replace("[4, 4]", "[4, 0]"), "[4, 0]", "population 'layer': shape must be 1 to 3 positive integers, got "
+     "[4, 0]", "write shape: [64, 64], shape: [8] or shape: [channels, height, width]"),
+    # 3e6 cubed is 2.7e19: past int64, so the count must be exact to be refused
+    (LAYER.replace("[4, 4]", "[3000000, 3000000, 3000000]"), "[3000000", "population 'layer': shape [3000000, "
+     "3000000, 3000000] is 27,000,000,000,000,000,000 neurons, more than the limit", "raise the limit"),
+    (LAYER + "    initial: {v: [-65.0, true]}\n", "initial:", "population 'layer': initial must map a state variable "
+     "to one number per neuron", "write initial: {v: [-65.0, -64.2, ...]}"),
+    (LAYER + "    initial: {v: [-65.0, -64.0]}\n", "initial:", "population 'layer': initial v needs 16 finite values, "
+     "got 2", "give one v per neuron"),
+])
+def test_a_population_of_the_wrong_kind_is_refused_at_its_line_in_its_file(new, line_needle, what, fix):
+    text = GOOD.replace(LAYER, new)
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (e.value.where.file, e.value.where.line) == ("net.yaml", line_of(text, line_needle))
+    assert e.value.what.startswith(what) and fix in e.value.fix, (e.value.what, e.value.fix)
+
+
+def test_the_file_s_own_errors_point_at_its_first_line_or_the_key():
+    """A missing section is the whole file's error: its first key's line (after a comment, line 2)."""
+    text = "# a network\n" + GOOD.split("projections:")[0]
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (str(e.value.where), e.value.what, e.value.fix) == ("net.yaml:2", "missing 'projections'",
+                                                               "add a 'projections:' section")
+    with pytest.raises(GraphError) as e:
+        loads("# a network\n[a, b]: 1\npopulations: {}\n", "net.yaml")
+    assert (str(e.value.where), e.value.what, e.value.fix) == ("net.yaml:2", "a key must be a name, got a list",
+                                                               "write key: value")
+
+
+def test_an_unnamed_projection_s_errors_name_it_by_its_populations():
+    text = GOOD.replace("connector: {type: SumPool2d, size: 2}", "connector: {type: OneToOne}")
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert e.value.what.startswith("projection 'input->layer': OneToOne needs equal sizes, got 64 -> 16")
+
+
+@pytest.mark.parametrize("change, line_needle, what, fix", [
+    (lambda t: t.replace("format: snn-graph/1", "format: snn-graph/9"), "format:", "unsupported format 'snn-graph/9'",
+     "write format: snn-graph/1"),
+    (lambda t: t.replace("  tde:\n", "  5:\n"), "  5:", "a population's name must be a name, got 5",
+     "write layer: {shape: [8], model: LIF}"),
+    (lambda t: t.replace("dt: 1.0", "dt: -1"), "dt: -1", "dt must be a positive number of ms, got -1", "write dt: 1.0"),
+    (lambda t: t.split("projections:")[0] + "projections:\n  first: {pre: input, post: layer}\n", "projections:",
+     "'projections' must be a list", "write each projection as '- pre: ...'"),
+    (lambda t: "# a list\n- populations\n- projections\n", "- populations",
+     "a network file is a mapping with populations and projections", "start the file with 'populations:'"),
+    (lambda t: t.split("projections:")[0], "format:", "missing 'projections'", "add a 'projections:' section"),
+])
+def test_the_file_s_own_keys_are_refused_at_their_line_with_their_fix(change, line_needle, what, fix):
+    text = change(GOOD)
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (e.value.where, e.value.what, e.value.fix) == (Location("net.yaml", line_of(text, line_needle)), what, fix)
+
+
+def test_dt_is_read_and_the_file_is_named_in_the_network_s_own_errors(monkeypatch):
+    assert loads(GOOD.replace("dt: 1.0", "dt: 0.5")).dt == 0.5
+    monkeypatch.setenv("SNN_COMPILE_MAX_NEURONS", "90")  # each population within it, the network (92) not
+    with pytest.raises(GraphError) as e:
+        loads(GOOD, "net.yaml")
+    assert str(e.value.where) == "net.yaml" and "the network has 92 neurons, more than the limit of 90" in e.value.what
+
+
+def test_a_yaml_error_without_a_context_still_names_its_line():
+    """PyYAML's scanner errors (a second colon on a line) carry a problem mark and no context mark."""
+    text = GOOD.replace("    model: LIF", "    model: LIF: fast")
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (e.value.where, e.value.what) == (Location("net.yaml", line_of(text, "LIF: fast")),
+                                             "YAML syntax error: mapping values are not allowed here")
