@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -633,7 +634,7 @@ def test_an_hdf5_file_compressed_with_a_filter_h5py_lacks_names_the_filter_and_t
 
 def test_an_hdf5_file_without_h5py_asks_for_the_events_extra(tmp_path, monkeypatch):
     path = write_events(tmp_path / "ev.h5", sample_events(10))
-    monkeypatch.setitem(__import__("sys").modules, "h5py", None)  # `import h5py` raises ImportError
+    monkeypatch.setitem(sys.modules, "h5py", None)  # `import h5py` raises ImportError
     refused(path, what="needs the h5py package", fix="pip install 'snn-compile[events]'")
 
 
