@@ -712,7 +712,8 @@ def test_an_aedat4_file_without_events_names_the_streams_it_has(tmp_path):
     writer = dv.io.MonoCameraWriter(str(path), config)
     writer.writeFrame(dv.Frame(1000, np.zeros((24, 32), np.uint8)))
     del writer  # closes the file
-    refused(path, what="has no event stream (only frame, imus)", fix="record with the event output enabled")
+    err = refused(path, what="has no event stream (only ", fix="record with the event output enabled")
+    assert err.what.split("(only ")[1] in ("frame, imus)", "imus, frame)")  # DV numbers its streams either way
 
 
 def test_describe_follows_the_declared_format_and_refuses_a_cut_file_unless_allowed(tmp_path):
