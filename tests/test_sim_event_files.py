@@ -946,11 +946,13 @@ def test_blob_trajectory_measures_a_drawn_circle_and_its_misfit():
                                            "use a longer recording or a larger bin_us")
 
 
-@pytest.mark.parametrize("cx, x0", [(60, 0), (580, 640 - 256), (320, 320 - 128)])
-def test_the_spinning_dot_window_is_centred_on_the_circle_as_far_as_the_sensor_allows(tmp_path, cx, x0):
-    path = write_events(tmp_path / "dot.npy", spinning_blob((cx, 240)))
+@pytest.mark.parametrize("centre, corner", [((60, 240), (0, 112)), ((580, 240), (640 - 256, 112)),
+                                            ((320, 240), (320 - 128, 112)), ((320, 60), (192, 0)),
+                                            ((320, 420), (192, 480 - 256))])
+def test_the_spinning_dot_window_is_centred_on_the_circle_as_far_as_the_sensor_allows(tmp_path, centre, corner):
+    path = write_events(tmp_path / "dot.npy", spinning_blob(centre))
     fitted = spinning_dot_input(path, window=256, format="npy")
-    assert fitted.roi == (x0, 240 - 128, 256, 256)
+    assert fitted.roi == (*corner, 256, 256)
 
 
 def test_the_spinning_dot_window_that_the_refusal_asks_for_is_taken_and_one_less_is_not(tmp_path):
@@ -993,3 +995,81 @@ def test_a_region_with_no_event_in_it_gives_no_events_on_either_path(monkeypatch
     for events in (ev, floats):
         out = fit_to_input(events, (128, 96), roi=(64, 48, 64, 48), out_size=16)
         assert len(out) == 0 and out.dtype == EVENT_DTYPE
+
+
+def test_the_smaller_refusals_and_readings_say_exactly_what_they_did(tmp_path):
+    """Survivors of the second sample (docs/mutation.md): each phrase below is what a user reads."""
+    np.savez(tmp_path / "none.npz")
+    refused(tmp_path / "none.npz", read=read_event_arrays, what="no 'events' array (it has nothing)",
+            fix="store the events under the key 'events': write_events(path, events, **extra)")
+    npy = write_events(tmp_path / "ev.npy", sample_events(20))
+    assert np.array_equal(read_event_arrays(npy)["events"], sample_events(20))  # one array: the events
+    with pytest.raises(InputError) as e:
+        write_events(tmp_path / "x.npy", sample_events(3), truth=np.zeros(3))
+    assert str(e.value.where) == str(tmp_path / "x.npy") and e.value.what == \
+        "a .npy file holds one array; extra arrays truth would be lost"
+    assert len(read_events(need(EVT2), format="raw")) == 539_481  # 'raw': the header picks the EVT version
+    one_byte = tmp_path / "one.dat"  # the type and size bytes and one stray byte: no whole event
+    one_byte.write_bytes(dat_bytes([]) + b"\x07")
+    assert len(read_events(one_byte, allow_truncated=True)) == 0
+    lens = (np.arange(10, dtype=np.uint16), {})
+    part = dsec_file(tmp_path / "part.h5", events_x=lens, events_y=lens, events_t=lens,
+                     events_p=(np.zeros(9, np.uint8), {}))
+    assert refused(part, what="different lengths", fix="").fix == "the file is corrupt or was written partly; " \
+        "write it again"
+    t = np.array([0, 400, 1500], np.uint32)
+    arrays = {f"events_{k}": (np.zeros(3, np.uint16) if k != "t" else t, {}) for k in "xytp"}
+    bad = dsec_file(tmp_path / "bad.h5", ms_to_idx=(np.array([0, 1], np.uint64), {}), **arrays)
+    assert refused(bad, what="", fix="").what == ("ms_to_idx does not index the events' times (it should hold, for "
+                                                  "each ms, the index of the first event at or after it)")
+    span = make_events([0, 1, 2], [0, 1, 2], [5, 10, 5 + 3 * 2 ** 32], [0, 1, 0])
+    assert refused(tmp_path / "long.h5", read=write_events, events=span, what="", fix="").what.startswith(
+        "the events span 12885 s,")  # the last event's time from the first, 3 * 2^32 µs
+
+
+def test_a_library_s_message_is_kept_printable_and_short():
+    from events.files import _short
+
+    assert _short(ValueError("bad\x00byte\u00e9")) == "ValueError: bad?byte?"
+    assert _short(ValueError("x" * 300)) == "ValueError: " + "x" * 148 + " ..."
+
+
+def test_an_aedat4_file_needs_the_aedat_package(tmp_path, monkeypatch):
+    path = tmp_path / "rec.aedat4"
+    path.write_bytes(b"#!AER-DAT4.0\r\n" + bytes(64))
+    monkeypatch.setitem(sys.modules, "aedat", None)
+    refused(path, what="reading AEDAT 4 files needs the aedat package", fix="pip install 'snn-compile[events]'")
+
+
+def test_an_hdf5_file_whose_events_are_no_arrays_is_refused_with_the_reason(tmp_path):
+    h5py = pytest.importorskip("h5py")
+    path = tmp_path / "group.h5"
+    with h5py.File(path, "w") as f:
+        f.create_group("events/x")  # a group where DSEC has an array
+        for k in "ytp":
+            f.create_dataset(f"events/{k}", data=np.zeros(3, np.uint16))
+    err = refused(path, what="cannot read the HDF5 file (AttributeError: 'Group' object has no attribute 'shape')",
+                  fix="the file is corrupt; copy or write it again")
+    assert err.fix == "the file is corrupt; copy or write it again"
+
+
+def test_every_decoder_names_a_partial_word_and_gives_int64_columns_even_when_empty():
+    """A stream that ends inside a word names the format and the file's byte; one without any TIME_HIGH
+    word has no events (no time yet), still as int64 columns."""
+    for decode, name, size in ((prophesee.decode_evt2, "EVT2", 4), (prophesee.decode_evt21, "EVT21", 8)):
+        with pytest.raises(prophesee.FormatError) as e:
+            decode(bytes(size + 1), offset=100)
+        assert e.value.what == (f"the {name} data is {size + 1} bytes, not a whole number of {size}-byte words "
+                                f"(the last 1 bytes after byte {100 + size} are a partial word)")
+    no_time = np.array([(0x0 << 12) | 9, (0x2 << 12) | 7], "<u2").tobytes()  # ADDR_Y, ADDR_X: no TIME_HIGH
+    assert [(len(c), c.dtype) for c in prophesee.decode_evt3(no_time)] == [(0, np.dtype(np.int64))] * 4
+
+
+def test_a_declared_format_s_refusals_name_the_file_and_info_refuses_a_cut_file(tmp_path):
+    with pytest.raises(InputError) as e:
+        read_events(need(SEA), format="evt4")
+    assert str(e.value.where) == str(SEA) and e.value.what == "unknown event-file format 'evt4'"
+    cut = tmp_path / "cut.raw"
+    cut.write_bytes(need(EVT3).read_bytes()[:-1])
+    refused(cut, read=read_events_and_info, what="not a whole number of 2-byte words", fix="the file is truncated: "
+            "copy it again, or pass allow_truncated=True to read the whole words")
