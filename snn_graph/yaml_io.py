@@ -10,10 +10,10 @@ populations:
 projections:
   - pre: input
     post: layer
-    receptor: excitatory
+    receptor: excitatory      # the default
     connector: {type: SumPool2d, size: 2}
-    weight: 0.5               # nA, magnitude
-    delay: 1.0                # ms, whole steps
+    weight: 0.5               # nA, magnitude (default 1.0)
+    delay: 1.0                # ms, whole steps (default 1.0)
 ```
 
 Every error names the file and line, what is wrong and how to fix it.

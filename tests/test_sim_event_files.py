@@ -1073,3 +1073,17 @@ def test_a_declared_format_s_refusals_name_the_file_and_info_refuses_a_cut_file(
     cut.write_bytes(need(EVT3).read_bytes()[:-1])
     refused(cut, read=read_events_and_info, what="not a whole number of 2-byte words", fix="the file is truncated: "
             "copy it again, or pass allow_truncated=True to read the whole words")
+
+
+def test_an_npy_array_that_is_no_event_table_and_a_declared_evt21_file(tmp_path):
+    for shape in ((2, 3), (5,)):
+        np.save(tmp_path / "odd.npy", np.zeros(shape, np.int64))
+        refused(tmp_path / "odd.npy", what=f"the .npy file holds an array of shape {shape} and dtype int64",
+                fix="store a structured array (x, y, t, p) or an (N, 4) table of x, y, t (µs), p")
+    ev = sample_events(300, size=(640, 480))
+    path = tmp_path / "v.raw"
+    path.write_bytes(evt21_bytes(ev))
+    assert len(read_events(path, format="evt21")) == 300
+    with pytest.raises(InputError) as e:
+        fit_to_input(np.zeros(3), (64, 48))
+    assert e.value.what.startswith("events to fit: expected a structured numpy array")

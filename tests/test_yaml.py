@@ -376,3 +376,20 @@ def test_a_yaml_error_without_a_context_still_names_its_line():
         loads(text, "net.yaml")
     assert (e.value.where, e.value.what) == (Location("net.yaml", line_of(text, "LIF: fast")),
                                              "YAML syntax error: mapping values are not allowed here")
+
+
+def test_a_projection_s_numbers_default_and_refuse_by_their_own_line():
+    """weight and delay default to 1.0 (the format in yaml_io's docstring); text where a number belongs is refused
+    at its line."""
+    text = GOOD.replace("    weight: 0.5\n    delay: 1.0\n", "")
+    first = loads(text).projections[0]
+    assert (first.weight, first.delay) == (1.0, 1.0)
+    text = GOOD.replace("weight: 0.5", "weight: fast")
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (e.value.where, e.value.what, e.value.fix) == (
+        Location("net.yaml", line_of(text, "weight: fast")),
+        "projection 'input->layer': weight must be a finite number, got 'fast'", "write weight: 1.0")
+    with pytest.raises(GraphError) as e:
+        loads(GOOD.replace("      cm: 0.25", "      cm: 0.25\n      cm: 0.5"), "net.yaml")
+    assert (e.value.what, e.value.fix) == ("duplicate key 'cm'", "keep one of them")
