@@ -393,3 +393,11 @@ def test_a_projection_s_numbers_default_and_refuse_by_their_own_line():
     with pytest.raises(GraphError) as e:
         loads(GOOD.replace("      cm: 0.25", "      cm: 0.25\n      cm: 0.5"), "net.yaml")
     assert (e.value.what, e.value.fix) == ("duplicate key 'cm'", "keep one of them")
+
+
+def test_dt_of_zero_is_refused_and_a_network_without_a_name_takes_its_file_s():
+    with pytest.raises(GraphError) as e:
+        loads(GOOD.replace("dt: 1.0", "dt: 0"), "net.yaml")
+    assert e.value.what == "dt must be a positive number of ms, got 0"
+    assert loads(GOOD.replace("name: small\n", ""), "nets/pinball_v2.yaml").name == "pinball_v2"
+    assert loads(GOOD.replace("name: small\n", "")).name == "network"
