@@ -95,6 +95,11 @@ def _line(m, key=None) -> int | None:
     return getattr(m, "line", None)
 
 
+def _item_lines(seq) -> list:
+    """Each item's line in the file; None for each of a list built in Python (``from_dict``)."""
+    return getattr(seq, "item_lines", [None] * len(seq))
+
+
 def _name(value, what: str, where: Location, example: str) -> str:
     """A name (population, model, receptor): text, not a list, mapping or number."""
     if not isinstance(value, str) or not value:
@@ -164,10 +169,7 @@ def from_dict(doc, file: str | None = None) -> Graph:
     if not isinstance(proj_doc, list):
         raise GraphError("'projections' must be a list", Location(file, _line(doc, "projections")),
                          "write each projection as '- pre: ...'")
-    projections = []
-    for i, spec in enumerate(proj_doc):
-        line = proj_doc.item_lines[i] if hasattr(proj_doc, "item_lines") else None
-        projections.append(_projection(spec, file, Location(file, line)))
+    projections = [_projection(spec, file, Location(file, line)) for spec, line in zip(proj_doc, _item_lines(proj_doc))]
     dt = doc.get("dt", 1.0)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not np.isfinite(dt) or dt <= 0:
         raise GraphError(f"dt must be a positive number of ms, got {dt!r}", Location(file, _line(doc, "dt")),
@@ -184,8 +186,7 @@ def from_dict(doc, file: str | None = None) -> Graph:
     if not isinstance(currents_doc, list):
         raise GraphError("'currents' must be a list", Location(file, _line(doc, "currents")),
                          "write each current as '- {population: cells, steps: [10], amplitudes: [0.5]}'")
-    lines = getattr(currents_doc, "item_lines", [None] * len(currents_doc))  # none in a dict built in Python
-    currents = [_current(c, file, Location(file, line)) for c, line in zip(currents_doc, lines)]
+    currents = [_current(c, file, Location(file, line)) for c, line in zip(currents_doc, _item_lines(currents_doc))]
     return Graph(populations, projections, float(dt), str(name),
                  _plain(metadata), source_file=file, currents=currents)
 
