@@ -51,8 +51,12 @@ lava-env: $(LAVA_STAMP)
 fresh-venv: $(STAMP)
 	$(PY) tools/fresh_venv.py
 
+# Two workers (pytest-xdist), a test file per worker at a time (module fixtures built once; the sPyNNaker
+# mappings of test_spinnaker.py share one report folder); TEST_WORKERS=0 runs in this process. The slowest
+# tests are named in every log: the suite keeps under 15 min on 2 cores.
+TEST_WORKERS ?= 2
 test: $(STAMP) lava-env
-	$(PY) -m pytest -q --durations=15  # the slowest tests named in every log: the suite keeps under 15 min
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=15
 
 # The board-arithmetic oracle: sPyNNaker's neuron C (../shared/spinnaker_c) compiled for ARMv5TE, run under
 # qemu-arm (Debian: gcc-arm-linux-gnueabi libc6-dev-armel-cross qemu-user); binaries in .cache/board_oracle.

@@ -35,16 +35,41 @@ def test_runtime_numpy_is_spike_identical(pinball_graph, reference_recordings):
     assert_identical(got, reference_recordings)
 
 
+def held_while(run, lock: str):
+    """``run()`` in a thread, and whether the lock file ``lock`` was held by another process meanwhile
+    (asked every 20 ms, each time without waiting)."""
+    from concurrent.futures import ThreadPoolExecutor, wait
+
+    from brian2.utils.filelock import FileLock, Timeout
+
+    held = False
+    probe = FileLock(lock)
+    with ThreadPoolExecutor(1) as pool:
+        running = pool.submit(run)
+        while not wait([running], timeout=0.02).done:
+            try:
+                probe.acquire(timeout=0)
+                probe.release()
+            except Timeout:
+                held = True
+        return running.result(), held
+
+
 def test_cpp_standalone_is_spike_identical_and_reuses_its_compiled_project(pinball_graph, reference_recordings):
     """Spike-identical; and a new input of the same network, of another duration, rebuilds main.cpp at most
-    (the duration lives there): no code object is compiled again, and the new run is spike-identical too."""
-    from backends.brian2.program import cache_root
+    (the duration lives there): no code object is compiled again, and the new run is spike-identical too.
+    That run holds the project's lock: two processes on one project (test workers, parallel sweeps) would
+    write one folder's sources, objects and results at once."""
+    from backends.brian2.program import project_dir, project_lock
 
     prog = Brian2Program(pinball_graph, device="cpp_standalone", batch=len(NAMES))
     assert_identical(prog.run(streams(), DURATION), reference_recordings)  # compiles if the cache is cold
-    objects = sorted((cache_root() / "standalone" / f"{pinball_graph.name}_b{len(NAMES)}" / "code_objects").glob("*.o"))
+    directory = project_dir(pinball_graph, len(NAMES))
+    objects = sorted((directory / "code_objects").glob("*.o"))
     before = {p: p.stat().st_mtime_ns for p in objects}
-    again = prog.run(streams()[::-1], DURATION + 10.0)  # other input order, other duration
+    # other input order, other duration
+    again, locked = held_while(lambda: prog.run(streams()[::-1], DURATION + 10.0), str(project_lock(directory)))
+    assert locked
     assert len(objects) > 50
     assert {p: p.stat().st_mtime_ns for p in objects} == before
     assert_identical(again[::-1], reference_recordings)

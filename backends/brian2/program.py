@@ -68,6 +68,16 @@ def cache_root() -> Path:
     return build_cache_dir("brian2")
 
 
+def project_dir(graph: Graph, batch: int) -> Path:
+    """The cpp_standalone project of a network and batch, kept between runs."""
+    return cache_root() / "standalone" / f"{graph.name}_b{batch}"
+
+
+def project_lock(directory: Path) -> Path:
+    """The lock file a process holds while it builds or runs the project in ``directory``."""
+    return directory.with_name(directory.name + ".lock")
+
+
 def _routes(graph: Graph):
     """(route id, projection, delay, synapses) in declaration order, delays ascending."""
     out = []
@@ -370,10 +380,20 @@ class Brian2Program(Program):
         return self._collect(lambda name: data[name], 0, n_steps)
 
     def _standalone_build(self, source_arrays, n_steps):
-        """Inside the worker process: build, compile (cached by content) and run."""
+        """Inside the worker process: build, compile (cached by content) and run, holding the project's lock."""
+        from brian2.utils.filelock import FileLock
+
+        directory = project_dir(self.graph, self.batch)
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        # one process at a time builds and runs a project: two (test workers, parallel sweeps, two terminals)
+        # writing one folder's sources, objects and results at once break each other's build or read the
+        # other's spikes; the second waits, then finds the code compiled
+        with FileLock(str(project_lock(directory))):
+            return self._standalone_locked(source_arrays, n_steps, directory)
+
+    def _standalone_locked(self, source_arrays, n_steps, directory):
         import brian2 as b2
 
-        directory = cache_root() / "standalone" / f"{self.graph.name}_b{self.batch}"
         b2.set_device("cpp_standalone", directory=str(directory), build_on_run=False)
         self._configure()
         b2.prefs.devices.cpp_standalone.openmp_threads = 0
