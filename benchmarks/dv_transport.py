@@ -1,6 +1,7 @@
 """Where a DV network packet's time goes: the spinning dot served over the DV protocol, timed at both ends.
 
-    .venv/bin/python benchmarks/dv_transport.py [--runs 8] [--server-nice 0 19] [--out benchmarks/results/dv_transport.md]
+    .venv/bin/python benchmarks/dv_transport.py [--runs 8] [--server-nice 0 19] [--idle-writer off on]
+        [--out benchmarks/results/dv_transport.md]
 
 The server (``events.live.serve_file`` in its own process, as ``snn-pinball serve-events`` runs it) logs
 when it wrote each 1 ms chunk and how long the write took; the live loop (torch backend, packages that
@@ -9,7 +10,9 @@ ends read the one monotonic clock of this machine, so per run: the server's late
 first write, write -> read per chunk, the most batches the guard held for a busy loop, and the loop's
 deadline misses and latencies. ``--server-nice`` runs the server at each of the given niceness values,
 interleaved run by run (dv-processing's writer spins a core for as long as it exists; niced, it gives way
-to the loop when both want the CPU). Not a test: shared, noisy machines.
+to the loop when both want the CPU). ``--idle-writer`` runs the writer's own threads under SCHED_IDLE
+(``serve_file(idle_writer=True)``, its default) or not, each in turn with each niceness. Not a test:
+shared, noisy machines.
 """
 
 from __future__ import annotations
@@ -43,18 +46,18 @@ class Timed(dv.io.NetworkWriter):
 
 dv.io.NetworkWriter = Timed
 from events.live import serve_file
-serve_file(sys.argv[1], int(sys.argv[2]), log=lambda *a: None)
+serve_file(sys.argv[1], int(sys.argv[2]), log=lambda *a: None, idle_writer=sys.argv[5] == "on")
 json.dump(log, open(sys.argv[3], "w"))
 os._exit(0)
 """
 
 
-def one_run(program, table, server_py: Path, out: Path, nice: int = 0) -> dict:
+def one_run(program, table, server_py: Path, out: Path, nice: int = 0, idle: str = "on") -> dict:
     from benchmarks.live_rate import DOT, _null, connect, free_port
     from closed_loop.live import LiveLoop
 
     port = free_port()
-    server = subprocess.Popen([sys.executable, str(server_py), str(DOT), str(port), str(out), str(nice)])
+    server = subprocess.Popen([sys.executable, str(server_py), str(DOT), str(port), str(out), str(nice), idle])
     src = connect(port)
     reads = []
 
@@ -83,7 +86,7 @@ def one_run(program, table, server_py: Path, out: Path, nice: int = 0) -> dict:
     written = {t: w for _, w, t in writes}
     t_first, cam_first = writes[0][0], writes[0][2]
     lat = np.array([r.latency_ms for r in loop.records])
-    return {"nice": nice, "packages": len(loop.records), "misses": report["deadline_misses"],
+    return {"nice": nice, "idle": idle, "packages": len(loop.records), "misses": report["deadline_misses"],
             "with_deadline": report["steps"] - 1, "latency_p50_ms": float(np.median(lat)),
             "write_ms_p50": float(np.median([(b - a) * 1e3 for a, b, _ in writes])),
             "server_late_max_ms": float(max((a - t_first - (t - cam_first) / 1e6) * 1e3 for a, _, t in writes)),
@@ -97,6 +100,8 @@ def main():
     ap.add_argument("--read-ms", type=float, help="NetworkSource.read_s in ms (default: the source's own; "
                     "2 asks as seldom as it did before, once per empty chunk)")
     ap.add_argument("--server-nice", type=int, nargs="+", default=[0], help="the server's niceness, each in turn")
+    ap.add_argument("--idle-writer", choices=("off", "on"), nargs="+", default=["on"],
+                    help="the writer's threads under SCHED_IDLE or not, each in turn")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "dv_transport.md")
     args = ap.parse_args()
     import warnings
@@ -120,31 +125,35 @@ def main():
     server_py = tmp / "server.py"
     server_py.write_text(SERVER.format(root=str(ROOT)))
     runs = []
-    for k in range(args.runs * len(args.server_nice)):
-        nice = args.server_nice[k % len(args.server_nice)]
-        r = one_run(program, table, server_py, tmp / f"writes{k}.json", nice)
+    cases = [(nice, idle) for nice in args.server_nice for idle in args.idle_writer]
+    for k in range(args.runs * len(cases)):
+        nice, idle = cases[k % len(cases)]
+        r = one_run(program, table, server_py, tmp / f"writes{k}.json", nice, idle)
         runs.append(r)
         w = np.array(r["write_to_read_ms"])
-        print(f"run {k} (server nice {nice}): {r['misses']} of {r['with_deadline']} missed, latency p50 {r['latency_p50_ms']:.2f} ms | "
+        print(f"run {k} (server nice {nice}, idle writer {idle}): {r['misses']} of {r['with_deadline']} missed, latency p50 {r['latency_p50_ms']:.2f} ms | "
               f"write p50 {r['write_ms_p50']:.3f} ms, server late <= {r['server_late_max_ms']:.1f} ms | "
               f"write -> read p50 {np.median(w):.2f} max {w.max():.1f} ms | guard held <= {r['guard_held_max']}",
               flush=True)
     pooled = []
-    for nice in args.server_nice:
-        missed = sum(r["misses"] for r in runs if r["nice"] == nice)
-        due = sum(r["with_deadline"] for r in runs if r["nice"] == nice)
-        pooled.append(f"server nice {nice}: {missed} of {due} packages missed ({100 * (1 - missed / due):.1f} % on time)")
+    for nice, idle in cases:
+        mine = [r for r in runs if (r["nice"], r["idle"]) == (nice, idle)]
+        missed = sum(r["misses"] for r in mine)
+        due = sum(r["with_deadline"] for r in mine)
+        pooled.append(f"server nice {nice}, idle writer {idle}: {missed} of {due} packages missed "
+                      f"({100 * (1 - missed / due):.1f} % on time)")
     lines = ["# A DV packet's time, at both ends: the spinning dot at x1", "",
              f"`benchmarks/dv_transport.py --runs {args.runs}"
              f"{'' if args.read_ms is None else f' --read-ms {args.read_ms:g}'}"
-             f"{'' if args.server_nice == [0] else ' --server-nice ' + ' '.join(map(str, args.server_nice))}`: torch "
+             f"{'' if args.server_nice == [0] else ' --server-nice ' + ' '.join(map(str, args.server_nice))}"
+             f"{'' if args.idle_writer == ['on'] else ' --idle-writer ' + ' '.join(args.idle_writer)}`: torch "
              f"backend, growing packages, the server in its own process, read poll {NetworkSource.read_s * 1e3:g} ms. "
              f"Pooled: {'; '.join(pooled)}.", "",
-             "| run | server nice | missed | latency p50 ms | server write p50 ms | server late, max ms | write -> read p50 / max ms "
-             "| batches the guard held, max |", "|---|---|---|---|---|---|---|---|"]
+             "| run | server nice | idle writer | missed | latency p50 ms | server write p50 ms | server late, max ms | write -> read p50 / max ms "
+             "| batches the guard held, max |", "|---|---|---|---|---|---|---|---|---|"]
     for k, r in enumerate(runs):
         w = np.array(r["write_to_read_ms"])
-        lines.append(f"| {k} | {r['nice']} | {r['misses']} of {r['with_deadline']} | {r['latency_p50_ms']:.2f} | {r['write_ms_p50']:.3f} | "
+        lines.append(f"| {k} | {r['nice']} | {r['idle']} | {r['misses']} of {r['with_deadline']} | {r['latency_p50_ms']:.2f} | {r['write_ms_p50']:.3f} | "
                      f"{r['server_late_max_ms']:.1f} | {np.median(w):.2f} / {w.max():.1f} | {r['guard_held_max']} |")
     args.out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -29,6 +29,7 @@ counted (``corrupt_chunks``) and skipped.
 from __future__ import annotations
 
 import collections
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -314,12 +315,38 @@ def _release_when_alone(writer, poll_s: float = 0.05) -> None:
         time.sleep(poll_s)
 
 
+def _own_threads() -> set[int]:
+    """This process's thread ids (Linux: /proc/self/task; elsewhere none are known)."""
+    try:
+        return {int(t) for t in os.listdir("/proc/self/task")}
+    except OSError:
+        return set()
+
+
+def _yield_cores(tids) -> int:
+    """Put threads under SCHED_IDLE: they run only on a core that nothing else of the machine wants.
+    Returns how many were (none where the scheduler has no such class)."""
+    done = 0
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+            done += 1
+        except (AttributeError, OSError):  # not Linux, or the thread has already ended
+            pass
+    return done
+
+
 def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chunk_us: int = 1000,
                wait_client_s: float = 30.0, camera_name: str = "snn-pinball-replay", events=None,
-               sensor_size=None, log=print) -> int:
+               sensor_size=None, log=print, idle_writer: bool = True) -> int:
     """Publish a recording as a DV network stream (``dv.io.NetworkWriter``) at
     ``speed`` times wall-clock pace, once a client has connected. Returns the
-    number of events written."""
+    number of events written.
+
+    The writer's own threads (one of them spins a core for as long as the writer exists) run under
+    SCHED_IDLE unless ``idle_writer`` is False: on a machine that also runs the live loop, as a stand-in
+    camera does, they take only what the loop leaves. The thread that paces the replay and hands each
+    chunk to the writer keeps its priority, so the replay stays on time."""
     import dv_processing as dv
 
     src = FileSource(path, realtime=True, speed=speed, chunk_us=chunk_us, events=events, sensor_size=sensor_size)
@@ -334,7 +361,10 @@ def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chu
                 store.push_back(t, x, y, bool(p))
             stores.append(store)
     stream = dv.io.Stream.EventStream(0, "events", camera_name, src.sensor)
+    before = _own_threads()
     writer = dv.io.NetworkWriter(host, int(port), stream)
+    if idle_writer:
+        _yield_cores(_own_threads() - before)
     log(f"serving {path} ({len(src.ev):,} events, {src.duration_s:.2f} s, sensor {src.sensor[0]}x{src.sensor[1]}) "
         f"on dv://{host}:{port}; waiting for a client")
     t0 = time.monotonic()

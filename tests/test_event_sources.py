@@ -364,6 +364,39 @@ def test_serve_file_lets_its_writer_go_once_the_client_has_left():
     assert time.process_time() - c0 < 0.25, "a thread still spins after the client left"
 
 
+def test_serve_file_puts_its_writers_threads_on_the_cores_nothing_else_wants():
+    """dv-processing's writer spins one of its threads for as long as it exists; a stand-in camera on the
+    live loop's machine would take a core from the loop. Its own threads (native ones, started by its
+    constructor) run under SCHED_IDLE; the thread that paces the replay, and the rest of the process, keep
+    their priority. With ``idle_writer=False`` nothing is changed."""
+    import os
+
+    ev = make_events(np.arange(50) % 20, np.arange(50) % 10, np.arange(50) * 100, np.ones(50, int))
+    for idle in (True, False):
+        tasks_before = set(os.listdir("/proc/self/task"))
+        port, served, pacing = free_port(), threading.Event(), []
+
+        def serve():
+            live.serve_file("mem.npy", port, events=ev, sensor_size=(20, 10), wait_client_s=10.0,
+                            log=lambda *a: None, idle_writer=idle)
+            pacing.append(os.sched_getscheduler(0))  # this thread's own: the pacing keeps its priority
+            served.set()
+
+        server = threading.Thread(target=serve, daemon=True)
+        server.start()
+        src = NetworkSource("127.0.0.1", port)
+        try:
+            assert len(take(src, len(ev))) == len(ev) and served.wait(5.0)
+            python = {t.native_id for t in threading.enumerate()}
+            native = {int(t) for t in set(os.listdir("/proc/self/task")) - tasks_before} - python
+            policies = {tid: os.sched_getscheduler(tid) for tid in native}
+        finally:
+            src.close()
+        assert native, "no native threads of the writer found"
+        assert (os.SCHED_IDLE in policies.values()) == idle, policies
+        assert pacing == [os.SCHED_OTHER] and os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
 def test_serve_file_without_a_client_stops_after_its_wait():
     said = []
     ev = make_events([1], [1], [0], [1])
