@@ -117,7 +117,7 @@ def loads(text: str, file: str | None = None) -> Graph:
     """Parse a graph from YAML text; ``file`` names it in error messages."""
     try:
         loader = _Loader(text)
-        loader.name = file or "<string>"
+        loader.name = file  # the file of the errors the loader raises itself (None: placed by line alone)
         try:
             doc = loader.get_single_data()
         finally:

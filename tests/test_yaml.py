@@ -361,6 +361,51 @@ def test_the_file_s_own_keys_are_refused_at_their_line_with_their_fix(change, li
     assert (e.value.where, e.value.what, e.value.fix) == (Location("net.yaml", line_of(text, line_needle)), what, fix)
 
 
+@pytest.mark.parametrize("change, line_needle, what, fix", [
+    (lambda t: t.replace("format: snn-graph/1\nname: small\n", "name: small\nformat: snn-graph/9\n"), "format:",
+     "unsupported format 'snn-graph/9'", "write format: snn-graph/1"),
+    (lambda t: t.split("populations:")[0] + "populations: 5\nprojections: []\n", "populations: 5",
+     "'populations' must be a non-empty mapping of name -> population", "write populations: {input: {...}}"),
+])
+def test_a_top_level_key_below_the_first_line_is_refused_at_its_own_line(change, line_needle, what, fix):
+    """The file's first line is its mapping's: an error of a key on another line must name that line."""
+    text = change(GOOD)
+    assert line_of(text, line_needle) > 1
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (e.value.where, e.value.what, e.value.fix) == (Location("net.yaml", line_of(text, line_needle)), what, fix)
+
+
+def test_text_without_a_file_is_placed_by_line_alone_in_every_error():
+    """``loads`` of text with no file name: the errors the parser finds (a duplicate key) are placed as the
+    others are, "line N", with no made-up file name."""
+    text = GOOD.replace("      cm: 0.25", "      cm: 0.25\n      cm: 0.5")
+    with pytest.raises(GraphError) as e:
+        loads(text)
+    assert str(e.value).startswith(f"line {line_of(text, 'cm: 0.5')}: duplicate key 'cm'")
+    with pytest.raises(GraphError) as e:
+        loads(GOOD.replace("dt: 1.0", "dt: -1"))
+    assert str(e.value).startswith(f"line {line_of(GOOD, 'dt: 1.0')}: dt must be")
+
+
+def test_a_yaml_syntax_error_says_how_to_repair_it_and_one_without_a_mark_has_no_line(monkeypatch):
+    import yaml
+
+    from snn_graph import yaml_io
+
+    with pytest.raises(GraphError) as e:
+        loads(GOOD.replace("    model: SpikeSource", "    model: [SpikeSource"), "net.yaml")
+    assert e.value.fix == "check indentation, colons and brackets on this line or the one before"
+
+    def unmarked(self):
+        raise yaml.MarkedYAMLError(problem="found something odd")
+
+    monkeypatch.setattr(yaml_io._Loader, "get_single_data", unmarked)
+    with pytest.raises(GraphError) as e:
+        loads(GOOD, "net.yaml")
+    assert (e.value.where, e.value.what) == (Location("net.yaml", None), "YAML syntax error: found something odd")
+
+
 def test_dt_is_read_and_the_file_is_named_in_the_network_s_own_errors(monkeypatch):
     assert loads(GOOD.replace("dt: 1.0", "dt: 0.5")).dt == 0.5
     monkeypatch.setenv("SNN_COMPILE_MAX_NEURONS", "90")  # each population within it, the network (92) not
