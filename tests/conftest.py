@@ -33,6 +33,20 @@ def _checkout_files() -> dict[str, tuple[int, int]]:
     return out
 
 
+#: the test files that take longest (Brian2 standalone builds, fresh installs, experiments, Lava, sPyNNaker),
+#: longest first. They run first: on make test's two workers the short files then fill in beside them,
+#: instead of two long files trailing at the end with one worker idle (measured: 903 s, the slow files in
+#: name order)
+SLOW_FIRST = ("test_brian2.py", "test_packaging.py", "test_reliability.py", "test_equivalence_small.py",
+              "test_conformance.py", "test_lava.py", "test_spinnaker.py", "test_pynn_scenarios.py", "test_torch.py",
+              "test_properties.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file keeps its own order
+
+
 def pytest_sessionstart(session):
     session.config._checkout_before = _checkout_files()
 
