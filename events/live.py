@@ -323,17 +323,14 @@ def _own_threads() -> set[int]:
         return set()
 
 
-def _yield_cores(tids) -> int:
-    """Put threads under SCHED_IDLE: they run only on a core that nothing else of the machine wants.
-    Returns how many were (none where the scheduler has no such class)."""
-    done = 0
+def _yield_cores(tids) -> None:
+    """Put threads under SCHED_IDLE: they run only on a core that nothing else of the machine wants
+    (where the scheduler has no such class, nothing changes)."""
     for tid in tids:
         try:
             os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-            done += 1
         except (AttributeError, OSError):  # not Linux, or the thread has already ended
             pass
-    return done
 
 
 def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chunk_us: int = 1000,
@@ -346,7 +343,7 @@ def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chu
     The writer's own threads (one of them spins a core for as long as the writer exists) run under
     SCHED_IDLE unless ``idle_writer`` is False: on a machine that also runs the live loop, as a stand-in
     camera does, they take only what the loop leaves. The thread that paces the replay and hands each
-    chunk to the writer keeps its priority, so the replay stays on time."""
+    chunk to the writer keeps its priority."""
     import dv_processing as dv
 
     src = FileSource(path, realtime=True, speed=speed, chunk_us=chunk_us, events=events, sensor_size=sensor_size)
