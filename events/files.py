@@ -239,6 +239,10 @@ def _check_npy_header(f, n_bytes: int, path, what: str) -> None:
     except Exception as e:  # noqa: BLE001 - numpy raises ValueError, SyntaxError, TokenError... on garbage
         raise _err(f"cannot read the {what} header ({_short(e)})", path,
                    "the file is truncated or corrupt; write it again with write_events()") from None
+    if dtype.hasobject:
+        raise _err(f"the {what} file holds Python objects ({dtype}), which are not read: unpickling them would "
+                   "run code from the file", path, "store a structured array (x, y, t, p) of numbers, e.g. with "
+                   "write_events()")
     count = int(np.prod(shape, dtype=object)) if shape else 1
     rows = int(shape[0]) if shape else 1
     if limits.over("events", rows):

@@ -1087,3 +1087,54 @@ def test_an_npy_array_that_is_no_event_table_and_a_declared_evt21_file(tmp_path)
     with pytest.raises(InputError) as e:
         fit_to_input(np.zeros(3), (64, 48))
     assert e.value.what.startswith("events to fit: expected a structured numpy array")
+
+
+_UNPICKLED = []
+
+
+def _unpickled():
+    _UNPICKLED.append(True)
+    return 0
+
+
+class _Payload:
+    """Unpickled, it calls ``_unpickled``: what a crafted .npy of an object array could run."""
+
+    def __reduce__(self):
+        return _unpickled, ()
+
+
+def test_an_npy_of_pickled_objects_is_refused_without_unpickling_them(tmp_path):
+    """An .npy (or a member of an .npz) can hold pickles, and unpickling runs whatever the file's author chose:
+    the reader refuses object arrays by their header, before any of them is unpickled."""
+    for name, save in (("crafted.npy", np.save), ("crafted.npz", lambda p, a, **kw: np.savez(p, events=a))):
+        path = tmp_path / name
+        save(path, np.array([_Payload()], dtype=object), allow_pickle=True)
+        what = "npy" if name.endswith(".npy") else "npz"
+        e = refused(path, what="", fix="")
+        assert _UNPICKLED == [], f"a pickle in the {what} file was run"
+        assert "holds Python objects (object), which are not read: unpickling them would run code from the file" \
+            in e.what and e.fix == "store a structured array (x, y, t, p) of numbers, e.g. with write_events()"
+
+
+@pytest.mark.parametrize("header", [b"% evt 3.0\n% end\n", b"% format EVT3;height=720;width=1280\n% end\n",
+                                    b"% date 2023-01-01\n% format EVT21;height=720;width=1280\n% end\n"])
+def test_a_raw_header_with_either_line_is_a_raw_file_whatever_its_suffix(header):
+    """OpenEB writes '% evt 3.0' (older) or '% format EVT3;...' (newer), or both: either line alone makes a
+    RAW file, also under a suffix that says nothing (a DAT header has neither line)."""
+    assert detect_format(Path("recording.bin"), head=header) == "raw"
+    assert detect_format(Path("recording.bin"), head=b"% Date 2023-01-01\n% Height 480\n") == "dat"
+
+
+def test_an_aedat_2_or_3_file_and_a_missing_file_are_refused_with_their_exact_words(tmp_path):
+    with pytest.raises(InputError) as e:
+        detect_format(Path("old.aedat"), head=b"#!AER-DAT2.0\r\n# This is a raw AE data file\r\n")
+    assert (e.value.what, e.value.fix) == (
+        "this is an AEDAT 2/3 file (jAER / cAER); only AEDAT 4 is read",
+        "convert it to AEDAT 4 with DV (dv-processing's convert tool), or export it to .npy")
+    missing = tmp_path / "nowhere.raw"
+    with pytest.raises(InputError) as e:
+        read_events(missing)
+    assert (e.value.what, e.value.fix) == ("no such event file",
+                                           "check the path (relative paths start from the working directory)")
+    assert str(missing) in str(e.value)
