@@ -35,8 +35,8 @@ def _checkout_files() -> dict[str, tuple[int, int]]:
 
 #: the test files that take longest (Brian2 standalone builds, fresh installs, experiments, Lava, sPyNNaker),
 #: longest first. They run first: on make test's two workers the short files then fill in beside them,
-#: instead of two long files trailing at the end with one worker idle (measured: 903 s, the slow files in
-#: name order)
+#: instead of two long files trailing at the end with one worker idle (clean clones: 903 s with the files in
+#: name order, 891 s so)
 SLOW_FIRST = ("test_brian2.py", "test_packaging.py", "test_reliability.py", "test_equivalence_small.py",
               "test_conformance.py", "test_lava.py", "test_spinnaker.py", "test_pynn_scenarios.py", "test_torch.py",
               "test_properties.py")
