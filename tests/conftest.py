@@ -48,7 +48,10 @@ def pytest_collection_modifyitems(session, config, items):
 
 
 def pytest_sessionstart(session):
-    session.config._checkout_before = _checkout_files()
+    from xdist import is_xdist_worker
+
+    if not is_xdist_worker(session):  # the controller's look spans every worker's tests: once is enough
+        session.config._checkout_before = _checkout_files()
 
 
 def pytest_sessionfinish(session, exitstatus):
