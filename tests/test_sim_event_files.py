@@ -1107,14 +1107,14 @@ class _Payload:
 def test_an_npy_of_pickled_objects_is_refused_without_unpickling_them(tmp_path):
     """An .npy (or a member of an .npz) can hold pickles, and unpickling runs whatever the file's author chose:
     the reader refuses object arrays by their header, before any of them is unpickled."""
-    for name, save in (("crafted.npy", np.save), ("crafted.npz", lambda p, a, **kw: np.savez(p, events=a))):
-        path = tmp_path / name
-        save(path, np.array([_Payload()], dtype=object), allow_pickle=True)
-        what = "npy" if name.endswith(".npy") else "npz"
-        e = refused(path, what="", fix="")
-        assert _UNPICKLED == [], f"a pickle in the {what} file was run"
-        assert "holds Python objects (object), which are not read: unpickling them would run code from the file" \
-            in e.what and e.fix == "store a structured array (x, y, t, p) of numbers, e.g. with write_events()"
+    payload = np.array([_Payload()], dtype=object)
+    np.save(tmp_path / "crafted.npy", payload, allow_pickle=True)
+    np.savez(tmp_path / "crafted.npz", events=payload)
+    for path in (tmp_path / "crafted.npy", tmp_path / "crafted.npz"):
+        e = refused(path, what="holds Python objects (object), which are not read: unpickling them would run code "
+                    "from the file", fix="store a structured array (x, y, t, p) of numbers, e.g. with write_events()")
+        assert _UNPICKLED == [], f"a pickle in {path.name} was run"
+        assert e.fix == "store a structured array (x, y, t, p) of numbers, e.g. with write_events()"
 
 
 @pytest.mark.parametrize("header", [b"% evt 3.0\n% end\n", b"% format EVT3;height=720;width=1280\n% end\n",
