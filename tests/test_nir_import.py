@@ -1,0 +1,216 @@
+"""The NIR importer's rules on small graphs built here with nir's own classes, each expectation worked out
+by hand from NIR's semantics (nodes are instantaneous and the edges into a node are summed, nir_io/reader.py's
+docstring) and DESIGN.md's (a path is one step plus its Delay nodes; a weight is a current jump)."""
+
+import math
+
+import nir
+import numpy as np
+import pytest
+
+from backends import compile
+from nir_io import read_nir
+from nir_io.conventions import NIRError
+from snn_graph import make_events
+
+
+def lif(n, tau=0.01, r=1.0, v_threshold=1.0, **meta):
+    return nir.LIF(tau=np.full(n, tau), r=np.full(n, r), v_leak=np.zeros(n), v_threshold=np.full(n, v_threshold),
+                   v_reset=np.zeros(n), metadata=meta)
+
+
+def written(tmp_path, nodes, edges, name="net.nir", **kw):
+    path = tmp_path / name
+    nir.write(path, nir.NIRGraph(nodes=nodes, edges=edges, type_check=False, **kw))
+    return path
+
+
+def table(graph, post):
+    """{(pre population, pre index, post index, delay in steps): signed weight} of every synapse onto ``post``."""
+    out = {}
+    for p in graph.projections:
+        if p.post != post:
+            continue
+        s = graph.expand(p)
+        sign = -1.0 if p.receptor == "inhibitory" else 1.0
+        for i, j, w, d in zip(s.pre, s.post, s.weight, s.delay):
+            key = (p.pre, int(i), int(j), int(d))
+            out[key] = out.get(key, 0.0) + sign * float(w)
+    return out
+
+
+def refusal(path, **kw):
+    with pytest.raises(NIRError) as e:
+        read_nir(path, **kw)
+    assert e.value.where.file == str(path)
+    return e.value
+
+
+# --------------------------------------------------------------------------- sources
+
+@pytest.mark.parametrize("shape, polarity", [((2, 3, 4), "channels"), ((1, 3, 4), "both"), ((12,), "both"),
+                                             ((3, 4), "both")])
+def test_an_input_becomes_a_source_of_its_shape_with_two_channels_read_as_off_and_on(tmp_path, shape, polarity):
+    n = int(np.prod(shape))
+    path = written(tmp_path, {"input": nir.Input(np.array(shape)), "fc": nir.Linear(np.ones((2, n))),
+                              "lif": lif(2)}, [("input", "fc"), ("fc", "lif")])
+    g = read_nir(path)
+    src = g.populations["input"]
+    assert (src.shape, src.model.kind, src.model.polarity) == (shape, "SpikeSource", polarity)
+
+
+def test_inputs_that_are_not_a_cameras_are_refused_with_their_shape(tmp_path):
+    for shape, what, fix in [
+            ((3, 2, 2), "input 'input' has 3 channels; an event camera gives 2 polarities",
+             "use 1 (both polarities) or 2 (OFF, ON) input channels"),
+            ((1, 2, 2, 2), "input 'input' has shape [1, 2, 2, 2]; the IR takes up to channels x height x width",
+             "export the input without a batch or time axis")]:
+        n = int(np.prod(shape))
+        path = written(tmp_path, {"input": nir.Input(np.array(shape)), "fc": nir.Linear(np.ones((2, n))),
+                                  "lif": lif(2)}, [("input", "fc"), ("fc", "lif")], name=f"{len(shape)}.nir")
+        e = refusal(path)
+        assert (e.what, e.fix) == (what, fix)
+
+
+def test_a_graph_without_inputs_or_without_neurons_and_a_readout_layer_are_refused(tmp_path):
+    # a loop (nir adds an Input before a node without incoming edges)
+    e = refusal(written(tmp_path, {"a": lif(2), "fc": nir.Linear(np.ones((2, 2))), "b": lif(2),
+                                   "back": nir.Linear(np.eye(2))},
+                        [("a", "fc"), ("fc", "b"), ("b", "back"), ("back", "a")], name="no_input.nir"))
+    assert (e.what, e.fix) == ("the graph has no Input node", "give it an Input node feeding its first layer")
+    e = refusal(written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.ones((2, 2))),
+                                   "output": nir.Output(np.array([2]))}, [("input", "fc"), ("fc", "output")],
+                        name="no_neurons.nir"))
+    assert (e.what, e.fix) == ("the graph has no neuron node (CubaLIF, LIF, IF)",
+                               "NIR graphs without spiking neurons have nothing to run here")
+    e = refusal(written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.ones((2, 2))),
+                                   "lif": lif(2), "fc2": nir.Linear(np.ones((1, 2))),
+                                   "readout": nir.LI(np.full(1, 0.01), np.ones(1), np.zeros(1))},
+                        [("input", "fc"), ("fc", "lif"), ("lif", "fc2"), ("fc2", "readout")], name="li.nir"))
+    assert e.what == ("node 'readout': LI is a leaky integrator that never spikes (a readout layer); the IR has "
+                      "spiking neurons only")
+    assert e.fix == "replace it by a spiking layer (LIF, CubaLIF, IF) before exporting"
+
+
+# --------------------------------------------------------------------------- the step
+
+def test_the_step_is_the_one_given_in_seconds_else_a_millisecond_and_never_zero(tmp_path):
+    path = written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)), "lif": lif(2)},
+                   [("input", "fc"), ("fc", "lif")])
+    assert read_nir(path).dt == 1.0
+    assert read_nir(path, dt=5e-4).dt == pytest.approx(0.5, rel=1e-15)
+    for bad in (0.0, -1e-3):
+        e = refusal(path, dt=bad)
+        assert (e.what, e.fix) == (f"--nir-dt must be > 0, got {bad:g} s", "e.g. --nir-dt 1e-3")
+
+
+# --------------------------------------------------------------------------- paths
+
+def test_parallel_paths_into_one_layer_are_summed_and_split_by_sign(tmp_path):
+    """NIR sums the edges into a node: two Linear paths from one input become one weight per synapse, A + B,
+    positive ones excitatory and negative ones inhibitory, one step late."""
+    a = np.array([[1.0, -2.0, 0.0], [0.5, 0.0, 3.0]])
+    b = np.array([[1.0, 1.0, 0.0], [-0.5, 0.0, -4.0]])
+    path = written(tmp_path, {"input": nir.Input(np.array([3])), "a": nir.Linear(a), "b": nir.Linear(b),
+                              "lif": lif(2, tau=0.02, r=2.0)},
+                   [("input", "a"), ("input", "b"), ("a", "lif"), ("b", "lif")])
+    g = read_nir(path)
+    w = 2.0 / 0.02  # dirac: a spike of weight W moves v by W r / tau
+    assert table(g, "lif") == pytest.approx({("input", 0, 0, 1): 2.0 * w, ("input", 1, 0, 1): -1.0 * w,
+                                             ("input", 2, 1, 1): -1.0 * w}, rel=1e-12)
+    # (1, 0): 0.5 - 0.5 = 0 is no synapse at all
+    assert {p.receptor for p in g.projections} == {"excitatory", "inhibitory"}
+
+
+def test_a_delay_node_adds_its_steps_per_neuron_and_must_be_whole_steps(tmp_path):
+    nodes = {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.array([[1.0, 0.0], [0.0, 2.0]])),
+             "delay": nir.Delay(np.array([0.002, 0.005])), "lif": lif(2, tau=0.01, r=0.01)}
+    edges = [("input", "fc"), ("fc", "delay"), ("delay", "lif")]
+    g = read_nir(written(tmp_path, nodes, edges))
+    # 1 + 2 ms and 1 + 5 ms at 1 ms steps; weights W r / tau = W
+    assert table(g, "lif") == pytest.approx({("input", 0, 0, 3): 1.0, ("input", 1, 1, 6): 2.0}, rel=1e-12)
+    g = read_nir(written(tmp_path, nodes, edges), dt=5e-4)
+    # 1 + 4 and 1 + 10 steps of 0.5 ms; a dirac jump does not depend on the step
+    assert table(g, "lif") == pytest.approx({("input", 0, 0, 5): 1.0, ("input", 1, 1, 11): 2.0}, rel=1e-12)
+    nodes["delay"] = nir.Delay(np.array([0.002, 0.0025]))
+    e = refusal(written(tmp_path, nodes, edges, name="half.nir"))
+    assert (e.what, e.fix) == ("node 'delay': delay 0.0025 s is not a whole number of steps of 0.001 s",
+                               "pass --nir-dt that divides every delay")
+    nodes["delay"] = nir.Delay(np.array([0.002, -0.001]))
+    e = refusal(written(tmp_path, nodes, edges, name="negative.nir"))
+    assert e.what.startswith("node 'delay': delay ")
+
+
+def test_a_loop_of_linear_nodes_without_neurons_is_refused_by_its_nodes(tmp_path):
+    path = written(tmp_path, {"input": nir.Input(np.array([2])), "a": nir.Linear(np.eye(2)),
+                              "b": nir.Linear(np.eye(2)), "lif": lif(2)},
+                   [("input", "a"), ("a", "b"), ("b", "a"), ("a", "lif")])
+    e = refusal(path)
+    assert (e.what, e.fix) == ("nodes a -> b -> a form a loop without neurons",
+                               "every loop must pass through a neuron node")
+
+
+def test_a_path_that_delivers_the_wrong_number_of_values_names_it(tmp_path):
+    path = written(tmp_path, {"input": nir.Input(np.array([4])), "fc": nir.Linear(np.ones((3, 4))),
+                              "lif": lif(2)}, [("input", "fc"), ("fc", "lif")])
+    e = refusal(path)
+    assert e.what == "node 'lif' has 2 neurons (shape [2]), but the path input -> fc -> lif delivers 3 values (shape [3])"
+    assert e.fix == "the shapes of the layers do not chain: check the node before it"
+
+
+def test_a_subgraph_is_inlined_through_its_input_and_output(tmp_path):
+    """A layer wrapped in a subgraph (how frameworks export modules) gives the weights of the flat graph."""
+    w = np.array([[1.0, -1.0], [2.0, 0.5]])
+    inner = nir.NIRGraph(nodes={"in": nir.Input(np.array([2])), "fc": nir.Linear(w), "out": nir.Output(np.array([2]))},
+                         edges=[("in", "fc"), ("fc", "out")], type_check=False)
+    nested = read_nir(written(tmp_path, {"input": nir.Input(np.array([2])), "block": inner, "lif": lif(2)},
+                              [("input", "block"), ("block", "lif")], name="nested.nir"))
+    flat = read_nir(written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(w), "lif": lif(2)},
+                            [("input", "fc"), ("fc", "lif")], name="flat.nir"))
+    expect = {("input", 0, 0, 1): 100.0, ("input", 1, 0, 1): -100.0, ("input", 0, 1, 1): 200.0,
+              ("input", 1, 1, 1): 50.0}  # W r / tau with r = 1, tau = 0.01 s
+    assert table(nested, "lif") == pytest.approx(expect, rel=1e-12)
+    assert table(flat, "lif") == pytest.approx(expect, rel=1e-12)
+
+
+# --------------------------------------------------------------------------- biases
+
+def test_a_bias_comes_from_a_neuron_that_fires_every_step_and_reaches_each_layer_with_its_input(tmp_path):
+    """Affine's bias b into a LIF is NIR's constant input r b: a jump (1 - exp(-dt / tau)) r b per step holds v at
+    v_leak + r b. The bias neuron fires every step; its synapse onto a layer k projections deep is k steps long,
+    so the bias arrives when the layer's first input does. A population already named ``bias`` keeps its name."""
+    tau, r = 0.01, 2.0
+    nodes = {"input": nir.Input(np.array([2])),
+             "fc": nir.Affine(np.eye(3, 2), np.array([0.5, -0.25, 0.0])), "bias": lif(3, tau=tau, r=r),
+             "fc2": nir.Affine(np.ones((1, 3)), np.array([0.75])), "deep": lif(1, tau=tau, r=r)}
+    g = read_nir(written(tmp_path, nodes, [("input", "fc"), ("fc", "bias"), ("bias", "fc2"), ("fc2", "deep")]))
+    assert "bias" in g.populations and g.populations["bias"].size == 3  # the file's own layer
+    jump = (1 - math.exp(-1e-3 / tau)) * r
+    assert {k: v for k, v in table(g, "bias").items() if k[0] == "bias_"} == pytest.approx(
+        {("bias_", 0, 0, 1): 0.5 * jump, ("bias_", 0, 1, 1): -0.25 * jump}, rel=1e-12)
+    assert {k: v for k, v in table(g, "deep").items() if k[0] == "bias_"} == pytest.approx(
+        {("bias_", 0, 0, 2): 0.75 * jump}, rel=1e-12)
+    rec = compile(g, "reference").run(make_events([], [], [], []), 20.0)
+    assert rec.spikes["bias_"][0].tolist() == list(range(20))  # every step, from the first
+    h = read_nir(written(tmp_path, nodes, [("input", "fc"), ("fc", "bias"), ("bias", "fc2"), ("fc2", "deep")],
+                         name="half.nir"), dt=5e-4)  # the same steps, of 0.5 ms
+    assert {k[3] for k in table(h, "deep") if k[0] == "bias_"} == {2}
+
+
+# --------------------------------------------------------------------------- loops
+
+def test_a_projection_back_to_an_earlier_layer_to_itself_or_across_one_depth_is_marked_recurrent(tmp_path):
+    """A projection that does not lead deeper (from the input) closes a loop: it is marked recurrent, so the
+    graph's loops are all declared. ``a`` and ``c`` are both one layer deep and feed each other."""
+    path = written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)), "a": lif(2),
+                              "ab": nir.Linear(np.eye(2)), "b": lif(2), "ba": nir.Linear(-np.eye(2)),
+                              "aa": nir.Linear(np.array([[0.0, -1.0], [-1.0, 0.0]])),
+                              "fc_c": nir.Linear(np.eye(2)), "c": lif(2), "ac": nir.Linear(np.eye(2)),
+                              "ca": nir.Linear(np.eye(2))},
+                   [("input", "fc"), ("fc", "a"), ("a", "ab"), ("ab", "b"), ("b", "ba"), ("ba", "a"), ("a", "aa"),
+                    ("aa", "a"), ("input", "fc_c"), ("fc_c", "c"), ("a", "ac"), ("ac", "c"), ("c", "ca"),
+                    ("ca", "a")])
+    g = read_nir(path)
+    recurrent = {(p.pre, p.post): p.recurrent for p in g.projections}
+    assert recurrent == {("input", "a"): False, ("a", "b"): False, ("b", "a"): True, ("a", "a"): True,
+                         ("input", "c"): False, ("a", "c"): True, ("c", "a"): True}
