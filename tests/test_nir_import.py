@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from backends import compile
-from nir_io import read_nir
+from backends.conformance import every_connector
+from nir_io import read_nir, write_nir
 from nir_io.conventions import NIRError
 from snn_graph import make_events
 
@@ -214,3 +215,38 @@ def test_a_projection_back_to_an_earlier_layer_to_itself_or_across_one_depth_is_
     recurrent = {(p.pre, p.post): p.recurrent for p in g.projections}
     assert recurrent == {("input", "a"): False, ("a", "b"): False, ("b", "a"): True, ("a", "a"): True,
                          ("input", "c"): False, ("a", "c"): True, ("c", "a"): True}
+
+
+# --------------------------------------------------------------------------- TDE receptors from weights
+
+def test_a_tdes_facilitation_trigger_and_inhibition_come_back_from_the_weights_alone(tmp_path):
+    """Our TDE extension keeps the TDE's parameters in its subgraph; with every other node's metadata gone
+    (the projections' connectors), the weights must still reach the right receptor: the file's rows are
+    facilitation, trigger and inhibition stacked. Each synapse comes back with its receptor, weight and
+    delay. (The LIF layers lose what NIR's CubaLIF cannot hold, a refractory period and a second tau_syn, so
+    the network does not spike as the one written.)"""
+    g = every_connector()
+    write_nir(g, tmp_path / "tde.nir", extensions=True)
+    f = nir.read(tmp_path / "tde.nir")
+    for node in f.nodes.values():
+        if not isinstance(node, nir.NIRGraph):
+            node.metadata = {}
+    f.metadata = {}
+    nir.write(tmp_path / "plain.nir", f)
+    h = read_nir(tmp_path / "plain.nir")
+
+    def by_receptor(graph):
+        out = {}
+        for p in graph.projections:
+            if p.post != "tde":
+                continue
+            s = graph.expand(p)
+            for i, j, w, d in zip(s.pre, s.post, s.weight, s.delay):
+                key = (p.pre, p.receptor, int(i), int(j), int(d))
+                out[key] = out.get(key, 0.0) + float(w)
+        return out
+
+    a, b = by_receptor(g), by_receptor(h)
+    assert {k[1] for k in a} == {"facilitation", "trigger", "inhibitory"}
+    assert set(a) == set(b)
+    assert [b[k] for k in a] == pytest.approx([a[k] for k in a], rel=1e-12)
