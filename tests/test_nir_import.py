@@ -120,7 +120,9 @@ def test_parallel_paths_into_one_layer_are_summed_and_split_by_sign(tmp_path):
     assert table(g, "lif") == pytest.approx({("input", 0, 0, 1): 2.0 * w, ("input", 1, 0, 1): -1.0 * w,
                                              ("input", 2, 1, 1): -1.0 * w}, rel=1e-12)
     # (1, 0): 0.5 - 0.5 = 0 is no synapse at all
-    assert {p.receptor for p in g.projections} == {"excitatory", "inhibitory"}
+    # one projection per receptor, each named by it (the summary and the backends' objects tell them apart)
+    assert sorted((p.label, p.receptor) for p in g.projections) == [("input->lif:excitatory", "excitatory"),
+                                                                     ("input->lif:inhibitory", "inhibitory")]
 
 
 def test_a_delay_node_adds_its_steps_per_neuron_and_must_be_whole_steps(tmp_path):
@@ -250,3 +252,42 @@ def test_a_tdes_facilitation_trigger_and_inhibition_come_back_from_the_weights_a
     assert {k[1] for k in a} == {"facilitation", "trigger", "inhibitory"}
     assert set(a) == set(b)
     assert [b[k] for k in a] == pytest.approx([a[k] for k in a], rel=1e-12)
+
+
+def test_biases_of_two_paths_into_a_layer_add_and_one_bias_reaches_every_layer_it_feeds(tmp_path):
+    """NIR sums the edges into a node, so two biased Affine paths into one layer give it b1 + b2; one biased
+    node feeding two layers (through their own Scale nodes) gives each its own scaled share."""
+    tau, r = 0.01, 2.0
+    jump = (1 - math.exp(-1e-3 / tau)) * r  # per step, per unit of NIR's constant input (the test above)
+    nodes = {"input": nir.Input(np.array([2])),
+             "a": nir.Affine(np.eye(2), np.array([0.5, 0.25])), "b": nir.Affine(np.eye(2), np.array([0.25, -1.0])),
+             "sum": lif(2, tau=tau, r=r),
+             "shared": nir.Affine(np.eye(2), np.array([1.0, 2.0])), "s1": nir.Scale(np.array([1.0, 3.0])),
+             "s2": nir.Scale(np.array([-1.0, 0.5])), "one": lif(2, tau=tau, r=r), "two": lif(2, tau=tau, r=r)}
+    edges = [("input", "a"), ("input", "b"), ("a", "sum"), ("b", "sum"), ("input", "shared"), ("shared", "s1"),
+             ("shared", "s2"), ("s1", "one"), ("s2", "two")]
+    g = read_nir(written(tmp_path, nodes, edges))
+
+    def bias_of(post):
+        return {k[2]: v for k, v in table(g, post).items() if k[0] == "bias"}
+
+    assert bias_of("sum") == pytest.approx({0: 0.75 * jump, 1: -0.75 * jump}, rel=1e-12)
+    assert bias_of("one") == pytest.approx({0: 1.0 * jump, 1: 6.0 * jump}, rel=1e-12)
+    assert bias_of("two") == pytest.approx({0: -1.0 * jump, 1: 1.0 * jump}, rel=1e-12)
+
+
+def test_a_layer_of_scalar_parameters_is_one_neuron(tmp_path):
+    """A file whose neuron parameters are scalars (nir then gives the layer no input shape) is one neuron."""
+    import h5py
+
+    path = written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.ones((1, 2))), "lif": lif(1)},
+                   [("input", "fc"), ("fc", "lif")])
+    with h5py.File(path, "r+") as f:
+        grp = f["node"]["nodes"]["lif"]
+        for field in ("tau", "r", "v_leak", "v_threshold", "v_reset"):
+            value = float(grp[field][0])
+            del grp[field]
+            grp[field] = value
+    g = read_nir(path)
+    assert g.populations["lif"].shape == (1,)
+    assert table(g, "lif") == pytest.approx({("input", 0, 0, 1): 100.0, ("input", 1, 0, 1): 100.0}, rel=1e-12)
