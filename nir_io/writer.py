@@ -228,8 +228,12 @@ class _Export:
                 self.edges.append((last, proj.post))
 
     def outputs(self):
+        """An Output after every population that feeds no other; NIR needs at least one, so a network whose
+        every population feeds another (a loop to the end) gets one after its last layer in feed-forward order."""
         sinks = [n for n in self.g.populations if not any(p.pre == n and p.post != n for p in self.g.projections)
                  and not self.g.populations[n].is_source]
+        if not sinks:
+            sinks = [n for n in self.g.layer_order() if not self.g.populations[n].is_source][-1:]
         for n in sinks:
             name = "output" if len(sinks) == 1 else f"output_{n}"
             self.nodes[name] = self.nir.Output(output_type=np.array(self.shape[n]))

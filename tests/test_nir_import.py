@@ -291,3 +291,24 @@ def test_a_layer_of_scalar_parameters_is_one_neuron(tmp_path):
     g = read_nir(path)
     assert g.populations["lif"].shape == (1,)
     assert table(g, "lif") == pytest.approx({("input", 0, 0, 1): 100.0, ("input", 1, 0, 1): 100.0}, rel=1e-12)
+
+
+def test_a_round_trip_keeps_a_recurrent_declaration_that_is_not_a_back_edge(tmp_path):
+    """A network that loops to its end writes (NIR needs an Output node; the writer used to give it none and
+    NIR refused the graph), and ``recurrent: true`` on a forward projection (allowed; it orders the SpiNNaker script's populations and
+    Lava's processes) comes back as declared, beside one that is a back edge and one that is not declared."""
+    from snn_graph import LIF, AllToAll, Graph, OneToOne, Population, Projection, SpikeSource
+
+    cell = LIF(cm=0.25, tau_m=10.0, tau_refrac=0.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-50.0)
+    pops = {"input": Population("input", (3,), SpikeSource()), "a": Population("a", (3,), cell),
+            "b": Population("b", (3,), cell)}
+    projs = [Projection("input", "a", OneToOne(), "excitatory", 1.0, 1.0),
+             Projection("a", "b", AllToAll(), "excitatory", 0.5, 1.0, recurrent=True),
+             Projection("b", "a", AllToAll(), "inhibitory", 0.5, 1.0, recurrent=True)]
+    g = Graph(pops, projs, 1.0, "declared")
+    write_nir(g, tmp_path / "declared.nir")
+    # every population feeds another, and NIR needs an exit: the last layer in feed-forward order gets it
+    assert ("b", "output") in nir.read(tmp_path / "declared.nir").edges
+    h = read_nir(tmp_path / "declared.nir")
+    assert [(p.pre, p.post, p.recurrent) for p in h.projections] == [("input", "a", False), ("a", "b", True),
+                                                                      ("b", "a", True)]
