@@ -322,15 +322,16 @@ class Graph:
             )
         if self.metadata.get("allow_unreached") is True:  # a PyNN script may declare a population nothing drives
             return
-        sources = [n for n, p in self.populations.items() if p.is_source]
-        reach = set(sources)
-        for s in sources:
-            reach |= nx.descendants(self.topology(), s)
+        # what can fire: the inputs, populations driven by their own bias current or an injected one, and
+        # everything downstream of them
+        driven = [n for n, p in self.populations.items() if p.is_source or getattr(p.model, "i_offset", 0.0) != 0.0
+                  or any(c.population == n for c in self.currents)]
+        reach, topology = set(driven), self.topology()
+        for s in driven:
+            reach |= nx.descendants(topology, s)
         for name, pop in self.populations.items():
-            if name in reach or pop.is_source:
+            if name in reach:
                 continue
-            if getattr(pop.model, "i_offset", 0.0) != 0.0 or any(c.population == name for c in self.currents):
-                continue  # driven by its own bias current, or an injected one
             raise GraphError(f"population {name!r} is reached by no input and has no i_offset: it can never fire",
                              pop.where, "connect it from an input population, give it i_offset, or remove it")
 

@@ -312,3 +312,24 @@ def test_a_round_trip_keeps_a_recurrent_declaration_that_is_not_a_back_edge(tmp_
     h = read_nir(tmp_path / "declared.nir")
     assert [(p.pre, p.post, p.recurrent) for p in h.projections] == [("input", "a", False), ("a", "b", True),
                                                                       ("b", "a", True)]
+
+
+def _island(bias):
+    """input -> a, and a loop b <-> c that no input reaches (so nir adds no Input before it); ``bias`` on b -> c."""
+    return {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)), "a": lif(2),
+            "bc": nir.Affine(np.eye(2), np.array(bias)), "b": lif(2), "c": lif(2), "cb": nir.Linear(np.eye(2))}, \
+        [("input", "fc"), ("fc", "a"), ("b", "bc"), ("bc", "c"), ("c", "cb"), ("cb", "b")]
+
+
+def test_a_loop_no_input_reaches_runs_from_its_bias_one_step_late(tmp_path):
+    g = read_nir(written(tmp_path, *_island([2.0, 0.0])))
+    jump = (1 - math.exp(-0.1)) * 1.0  # r = 1, tau = 10 ms: 0.095 a step towards v_leak + r b = 2 > 1
+    assert {k: v for k, v in table(g, "c").items() if k[0] == "bias"} == pytest.approx({("bias", 0, 0, 1): 2 * jump})
+    rec = compile(g, "reference").run({"input": make_events([], [], [], [])}, 50.0)
+    assert len(rec.spikes["c"][0]) > 0 and set(rec.spikes["c"][1].tolist()) == {0}
+
+
+def test_an_imported_network_the_ir_refuses_names_the_file(tmp_path):
+    path = written(tmp_path, *_island([0.0, 0.0]))  # nothing drives the loop
+    e = refusal(path)
+    assert e.what.startswith("the imported network is not valid: ") and "'b'" in e.what, e.what

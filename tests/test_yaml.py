@@ -139,6 +139,17 @@ def test_population_nothing_reaches_is_refused():
         loads(text)
     biased = text.replace("orphan: {shape: [2], model: LIF}", "orphan: {shape: [2], model: LIF, params: {i_offset: 1.0}}")
     assert "orphan" in loads(biased).populations
+    # a population that only a biased one drives can fire too (the biased one's spikes reach it)
+    fed = biased.replace("projections:", "  follower: {shape: [2], model: LIF}\nprojections:") + """\
+  - pre: orphan
+    post: follower
+    receptor: excitatory
+    connector: {type: OneToOne}
+    weight: 1.0
+"""
+    assert "follower" in loads(fed).populations
+    with pytest.raises(GraphError, match="'orphan' is reached by no input"):  # neither can fire
+        loads(fed.replace("params: {i_offset: 1.0}", "params: {i_offset: 0.0}"))
 
 
 def test_duplicate_keys_and_merge_keys(tmp_path):
