@@ -99,6 +99,7 @@ def test_the_step_is_the_one_given_in_seconds_else_a_millisecond_and_never_zero(
     path = written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)), "lif": lif(2)},
                    [("input", "fc"), ("fc", "lif")])
     assert read_nir(path).dt == 1.0
+    assert read_nir(path).source_file == str(path)  # as a YAML file's graph names its file
     assert read_nir(path, dt=5e-4).dt == pytest.approx(0.5, rel=1e-15)
     for bad in (0.0, -1e-3):
         e = refusal(path, dt=bad)
@@ -305,13 +306,14 @@ def test_a_round_trip_keeps_a_recurrent_declaration_that_is_not_a_back_edge(tmp_
     projs = [Projection("input", "a", OneToOne(), "excitatory", 1.0, 1.0),
              Projection("a", "b", AllToAll(), "excitatory", 0.5, 1.0, recurrent=True),
              Projection("b", "a", AllToAll(), "inhibitory", 0.5, 1.0, recurrent=True)]
-    g = Graph(pops, projs, 1.0, "declared")
+    g = Graph(pops, projs, 1.0, "declared", metadata={"study": "pinball", "trial": 3})
     write_nir(g, tmp_path / "declared.nir")
     # every population feeds another, and NIR needs an exit: the last layer in feed-forward order gets it
     assert ("b", "output") in nir.read(tmp_path / "declared.nir").edges
     h = read_nir(tmp_path / "declared.nir")
     assert [(p.pre, p.post, p.recurrent) for p in h.projections] == [("input", "a", False), ("a", "b", True),
                                                                       ("b", "a", True)]
+    assert (h.name, h.metadata) == ("declared", {"study": "pinball", "trial": 3})  # the graph's own metadata too
 
 
 def _island(bias):
