@@ -335,3 +335,28 @@ def test_an_imported_network_the_ir_refuses_names_the_file(tmp_path):
     path = written(tmp_path, *_island([0.0, 0.0]))  # nothing drives the loop
     e = refusal(path)
     assert e.what.startswith("the imported network is not valid: ") and "'b'" in e.what, e.what
+
+
+def test_a_node_fed_two_shapes_is_refused(tmp_path):
+    path = written(tmp_path, {"i1": nir.Input(np.array([1, 2, 4])), "i2": nir.Input(np.array([1, 4, 2])),
+                              "pool": nir.SumPool2d(kernel_size=np.array([1, 1]), stride=np.array([1, 1]),
+                                                    padding=np.array([0, 0])),
+                              "flat": nir.Flatten(input_type={"input": np.array([1, 2, 4])}, start_dim=0, end_dim=-1),
+                              "lif": lif(8)}, [("i1", "pool"), ("i2", "pool"), ("pool", "flat"), ("flat", "lif")])
+    e = refusal(path)
+    assert (e.what, e.fix) == ("node 'pool' receives inputs of different shapes",
+                               "every edge into a node must carry the same shape")
+
+
+@pytest.mark.parametrize("meta", [{"reset_mechanism": "subtract"}, {"reset": "subtract"}, {"reset": b"subtract"},
+                                  {"reset": "Subtraction"}])
+def test_a_reset_by_subtraction_is_refused_under_each_name_frameworks_give_it(tmp_path, meta):
+    path = written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)),
+                              "lif": lif(2, **meta)}, [("input", "fc"), ("fc", "lif")])
+    e = refusal(path)
+    assert e.what == ("node 'lif': reset by subtraction (v -= v_threshold) has no IR model; the IR's neurons reset to "
+                      "v_reset")
+    assert e.fix == "retrain or re-export the layer with reset to zero (snnTorch reset_mechanism='zero')"
+    # a reset to zero, said or not, imports
+    read_nir(written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)),
+                                "lif": lif(2, reset="zero")}, [("input", "fc"), ("fc", "lif")], name="zero.nir"))
