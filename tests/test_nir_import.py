@@ -360,3 +360,50 @@ def test_a_reset_by_subtraction_is_refused_under_each_name_frameworks_give_it(tm
     # a reset to zero, said or not, imports
     read_nir(written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)),
                                 "lif": lif(2, reset="zero")}, [("input", "fc"), ("fc", "lif")], name="zero.nir"))
+
+
+def test_two_subgraphs_in_a_row_are_both_inlined(tmp_path):
+    """Each subgraph's Input and Output are pass-throughs, however many subgraphs there are: the network has
+    the file's input and neuron layers only, and the weights are the product of the blocks' matrices."""
+    def block(w):
+        return nir.NIRGraph(nodes={"in": nir.Input(np.array([2])), "fc": nir.Linear(np.array(w)),
+                                   "out": nir.Output(np.array([2]))}, edges=[("in", "fc"), ("fc", "out")],
+                            type_check=False)
+
+    g = read_nir(written(tmp_path, {"input": nir.Input(np.array([2])), "one": block([[1.0, 2.0], [0.0, 1.0]]),
+                                    "two": block([[3.0, 0.0], [1.0, -1.0]]), "lif": lif(2, r=0.01)},
+                         [("input", "one"), ("one", "two"), ("two", "lif")]))
+    assert list(g.populations) == ["input", "lif"]
+    # [[3, 0], [1, -1]] @ [[1, 2], [0, 1]] = [[3, 6], [1, 1]]; W r / tau = W
+    assert table(g, "lif") == pytest.approx({("input", 0, 0, 1): 3.0, ("input", 1, 0, 1): 6.0,
+                                             ("input", 0, 1, 1): 1.0, ("input", 1, 1, 1): 1.0}, rel=1e-12)
+
+
+def test_our_metadata_without_parameters_is_read_from_the_nodes_fields(tmp_path):
+    """Metadata that names no model (or a source without its params) is not ours to restore: the layer comes
+    from NIR's fields, the source takes SpikeSource's defaults."""
+    import json
+
+    meta = {"snn_compile": json.dumps({"params": {"tau_m": 99.0}})}
+    src = {"snn_compile": json.dumps({"model": "SpikeSource", "shape": [2], "population": "events"})}
+    g = read_nir(written(tmp_path, {"input": nir.Input(np.array([2]), metadata=src), "fc": nir.Linear(np.eye(2)),
+                                    "lif": lif(2, tau=0.02, r=4.0, **meta)}, [("input", "fc"), ("fc", "lif")]))
+    assert g.populations["events"].model.polarity == "both"
+    m = g.populations["lif"].model
+    assert (m.kind, m.tau_m, m.cm) == ("DeltaLIF", 20.0, 5.0)
+
+
+def test_a_layer_the_conventions_refuse_is_named_by_its_node(tmp_path):
+    path = written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)),
+                              "layer3": lif(2, tau=1e-3)}, [("input", "fc"), ("fc", "layer3")])
+    e = refusal(path, dt=1e-3, spike="per-step")
+    assert e.what.startswith("node 'layer3': tau 0.001 s is not longer than the step"), e.what
+    cuba = nir.CubaLIF(tau_syn=np.full(2, 5e-3), tau_mem=np.full(2, 0.02), r=np.zeros(2), v_leak=np.zeros(2),
+                       v_threshold=np.ones(2), v_reset=np.zeros(2))
+    e = refusal(written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)), "cuba": cuba},
+                        [("input", "fc"), ("fc", "cuba")], name="cuba.nir"))
+    assert e.what == "node 'cuba': CubaLIF r must be > 0, got 0"
+    e = refusal(written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)),
+                                   "if": nir.IF(np.zeros(2), np.ones(2), np.zeros(2))}, [("input", "fc"), ("fc", "if")],
+                        name="if.nir"))
+    assert e.what == "node 'if': IF r must be > 0, got 0"
