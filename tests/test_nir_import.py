@@ -407,3 +407,23 @@ def test_a_layer_the_conventions_refuse_is_named_by_its_node(tmp_path):
                                    "if": nir.IF(np.zeros(2), np.ones(2), np.zeros(2))}, [("input", "fc"), ("fc", "if")],
                         name="if.nir"))
     assert e.what == "node 'if': IF r must be > 0, got 0"
+
+
+def test_an_unknown_spike_convention_or_reset_is_refused_with_the_choices(tmp_path):
+    path = written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.eye(2)), "lif": lif(2)},
+                   [("input", "fc"), ("fc", "lif")])
+    e = refusal(path, spike="pulse")
+    assert (e.what, e.fix) == ("unknown spike convention 'pulse'", "use --nir-spike dirac or per-step")
+    e = refusal(path, reset="clamp")
+    assert (e.what, e.fix) == ("unknown reset 'clamp'", "use --nir-reset zero or subtract")
+
+
+def test_our_file_brings_its_own_step(tmp_path):
+    from snn_graph import LIF, AllToAll, Graph, Population, Projection, SpikeSource
+
+    cell = LIF(cm=0.25, tau_m=10.0, tau_refrac=0.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-50.0)
+    g = Graph({"input": Population("input", (2,), SpikeSource()), "a": Population("a", (2,), cell)},
+              [Projection("input", "a", AllToAll(), "excitatory", 1.0, 1.5)], 0.5, "half")
+    write_nir(g, tmp_path / "half.nir")
+    assert read_nir(tmp_path / "half.nir").dt == 0.5
+    assert read_nir(tmp_path / "half.nir", dt=1e-4).dt == pytest.approx(0.1, rel=1e-15)  # unless told
