@@ -211,6 +211,9 @@ def test_uniform_takes_one_value_within_a_millionth_and_refuses_the_rest():
     assert uniform(np.array([2.0, 2.0, 2.0]), "tau", "n", "f.nir") == 2.0
     assert uniform(np.array([[1.0], [1.0 + 9e-7]]), "tau", "n", "f.nir") == 1.0  # the first, within 1e-6
     assert uniform(np.zeros(3), "v_leak", "n", "f.nir") == 0.0
+    assert uniform(np.array([1e6, 1e6 + 1.0]), "tau", "n", "f.nir") == 1e6  # exactly a millionth apart: taken
+    with pytest.raises(NIRError, match=r"tau differs across its neurons \(2 values, 1\.\.1\)"):
+        uniform(np.array([1.0, 1.0 + 2e-6]), "tau", "n", "f.nir")  # two millionths apart
     with pytest.raises(NIRError) as e:
         uniform(np.array([1.0, 1.0 + 2e-6, 3.0]), "tau", "conv1", "f.nir")
     assert e.value.what == ("node 'conv1': tau differs across its neurons (3 values, 1..3); an IR population holds "

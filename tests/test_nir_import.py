@@ -427,3 +427,14 @@ def test_our_file_brings_its_own_step(tmp_path):
     write_nir(g, tmp_path / "half.nir")
     assert read_nir(tmp_path / "half.nir").dt == 0.5
     assert read_nir(tmp_path / "half.nir", dt=1e-4).dt == pytest.approx(0.1, rel=1e-15)  # unless told
+
+
+def test_a_field_no_check_names_still_fails_as_the_projects_error_with_the_first_line_of_why(tmp_path):
+    """Two inputs of different sizes into one Delay: its delays cannot cover both, and numpy says so."""
+    path = written(tmp_path, {"i1": nir.Input(np.array([2])), "i2": nir.Input(np.array([3])),
+                              "d": nir.Delay(np.full(2, 0.001)), "lif": lif(2)},
+                   [("i1", "d"), ("i2", "d"), ("d", "lif")])
+    e = refusal(path)
+    assert e.what.startswith("a node has fields of the wrong type or shape (ValueError: operands could not be "
+                             "broadcast together"), e.what
+    assert e.fix == "check the file with nir.read; re-export it with nir 1.0"
