@@ -2,8 +2,10 @@
 by hand from NIR's semantics (nodes are instantaneous and the edges into a node are summed, nir_io/reader.py's
 docstring) and DESIGN.md's (a path is one step plus its Delay nodes; a weight is a current jump)."""
 
+import json
 import math
 
+import h5py
 import nir
 import numpy as np
 import pytest
@@ -12,12 +14,16 @@ from backends import compile
 from backends.conformance import every_connector
 from nir_io import read_nir, write_nir
 from nir_io.conventions import NIRError
-from snn_graph import make_events
+from snn_graph import LIF, AllToAll, Graph, OneToOne, Population, Projection, SpikeSource, make_events
 
 
 def lif(n, tau=0.01, r=1.0, v_threshold=1.0, **meta):
     return nir.LIF(tau=np.full(n, tau), r=np.full(n, r), v_leak=np.zeros(n), v_threshold=np.full(n, v_threshold),
                    v_reset=np.zeros(n), metadata=meta)
+
+
+#: an IR cell that NIR's CubaLIF holds whole (no refractory period, one tau_syn, reset to rest)
+CELL = LIF(cm=0.25, tau_m=10.0, tau_refrac=0.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-50.0)
 
 
 def written(tmp_path, nodes, edges, name="net.nir", **kw):
@@ -279,8 +285,6 @@ def test_biases_of_two_paths_into_a_layer_add_and_one_bias_reaches_every_layer_i
 
 def test_a_layer_of_scalar_parameters_is_one_neuron(tmp_path):
     """A file whose neuron parameters are scalars (nir then gives the layer no input shape) is one neuron."""
-    import h5py
-
     path = written(tmp_path, {"input": nir.Input(np.array([2])), "fc": nir.Linear(np.ones((1, 2))), "lif": lif(1)},
                    [("input", "fc"), ("fc", "lif")])
     with h5py.File(path, "r+") as f:
@@ -298,11 +302,8 @@ def test_a_round_trip_keeps_a_recurrent_declaration_that_is_not_a_back_edge(tmp_
     """A network that loops to its end writes (NIR needs an Output node; the writer used to give it none and
     NIR refused the graph), and ``recurrent: true`` on a forward projection (allowed; it orders the SpiNNaker script's populations and
     Lava's processes) comes back as declared, beside one that is a back edge and one that is not declared."""
-    from snn_graph import LIF, AllToAll, Graph, OneToOne, Population, Projection, SpikeSource
-
-    cell = LIF(cm=0.25, tau_m=10.0, tau_refrac=0.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-50.0)
-    pops = {"input": Population("input", (3,), SpikeSource()), "a": Population("a", (3,), cell),
-            "b": Population("b", (3,), cell)}
+    pops = {"input": Population("input", (3,), SpikeSource()), "a": Population("a", (3,), CELL),
+            "b": Population("b", (3,), CELL)}
     projs = [Projection("input", "a", OneToOne(), "excitatory", 1.0, 1.0),
              Projection("a", "b", AllToAll(), "excitatory", 0.5, 1.0, recurrent=True),
              Projection("b", "a", AllToAll(), "inhibitory", 0.5, 1.0, recurrent=True)]
@@ -382,8 +383,6 @@ def test_two_subgraphs_in_a_row_are_both_inlined(tmp_path):
 def test_our_metadata_without_parameters_is_read_from_the_nodes_fields(tmp_path):
     """Metadata that names no model (or a source without its params) is not ours to restore: the layer comes
     from NIR's fields, the source takes SpikeSource's defaults."""
-    import json
-
     meta = {"snn_compile": json.dumps({"params": {"tau_m": 99.0}})}
     src = {"snn_compile": json.dumps({"model": "SpikeSource", "shape": [2], "population": "events"})}
     g = read_nir(written(tmp_path, {"input": nir.Input(np.array([2]), metadata=src), "fc": nir.Linear(np.eye(2)),
@@ -419,10 +418,7 @@ def test_an_unknown_spike_convention_or_reset_is_refused_with_the_choices(tmp_pa
 
 
 def test_our_file_brings_its_own_step(tmp_path):
-    from snn_graph import LIF, AllToAll, Graph, Population, Projection, SpikeSource
-
-    cell = LIF(cm=0.25, tau_m=10.0, tau_refrac=0.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-50.0)
-    g = Graph({"input": Population("input", (2,), SpikeSource()), "a": Population("a", (2,), cell)},
+    g = Graph({"input": Population("input", (2,), SpikeSource()), "a": Population("a", (2,), CELL)},
               [Projection("input", "a", AllToAll(), "excitatory", 1.0, 1.5)], 0.5, "half")
     write_nir(g, tmp_path / "half.nir")
     assert read_nir(tmp_path / "half.nir").dt == 0.5
