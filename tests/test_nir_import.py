@@ -32,8 +32,9 @@ def written(tmp_path, nodes, edges, name="net.nir", **kw):
     return path
 
 
-def table(graph, post):
-    """{(pre population, pre index, post index, delay in steps): signed weight} of every synapse onto ``post``."""
+def table(graph, post, receptors=False):
+    """{(pre population, pre index, post index, delay in steps): signed weight} of every synapse onto ``post``;
+    with ``receptors``, the receptor follows the pre population in each key."""
     out = {}
     for p in graph.projections:
         if p.post != post:
@@ -41,7 +42,7 @@ def table(graph, post):
         s = graph.expand(p)
         sign = -1.0 if p.receptor == "inhibitory" else 1.0
         for i, j, w, d in zip(s.pre, s.post, s.weight, s.delay):
-            key = (p.pre, int(i), int(j), int(d))
+            key = (p.pre, *((p.receptor,) if receptors else ()), int(i), int(j), int(d))
             out[key] = out.get(key, 0.0) + sign * float(w)
     return out
 
@@ -244,18 +245,7 @@ def test_a_tdes_facilitation_trigger_and_inhibition_come_back_from_the_weights_a
     nir.write(tmp_path / "plain.nir", f)
     h = read_nir(tmp_path / "plain.nir")
 
-    def by_receptor(graph):
-        out = {}
-        for p in graph.projections:
-            if p.post != "tde":
-                continue
-            s = graph.expand(p)
-            for i, j, w, d in zip(s.pre, s.post, s.weight, s.delay):
-                key = (p.pre, p.receptor, int(i), int(j), int(d))
-                out[key] = out.get(key, 0.0) + float(w)
-        return out
-
-    a, b = by_receptor(g), by_receptor(h)
+    a, b = table(g, "tde", receptors=True), table(h, "tde", receptors=True)
     assert {k[1] for k in a} == {"facilitation", "trigger", "inhibitory"}
     assert set(a) == set(b)
     assert [b[k] for k in a] == pytest.approx([a[k] for k in a], rel=1e-12)
