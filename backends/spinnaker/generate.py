@@ -111,8 +111,11 @@ def _projection_code(graph: Graph, proj, label: str, n_syn: int, delays: str) ->
     conn = proj.connector.to_dict()
     desc = conn.pop("type")
     args = ", ".join(f"{k}={v}" for k, v in conn.items())
-    return (f"    # {label}: {desc}({args}), {proj.receptor} -> {receptor!r}, weight {proj.weight:g} nA, "
-            f"delay {delays} ms, {n_syn:,} synapses\n"
+    comment = (f"    # {label}: {desc}({args}), {proj.receptor} -> {receptor!r}, weight {proj.weight:g} nA, "
+               f"delay {delays} ms, {n_syn:,} synapses")
+    if n_syn == 0:  # sPyNNaker takes no empty connection list, and the projection changes nothing
+        return comment + ": none to build\n"
+    return (f"{comment}\n"
             f"    projs[{label!r}] = sim.Projection(\n"
             f"        pops[{proj.pre!r}], pops[{proj.post!r}], sim.FromListConnector(connections({file_stem(label)!r})),\n"
             f"        synapse_type=sim.StaticSynapse(), receptor_type={receptor!r}, label={label!r})\n")
@@ -136,8 +139,8 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
         with atomic_path(out / "connections" / f"{file_stem(label)}.npz") as tmp:
             np.savez_compressed(tmp, pre=syn.pre.astype(np.uint32), post=syn.post.astype(np.uint32),
                                 weight=sign * syn.weight.astype(np.float64), delay=delay_ms)
-        d = f"{delay_ms.min():g}" if len(syn) == 0 or delay_ms.min() == delay_ms.max() else \
-            f"{delay_ms.min():g}-{delay_ms.max():g}"
+        lo, hi = (delay_ms.min(), delay_ms.max()) if len(syn) else (proj.delay, proj.delay)
+        d = f"{lo:g}" if lo == hi else f"{lo:g}-{hi:g}"
         proj_code.append(_projection_code(graph, proj, label, len(syn), d))
         projections.append({"label": label, "pre": proj.pre, "post": proj.post,
                             "receptor": proj.receptor, "pynn_receptor": pynn_receptor(post, proj.receptor),
@@ -157,11 +160,13 @@ def write_deployment(graph: Graph, out_dir, source_file: str | None = None) -> P
             arrays["neurons"] = c.neurons
         with atomic_path(out / "currents" / f"{k}.npz") as tmp:
             np.savez_compressed(tmp, **arrays)
-        current_code.append(f"    current(sim, pops[{c.population!r}], {k})  # {c.label}: {len(c.steps)} changes\n")
+        changes = f"{len(c.steps)} change{'s' if len(c.steps) != 1 else ''}"
+        current_code.append(f"    current(sim, pops[{c.population!r}], {k})  # {c.label}: {changes}\n")
     sources = {p.name: {"width": int(p.shape[-1]), "height": int(p.shape[-2]) if len(p.shape) >= 2 else 1,
                         "polarity": p.model.polarity, "size": p.size} for p in graph.sources()}
     neurons = [n for n in graph.layer_order() if not graph.populations[n].is_source]
-    readouts = [n for n in neurons if not any(p.pre == n and p.post != n for p in graph.projections)]
+    # the final readouts feed no other population (feedback, marked recurrent, does not count)
+    readouts = [n for n in neurons if not any(p.pre == n and p.post != n and not p.recurrent for p in graph.projections)]
     live_out = list(dict.fromkeys(neurons[:1] + readouts))  # position (first map) + final readouts
     network = {
         "name": graph.name, "dt_ms": dt, "generated_from": source_file,

@@ -7,12 +7,16 @@ fail with a message saying what to configure. Writing the deployment
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from snn_graph.errors import GraphError
 from snn_graph.graph import Graph
-from snn_graph.program import Program
+from snn_graph.program import EVENT_DTYPE, Program, Recording
 
 from .board import board_configured
 from .generate import write_deployment
@@ -56,43 +60,41 @@ class SpiNNakerProgram(Program):
     def _advance(self, spikes, n_steps):
         if not board_configured():
             raise NO_BOARD
-        if self.t != 0 or self.batch != 1:  # pragma: no cover - needs a board
+        if self.t != 0 or self.batch != 1:
             raise GraphError("a board run simulates from t = 0, one stream; the closed loop uses the live mode",
                              fix="use run(events, duration) here, or the generated script's --live mode")
-        return [self._run_on_board(spikes[0], n_steps)]  # pragma: no cover - needs a board
+        return [self._run_on_board(spikes[0], n_steps)]
 
-    def _run_on_board(self, spikes, n_steps):  # pragma: no cover - needs a board
+    def _script_command(self, script: Path, args: list[str]) -> list[str]:
+        """The command that runs the generated script on the configured board."""
+        return [sys.executable, str(script), *args]
+
+    def _run_on_board(self, spikes, n_steps):
         """Run the generated script offline on the configured board and read its spikes back."""
-        import subprocess
-        import sys
-
-        import numpy as np
-
-        from snn_graph.program import EVENT_DTYPE, Recording
-
+        if len(spikes) != 1:
+            raise GraphError(f"a board run from snn-compile takes one SpikeSource population; this network has "
+                             f"{len(spikes)} ({', '.join(spikes)})",
+                             fix="the generated script gives its one --input file to every source: run it yourself "
+                                 "with that file, or give the network a single SpikeSource")
         work = Path(tempfile.mkdtemp(prefix="snn_spinnaker_run_"))
         script = self.write(self._dir or work / "deployment")
-        (name, (steps, idx)), = spikes.items() if len(spikes) == 1 else (_one_source_only(),)
+        (name, (steps, idx)), = spikes.items()
         pop = self.graph.populations[name]
-        width = pop.shape[-1]
+        width, height = pop.shape[-1], pop.shape[-2] if len(pop.shape) >= 2 else 1
+        pixel = idx % (width * height)  # a 'channels' source numbers its ON neurons after its OFF ones
         ev = np.zeros(len(steps), EVENT_DTYPE)
-        ev["x"], ev["y"] = idx % width, idx // width
+        ev["x"], ev["y"] = pixel % width, pixel // width
         ev["t"] = np.rint(steps * self.dt * 1000).astype(np.int64)
-        ev["p"] = 0 if pop.model.polarity == "negative" else 1
+        ev["p"] = {"negative": 0, "channels": idx // (width * height)}.get(pop.model.polarity, 1)
         np.save(work / "events.npy", ev)
         out = work / "spikes.npz"
-        proc = subprocess.run([sys.executable, str(script), "--input", str(work / "events.npy"),
-                               "--duration", str(n_steps * self.dt), "--out", str(out)],
+        proc = subprocess.run(self._script_command(script, ["--input", str(work / "events.npy"), "--duration",
+                                                            str(n_steps * self.dt), "--out", str(out)]),
                               capture_output=True, text=True)
         if proc.returncode != 0:
             raise GraphError("the board run failed:\n" + "\n".join(proc.stderr.strip().splitlines()[-15:]),
                              fix="check the board configuration in ~/.spynnaker.cfg and that the board is reachable")
         return Recording.from_npz(out)
-
-
-def _one_source_only():  # pragma: no cover - needs a board
-    raise GraphError("running on a board from snn-compile supports one SpikeSource population",
-                     fix="use the generated script, which takes one events file per source")
 
 
 def compile_spinnaker(graph: Graph, source_file: str | None = None) -> SpiNNakerProgram:

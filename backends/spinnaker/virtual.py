@@ -212,8 +212,11 @@ def _worker(deploy_dir: Path, out: Path) -> None:
 
 def format_report(r: dict) -> str:
     """The mapping report as plain-text tables."""
+    def chips(n):
+        return f"{n} chip{'s' if n != 1 else ''}"
+
     lines = [f"{r['network']} on a {r['machine']} ({provenance()}): {r['n_app_cores']} application cores on "
-             f"{len(r['chips_used'])} chips ({r['n_cores_total']} cores with sPyNNaker's system cores; "
+             f"{chips(len(r['chips_used']))} ({r['n_cores_total']} cores with sPyNNaker's system cores; "
              f"a board has {r['board_app_cores']} usable cores on {r['board_chips']} chips)", "",
              f"{'population':<16}{'neurons':>9}{'cores':>7}  neurons per core"]
     sizes = {p["label"]: p["size"] for p in r["populations"]}
@@ -233,7 +236,7 @@ def format_report(r: dict) -> str:
                      f"{rt['uncompressed']:>8}{rt['compressed']:>12}{rt['available']:>6}")
     idle = [k for k in r["chips"] if not busy(k)]
     if idle:
-        lines.append(f"{len(idle)} other chips run only sPyNNaker's system cores "
+        lines.append(f"{len(idle)} other {'chips run' if len(idle) != 1 else 'chip runs'} only sPyNNaker's system cores "
                      f"({max(r['chips'][k]['sdram'] for k in idle) / 2**20:.2f} MiB SDRAM each at most)")
     tot_u = sum(v["uncompressed"] for v in r["routing"].values())
     tot_c = sum(v["compressed"] for v in r["routing"].values())
