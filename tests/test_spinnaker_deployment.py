@@ -391,3 +391,71 @@ def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatc
     assert all(0 < c["sdram"] <= c["sdram_available"] for c in r["chips"].values())
     assert r["fits"] is True and r["sdram_recording_steps"] == 1000
     assert set(r["seconds"]) == {"build", "map_and_generate"} and min(r["seconds"].values()) >= 0
+
+
+# ---- the program's smaller parts ------------------------------------------------------------------------
+
+def test_without_a_board_the_program_says_what_to_configure(monkeypatch):
+    monkeypatch.setattr(spinnaker_program, "board_configured", lambda: False)
+    graph, events, duration = _negative_source()
+    with pytest.raises(GraphError) as e:
+        compile(graph, "spinnaker").run(events, duration)
+    assert e.value.what == "no SpiNNaker board is configured, so the network cannot execute on target 'spinnaker'"
+    assert e.value.fix == (
+        "create ~/.spynnaker.cfg with [Machine] machine_name = <board IP> and version = 5 (or spalloc_server = "
+        "<URL>); the template is written by 'snn-compile FILE --target spinnaker -o DIR'. Without a board, use "
+        "--map (virtual SpiNN-5 mapping) or run --target reference --precision fixed to predict a board run")
+
+
+def test_a_model_without_a_cell_is_refused_when_compiled_naming_its_population(monkeypatch):
+    from backends.spinnaker import translation
+
+    monkeypatch.delitem(translation.CELL_TYPES, "LIF")
+    with pytest.raises(GraphError) as e:
+        compile(_negative_source()[0], "spinnaker")
+    assert e.value.what == "population 'lif': model 'LIF' has no SpiNNaker translation"
+
+
+def test_the_board_command_is_this_python_running_the_script(tmp_path):
+    program = compile(_negative_source()[0], "spinnaker")
+    assert program._script_command(tmp_path / "run_x.py", ["--input", "e.npy"]) == [
+        sys.executable, str(tmp_path / "run_x.py"), "--input", "e.npy"]
+
+
+def test_a_failed_board_run_keeps_the_last_15_lines_of_what_it_said(board, monkeypatch):
+    said = "import sys; [print('line', k, file=sys.stderr) for k in range(20)]; sys.exit(3)"
+    monkeypatch.setattr(spinnaker_program.SpiNNakerProgram, "_script_command",
+                        lambda self, script, args: [sys.executable, "-c", said])
+    graph, events, duration = _negative_source()
+    with pytest.raises(GraphError) as e:
+        compile(graph, "spinnaker").run(events, duration)
+    assert e.value.what == "the board run failed:\n" + "\n".join(f"line {k}" for k in range(5, 20))
+
+
+def test_map_maps_the_folder_written_or_a_fresh_one(tmp_path, monkeypatch):
+    from backends.spinnaker import virtual
+
+    mapped = []
+    monkeypatch.setattr(virtual, "map_deployment", lambda d: mapped.append(d) or {"mapped": str(d)})
+    program = compile(_negative_source()[0], "spinnaker")
+    assert program.map() == {"mapped": str(mapped[0])}  # nothing written yet: a fresh folder, written first
+    assert (mapped[0] / "run_negative.py").is_file() and mapped[0] != tmp_path / "dep"
+    assert program.write(tmp_path / "dep") == tmp_path / "dep" / "run_negative.py"
+    program.map()
+    assert mapped[1] == tmp_path / "dep"
+
+
+def test_a_deployment_that_cannot_be_mapped_says_why(tmp_path):
+    from backends.spinnaker.virtual import main, map_deployment
+
+    pytest.importorskip("spynnaker")
+    (tmp_path / "run_broken.py").write_text("raise SystemExit('this deployment is broken')\n")
+    with pytest.raises(GraphError) as e:
+        map_deployment(tmp_path)  # no network.json: the worker stops at once
+    assert e.value.what.startswith("sPyNNaker could not map the network on a virtual SpiNN-5 board:\n")
+    assert "network.json" in e.value.what and e.value.what.count("\n") <= 15
+    assert e.value.fix == ("read the message above; a network too big for one board needs fewer neurons or a larger "
+                           "machine (version / width / height in the config)")
+    with pytest.raises(SystemExit) as stop:
+        main([str(tmp_path)])
+    assert stop.value.code == 2  # argparse: --out is required
