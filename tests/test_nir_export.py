@@ -235,3 +235,36 @@ def test_a_per_step_profile_says_how_its_steps_map_to_time(tmp_path, profile, ti
               tmp_path / "p.nir", profile=profile)
     m = meta(nir.read(tmp_path / "p.nir"))
     assert (m["profile"], m["time"], m["dt"]) == (profile, time, 0.5)
+
+
+def test_a_tde_on_a_grid_merges_its_receptor_channels_with_a_convolution(tmp_path):
+    """TDE pairs from a 4x4 map onto 3x3 by square 2x2 one-hot kernels: the TDE keeps its grid, its input is one
+    channel per receptor, and each projection writes into its receptor's channel."""
+    tde = TDE(**CELL, tau_syn_E=20.0, tau_syn_E2=5.0, tau_syn_I=10.0, scaling_factor=50.0)
+    pops = {"src": Population("src", (4, 4), SpikeSource()), "t": Population("t", (3, 3), tde)}
+    projs = [Projection("src", "t", Neighbour(dx=0, dy=0), "facilitation", 0.3, 1.0),
+             Projection("src", "t", Neighbour(dx=1, dy=1), "trigger", 0.2, 1.0)]
+    write_nir(Graph(pops, projs, 1.0, "tde_grid"), tmp_path / "t.nir", extensions=True)
+    g = nir.read(tmp_path / "t.nir")
+    t = g.nodes["t"]
+    assert t.nodes["input"].input_type["input"].tolist() == [2, 3, 3]
+    merge = t.nodes["receptors"]
+    assert isinstance(merge, nir.Conv2d) and merge.weight.tolist() == [[[[1.0]], [[1.0]]]]
+    assert t.nodes["placeholder"].tau_mem.shape == (1, 3, 3) and t.nodes["output"].output_type["output"].tolist() == [1, 3, 3]
+    fac, trig = g.nodes["w0_src_t"], g.nodes["w1_src_t"]
+    assert fac.weight.shape == trig.weight.shape == (2, 1, 2, 2)
+    assert fac.weight.tolist() == [[[[0.3, 0.0], [0.0, 0.0]]], [[[0.0, 0.0], [0.0, 0.0]]]]
+    assert trig.weight.tolist() == [[[[0.0, 0.0], [0.0, 0.0]]], [[[0.0, 0.0], [0.0, 0.2]]]]
+
+
+def test_a_channels_camera_keeps_its_channels_and_is_flattened_once_for_dense_projections(tmp_path):
+    pops = {"cam": Population("cam", (2, 3, 4), SpikeSource("channels")),
+            "a": Population("a", (2,), LIF(**CELL, tau_syn_E=5.0)), "b": Population("b", (3,), LIF(**CELL, tau_syn_E=5.0))}
+    projs = [Projection("cam", "a", AllToAll(), "excitatory", 1.0, 1.0),
+             Projection("cam", "b", AllToAll(), "excitatory", 1.0, 1.0)]
+    write_nir(Graph(pops, projs, 1.0, "ch"), tmp_path / "ch.nir")
+    g = nir.read(tmp_path / "ch.nir")
+    assert g.nodes["cam"].input_type["input"].tolist() == [2, 3, 4]
+    assert g.nodes["flatten_cam"].input_type["input"].tolist() == [2, 3, 4]
+    assert [e for e in g.edges if e[0] == "cam"] == [("cam", "flatten_cam")]
+    assert g.nodes["w0_cam_a"].weight.shape == (2, 24) and g.nodes["w1_cam_b"].weight.shape == (3, 24)
