@@ -8,6 +8,7 @@ import configparser
 import json
 import math
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -149,6 +150,13 @@ def test_the_script_says_what_each_population_and_projection_is(deployment):
     assert " from studies/deploy.yaml. Populations and projections are\n" in text
     assert "gives the sign), delays in ms, time step 0.5 ms.\n" in text and "\nDT = 0.5  # ms\n" in text
     lines = text.splitlines()
+    # what the script's own functions read: its sources, what it records, its live outputs and ports
+    for line in ['SOURCES = {"cam": {"width": 4, "height": 3, "polarity": "channels", "size": 24}}',
+                 "RECORD = ['edge', 'izh', 'out']", "LIVE_OUTPUT = ['edge', 'out']",
+                 'PORTS = {"spynnaker_notify": 19999, "bridge_in": 17893, "bridge_out": 17894}',
+                 '        return sim.external_devices.SpikeInjector(database_notify_port_num=PORTS["spynnaker_notify"])',
+                 "def board_configured():"]:
+        assert line in lines, line
     for line in [
         "    # ---- layer 0: cam ----", "    # ---- layer 1: edge ----", "    # ---- layer 2: izh ----",
         "    # ---- layer 3: out ----",
@@ -370,7 +378,9 @@ def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatc
         f"[Machine]\nvirtual_board = True\nversion = 5\n\n[Reports]\ndefault_report_file_path = {tmp_path}\n")
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
     monkeypatch.chdir(tmp_path)
+    t0 = time.perf_counter()
     assert virtual.main([str(tmp_path / "dep"), "--out", str(tmp_path / "map")]) == 0
+    wall = time.perf_counter() - t0
     r = virtual.load_report(tmp_path / "map.npz")  # the suffix is added
     assert (r["network"], r["dt_ms"], r["machine"], r["board_chips"]) == ("tiny", 1.0, "virtual SpiNN-5 (48 chips)", 48)
     assert_structurally_equal(graph, r, virtual.shifts_from_report(r, graph))
@@ -390,7 +400,9 @@ def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatc
     assert all(0 < v["available"] <= 1024 for v in r["routing"].values())
     assert all(0 < c["sdram"] <= c["sdram_available"] for c in r["chips"].values())
     assert r["fits"] is True and r["sdram_recording_steps"] == 1000
-    assert set(r["seconds"]) == {"build", "map_and_generate"} and min(r["seconds"].values()) >= 0
+    # the two phases, in seconds (rounded to 0.01 s), add up to no more than the call took
+    assert set(r["seconds"]) == {"build", "map_and_generate"} and min(r["seconds"].values()) > 0
+    assert r["seconds"]["build"] + r["seconds"]["map_and_generate"] <= wall + 0.01
 
 
 # ---- the program's smaller parts ------------------------------------------------------------------------
@@ -459,3 +471,10 @@ def test_a_deployment_that_cannot_be_mapped_says_why(tmp_path):
     with pytest.raises(SystemExit) as stop:
         main([str(tmp_path)])
     assert stop.value.code == 2  # argparse: --out is required
+
+
+def test_the_program_names_the_network_file_it_was_compiled_from(tmp_path):
+    program = compile(_negative_source()[0], "spinnaker", source_file="studies/negative.yaml")
+    script = program.write(tmp_path)
+    assert json.loads((tmp_path / "network.json").read_text())["generated_from"] == "studies/negative.yaml"
+    assert " from studies/negative.yaml. Populations and projections are\n" in script.read_text()
