@@ -268,3 +268,89 @@ def test_a_channels_camera_keeps_its_channels_and_is_flattened_once_for_dense_pr
     assert g.nodes["flatten_cam"].input_type["input"].tolist() == [2, 3, 4]
     assert [e for e in g.edges if e[0] == "cam"] == [("cam", "flatten_cam")]
     assert g.nodes["w0_cam_a"].weight.shape == (2, 24) and g.nodes["w1_cam_b"].weight.shape == (3, 24)
+
+
+def test_each_population_node_says_its_reset_and_weight_scale(grid):
+    for name in ("conv", "pool", "edge", "pair"):  # a current-based LIF: NIR weight = IR weight (nA)
+        assert (meta(grid.nodes[name])["reset"], meta(grid.nodes[name])["weight_scale"]) == ("value", 1.0), name
+    m = meta(grid.nodes["out"])  # a DeltaLIF: an IR weight is w / (cm x 1e-3 s) in NIR's units
+    assert m["reset"] == "value" and m["weight_scale"] == pytest.approx(1 / 0.3e-3, rel=1e-12)
+    assert (m["population"], m["shape"], m["model"]) == ("out", [5], "DeltaLIF")
+
+
+def test_the_receptor_merge_of_a_tde_on_a_grid_is_a_plain_convolution(tmp_path):
+    tde = TDE(**CELL, tau_syn_E=20.0, tau_syn_E2=5.0, tau_syn_I=10.0, scaling_factor=50.0)
+    pops = {"src": Population("src", (4, 4), SpikeSource()), "t": Population("t", (3, 3), tde)}
+    projs = [Projection("src", "t", Neighbour(dx=0, dy=0), "facilitation", 0.3, 1.0),
+             Projection("src", "t", Neighbour(dx=1, dy=1), "trigger", 0.2, 1.0)]
+    write_nir(Graph(pops, projs, 1.0, "tde_grid"), tmp_path / "t.nir", extensions=True)
+    g = nir.read(tmp_path / "t.nir")
+    merge = g.nodes["t"].nodes["receptors"]
+    assert (merge.stride.tolist(), merge.padding.tolist(), merge.dilation.tolist(), merge.groups) == ([1, 1], [0, 0],
+                                                                                                        [1, 1], 1)
+    assert merge.bias.tolist() == [0.0] and merge.input_shape.tolist() == [3, 3]
+    for w in (g.nodes["w0_src_t"], g.nodes["w1_src_t"]):
+        assert (w.dilation.tolist(), w.groups, w.bias.tolist()) == ([1, 1], 1, [0.0, 0.0])
+
+
+def test_a_projection_without_synapses_is_a_zero_matrix_at_its_own_delay(tmp_path):
+    """An empty FromList (dense) and an all-zero kernel (a convolution whose expansion holds no synapse)."""
+    pops = {"a": Population("a", (3, 3), SpikeSource()), "b": Population("b", (2,), LIF(**CELL, tau_syn_E=5.0)),
+            "c": Population("c", (3, 3), LIF(**CELL, tau_syn_E=5.0))}
+    zeros = ((0.0, 0.0, 0.0),) * 3
+    projs = [Projection("a", "b", FromList(()), "excitatory", 1.0, 3.0),
+             Projection("a", "c", Conv2d(zeros, padding=(1, 1, 1, 1)), "excitatory", 1.0, 2.0)]
+    write_nir(Graph(pops, projs, 1.0, "empty", metadata={"allow_unreached": True}), tmp_path / "e.nir")
+    g = nir.read(tmp_path / "e.nir")
+    n = g.nodes
+    assert isinstance(n["w0_a_b"], nir.Linear) and n["w0_a_b"].weight.tolist() == [[0.0] * 9] * 2
+    assert n["w0_a_b_delay"].delay.tolist() == [0.002, 0.002]  # 3 steps: 2 ms after the first
+    assert isinstance(n["w1_a_c"], nir.Conv2d) and not n["w1_a_c"].weight.any()
+    assert n["w1_a_c_delay"].delay.shape == (1, 3, 3) and set(n["w1_a_c_delay"].delay.ravel()) == {0.001}
+
+
+def test_the_exporters_refusals_name_the_file(tmp_path):
+    path = tmp_path / "x.nir"
+    pops = {"a": Population("a", (2,), SpikeSource()), "b": Population("b", (2,), LIF(**CELL, tau_syn_E=5.0))}
+    graph = Graph(pops, [Projection("a", "b", AllToAll(), "excitatory", 1.0, 1.0)], 1.0, "x")
+    with pytest.raises(NIRError) as e:
+        write_nir(graph, path, profile="sinabs")
+    assert (e.value.what, e.value.fix, e.value.where.file) == ("unknown NIR profile 'sinabs'",
+                                                               "use --nir-profile exact or snntorch or norse", str(path))
+    tde = {"a": Population("a", (2,), SpikeSource()), "t": Population("t", (2,), TDE(**CELL))}
+    with pytest.raises(NIRError) as e:
+        write_nir(Graph(tde, [Projection("a", "t", OneToOne(), "facilitation", 1.0, 1.0),
+                              Projection("a", "t", OneToOne(), "trigger", 1.0, 1.0)], 1.0, "t"), path)
+    assert e.value.where.file == str(path)
+    assert e.value.fix == ("add --nir-extensions (a subgraph stock NIR reads, with the TDE in metadata) or remove "
+                           "them")
+    apart = {"a": Population("a", (2,), SpikeSource()),
+             "b": Population("b", (2,), LIF(**CELL), initial={"v": [-60.0, -55.0]})}
+    with pytest.raises(NIRError) as e:
+        write_nir(Graph(apart, [Projection("a", "b", AllToAll(), "excitatory", 1.0, 1.0)], 1.0, "apart"), path)
+    assert e.value.where.file == str(path)
+    assert not path.exists()
+
+
+def test_what_nir_itself_refuses_is_reported_with_its_first_line_and_nothing_is_published(tmp_path, monkeypatch):
+    path = tmp_path / "x.nir"
+    pops = {"a": Population("a", (2,), SpikeSource()), "b": Population("b", (2,), LIF(**CELL, tau_syn_E=5.0))}
+    graph = Graph(pops, [Projection("a", "b", AllToAll(), "excitatory", 1.0, 1.0)], 1.0, "x")
+
+    def refuses(*a, **k):
+        raise ValueError("Type check failed for edge w0_a_b -> b\nshapes (2,) and (3,)")
+
+    with monkeypatch.context() as m:
+        m.setattr(nir, "NIRGraph", refuses)
+        with pytest.raises(NIRError) as e:
+            write_nir(graph, path)
+    assert e.value.what == "NIR refused the graph: Type check failed for edge w0_a_b -> b"
+    assert e.value.fix == "report this network: the exporter built inconsistent shapes"
+    assert e.value.where.file == str(path)
+    with monkeypatch.context() as m:
+        m.setattr(nir, "read", lambda p: refuses())
+        with pytest.raises(NIRError) as e:
+            write_nir(graph, path)
+    assert e.value.what == "the written file does not read back with nir.read: Type check failed for edge w0_a_b -> b"
+    assert (e.value.fix, e.value.where.file) == ("report this network", str(path))
+    assert list(tmp_path.iterdir()) == []  # neither the file nor its temporary is left
