@@ -64,7 +64,8 @@ def test_names_of_files_and_labels():
 
 
 @pytest.mark.parametrize("value, text", [(1.0, "1.0"), (-60.0, "-60.0"), (0.25, "0.25"), (2.5, "2.5"),
-                                         (0.001, "0.001"), (1e-05, "1e-05"), (3, "3.0"), (1 / 3, "0.3333333333333333")])
+                                         (0.001, "0.001"), (1e-05, "1e-05"), (3, "3.0"), (1 / 3, "0.3333333333333333"),
+                                         (1e-10, "1e-10"), (2.5e-20, "2.5e-20"), (1e20, "1e+20")])
 def test_numbers_are_written_so_that_python_reads_back_the_same_float(value, text):
     assert _fmt(value) == text and float(text) == value
 

@@ -67,7 +67,8 @@ def projection_labels(graph: Graph) -> list[str]:
 
 
 def _fmt(v: float) -> str:
-    return repr(float(v)).rstrip("0").rstrip(".") if float(v) != int(v) else f"{float(v):.1f}"
+    """A number as the script writes it: Python's shortest text that reads back as the very float."""
+    return repr(float(v))
 
 
 def _layers(graph: Graph) -> list[list[str]]:
