@@ -239,7 +239,7 @@ def test_a_per_step_profile_says_how_its_steps_map_to_time(tmp_path, profile, ti
 
 def test_a_tde_on_a_grid_merges_its_receptor_channels_with_a_convolution(tmp_path):
     """TDE pairs from a 4x4 map onto 3x3 by square 2x2 one-hot kernels: the TDE keeps its grid, its input is one
-    channel per receptor, and each projection writes into its receptor's channel."""
+    channel per receptor, a plain convolution merges them, and each projection writes into its receptor's channel."""
     tde = TDE(**CELL, tau_syn_E=20.0, tau_syn_E2=5.0, tau_syn_I=10.0, scaling_factor=50.0)
     pops = {"src": Population("src", (4, 4), SpikeSource()), "t": Population("t", (3, 3), tde)}
     projs = [Projection("src", "t", Neighbour(dx=0, dy=0), "facilitation", 0.3, 1.0),
@@ -250,6 +250,11 @@ def test_a_tde_on_a_grid_merges_its_receptor_channels_with_a_convolution(tmp_pat
     assert t.nodes["input"].input_type["input"].tolist() == [2, 3, 3]
     merge = t.nodes["receptors"]
     assert isinstance(merge, nir.Conv2d) and merge.weight.tolist() == [[[[1.0]], [[1.0]]]]
+    assert (merge.stride.tolist(), merge.padding.tolist(), merge.dilation.tolist(), merge.groups) == ([1, 1], [0, 0],
+                                                                                                        [1, 1], 1)
+    assert merge.bias.tolist() == [0.0] and merge.input_shape.tolist() == [3, 3]
+    for w in (g.nodes["w0_src_t"], g.nodes["w1_src_t"]):
+        assert (w.dilation.tolist(), w.groups, w.bias.tolist()) == ([1, 1], 1, [0.0, 0.0])
     assert t.nodes["placeholder"].tau_mem.shape == (1, 3, 3) and t.nodes["output"].output_type["output"].tolist() == [1, 3, 3]
     fac, trig = g.nodes["w0_src_t"], g.nodes["w1_src_t"]
     assert fac.weight.shape == trig.weight.shape == (2, 1, 2, 2)
@@ -276,21 +281,6 @@ def test_each_population_node_says_its_reset_and_weight_scale(grid):
     m = meta(grid.nodes["out"])  # a DeltaLIF: an IR weight is w / (cm x 1e-3 s) in NIR's units
     assert m["reset"] == "value" and m["weight_scale"] == pytest.approx(1 / 0.3e-3, rel=1e-12)
     assert (m["population"], m["shape"], m["model"]) == ("out", [5], "DeltaLIF")
-
-
-def test_the_receptor_merge_of_a_tde_on_a_grid_is_a_plain_convolution(tmp_path):
-    tde = TDE(**CELL, tau_syn_E=20.0, tau_syn_E2=5.0, tau_syn_I=10.0, scaling_factor=50.0)
-    pops = {"src": Population("src", (4, 4), SpikeSource()), "t": Population("t", (3, 3), tde)}
-    projs = [Projection("src", "t", Neighbour(dx=0, dy=0), "facilitation", 0.3, 1.0),
-             Projection("src", "t", Neighbour(dx=1, dy=1), "trigger", 0.2, 1.0)]
-    write_nir(Graph(pops, projs, 1.0, "tde_grid"), tmp_path / "t.nir", extensions=True)
-    g = nir.read(tmp_path / "t.nir")
-    merge = g.nodes["t"].nodes["receptors"]
-    assert (merge.stride.tolist(), merge.padding.tolist(), merge.dilation.tolist(), merge.groups) == ([1, 1], [0, 0],
-                                                                                                        [1, 1], 1)
-    assert merge.bias.tolist() == [0.0] and merge.input_shape.tolist() == [3, 3]
-    for w in (g.nodes["w0_src_t"], g.nodes["w1_src_t"]):
-        assert (w.dilation.tolist(), w.groups, w.bias.tolist()) == ([1, 1], 1, [0.0, 0.0])
 
 
 def test_a_projection_without_synapses_is_a_zero_matrix_at_its_own_delay(tmp_path):
