@@ -359,11 +359,12 @@ def test_the_mapping_report_reads_as_tables():
     bare = format_report(_report(routing={}, chips={"0,0": {"cores": 2, "app_cores": 1, "sdram": MIB,
                                                             "sdram_available": 123469792}})).splitlines()
     assert not any("other chip" in line for line in bare)
+    assert "(0,0)        2       1.00     118       0           0     0" in bare  # no routing table: nothing routed
     assert bare[-2] == ("routing entries: 0 in total before compression (max 0 on a chip), 0 after (max 0); largest "
                         "SDRAM use on a chip 1.00 MiB (recording 1000 steps)")
 
 
-def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatch):
+def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatch, capsys):
     """The worker that ``map_deployment`` runs in a subprocess, run here (so that its lines are seen): the tiny
     TDE graph's report, every value either the graph's, sPyNNaker's own class names, or a count by hand."""
     from test_spinnaker import _tiny_tde_graph, assert_structurally_equal
@@ -385,6 +386,7 @@ def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatc
     r = virtual.load_report(tmp_path / "map.npz")  # the suffix is added
     assert (r["network"], r["dt_ms"], r["machine"], r["board_chips"]) == ("tiny", 1.0, "virtual SpiNN-5 (48 chips)", 48)
     assert_structurally_equal(graph, r, virtual.shifts_from_report(r, graph))
+    assert [p["parameters"] for p in r["populations"] if p["celltype"] == "SpikeSourceArray"] == [{}, {}]
     assert [p["n"] for p in r["projections"]] == [4, 4, 4, 4]
     assert [p["synapse_type"] for p in r["projections"]] == [0, 1, 0, 1]  # the receptor's index in its cell
     # four populations of four neurons: a core each, all on one chip
@@ -393,8 +395,10 @@ def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatc
     assert {tuple(c["chip"]) for v in r["cores"].values() for c in v} == {tuple(map(int, chip.split(",")))}
     assert r["n_app_cores"] == 4 == r["chips"][chip]["app_cores"]
     assert sum(c["app_cores"] for c in r["chips"].values()) == 4
-    # sPyNNaker's system cores: at least one on each of the 48 chips
+    # sPyNNaker's system cores: its extra monitor on each of the 48 chips (enable_advanced_monitor_support, on by
+    # default), so a chip without our cores runs that one core, and the chip with them more
     assert len(r["chips"]) == 48 and r["n_cores_total"] == sum(c["cores"] for c in r["chips"].values()) >= 4 + 48
+    assert {c["cores"] for k, c in r["chips"].items() if k != chip} == {1} and r["chips"][chip]["cores"] >= 5
     assert 4 < r["board_app_cores"] <= 48 * 17  # 18 cores a chip, one the monitor
     # one routing entry per population that sends spikes (a, b, tde), on the chip they share
     assert r["routing"][chip]["uncompressed"] == 3 and 1 <= r["routing"][chip]["compressed"] <= 3
@@ -404,6 +408,13 @@ def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatc
     # the two phases, in seconds (rounded to 0.01 s), add up to no more than the call took
     assert set(r["seconds"]) == {"build", "map_and_generate"} and min(r["seconds"].values()) > 0
     assert r["seconds"]["build"] + r["seconds"]["map_and_generate"] <= wall + 0.01
+    # an --out that names the .npz is taken as it is; --help says what the worker does
+    assert virtual.main([str(tmp_path / "dep"), "--out", str(tmp_path / "again.npz")]) == 0
+    assert virtual.load_report(tmp_path / "again.npz")["cores"] == r["cores"]
+    assert not (tmp_path / "again.npz.npz").exists()
+    with pytest.raises(SystemExit):
+        virtual.main(["--help"])
+    assert "map a generated deployment on a virtual SpiNN-5 board" in capsys.readouterr().out
 
 
 # ---- the program's smaller parts ------------------------------------------------------------------------
@@ -452,7 +463,7 @@ def test_map_maps_the_folder_written_or_a_fresh_one(tmp_path, monkeypatch):
     monkeypatch.setattr(virtual, "map_deployment", lambda d: mapped.append(d) or {"mapped": str(d)})
     program = compile(_negative_source()[0], "spinnaker")
     assert program.map() == {"mapped": str(mapped[0])}  # nothing written yet: a fresh folder, written first
-    assert (mapped[0] / "run_negative.py").is_file() and mapped[0] != tmp_path / "dep"
+    assert (mapped[0] / "run_negative.py").is_file() and mapped[0].name.startswith("snn_spinnaker_")
     assert program.write(tmp_path / "dep") == tmp_path / "dep" / "run_negative.py"
     program.map()
     assert mapped[1] == tmp_path / "dep"

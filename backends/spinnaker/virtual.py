@@ -169,7 +169,7 @@ def _worker(deploy_dir: Path, out: Path) -> None:
         v = pl.vertex
         app = getattr(v, "app_vertex", None)
         label = app.label if app is not None and app.label else (v.label or "?")
-        system = label.startswith("SYSTEM") or app is None or label not in pops
+        system = app is None or label not in pops  # sPyNNaker's own cores (monitors, gatherers)
         sdram = int(v.sdram_required.get_total_sdram(n_steps))
         c = chips.setdefault(f"{pl.x},{pl.y}", {"cores": 0, "app_cores": 0, "sdram": 0,
                                                   "sdram_available": int(machine[pl.x, pl.y].sdram)})
