@@ -111,12 +111,13 @@ def test_a_grid_fed_by_a_dense_projection_is_flat_and_so_is_what_it_feeds(tmp_pa
     pops = {"cam": Population("cam", (4, 4), SpikeSource()),
             "map": Population("map", (4, 4), LIF(**CELL, tau_syn_E=5.0)),
             "pool": Population("pool", (2, 2), LIF(**CELL, tau_syn_E=5.0))}
-    projs = [Projection("cam", "map", AllToAll(), "excitatory", 0.1, 1.0),
-             Projection("map", "pool", SumPool2d((2, 2)), "excitatory", 1.0, 1.0)]
+    # the pool's projection first: that the map is flat is found after the pool was looked at
+    projs = [Projection("map", "pool", SumPool2d((2, 2)), "excitatory", 1.0, 1.0),
+             Projection("cam", "map", AllToAll(), "excitatory", 0.1, 1.0)]
     write_nir(Graph(pops, projs, 1.0, "flat"), tmp_path / "flat.nir")
     n = nir.read(tmp_path / "flat.nir").nodes
     assert list(n["map"].tau_mem.shape) == [16] and list(n["pool"].tau_mem.shape) == [4]
-    w = n["w1_map_pool"]
+    w = n["w0_map_pool"]
     assert isinstance(w, nir.Linear)
     want = np.zeros((4, 16))
     for y in range(4):
@@ -145,6 +146,21 @@ def test_a_convolution_with_uneven_padding_is_a_dense_matrix(tmp_path):
     np.testing.assert_array_equal(w.weight, want)
 
 
+def test_a_sum_pool_with_uneven_padding_is_a_dense_matrix(tmp_path):
+    """3x4 padded by one row on top: 2x2 blocks over rows (-1, 0) and (1, 2)."""
+    pops = {"cam": Population("cam", (3, 4), SpikeSource()),
+            "pool": Population("pool", (2, 2), LIF(**CELL, tau_syn_E=5.0))}
+    write_nir(Graph(pops, [Projection("cam", "pool", SumPool2d((2, 2), padding=(1, 0, 0, 0)), "excitatory", 1.0, 1.0)],
+                    1.0, "pad"), tmp_path / "p.nir")
+    w = nir.read(tmp_path / "p.nir").nodes["w0_cam_pool"]
+    assert isinstance(w, nir.Linear)
+    want = np.zeros((4, 12))
+    for y in range(3):
+        for x in range(4):
+            want[((y + 1) // 2) * 2 + x // 2, y * 4 + x] = 1.0
+    np.testing.assert_array_equal(w.weight, want)
+
+
 def test_synapses_of_several_delays_split_into_one_matrix_per_delay(tmp_path):
     pops = {"a": Population("a", (3,), SpikeSource()), "b": Population("b", (2,), LIF(**CELL, tau_syn_E=5.0))}
     rows = ((0, 0, 1.0, 1.0), (1, 1, 2.0, 3.0), (2, 1, 0.5, 3.0), (2, 0, 0.25, 1.0))
@@ -161,14 +177,16 @@ def test_synapses_of_several_delays_split_into_one_matrix_per_delay(tmp_path):
 
 
 def test_a_loop_to_the_end_gets_its_output_after_the_last_layer(tmp_path):
-    pops = {"a": Population("a", (2,), SpikeSource()), "b": Population("b", (2,), LIF(**CELL, tau_syn_E=5.0)),
-            "c": Population("c", (2,), LIF(**CELL, tau_syn_E=5.0, i_offset=0.5))}
+    """a -> b -> c -> d, and d back to b: every population feeds another; one Output, after d."""
+    pops = {"a": Population("a", (2,), SpikeSource()),
+            **{n: Population(n, (2,), LIF(**CELL, tau_syn_E=5.0, i_offset=0.5)) for n in "bcd"}}
     projs = [Projection("a", "b", OneToOne(), "excitatory", 1.0, 1.0),
              Projection("b", "c", OneToOne(), "excitatory", 1.0, 1.0),
-             Projection("c", "b", OneToOne(), "inhibitory", 1.0, 1.0, recurrent=True)]
+             Projection("c", "d", OneToOne(), "excitatory", 1.0, 1.0),
+             Projection("d", "b", OneToOne(), "inhibitory", 1.0, 1.0, recurrent=True)]
     write_nir(Graph(pops, projs, 1.0, "loop"), tmp_path / "loop.nir")
     g = nir.read(tmp_path / "loop.nir")
-    assert [k for k, v in g.nodes.items() if isinstance(v, nir.Output)] == ["output"] and ("c", "output") in g.edges
+    assert [k for k, v in g.nodes.items() if isinstance(v, nir.Output)] == ["output"] and ("d", "output") in g.edges
 
 
 def test_a_tde_is_a_subgraph_of_its_receptors_and_a_placeholder_cell(tmp_path):
@@ -199,7 +217,11 @@ def test_a_tde_is_a_subgraph_of_its_receptors_and_a_placeholder_cell(tmp_path):
     assert t.nodes["input"].input_type["input"].tolist() == [9] and u.nodes["input"].input_type["input"].tolist() == [6]
     assert meta(t)["receptors"] == ["facilitation", "trigger", "inhibitory"]
     assert meta(u)["receptors"] == ["facilitation", "trigger"]  # the cell's order, not the projections'
-    assert (meta(t)["tau_syn_E2"], meta(t)["scaling_factor"]) == (5.0, 50.0)
+    assert (meta(t)["tau_syn_E2"], meta(t)["scaling_factor"], meta(t)["reset"]) == (5.0, 50.0, "value")
+    # the placeholder is the cell a stock NIR reader runs: the LIF part in NIR's units (s, MOhm, mV)
+    cell = t.nodes["placeholder"]
+    assert isinstance(cell, nir.CubaLIF) and cell.tau_mem.tolist() == [0.01] * 3 and cell.tau_syn.tolist() == [0.02] * 3
+    assert cell.r.tolist() == [40.0] * 3 and cell.v_threshold.tolist() == [-50.0] * 3 and cell.v_leak.tolist() == [-60.0] * 3
     # each projection writes into its receptor's block of the subgraph's input: trigger is rows 3..5 of t
     w = g.nodes["w1_a_t"].weight
     assert w.shape == (9, 3) and w[3:6].tolist() == (0.2 * eye).tolist() and not w[:3].any() and not w[6:].any()
@@ -290,13 +312,13 @@ def test_a_projection_without_synapses_is_a_zero_matrix_at_its_own_delay(tmp_pat
     zeros = ((0.0, 0.0, 0.0),) * 3
     projs = [Projection("a", "b", FromList(()), "excitatory", 1.0, 3.0),
              Projection("a", "c", Conv2d(zeros, padding=(1, 1, 1, 1)), "excitatory", 1.0, 2.0)]
-    write_nir(Graph(pops, projs, 1.0, "empty", metadata={"allow_unreached": True}), tmp_path / "e.nir")
+    write_nir(Graph(pops, projs, 0.5, "empty", metadata={"allow_unreached": True}), tmp_path / "e.nir")
     g = nir.read(tmp_path / "e.nir")
     n = g.nodes
     assert isinstance(n["w0_a_b"], nir.Linear) and n["w0_a_b"].weight.tolist() == [[0.0] * 9] * 2
-    assert n["w0_a_b_delay"].delay.tolist() == [0.002, 0.002]  # 3 steps: 2 ms after the first
+    assert n["w0_a_b_delay"].delay.tolist() == [0.0025, 0.0025]  # 3 ms: 6 steps of 0.5 ms, 2.5 ms after the first
     assert isinstance(n["w1_a_c"], nir.Conv2d) and not n["w1_a_c"].weight.any()
-    assert n["w1_a_c_delay"].delay.shape == (1, 3, 3) and set(n["w1_a_c_delay"].delay.ravel()) == {0.001}
+    assert n["w1_a_c_delay"].delay.shape == (1, 3, 3) and set(n["w1_a_c_delay"].delay.ravel()) == {0.0015}
 
 
 def test_the_exporters_refusals_name_the_file(tmp_path):

@@ -257,6 +257,10 @@ def test_a_board_run_reads_back_the_spikes_the_reference_computes(board, name):
         assert np.array_equal(got.spikes[n][0], want.spikes[n][0]), n
         assert np.array_equal(got.spikes[n][1], want.spikes[n][1]), n
     assert sum(len(want.spikes[n][0]) for n in neurons) > 0
+    # what the run wrote stays for a look: the deployment, the events and the spikes, in one temporary folder
+    work = program._dir.parent
+    assert program._dir.name == "deployment" and work.name.startswith("snn_spinnaker_run_")
+    assert (work / "events.npy").is_file() and (work / "spikes.npz").is_file()
     with pytest.raises(GraphError, match="a board run simulates from t = 0, one stream") as e:
         program.step(None, 10.0)  # on from where the board run ended
     assert e.value.fix == "use run(events, duration) here, or the generated script's --live mode"
