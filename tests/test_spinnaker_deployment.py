@@ -7,6 +7,7 @@ tests/test_spinnaker.py maps the larger graphs, in subprocesses)."""
 import configparser
 import json
 import math
+import subprocess
 import sys
 import time
 
@@ -383,6 +384,7 @@ def test_the_mapping_worker_reads_back_what_spynnaker_built(tmp_path, monkeypatc
     (tmp_path / "cfg" / ".spynnaker.cfg").write_text(
         f"[Machine]\nvirtual_board = True\nversion = 5\n\n[Reports]\ndefault_report_file_path = {tmp_path}\n")
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
+    monkeypatch.setenv("HOME", str(tmp_path))  # a .spynnaker.cfg of the user's in ~ would be a second one
     monkeypatch.chdir(tmp_path)
     t0 = time.perf_counter()
     assert virtual.main([str(tmp_path / "dep"), "--out", str(tmp_path / "map")]) == 0
@@ -494,3 +496,25 @@ def test_the_program_names_the_network_file_it_was_compiled_from(tmp_path):
     script = program.write(tmp_path)
     assert json.loads((tmp_path / "network.json").read_text())["generated_from"] == "studies/negative.yaml"
     assert " from studies/negative.yaml. Populations and projections are\n" in script.read_text()
+
+
+def test_mapping_works_beside_a_users_own_board_configuration(tmp_path, monkeypatch):
+    """A SpiNNaker user has a ~/.spynnaker.cfg naming their board; sPyNNaker refuses to read two, so both the
+    mapping (``--map``) and the script's ``--virtual`` must set it aside, and leave it as it was."""
+    from test_spinnaker import _tiny_tde_graph
+
+    from backends.spinnaker.virtual import map_deployment
+
+    pytest.importorskip("spynnaker")
+    home = tmp_path / "home"
+    home.mkdir()
+    mine = "[Machine]\nmachine_name = 192.168.240.253\nversion = 5\n"
+    (home / ".spynnaker.cfg").write_text(mine)
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.delenv("XDG_CONFIG_HOME", raising=False)
+    script = write_deployment(_tiny_tde_graph(), tmp_path / "dep")
+    assert map_deployment(tmp_path / "dep")["n_app_cores"] == 4
+    proc = subprocess.run([sys.executable, str(script), "--virtual"], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "mapped on a virtual SpiNN-5 board (nothing executed)" in proc.stdout
+    assert (home / ".spynnaker.cfg").read_text() == mine and sorted(p.name for p in home.iterdir()) == [".spynnaker.cfg"]

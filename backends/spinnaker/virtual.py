@@ -28,6 +28,7 @@ import argparse
 import importlib.util
 import json
 import os
+import site
 import subprocess
 import sys
 import time
@@ -79,7 +80,12 @@ def map_deployment(deploy_dir, timeout: float = 1800.0) -> dict:
     require(("spynnaker", "pyNN"), "mapping on a virtual board")
     deploy_dir = Path(deploy_dir).resolve()
     out = deploy_dir / "virtual_map.npz"
-    env = dict(os.environ, XDG_CONFIG_HOME=str(virtual_config()))
+    # sPyNNaker reads a .spynnaker.cfg from ~ and from XDG_CONFIG_HOME and refuses two: a user's own board
+    # configuration in ~ must not meet the virtual one, so the worker gets an empty home (its user site stays)
+    home = cache_dir() / "virtual_home"
+    home.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, XDG_CONFIG_HOME=str(virtual_config()), HOME=str(home),
+               PYTHONUSERBASE=os.environ.get("PYTHONUSERBASE") or site.getuserbase())
     env["PYTHONPATH"] = os.pathsep.join([str(PROJECT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     proc = subprocess.run([sys.executable, "-m", "backends.spinnaker.virtual", str(deploy_dir), "--out", str(out)],
                           cwd=str(cache_dir()), env=env, capture_output=True, text=True, timeout=timeout)
