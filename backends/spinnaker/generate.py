@@ -34,7 +34,7 @@ from snn_graph.cache import provenance
 from snn_graph.graph import Graph, Population
 
 from .board import board_configured
-from .translation import (CELL_TYPES, LIVE_SOURCE, WEIGHT_SIGN, cell_type, pynn_parameters, pynn_receptor,
+from .translation import (LIVE_SOURCE, WEIGHT_SIGN, cell_type, pynn_parameters, pynn_receptor,
                           weight_factor)
 
 SPYNNAKER_VERSION = "1!7.4.1"
