@@ -295,6 +295,7 @@ def test_a_board_run_of_several_sources_is_refused_before_anything_is_written(bo
 
 def test_a_failed_board_run_says_what_the_script_said(monkeypatch, tmp_path):
     """The script itself finds no board (snn-compile was told there is one): its own words come back."""
+    pytest.importorskip("spynnaker")  # the script imports pyNN.spiNNaker before it looks for a board
     monkeypatch.setattr(spinnaker_program, "board_configured", lambda: True)
     monkeypatch.setenv("HOME", str(tmp_path))
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))

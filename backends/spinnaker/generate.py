@@ -591,8 +591,9 @@ def main(argv=None):
             "[Machine]\\nvirtual_board = True\\nversion = 5\\n\\n[Reports]\\n"
             f"default_report_file_path = {{cfg}}\\nmax_reports_kept = 2\\n")
         os.environ["XDG_CONFIG_HOME"] = str(cfg)
-        (cfg / "home").mkdir(exist_ok=True)  # sPyNNaker refuses a second .spynnaker.cfg: the user's own, in ~,
-        os.environ["HOME"] = str(cfg / "home")  # is set aside
+        # sPyNNaker refuses two .spynnaker.cfg files: the user's own, in ~, is set aside
+        (cfg / "home").mkdir(exist_ok=True)
+        os.environ["HOME"] = str(cfg / "home")
     import pyNN.spiNNaker as sim
 
     stand_in = sim.__name__ != "pyNN.spiNNaker"  # another PyNN simulator answers (snn-compile runs it on any target)
