@@ -264,13 +264,16 @@ def test_a_call_cut_into_pieces_equals_one_call(monkeypatch):
     assert len(want[0].times("n")) == 4  # spikes in several pieces (7, 42, 49, 302)
 
 
+@pytest.mark.parametrize("cut", ["two parts", "one part"])
 @pytest.mark.parametrize("order", ["in time", "one event late"])
-def test_a_run_converted_while_it_steps_equals_the_reference(monkeypatch, order):
+def test_a_run_converted_while_it_steps_equals_the_reference(monkeypatch, order, cut):
     """A run of one stream with many events converts piece k + 1's events to spikes on a second core while
-    the engine steps piece k (pieces of 7 steps here, the last short). In time order that path runs, and
-    the pinball network's spikes under 10 Hz/px of noise equal the reference's; out of time order the run
-    takes the plain path (and equals the reference too)."""
+    the engine steps piece k (pieces of 7 steps here, the last short). With the network cut in two, the
+    second core also steps the first part (input and filter map) and the calling thread the rest, a piece
+    behind. In time order that path runs, and the pinball network's spikes under 10 Hz/px of noise equal
+    the reference's; out of time order the run takes the plain path (and equals the reference too)."""
     import backends.torch.program as torch_program
+    from backends.torch import engine as engine_module
     from events.synthetic import moving_disc, noise_events
     from pinball_model import build_pinball
     from snn_graph import make_events
@@ -287,13 +290,94 @@ def test_a_run_converted_while_it_steps_equals_the_reference(monkeypatch, order)
     monkeypatch.setattr(torch_program, "PIPELINE_PIECE", 7)
     monkeypatch.setattr(torch_program, "_CORES", 2)
     prog = engine(g)
+    assert [n for n, mine in zip(prog.net.names, prog._cut) if mine] == ["input", "filter_map"]
+    if cut == "one part":
+        prog._cut = None
+    main = prog.streams[0]
     pieces = []
-    real = prog.streams[0].advance
-    monkeypatch.setattr(prog.streams[0], "advance", lambda t0, n, *a: pieces.append((t0, n)) or real(t0, n, *a))
+    real = engine_module.Stream.advance
+
+    def advance(stream, t0, n, *a):
+        pieces.append(("main" if stream is main else "part", t0, n))
+        return real(stream, t0, n, *a)
+
+    monkeypatch.setattr(engine_module.Stream, "advance", advance)
     got = prog.run(ev, 150)
     assert got.same_spikes(want) and got.n_steps == 150 and prog.t == 150
     assert sum(len(want.times(p)) for p in g.populations) > 15_000
-    if order == "in time":
-        assert pieces == [(t, min(7, 150 - t)) for t in range(0, 150, 7)]
-    else:
+    steps = [(t, min(7, 150 - t)) for t in range(0, 150, 7)]
+    if order == "one event late":
         assert pieces == []  # the plain path: one call that also splits (advance_split)
+    elif cut == "one part":
+        assert pieces == [("main", t, n) for t, n in steps]
+    else:  # each part steps every piece
+        assert sorted(pieces) == sorted(("part", t, n) for t, n in steps * 2)
+    # the stream is whole after a run in two parts: stepping on equals the reference's continued run
+    more = make_events(ev["x"][:50], ev["y"][:50], ev["t"][:50] % 1000 + 150_000, ev["p"][:50])
+    ref = ReferenceProgram(g)
+    ref.run(ev, 150)
+    assert prog.step(more, 20).same_spikes(ref.step(more, 20))
+
+
+def _chain(order, back=()):
+    """src (4) feeding LIF populations in a chain (``order``: the chain's populations, each fed by the one
+    before, the first by src), declared in sorted order of their names; ``back``: recurrent (pre, post)."""
+    from snn_graph import AllToAll
+
+    lif = LIF(**LIF_PARAMS)
+    names = sorted(order)
+    pops = {"src": Population("src", (4,), SpikeSource())}
+    pops.update({n: Population(n, (4,), lif) for n in names})
+    chain = ["src", *order]
+    projs = [Projection(a, b, AllToAll(), "excitatory", 0.5, 1.0) for a, b in zip(chain, chain[1:])]
+    projs += [Projection(a, b, AllToAll(), "inhibitory", 0.5, 1.0, recurrent=True) for a, b in back]
+    return Graph(pops, projs)
+
+
+@pytest.mark.parametrize("order, back, first", [
+    (["a", "b", "c", "d"], (), ["src", "a", "b"]),  # the middle of a chain, as the neurons go
+    (["z", "y"], (), ["src", "z"]),  # declared y first: the cut follows the routes, not the declaration
+    (["a", "b", "c", "d"], [("c", "b")], ["src", "a"]),  # never between b and c, a loop
+    (["a", "b"], [("b", "a")], None),  # one loop holds every neuron: no cut
+    (["a"], (), None),  # one layer
+])
+def test_the_network_is_cut_where_no_spike_flows_back(order, back, first):
+    """The populations that the first of two threads steps: the sources and a set from which no route comes
+    back, balanced by neurons (4 per population here)."""
+    from backends.torch.engine import Network, pipeline_cut
+
+    net = Network(_chain(order, back), np.float64)
+    cut = pipeline_cut(net)
+    assert (None if cut is None else [n for n, mine in zip(net.names, cut) if mine]) == first
+
+
+def test_a_run_in_two_parts_hands_over_what_the_second_reads(monkeypatch):
+    """The second part reads the first part's spikes and the source's itself, into a receptor that two routes
+    feed (summed apart, as the reference does), with delays 1 and 3 across the cut; pieces of 5 steps.
+    Spike for spike the reference's, and so is the stream stepped on after the run."""
+    import backends.torch.program as torch_program
+    from snn_graph import AllToAll
+
+    lif = LIF(**{**LIF_PARAMS, "tau_syn_E": 20.0})
+    pops = {"src": Population("src", (8,), SpikeSource()), "a": Population("a", (8,), lif),
+            "b": Population("b", (8,), lif)}
+    projs = [Projection("src", "a", OneToOne(), "excitatory", 1.3, 1.0),
+             Projection("a", "b", AllToAll(), "excitatory", 0.4, 3.0),
+             Projection("src", "b", OneToOne(), "excitatory", 0.7, 1.0),
+             Projection("src", "b", AllToAll(), "inhibitory", 0.05, 2.0)]
+    g = Graph(pops, projs)
+    rng = np.random.default_rng(7)
+    steps = np.sort(rng.integers(0, 400, 3000))
+    ev = events_at([(int(s), int(x)) for s, x in zip(steps, rng.integers(0, 8, 3000))], width=8)
+    monkeypatch.setattr(torch_program, "PIPELINE_EVENTS", 100)
+    monkeypatch.setattr(torch_program, "PIPELINE_PIECE", 5)
+    monkeypatch.setattr(torch_program, "_CORES", 2)
+    prog = engine(g)
+    assert list(prog._cut) == [True, True, False] and list(prog._cut_reads) == [True, True, False]
+    ref = ReferenceProgram(g)
+    want, got = ref.run(ev, 400), prog.run(ev, 400)
+    assert got.same_spikes(want) and len(want.times("b")) > 50 and len(want.times("a")) > 50
+    more = events_at([(400 + int(s), int(x)) for s, x in zip(rng.integers(0, 30, 60), rng.integers(0, 8, 60))],
+                     width=8)
+    more = more[np.argsort(more["t"], kind="stable")]
+    assert prog.step(more, 30).same_spikes(ref.step(more, 30))

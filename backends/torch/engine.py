@@ -32,6 +32,8 @@ line each. Float32 runs the same code on float32 arrays (close, not exact).
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from snn_graph.graph import Graph, csr_indptr
@@ -113,7 +115,7 @@ class Network:
 
     def _routes(self, graph: Graph):
         index = {n: k for k, n in enumerate(self.names)}
-        pre_pop, post_off, rec, delay, indptr_off, syn_off, block = [], [], [], [], [], [], []
+        pre_pop, post_pop, post_off, rec, delay, indptr_off, syn_off, block = [], [], [], [], [], [], [], []
         indptrs, posts, weights = [], [], []
         n_ind = n_syn = 0
         feeds: dict = {}
@@ -125,6 +127,7 @@ class Network:
             for d, pre, post, w in syn.by_delay():
                 ip = csr_indptr(pre, n_pre)
                 pre_pop.append(index[proj.pre])
+                post_pop.append(index[proj.post])
                 post_off.append(self.pop_off[index[proj.post]])
                 rec.append(r)
                 delay.append(int(d))
@@ -141,6 +144,7 @@ class Network:
         shared = [feeds[key] > 1 for key in keys]  # a receptor fed by several routes sums each apart
         i64 = lambda a: np.asarray(a, np.int64)  # noqa: E731
         self.r_pre_pop, self.r_post_off, self.r_rec, self.r_delay = i64(pre_pop), i64(post_off), i64(rec), i64(delay)
+        self.r_post_pop = i64(post_pop)
         self.r_indptr_off, self.r_syn_off = i64(indptr_off), i64(syn_off)
         self.r_shared = np.asarray(shared, np.bool_)
         self.r_block = np.array(block, np.int64).reshape(-1, 2)  # (first post, count), or (-1, 0)
@@ -156,6 +160,46 @@ class Network:
                 self.r_table_off[q] = n_tab
                 n_tab += tab.size
         self.sums = np.concatenate([t.ravel() for t in tables if t is not None] + [np.zeros(0, self.dtype)])
+
+
+    ROUTE_ARRAYS = ("r_pre_pop", "r_post_pop", "r_post_off", "r_rec", "r_delay", "r_indptr_off", "r_syn_off",
+                    "r_shared", "r_block", "r_table_off")
+
+    def part(self, owned: np.ndarray) -> Network:
+        """This network as one of two threads steps it (``Stream.parts``): the populations ``owned`` (a mask
+        over the populations) are updated and fed by their routes as here, in the same order; every other
+        population is a source, whose spikes the caller hands over; routes into those are left out. The
+        synapses and constants are this network's own arrays, not copies."""
+        part = copy.copy(self)
+        keep = owned[self.r_post_pop]
+        for name in self.ROUTE_ARRAYS:
+            setattr(part, name, getattr(self, name)[keep])
+        part.kind = np.where(owned, self.kind, 0)
+        part.awake = self.awake[owned[self.pop_of[self.awake]]]
+        return part
+
+
+def pipeline_cut(net: Network) -> np.ndarray | None:
+    """Which populations the first of two threads steps when they share one stream (``Stream.parts``): the
+    sources and a set that holds every population with a route into one of its own, so no spike flows back
+    from the second part and the second, a piece behind, is handed every spike it reads. Of the prefixes of
+    a topological order, the one that splits the neurons most evenly; None when no cut leaves neurons on
+    both sides (a single layer, or every population in one loop)."""
+    P = len(net.names)
+    reach = np.eye(P, dtype=bool)  # reach[a, b]: a spike of a can reach b
+    reach[net.r_pre_pop, net.r_post_pop] = True
+    for k in range(P):
+        reach |= reach[:, k:k + 1] & reach[k:k + 1, :]
+    neurons = np.diff(net.pop_off) * (net.kind > 0)
+    total = int(neurons.sum())
+    owned = net.kind == 0  # the sources first
+    best, cut = total, None
+    for p in sorted(range(P), key=lambda p: (int(reach[:, p].sum()), p)):  # ancestors first
+        owned[p] = True
+        n1 = int(neurons[owned].sum())
+        if 0 < n1 < total and not reach[np.ix_(~owned, owned)].any() and max(n1, total - n1) < best:
+            best, cut = max(n1, total - n1), owned.copy()
+    return cut
 
 
 #: entries one route's table of running sums may hold (a DS population into the angle readout: 463 x 36)
@@ -191,6 +235,20 @@ def _block(indptr: np.ndarray, post: np.ndarray) -> tuple[int, int]:
     return (int(rows[0, 0]), n) if np.all(rows == rows[0, 0] + np.arange(n)) else (-1, 0)
 
 
+#: int64 entries in 4 MB: numpy asks the kernel for huge pages from that size on
+HUGE_PAGES = 1 << 19
+
+
+def buffer(n: int) -> np.ndarray:
+    """n int64 entries, numpy's memory. From 64 Ki entries on they are the start of a 4 MB array at least, which
+    numpy asks to come in huge pages: first touching fresh 4 KB pages (and numba's memory, which never has huge
+    pages) costs more than the stepping on an input of millions of events. The memory not touched is never
+    given."""
+    if n < 1 << 16:
+        return np.empty(n, np.int64)
+    return np.empty(max(n, HUGE_PAGES), np.int64)[:n]
+
+
 class Stream:
     """The state of one stream. Each population's active neurons live in *slots* of its own index
     range, contiguous, so its update is one branch-free pass over a few arrays with the
@@ -220,8 +278,51 @@ class Stream:
         self.ring = np.empty((L, N), np.int64)  # read only within bounds
         self.bounds = np.empty((L, len(net.names) + 1), np.int64)
         self.spk = np.empty(N, np.int64)
+        self.spk_cut = np.empty(len(net.names) + 1, np.int64)  # each population's first spike in spk, this step
+        self.marks = np.zeros(-(-N // 8) * 8, np.uint8)  # zero between steps (_ascending)
         self.work = np.empty(2, np.int64)  # neuron updates, synaptic events (for profiles)
+        self.per_step = 0.0  # the most spikes returned per step of a call so far, the sources' not counted
+        self.out_pop = np.ones(len(net.names), np.bool_)  # the populations whose spikes a call returns
+        self.part_per_step = [0.0, 0.0]  # the same for the two parts (``parts``), kept from run to run
         self.reset()
+
+    STATE = ("store", "stamp", "slot", "slot_refract", "slot_neuron", "slot_of", "n_act")
+    SCRATCH = ("tmp", "touched", "touch", "spk", "spk_cut", "marks", "work", "slot_flags", "flagged")
+
+    def parts(self, owned: np.ndarray) -> tuple[Stream, Stream]:
+        """Two streams that step this one together, each on its own thread: the first the populations
+        ``owned`` (``pipeline_cut``), the second the others, a piece of steps behind, handed the first's
+        spikes as its sources. They share this stream's state (each writes its own populations' slots and
+        store only) and have their own scratch and ring; ``join`` makes this stream whole again."""
+        out = []
+        for k, mask in enumerate((owned, ~owned)):
+            part = object.__new__(Stream)
+            part.net = self.net.part(mask)
+            for name in self.STATE:
+                setattr(part, name, getattr(self, name))
+            part.per_step = self.part_per_step[k]
+            for name in self.SCRATCH:
+                setattr(part, name, np.zeros_like(getattr(self, name)))
+            part.ring, part.bounds = self.ring.copy(), self.bounds.copy()
+            part.out_pop = mask & (self.net.kind > 0)  # its own populations' spikes only
+            out.append(part)
+        return out[0], out[1]
+
+    def join(self, parts: tuple[Stream, Stream], owned: np.ndarray):
+        """After ``parts`` stepped to the same step: the ring holds each population's spikes from the part
+        that made them, in index order, as if this stream had stepped alone."""
+        P = len(self.net.names)
+        for r in range(self.ring.shape[0]):
+            c = 0
+            for p in range(P):
+                part = parts[0] if owned[p] else parts[1]
+                a, b = part.bounds[r, p], part.bounds[r, p + 1]
+                self.bounds[r, p] = c
+                self.ring[r, c:c + b - a] = part.ring[r, a:b]
+                c += b - a
+            self.bounds[r, P] = c
+        self.work[:] = parts[0].work + parts[1].work
+        self.part_per_step = [parts[0].per_step, parts[1].per_step]
 
     def reset(self):
         net = self.net
@@ -234,31 +335,82 @@ class Stream:
     def advance(self, t0: int, n_steps: int, src_steps: np.ndarray, src_idx: np.ndarray):
         """Steps t0 .. t0 + n_steps - 1; source spikes as (step, global index) sorted by step then index.
         Returns the spikes of every population as (step, global index), sorted the same way."""
-        return _advance(t0, n_steps, src_steps, src_idx, *_outputs(len(src_idx), 2), *self._args())
+        out_t, out_i = self._outputs(len(src_idx), n_steps)
+        n_out, done, q, row = _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, 0, self.out_pop, *self._args())
+        return self._finish(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, done, q, row)
 
     def advance_split(self, t0: int, n_steps: int, src_steps: np.ndarray, src_idx: np.ndarray):
-        """``advance`` and then ``split_by_population`` in one compiled call (a closed loop's package)."""
-        return _advance_split(t0, n_steps, src_steps, src_idx, *_outputs(len(src_idx), 4), *self._args())
+        """``advance`` and then ``split_by_population``, in one compiled call when the buffers hold the
+        spikes (a closed loop's package)."""
+        out_t, out_i = self._outputs(len(src_idx), n_steps)
+        t_out, i_out = buffer(out_t.shape[0]), buffer(out_t.shape[0])
+        times, gidx, cuts, n_out, done, q, row = _advance_split(t0, n_steps, src_steps, src_idx, out_t, out_i, 0,
+                                                                self.out_pop, t_out, i_out, *self._args())
+        if row < 0:
+            self._seen(n_out - q * self._sources_out(), n_steps)
+            return times, gidx, cuts
+        times, gidx = self._finish(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, done, q, row)
+        t_out, i_out = buffer(len(gidx)), buffer(len(gidx))
+        return split_by_population(times, gidx, self.net.pop_of, self.net.pop_off, t_out, i_out)
+
+    def _outputs(self, n_src: int, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Buffers for a call's spikes (steps, global indices): its source spikes, and the spikes per step
+        that this stream's calls have returned at most so far (an estimate; a call that fills them stops and is
+        continued in larger ones, ``_finish``), plus 1,024 (``buffer``)."""
+        cap = 1024 + n_src * self._sources_out() + int(self.per_step * n_steps * 1.25)
+        return buffer(cap), buffer(cap)
+
+    def _sources_out(self) -> int:
+        """1 if a call returns the source spikes it is given, else 0 (a part's, ``parts``)."""
+        return int(self.out_pop[self.net.kind == 0].all())
+
+    def _seen(self, n_spikes: int, n_steps: int):
+        self.per_step = max(self.per_step, n_spikes / max(n_steps, 1))
+
+    def _finish(self, t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, done, q, row):
+        """Go on with a call that stopped with full buffers after ``done`` steps: steps t0 .. t0 + done - 1
+        are in out[:n_out] but for the last one's ``row`` spikes, still in the ring row it wrote, and the
+        first ``q`` source spikes are read. Each time, larger buffers (numpy's) take over."""
+        end = t0 + n_steps
+        read = 0  # the source spikes read in all
+        while row >= 0:
+            t = t0 + done - 1
+            read += q
+            n_out += row
+            self._seen(n_out - read * self._sources_out(), t + 1 - (end - n_steps))
+            grow = n_out + (len(src_idx) - q) * self._sources_out() + int(self.per_step * (end - t - 1) * 1.25) + 1024
+            nt, ni = buffer(grow), buffer(grow)
+            nt[:n_out - row], ni[:n_out - row] = out_t[:n_out - row], out_i[:n_out - row]
+            nt[n_out - row:n_out] = t
+            ni[n_out - row:n_out] = self._row(t)
+            out_t, out_i = nt, ni
+            if t + 1 == end:
+                break
+            t0, src_steps, src_idx = t + 1, src_steps[q:], src_idx[q:]
+            n_out, done, q, row = _advance(t0, end - t0, src_steps, src_idx, out_t, out_i, n_out, self.out_pop,
+                                           *self._args())
+        else:
+            read += q
+        self._seen(n_out - read * self._sources_out(), n_steps)
+        return out_t[:n_out], out_i[:n_out]
+
+    def _row(self, t: int) -> np.ndarray:
+        """Step t's spikes in the ring (one of its last max_delay + 1 steps), of the populations the output holds."""
+        r = t % self.ring.shape[0]
+        b = self.bounds[r]
+        return np.concatenate([self.ring[r, b[p]:b[p + 1]] for p in np.flatnonzero(self.out_pop)]
+                              + [np.zeros(0, np.int64)])
 
     def _args(self):
         n = self.net
         return (n.pop_off, n.pop_of, n.kind, n.const, n.T_refract, n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay,
                 n.r_indptr_off, n.r_syn_off, n.r_shared, n.r_block, n.r_table_off, n.sums, n.indptr, n.syn_post,
-                n.syn_w, self.tmp,
-                self.touched, self.touch, self.ring, self.bounds, self.spk, self.work, self.slot_flags, self.flagged,
-                *self._state())
+                n.syn_w, self.tmp, self.touched, self.touch, self.ring, self.bounds, self.spk, self.spk_cut,
+                self.marks, self.work, self.slot_flags, self.flagged, *self._state())
 
     @property
     def active(self) -> int:
         return int(self.n_act.sum())
-
-
-def _outputs(n_src: int, n: int) -> list[np.ndarray]:
-    """``n`` int64 buffers for a call's spikes, sized for its source spikes and as many more again
-    (plus 1,024), which the call grows if it must. numpy's memory: it comes in huge pages, and first
-    touching numba's costs more than the stepping on an input of millions of events."""
-    cap = 1024 + 2 * n_src
-    return [np.empty(cap, np.int64) for _ in range(n)]
 
 
 def _activate(j, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
@@ -429,6 +581,30 @@ def _update_izh(n, v, I0, I1, u, h, w0a, w1a, flags, c):
         flags[s] = (1 if fired else 0) + (2 if quiet & same & (not fired) else 0)
 
 
+def _ascending(spk, a, b, lo, hi, marks):
+    """Put spk[a:b], distinct neurons of lo .. hi - 1, in ascending order: few by insertion; many against the
+    range's size by marking them and reading the marks back in index order, 8 at a time (``marks`` is all
+    zero before and after); else by sorting."""
+    m = b - a
+    if m < 32:
+        _insertion_sort(spk[a:b], m)
+    elif m * 32 >= hi - lo:
+        for u in range(a, b):
+            marks[spk[u]] = 1
+        words = marks.view(np.uint64)
+        c = a
+        for wd in range(lo >> 3, (hi + 7) >> 3):
+            if words[wd] == 0:
+                continue
+            for j in range(wd << 3, (wd << 3) + 8):  # only this range's marks are set
+                if marks[j] != 0:
+                    spk[c] = j
+                    c += 1
+                    marks[j] = 0
+    else:
+        spk[a:b].sort()
+
+
 def _insertion_sort(a, n):
     for i in range(1, n):
         x = a[i]
@@ -439,16 +615,15 @@ def _insertion_sort(a, n):
         a[j + 1] = x
 
 
-def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, pop_off, pop_of, kind, const, T_refract,
+def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, pop_off, pop_of, kind, const, T_refract,
              r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
              r_block, r_table_off, sums, indptr, syn_post, syn_w,
-             tmp, touched, touch, ring, bounds, spk, work, flags, flagged,
+             tmp, touched, touch, ring, bounds, spk, spk_cut, marks, work, flags, flagged,
              store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
     L = ring.shape[0]
     P = pop_off.shape[0] - 1
     n_routes = r_pre_pop.shape[0]
     words = flags.view(np.uint64)
-    n_out = 0
     q_src = 0
     for k in range(n_steps):
         t = t0 + k
@@ -547,6 +722,7 @@ def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, pop_off, pop_of, kin
         # 2. update each population's active slots; collect spikes; park neurons at a fixed point
         n_spk = 0
         for p in range(P):
+            spk_cut[p] = n_spk
             if kind[p] == 0 or n_act[p] == 0:
                 continue
             lo = pop_off[p]
@@ -595,55 +771,75 @@ def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, pop_off, pop_of, kin
                     slot_neuron[s] = slot_neuron[hi]
                     slot_of[slot_neuron[s]] = s
             # this population's spikes ascending (populations come in index order, so the step's are too)
-            if n_spk - sp0 < 32:
-                _insertion_sort(spk[sp0:n_spk], n_spk - sp0)
-            else:
-                spk[sp0:n_spk].sort()
+            _ascending(spk, sp0, n_spk, lo, pop_off[p + 1], marks)
             n_act[p] = hi - lo
-        # 3. this step's spikes (ascending) merged with the sources', into the ring
+        # 3. this step's spikes (ascending) merged with the sources', into the ring: population by population
+        # (a source's are its events; a neuron population's its spikes, merged with any the caller gave it)
+        spk_cut[P] = n_spk
         q_end = q_src
         while q_end < src_steps.shape[0] and src_steps[q_end] == t:
             q_end += 1
         rs = t % L
         a = q_src
-        b = 0
         c = 0
-        while a < q_end or b < n_spk:
-            if b >= n_spk or (a < q_end and src_idx[a] < spk[b]):
+        c_out = 0
+        for p in range(P):
+            bounds[rs, p] = c
+            e = pop_off[p + 1]
+            b = spk_cut[p]
+            b1 = spk_cut[p + 1]
+            while a < q_end and src_idx[a] < e:
+                while b < b1 and spk[b] < src_idx[a]:
+                    ring[rs, c] = spk[b]
+                    b += 1
+                    c += 1
                 ring[rs, c] = src_idx[a]
                 a += 1
-            else:
-                ring[rs, c] = spk[b]
-                b += 1
-            c += 1
-        q_src = q_end
-        u = 0
-        for p in range(P + 1):
-            while u < c and ring[rs, u] < pop_off[p]:
-                u += 1
-            bounds[rs, p] = u
+                c += 1
+            for u in range(b, b1):
+                ring[rs, c] = spk[u]
+                c += 1
+            if out_pop[p]:
+                c_out += c - bounds[rs, p]
         bounds[rs, P] = c
-        if n_out + c > out_t.shape[0]:
-            grow = max(2 * out_t.shape[0], n_out + c)
-            nt = np.empty(grow, np.int64)
-            ni = np.empty(grow, np.int64)
-            nt[:n_out] = out_t[:n_out]
-            ni[:n_out] = out_i[:n_out]
-            out_t = nt
-            out_i = ni
-        for u in range(c):
-            out_t[n_out] = t
-            out_i[n_out] = ring[rs, u]
-            n_out += 1
-    return out_t[:n_out], out_i[:n_out]
+        q_src = q_end
+        if n_out + c_out > out_t.shape[0]:  # full: the caller grows the buffers and copies this step's row
+            return n_out, k + 1, q_src, c_out
+        if c_out == c:
+            out_t[n_out:n_out + c] = t
+            out_i[n_out:n_out + c] = ring[rs, :c]
+            n_out += c
+            continue
+        for p in range(P):  # only the populations the output holds
+            if out_pop[p]:
+                a = bounds[rs, p]
+                b = bounds[rs, p + 1]
+                out_t[n_out:n_out + b - a] = t
+                out_i[n_out:n_out + b - a] = ring[rs, a:b]
+                n_out += b - a
+    return n_out, n_steps, q_src, -1
 
 
-def _advance_split(t0, n_steps, src_steps, src_idx, out_t, out_i, t_out, i_out, pop_off, pop_of, *rest):
-    times, gidx = _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, pop_off, pop_of, *rest)
-    if t_out.shape[0] < gidx.shape[0]:
-        t_out = np.empty(gidx.shape[0], np.int64)
-        i_out = np.empty(gidx.shape[0], np.int64)
-    return split_by_population(times, gidx, pop_of, pop_off, t_out, i_out)
+def _advance_split(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, t_out, i_out, pop_off, pop_of,
+                   *rest):
+    n_out, done, q, row = _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, pop_off, pop_of,
+                                   *rest)
+    if row >= 0:  # the buffers were full: the caller goes on (Stream.advance_split)
+        return t_out[:0], i_out[:0], np.zeros(0, np.int64), n_out, done, q, row
+    t, i, cuts = split_by_population(out_t[:n_out], out_i[:n_out], pop_of, pop_off, t_out, i_out)
+    return t, i, cuts, n_out, done, q, row
+
+
+def select_populations(times, gidx, pop_of, wanted, t_out, i_out):
+    """The spikes (step, global index) of the populations ``wanted`` (a mask), in their order, written into
+    ``t_out`` and ``i_out`` (at least as long as ``gidx``)."""
+    n = 0
+    for k in range(gidx.shape[0]):
+        if wanted[pop_of[gidx[k]]]:
+            t_out[n] = times[k]
+            i_out[n] = gidx[k]
+            n += 1
+    return t_out[:n], i_out[:n]
 
 
 def split_by_population(times, gidx, pop_of, pop_off, t_out, i_out):
@@ -669,7 +865,9 @@ def split_by_population(times, gidx, pop_of, pop_off, t_out, i_out):
 
 if njit is not None:
     split_by_population = njit(cache=True, nogil=True)(split_by_population)
+    select_populations = njit(cache=True, nogil=True)(select_populations)
     _insertion_sort = njit(cache=True, nogil=True)(_insertion_sort)
+    _ascending = njit(cache=True, nogil=True, inline="always")(_ascending)
     # inlined: a call would pass (and reference-count) every array on each activation and update
     _activate = njit(cache=True, nogil=True, inline="always")(_activate)
     _reset = njit(cache=True, nogil=True)(_reset)

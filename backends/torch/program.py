@@ -24,6 +24,8 @@ windows and streaming packages of any length give identical results.
 from __future__ import annotations
 
 import os
+import queue
+import threading
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -138,6 +140,12 @@ class TorchProgram(Program):
         if kernel == "engine":
             self.net = engine.Network(graph, np.float64 if self.dtype == torch.float64 else np.float32)
             self.streams = [engine.Stream(self.net) for _ in range(batch)]
+            # a pipelined run of one stream steps the network in two parts on two threads, where it can be cut
+            self._cut = engine.pipeline_cut(self.net) if _CORES > 1 else None
+            if self._cut is not None:
+                self._cut_reads = np.zeros(len(self.net.names), np.bool_)  # what the second part is handed
+                self._cut_reads[self.net.r_pre_pop[~self._cut[self.net.r_post_pop]]] = True
+                self._cut_reads &= self._cut
             self.stages, self.max_delay = [], self.net.max_delay
         else:
             self._build()
@@ -280,6 +288,8 @@ class TorchProgram(Program):
             steps, idx = source_spikes(events[cuts[k]:cuts[k + 1]], src, self.dt)
             return steps, idx + off
 
+        if self._cut is not None:
+            return self._run_in_parts(spikes, bounds, n_steps)
         pool = _pool()
         bar = self._engine_bar(n_steps)
         stream, ts, ix = self.streams[0], [], []
@@ -295,9 +305,76 @@ class TorchProgram(Program):
                 bar.update(int(bounds[k + 1] - bounds[k]))
         if bar is not None:
             bar.close()
-        rec = self._engine_recording(np.concatenate(ts), np.concatenate(ix), n_steps)
+        rec = self._engine_recording(_joined(ts), _joined(ix), n_steps)
         self.t = n_steps
         return rec
+
+    def _run_in_parts(self, spikes, bounds, n_steps):
+        """The pipelined run with the network cut in two (``engine.pipeline_cut``): the pool's thread makes
+        piece k's source spikes and steps the first part over it; the calling thread steps the second
+        part over piece k - 1, handed the first part's spikes that it reads. The spikes are the plain
+        run's: every route is delivered by the part that owns its post population, in the same order."""
+        net, owned, reads = self.net, self._cut, self._cut_reads
+        stream = self.streams[0]
+        first, second = stream.parts(owned)
+        first.out_pop = first.out_pop | reads  # and the sources the second part reads (the others: made here)
+        handed = queue.SimpleQueue()
+        stop = threading.Event()
+
+        def run_first():
+            try:
+                ts, ix, src_t, src_i = [], [], [], []
+                for k in range(len(bounds) - 1):
+                    if stop.is_set():
+                        return None
+                    t0, n = int(bounds[k]), int(bounds[k + 1] - bounds[k])
+                    steps, gidx = spikes(k)
+                    ot, oi = first.advance(t0, n, steps, gidx)
+                    src_t.append(steps)
+                    src_i.append(gidx)
+                    ts.append(ot)
+                    ix.append(oi)
+                    handed.put(engine.select_populations(ot, oi, net.pop_of, reads, engine.buffer(len(oi)),
+                                                         engine.buffer(len(oi))))
+                return self._split(_joined(ts), _joined(ix)), (_joined(src_t), _joined(src_i))
+            except BaseException as exc:  # the calling thread waits on the queue: hand it the error
+                handed.put(exc)
+                raise
+
+        future = _pool().submit(run_first)
+        bar = self._engine_bar(n_steps)
+        ts, ix = [], []
+        try:
+            for k in range(len(bounds) - 1):
+                item = handed.get()
+                if isinstance(item, BaseException):
+                    raise item
+                t0, n = int(bounds[k]), int(bounds[k + 1] - bounds[k])
+                ot, oi = second.advance(t0, n, *item)
+                ts.append(ot)
+                ix.append(oi)
+                if bar is not None:
+                    bar.update(n)
+        finally:
+            stop.set()
+            if bar is not None:
+                bar.close()
+        split1, (src_t, src_i) = future.result()
+        split2 = self._split(_joined(ts), _joined(ix))
+        stream.join((first, second), owned)
+        spikes_of = {}
+        for k, name in enumerate(net.names):
+            t_out, i_out, cuts = split1 if owned[k] else split2
+            spikes_of[name] = (t_out[cuts[k]:cuts[k + 1]], i_out[cuts[k]:cuts[k + 1]])
+        spikes_of[self._sources[0].name] = (src_t, src_i - net.offsets[self._sources[0].name])  # the only source
+        rec = Recording(self.dt, self.t, n_steps, spikes_of)
+        self.t = n_steps
+        return rec
+
+    def _split(self, times, gidx):
+        net = self.net
+        t_out, i_out = engine.buffer(len(gidx)), engine.buffer(len(gidx))
+        return engine.split_by_population(times, gidx, net.pop_of, net.pop_off, t_out, i_out)
 
     def reset(self):
         self.t = 0
@@ -364,7 +441,7 @@ class TorchProgram(Program):
             outs[b][1].append(oi)
             if last:  # the stream's recording, in the same task (one hand-over per piece, none more)
                 ts, ix = outs[b]
-                return self._engine_recording(np.concatenate(ts), np.concatenate(ix), n_steps)
+                return self._engine_recording(_joined(ts), _joined(ix), n_steps)
 
         starts = range(self.t, self.t + n_steps, ENGINE_PIECE)
         for t0 in starts:
@@ -392,10 +469,7 @@ class TorchProgram(Program):
         return _parallel(lambda b: fn(items[b]), len(items))
 
     def _engine_recording(self, times, gidx, n_steps):
-        net = self.net
-        t_out, i_out = np.empty(len(gidx), np.int64), np.empty(len(gidx), np.int64)
-        return self._split_recording(*engine.split_by_population(times, gidx, net.pop_of, net.pop_off, t_out, i_out),
-                                     n_steps)
+        return self._split_recording(*self._split(times, gidx), n_steps)
 
     def _split_recording(self, t_out, i_out, cuts, n_steps):
         c = cuts.tolist()  # Python ints slice faster than numpy's
@@ -593,7 +667,7 @@ class TorchProgram(Program):
 
 ENGINE_PIECE = 2048  # steps per compiled engine call
 PIPELINE_EVENTS = 200_000  # a run of one stream with this many events converts them while it steps
-PIPELINE_PIECE = 64  # steps per converted piece
+PIPELINE_PIECE = 32  # steps per converted piece
 
 
 def _in_time_order_py(t) -> bool:
@@ -609,6 +683,11 @@ try:
     _in_time_order = njit(cache=True, nogil=True)(_in_time_order_py)
 except ImportError:
     _in_time_order = _in_time_order_py
+
+
+def _joined(arrays: list[np.ndarray]) -> np.ndarray:
+    """int64 arrays end to end, in the engine's memory (``engine.buffer``)."""
+    return np.concatenate(arrays, out=engine.buffer(sum(len(a) for a in arrays)))
 
 
 def stream_shares(n: int) -> list[range]:
