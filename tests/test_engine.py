@@ -381,3 +381,21 @@ def test_a_run_in_two_parts_hands_over_what_the_second_reads(monkeypatch):
                      width=8)
     more = more[np.argsort(more["t"], kind="stable")]
     assert prog.step(more, 30).same_spikes(ref.step(more, 30))
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_run_is_cut_into_pieces_where_numpy_would_cut_it(compiled):
+    """The pipelined run's one pass over the times: in time order, the cuts are numpy's left searchsorted
+    (times on a piece's first µs, several at once, none in a piece, past the last start); out of order, no."""
+    import backends.torch.program as torch_program
+
+    cut = torch_program._time_cuts if compiled else torch_program._time_cuts_py
+    rng = np.random.default_rng(3)
+    starts = np.array([0, 32_000, 64_000, 96_000, 128_000, 130_000], np.int64)
+    for t in (np.sort(rng.integers(0, 140_000, 5000)), np.array([0, 0, 32_000, 32_000, 32_001, 200_000]),
+              np.array([5, 6]), np.zeros(0, np.int64), np.array([40_000, 41_000, 129_999])):
+        cuts = np.full(len(starts), -7, np.int64)
+        assert cut(t.astype(np.int64), starts, cuts)
+        assert cuts.tolist() == np.searchsorted(t, starts, side="left").tolist()
+    late = np.array([0, 10, 9, 20], np.int64)
+    assert not cut(late, starts, np.empty(len(starts), np.int64))

@@ -276,13 +276,14 @@ class TorchProgram(Program):
         steps' (cut where the steps' times begin), and the engine's state carries over between calls."""
         dt_us = self.dt * 1000.0
         n_steps = int(round(duration_ms / self.dt))
-        t = events["t"]
-        if dt_us != int(dt_us) or abs(duration_ms / self.dt - n_steps) > 1e-9 or not _in_time_order(t):
+        if dt_us != int(dt_us) or abs(duration_ms / self.dt - n_steps) > 1e-9:
             return None
         src = self._sources[0]
         off = self.net.offsets[src.name]
         bounds = np.arange(0, n_steps + PIPELINE_PIECE, PIPELINE_PIECE).clip(max=n_steps)
-        cuts = np.searchsorted(t, bounds * int(dt_us), side="left")
+        cuts = np.empty(len(bounds), np.int64)
+        if not _time_cuts(events["t"], bounds * int(dt_us), cuts):
+            return None
 
         def spikes(k):
             steps, idx = source_spikes(events[cuts[k]:cuts[k + 1]], src, self.dt)
@@ -670,19 +671,26 @@ PIPELINE_EVENTS = 200_000  # a run of one stream with this many events converts 
 PIPELINE_PIECE = 32  # steps per converted piece
 
 
-def _in_time_order_py(t) -> bool:
-    for k in range(1, t.shape[0]):
-        if t[k] < t[k - 1]:
+def _time_cuts_py(t, starts, cuts) -> bool:
+    """Whether the times ``t`` are in time order and, if so, where each of the ascending ``starts`` cuts them
+    (``cuts[k]``: the first index with t >= starts[k], as a left searchsorted), in one pass over t."""
+    j = 0
+    for k in range(t.shape[0]):
+        if k and t[k] < t[k - 1]:
             return False
+        while j < starts.shape[0] and t[k] >= starts[j]:
+            cuts[j] = k
+            j += 1
+    cuts[j:] = t.shape[0]
     return True
 
 
 try:
     from numba import njit
 
-    _in_time_order = njit(cache=True, nogil=True)(_in_time_order_py)
+    _time_cuts = njit(cache=True, nogil=True)(_time_cuts_py)
 except ImportError:
-    _in_time_order = _in_time_order_py
+    _time_cuts = _time_cuts_py
 
 
 def _joined(arrays: list[np.ndarray]) -> np.ndarray:
