@@ -264,14 +264,16 @@ def test_a_call_cut_into_pieces_equals_one_call(monkeypatch):
     assert len(want[0].times("n")) == 4  # spikes in several pieces (7, 42, 49, 302)
 
 
-@pytest.mark.parametrize("cut", ["two parts", "one part"])
+@pytest.mark.parametrize("cut", ["two parts", "two parts, then one", "one part"])
 @pytest.mark.parametrize("order", ["in time", "one event late"])
 def test_a_run_converted_while_it_steps_equals_the_reference(monkeypatch, order, cut):
     """A run of one stream with many events converts piece k + 1's events to spikes on a second core while
-    the engine steps piece k (pieces of 7 steps here, the last short). With the network cut in two, the
-    second core also steps the first part (input and filter map) and the calling thread the rest, a piece
-    behind. In time order that path runs, and the pinball network's spikes under 10 Hz/px of noise equal
-    the reference's; out of time order the run takes the plain path (and equals the reference too)."""
+    the engine steps piece k (pieces of 7 steps here, the last short). With the network cut in two, piece 0
+    runs in the two parts and is timed; where two parts pay, the second core also steps the first part
+    (input and filter map) and the calling thread the rest, a piece behind; else the parts are joined and
+    the whole network steps on the calling thread. In time order those paths run, and the pinball
+    network's spikes under 10 Hz/px of noise equal the reference's; out of time order the run takes the
+    plain path (and equals the reference too)."""
     import backends.torch.program as torch_program
     from backends.torch import engine as engine_module
     from events.synthetic import moving_disc, noise_events
@@ -293,6 +295,7 @@ def test_a_run_converted_while_it_steps_equals_the_reference(monkeypatch, order,
     assert [n for n, mine in zip(prog.net.names, prog._cut) if mine] == ["input", "filter_map"]
     if cut == "one part":
         prog._cut = None
+    monkeypatch.setattr(torch_program, "_two_parts_pay", lambda *times: cut == "two parts")
     main = prog.streams[0]
     pieces = []
     real = engine_module.Stream.advance
@@ -310,6 +313,8 @@ def test_a_run_converted_while_it_steps_equals_the_reference(monkeypatch, order,
         assert pieces == []  # the plain path: one call that also splits (advance_split)
     elif cut == "one part":
         assert pieces == [("main", t, n) for t, n in steps]
+    elif cut == "two parts, then one":
+        assert pieces == [("part", 0, 7), ("part", 0, 7)] + [("main", t, n) for t, n in steps[1:]]
     else:  # each part steps every piece
         assert sorted(pieces) == sorted(("part", t, n) for t, n in steps * 2)
     # the stream is whole after a run in two parts: stepping on equals the reference's continued run
@@ -351,10 +356,12 @@ def test_the_network_is_cut_where_no_spike_flows_back(order, back, first):
     assert (None if cut is None else [n for n, mine in zip(net.names, cut) if mine]) == first
 
 
-def test_a_run_in_two_parts_hands_over_what_the_second_reads(monkeypatch):
+@pytest.mark.parametrize("pay", [True, False])
+def test_a_run_in_two_parts_hands_over_what_the_second_reads(monkeypatch, pay):
     """The second part reads the first part's spikes and the source's itself, into a receptor that two routes
-    feed (summed apart, as the reference does), with delays 1 and 3 across the cut; pieces of 5 steps.
-    Spike for spike the reference's, and so is the stream stepped on after the run."""
+    feed (summed apart, as the reference does), with delays 1 and 3 across the cut; pieces of 5 steps, in
+    two parts to the end or joined after piece 0. Spike for spike the reference's, and so is the stream
+    stepped on after the run."""
     import backends.torch.program as torch_program
     from snn_graph import AllToAll
 
@@ -372,6 +379,7 @@ def test_a_run_in_two_parts_hands_over_what_the_second_reads(monkeypatch):
     monkeypatch.setattr(torch_program, "PIPELINE_EVENTS", 100)
     monkeypatch.setattr(torch_program, "PIPELINE_PIECE", 5)
     monkeypatch.setattr(torch_program, "_CORES", 2)
+    monkeypatch.setattr(torch_program, "_two_parts_pay", lambda *times: pay)
     prog = engine(g)
     assert list(prog._cut) == [True, True, False] and list(prog._cut_reads) == [True, True, False]
     ref = ReferenceProgram(g)
@@ -399,3 +407,17 @@ def test_a_run_is_cut_into_pieces_where_numpy_would_cut_it(compiled):
         assert cuts.tolist() == np.searchsorted(t, starts, side="left").tolist()
     late = np.array([0, 10, 9, 20], np.int64)
     assert not cut(late, starts, np.empty(len(starts), np.int64))
+
+
+@pytest.mark.parametrize("times, two", [
+    ((74.0, 80.0, 42.0), False),  # 1,000 Hz/px: converting is the slow stage; 122 on one core beats 154
+    ((10.6, 19.0, 27.0), True),  # 100 Hz/px: 29.6 against 46.0
+    ((1.0, 2.0, 2.0), True),  # 3 against 4
+    ((1.0, 3.0, 1.0), False),  # 4 against 4: no gain, no split
+])
+def test_two_parts_where_they_split_the_stages_better(times, two):
+    """Converting and the first part on one core with the second part on the other, against converting on one
+    core and the whole network on the other: the slower core of each, worked by hand."""
+    import backends.torch.program as torch_program
+
+    assert torch_program._two_parts_pay(*times) is two

@@ -240,11 +240,11 @@ HUGE_PAGES = 1 << 19
 
 
 def buffer(n: int) -> np.ndarray:
-    """n int64 entries, numpy's memory. From 64 Ki entries on they are the start of a 4 MB array at least, which
+    """n int64 entries, numpy's memory. From half of 4 MB on they are the start of a 4 MB array at least, which
     numpy asks to come in huge pages: first touching fresh 4 KB pages (and numba's memory, which never has huge
-    pages) costs more than the stepping on an input of millions of events. The memory not touched is never
-    given."""
-    if n < 1 << 16:
+    pages) costs more than the stepping on an input of millions of events. Below that a huge page, zeroed
+    whole on its first touch, would cost more than the 4 KB pages that are used."""
+    if n < HUGE_PAGES // 2:
         return np.empty(n, np.int64)
     return np.empty(max(n, HUGE_PAGES), np.int64)[:n]
 

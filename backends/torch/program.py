@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import time
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -289,13 +290,32 @@ class TorchProgram(Program):
             steps, idx = source_spikes(events[cuts[k]:cuts[k + 1]], src, self.dt)
             return steps, idx + off
 
-        if self._cut is not None:
-            return self._run_in_parts(spikes, bounds, n_steps)
-        pool = _pool()
+        stream, ts, ix, start = self.streams[0], [], [], 0
         bar = self._engine_bar(n_steps)
-        stream, ts, ix = self.streams[0], [], []
-        nxt = pool.submit(spikes, 0)
-        for k in range(len(bounds) - 1):
+        if self._cut is not None and len(bounds) > 3:
+            # piece 0 in the two parts, stage by stage on this thread, timed: the run goes on in two parts
+            # where that is the faster split of the three stages over two cores (see _two_parts_pay)
+            first, second = stream.parts(self._cut)
+            first.out_pop = first.out_pop | self._cut_reads  # and the sources the second part reads
+            n0 = int(bounds[1])
+            c0 = time.perf_counter()
+            steps, gidx = spikes(0)
+            c1 = time.perf_counter()
+            o1 = first.advance(0, n0, steps, gidx)
+            c2 = time.perf_counter()
+            o2 = second.advance(0, n0, *self._handed(*o1))
+            c3 = time.perf_counter()
+            if bar is not None:
+                bar.update(n0)
+            if _two_parts_pay(c1 - c0, c2 - c1, c3 - c2):
+                return self._run_in_parts(spikes, bounds, n_steps, first, second, (steps, gidx), o1, o2, bar)
+            stream.join((first, second), self._cut)
+            own = engine.select_populations(*o1, self.net.pop_of, self._cut & (self.net.kind > 0),
+                                            engine.buffer(len(o1[1])), engine.buffer(len(o1[1])))
+            ts, ix, start = [own[0], o2[0], steps], [own[1], o2[1], gidx], 1  # (o1 has sources the second reads)
+        pool = _pool()
+        nxt = pool.submit(spikes, start)
+        for k in range(start, len(bounds) - 1):
             steps, gidx = nxt.result()
             if k + 2 < len(bounds):
                 nxt = pool.submit(spikes, k + 1)
@@ -310,22 +330,27 @@ class TorchProgram(Program):
         self.t = n_steps
         return rec
 
-    def _run_in_parts(self, spikes, bounds, n_steps):
-        """The pipelined run with the network cut in two (``engine.pipeline_cut``): the pool's thread makes
-        piece k's source spikes and steps the first part over it; the calling thread steps the second
-        part over piece k - 1, handed the first part's spikes that it reads. The spikes are the plain
-        run's: every route is delivered by the part that owns its post population, in the same order."""
-        net, owned, reads = self.net, self._cut, self._cut_reads
+    def _handed(self, times, gidx):
+        """Of the first part's spikes, those the second part reads."""
+        pop_of = self.net.pop_of
+        return engine.select_populations(times, gidx, pop_of, self._cut_reads, engine.buffer(len(gidx)),
+                                         engine.buffer(len(gidx)))
+
+    def _run_in_parts(self, spikes, bounds, n_steps, first, second, src0, o1, o2, bar):
+        """The pipelined run on from piece 1 with the network cut in two (``engine.pipeline_cut``): the pool's
+        thread makes piece k's source spikes and steps the first part over it; the calling thread steps the
+        second part over piece k - 1, handed the first part's spikes that it reads. The spikes are the plain
+        run's: every route is delivered by the part that owns its post population, in the same order.
+        ``src0``, ``o1`` and ``o2``: piece 0's source spikes and the two parts' spikes of it."""
+        net, owned = self.net, self._cut
         stream = self.streams[0]
-        first, second = stream.parts(owned)
-        first.out_pop = first.out_pop | reads  # and the sources the second part reads (the others: made here)
         handed = queue.SimpleQueue()
         stop = threading.Event()
 
         def run_first():
             try:
-                ts, ix, src_t, src_i = [], [], [], []
-                for k in range(len(bounds) - 1):
+                ts, ix, src_t, src_i = [o1[0]], [o1[1]], [src0[0]], [src0[1]]
+                for k in range(1, len(bounds) - 1):
                     if stop.is_set():
                         return None
                     t0, n = int(bounds[k]), int(bounds[k + 1] - bounds[k])
@@ -335,18 +360,16 @@ class TorchProgram(Program):
                     src_i.append(gidx)
                     ts.append(ot)
                     ix.append(oi)
-                    handed.put(engine.select_populations(ot, oi, net.pop_of, reads, engine.buffer(len(oi)),
-                                                         engine.buffer(len(oi))))
+                    handed.put(self._handed(ot, oi))
                 return self._split(_joined(ts), _joined(ix)), (_joined(src_t), _joined(src_i))
             except BaseException as exc:  # the calling thread waits on the queue: hand it the error
                 handed.put(exc)
                 raise
 
         future = _pool().submit(run_first)
-        bar = self._engine_bar(n_steps)
-        ts, ix = [], []
+        ts, ix = [o2[0]], [o2[1]]
         try:
-            for k in range(len(bounds) - 1):
+            for k in range(1, len(bounds) - 1):
                 item = handed.get()
                 if isinstance(item, BaseException):
                     raise item
@@ -691,6 +714,14 @@ try:
     _time_cuts = njit(cache=True, nogil=True)(_time_cuts_py)
 except ImportError:
     _time_cuts = _time_cuts_py
+
+
+def _two_parts_pay(convert: float, first: float, second: float) -> bool:
+    """Whether a pipelined run is faster with the network in two parts: (converting and the first part on one
+    core, the second part on the other) against (converting on one, the whole network on the other), from
+    the three stages' times on piece 0. Dense input makes converting the slow stage (1,000 Hz/px: 74 ms of
+    a 441 ms run here, against 80 ms for the first part and 42 for the second), a ball alone the network."""
+    return max(convert + first, second) < max(convert, first + second)
 
 
 def _joined(arrays: list[np.ndarray]) -> np.ndarray:
