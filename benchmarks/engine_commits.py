@@ -4,8 +4,9 @@ Each round runs every case once per checkout, each in a fresh process (its own c
 import of the checkout's code), alternating the checkouts so that a slow moment of the shared machine
 falls on both alike. Per case and checkout the fastest and the median of all timed runs are kept (each
 process times ``--repeat`` runs after one warm-up). The cases are those of benchmarks/scaling.py: the sP
-network on a ball crossing the 128 x 128 input, with background noise added per pixel; ``--batch`` adds
-the speed benchmark's 8 directions run one after another (benchmarks/speed.py's single stream).
+network on a ball crossing the 128 x 128 input, with background noise added per pixel; ``--directions`` adds
+the speed benchmark's 8 directions run one after another (benchmarks/speed.py's single stream), and
+stepped as the closed loop steps them, one ``step()`` per 14 ms package.
 
     git worktree add /tmp/base HEAD~3
     .venv/bin/python benchmarks/engine_commits.py /tmp/base [--cases 0 100 1000] [--directions] [--rounds 3]
@@ -45,9 +46,25 @@ def case(hz):
 def directions():
     return [moving_disc(a, 500) for a in range(0, 360, 45)]
 
-inputs = directions() if {hz!r} == "directions" else case(float({hz!r}))
+def packages(inputs, ms=14):
+    out = []
+    for ev, d in inputs:
+        cuts = np.searchsorted(ev["t"], np.arange(0, int(d) + ms, ms) * 1000)
+        out.append([(ev[cuts[k]:cuts[k + 1]], float(min(ms, int(d) - t0))) for k, t0 in enumerate(range(0, int(d), ms))])
+    return out
+
+def stepped(prog, runs):
+    for pk in runs:
+        prog.reset()
+        for ev, n in pk:
+            prog.step(ev, n)
+
+inputs = directions() if {hz!r} in ("directions", "packages") else case(float({hz!r}))
 prog = compile(build_pinball(), "torch", kernel="engine", progress=False)
 run = lambda: [prog.run(e, d) for e, d in inputs]
+if {hz!r} == "packages":
+    runs = packages(inputs)
+    run = lambda: stepped(prog, runs)
 run()
 walls = []
 for _ in range({repeat}):
@@ -73,13 +90,14 @@ def main():
     ap.add_argument("--cases", nargs="+", default=["0", "100", "1000"],
                     help="background noise in Hz per pixel, 0 for the ball alone (default 0 100 1000)")
     ap.add_argument("--directions", action="store_true",
-                    help="also the ball once in each of 8 directions, one run after another (speed.py's stream)")
+                    help="also the ball once in each of 8 directions, one run after another (speed.py's stream), "
+                         "and the same as the closed loop steps it, step() per 14 ms package")
     ap.add_argument("--rounds", type=int, default=3, help="alternations of the two checkouts (default 3)")
     ap.add_argument("--repeat", type=int, default=5, help="timed runs per process (default 5)")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/engine_commits.md"))
     args = ap.parse_args()
     here = Path(__file__).resolve().parents[1]
-    cases = args.cases + (["directions"] if args.directions else [])
+    cases = args.cases + (["directions", "packages"] if args.directions else [])
     rows = {(c, k): [] for c in cases for k in ("base", "this")}
     info = {}
     for r in range(args.rounds):
@@ -96,8 +114,9 @@ def main():
     for c in cases:
         sim, ev = info[c]["sim_s"], info[c]["events"]
         b, t = rows[(c, "base")], rows[(c, "this")]
-        label = ("ball, 8 directions one after another" if c == "directions"
-                 else "ball" if float(c) == 0 else f"ball + {float(c):g} Hz/px")
+        label = {"directions": "ball, 8 directions one after another",
+                 "packages": "the same, step() per 14 ms package"}.get(c) or (
+            "ball" if float(c) == 0 else f"ball + {float(c):g} Hz/px")
         lines.append(f"| {label} | {ev / sim:,.0f} | {sim / min(b):.2f} | {sim / statistics.median(b):.2f} | "
                      f"{sim / min(t):.2f} | {sim / statistics.median(t):.2f} | {min(b) / min(t):.2f} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)

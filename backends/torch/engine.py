@@ -282,7 +282,7 @@ class Stream:
         self.marks = np.zeros(-(-N // 8) * 8, np.uint8)  # zero between steps (_ascending)
         self.work = np.empty(2, np.int64)  # neuron updates, synaptic events (for profiles)
         self.per_step = 0.0  # the most spikes returned per step of a call so far, the sources' not counted
-        self.out_pop = np.ones(len(net.names), np.bool_)  # the populations whose spikes a call returns
+        self.returning(np.ones(len(net.names), np.bool_))
         self.part_per_step = [0.0, 0.0]  # the same for the two parts (``parts``), kept from run to run
         self.reset()
 
@@ -304,7 +304,7 @@ class Stream:
             for name in self.SCRATCH:
                 setattr(part, name, np.zeros_like(getattr(self, name)))
             part.ring, part.bounds = self.ring.copy(), self.bounds.copy()
-            part.out_pop = mask & (self.net.kind > 0)  # its own populations' spikes only
+            part.returning(mask & (self.net.kind > 0))  # its own populations' spikes only
             out.append(part)
         return out[0], out[1]
 
@@ -347,7 +347,7 @@ class Stream:
         times, gidx, cuts, n_out, done, q, row = _advance_split(t0, n_steps, src_steps, src_idx, out_t, out_i, 0,
                                                                 self.out_pop, t_out, i_out, *self._args())
         if row < 0:
-            self._seen(n_out - q * self._sources_out(), n_steps)
+            self._seen(n_out - q * self.src_out, n_steps)
             return times, gidx, cuts
         times, gidx = self._finish(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, done, q, row)
         t_out, i_out = buffer(len(gidx)), buffer(len(gidx))
@@ -357,12 +357,13 @@ class Stream:
         """Buffers for a call's spikes (steps, global indices): its source spikes, and the spikes per step
         that this stream's calls have returned at most so far (an estimate; a call that fills them stops and is
         continued in larger ones, ``_finish``), plus 1,024 (``buffer``)."""
-        cap = 1024 + n_src * self._sources_out() + int(self.per_step * n_steps * 1.25)
+        cap = 1024 + n_src * self.src_out + int(self.per_step * n_steps * 1.25)
         return buffer(cap), buffer(cap)
 
-    def _sources_out(self) -> int:
-        """1 if a call returns the source spikes it is given, else 0 (a part's, ``parts``)."""
-        return int(self.out_pop[self.net.kind == 0].all())
+    def returning(self, populations: np.ndarray):
+        """Which populations' spikes a call returns (a mask; all, unless a part's: ``parts``)."""
+        self.out_pop = np.asarray(populations, np.bool_)
+        self.src_out = int(self.out_pop[self.net.kind == 0].all())  # 1 if the source spikes given come back
 
     def _seen(self, n_spikes: int, n_steps: int):
         self.per_step = max(self.per_step, n_spikes / max(n_steps, 1))
@@ -377,8 +378,8 @@ class Stream:
             t = t0 + done - 1
             read += q
             n_out += row
-            self._seen(n_out - read * self._sources_out(), t + 1 - (end - n_steps))
-            grow = n_out + (len(src_idx) - q) * self._sources_out() + int(self.per_step * (end - t - 1) * 1.25) + 1024
+            self._seen(n_out - read * self.src_out, t + 1 - (end - n_steps))
+            grow = n_out + (len(src_idx) - q) * self.src_out + int(self.per_step * (end - t - 1) * 1.25) + 1024
             nt, ni = buffer(grow), buffer(grow)
             nt[:n_out - row], ni[:n_out - row] = out_t[:n_out - row], out_i[:n_out - row]
             nt[n_out - row:n_out] = t
@@ -391,7 +392,7 @@ class Stream:
                                            *self._args())
         else:
             read += q
-        self._seen(n_out - read * self._sources_out(), n_steps)
+        self._seen(n_out - read * self.src_out, n_steps)
         return out_t[:n_out], out_i[:n_out]
 
     def _row(self, t: int) -> np.ndarray:

@@ -296,7 +296,7 @@ class TorchProgram(Program):
             # piece 0 in the two parts, stage by stage on this thread, timed: the run goes on in two parts
             # where that is the faster split of the three stages over two cores (see _two_parts_pay)
             first, second = stream.parts(self._cut)
-            first.out_pop = first.out_pop | self._cut_reads  # and the sources the second part reads
+            first.returning(first.out_pop | self._cut_reads)  # and the sources the second part reads
             n0 = int(bounds[1])
             c0 = time.perf_counter()
             steps, gidx = spikes(0)
