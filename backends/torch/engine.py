@@ -18,9 +18,19 @@ one stream by a whole package or run. Per step it
    such point; a membrane stuck a few ulps from rest (where
    ``alpha - exp_tc * (alpha - v)`` rounds back to v) is another. The few
    slots that fired or reached a fixed point are found 8 flags at a time;
-3. sorts each population's spikes (few, so mostly an insertion sort) so that
-   the next delivery visits them in ascending order, and keeps the last
-   ``max_delay`` steps' spikes in a ring.
+3. puts each population's spikes in ascending order (few: an insertion sort;
+   many against its size: marks read back in index order) so that the next
+   delivery visits them in that order, and keeps the last ``max_delay``
+   steps' spikes in a ring, population by population.
+
+A call writes the spikes into buffers its caller sized (numpy's memory, from
+the spikes per step seen so far); when they are full it stops after the step
+and the caller goes on in larger ones, so the compiled code never allocates.
+Two threads can step one stream together (``Stream.parts``): a feed-forward
+cut (``pipeline_cut``) gives the first the sources and the layers before it,
+the second the rest, a piece of steps behind, handed the first's spikes as
+its sources; each delivers the routes into its own populations, in the same
+order, so the spikes are those of one thread.
 
 Neurons are indexed over all populations (sources included, so one index
 space serves delivery and recording). Each population's active neurons sit

@@ -367,29 +367,29 @@ class TorchProgram(Program):
                 raise
 
         future = _pool().submit(run_first)
-        ts, ix = [o2[0]], [o2[1]]
+        pieces = [self._split(*o2)]  # the second part's spikes split by population piece by piece, while it waits
         try:
             for k in range(1, len(bounds) - 1):
                 item = handed.get()
                 if isinstance(item, BaseException):
                     raise item
                 t0, n = int(bounds[k]), int(bounds[k + 1] - bounds[k])
-                ot, oi = second.advance(t0, n, *item)
-                ts.append(ot)
-                ix.append(oi)
+                pieces.append(self._split(*second.advance(t0, n, *item)))
                 if bar is not None:
                     bar.update(n)
         finally:
             stop.set()
             if bar is not None:
                 bar.close()
-        split1, (src_t, src_i) = future.result()
-        split2 = self._split(_joined(ts), _joined(ix))
+        (t_out, i_out, cuts), (src_t, src_i) = future.result()
         stream.join((first, second), owned)
         spikes_of = {}
         for k, name in enumerate(net.names):
-            t_out, i_out, cuts = split1 if owned[k] else split2
-            spikes_of[name] = (t_out[cuts[k]:cuts[k + 1]], i_out[cuts[k]:cuts[k + 1]])
+            if owned[k]:
+                spikes_of[name] = (t_out[cuts[k]:cuts[k + 1]], i_out[cuts[k]:cuts[k + 1]])
+            else:
+                spikes_of[name] = (_joined([t[c[k]:c[k + 1]] for t, _, c in pieces]),
+                                   _joined([i[c[k]:c[k + 1]] for _, i, c in pieces]))
         spikes_of[self._sources[0].name] = (src_t, src_i - net.offsets[self._sources[0].name])  # the only source
         rec = Recording(self.dt, self.t, n_steps, spikes_of)
         self.t = n_steps
