@@ -170,10 +170,44 @@ class Network:
                 self.r_table_off[q] = n_tab
                 n_tab += tab.size
         self.sums = np.concatenate([t.ravel() for t in tables if t is not None] + [np.zeros(0, self.dtype)])
+        self._pad_rows()
+
+    def _pad_rows(self):
+        """Rows of 2 to 4 synapses (a convolution over the input, stride 2: each pixel reaches 1, 2 or 4 cells)
+        padded to 4, with weight 0 onto a spare slot (index n), for routes that feed their receptor alone. Their
+        delivery is 4 additions per spike, unrolled: a loop over a row's length costs a mispredicted branch
+        per spike, more than the additions (100 Hz/px: 45.5 -> 41.0 ms a run). The real synapses keep their
+        order, so each neuron's input is summed as the reference sums it."""
+        R = len(self.r_delay)
+        self.r_pad_off = np.full(R, -1, np.int64)  # where a padded route's rows start, else -1
+        posts, weights = [], []
+        n_pad = 0
+        for q in range(R):
+            if self.r_shared[q] or self.r_block[q, 1] > 0 or self.r_table_off[q] >= 0:
+                continue
+            n_pre = int(self.pop_off[self.r_pre_pop[q] + 1] - self.pop_off[self.r_pre_pop[q]])
+            ip = self.indptr[self.r_indptr_off[q]:self.r_indptr_off[q] + n_pre + 1]
+            lens = np.diff(ip)
+            widest = int(lens.max(initial=0))
+            if not 2 <= widest <= PAD_WIDTH or PAD_WIDTH * n_pre > 2 * int(ip[-1] - ip[0]) + 64:
+                continue
+            rows = np.repeat(np.arange(n_pre), lens)
+            place = rows * PAD_WIDTH + np.arange(len(rows)) - np.repeat(ip[:-1] - ip[0], lens)
+            syn = slice(self.r_syn_off[q] + ip[0], self.r_syn_off[q] + ip[-1])
+            post = np.full(n_pre * PAD_WIDTH, self.n, np.int64)
+            w = np.zeros(n_pre * PAD_WIDTH, self.dtype)
+            post[place] = self.r_post_off[q] + self.syn_post[syn]
+            w[place] = self.syn_w[syn]
+            self.r_pad_off[q] = n_pad
+            posts.append(post)
+            weights.append(w)
+            n_pad += len(post)
+        self.pad_post = np.concatenate(posts + [np.zeros(0, np.int64)])
+        self.pad_w = np.concatenate(weights + [np.zeros(0, self.dtype)])
 
 
     ROUTE_ARRAYS = ("r_pre_pop", "r_post_pop", "r_post_off", "r_rec", "r_delay", "r_indptr_off", "r_syn_off",
-                    "r_shared", "r_block", "r_table_off")
+                    "r_shared", "r_block", "r_table_off", "r_pad_off")
 
     def part(self, owned: np.ndarray) -> Network:
         """This network as one of two threads steps it (``Stream.parts``): the populations ``owned`` (a mask
@@ -211,6 +245,9 @@ def pipeline_cut(net: Network) -> np.ndarray | None:
             best, cut = max(n1, total - n1), owned.copy()
     return cut
 
+
+#: the synapses per padded row (Network._pad_rows)
+PAD_WIDTH = 4
 
 #: entries one route's table of running sums may hold (a DS population into the angle readout: 463 x 36)
 SUMS_TABLE_MAX = 1 << 20
@@ -274,13 +311,15 @@ class Stream:
         self.store = np.empty((N, 8), f)
         self.stamp = np.full(N + 1, -1, np.int64)
         self.stamp[N] = 0
-        self.slot = np.zeros((9, N), f)  # per slot: v, I0, I1, I2, m, trig_old, input 0, 1, 2 (a free slot's are 0)
+        # per slot: v, I0, I1, I2, m, trig_old, input 0, 1, 2 (a free slot's are 0); slot n: the padding's
+        self.slot = np.zeros((9, N + 1), f)
         self.slot_refract = np.empty(N, np.int64)
         # per slot, 1: fired this step, 2: at a fixed point; bytes, read 8 at a time (padded to whole words)
         self.slot_flags = np.zeros(-(-N // 8) * 8, np.uint8)
         self.flagged = np.empty(N, np.int64)
         self.slot_neuron = np.empty(N, np.int64)
-        self.slot_of = np.full(N, -1, np.int64)
+        self.slot_of = np.full(N + 1, -1, np.int64)
+        self.slot_of[N] = N  # the padded rows' spare slot (Network._pad_rows), never a neuron's
         self.n_act = np.zeros(len(net.names), np.int64)
         self.tmp = np.zeros(N, f)  # zero between routes
         self.touched = np.zeros(N, np.bool_)
@@ -414,7 +453,7 @@ class Stream:
 
     def _args(self):
         n = self.net
-        return (n.pop_off, n.pop_of, n.kind, n.const, n.T_refract, n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay,
+        return (n.pop_off, n.pop_of, n.kind, n.const, n.T_refract, n.r_pad_off, n.pad_post, n.pad_w, n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay,
                 n.r_indptr_off, n.r_syn_off, n.r_shared, n.r_block, n.r_table_off, n.sums, n.indptr, n.syn_post,
                 n.syn_w, self.tmp, self.touched, self.touch, self.ring, self.bounds, self.spk, self.spk_cut,
                 self.marks, self.work, self.slot_flags, self.flagged, *self._state())
@@ -627,7 +666,7 @@ def _insertion_sort(a, n):
 
 
 def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, pop_off, pop_of, kind, const, T_refract,
-             r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
+             r_pad_off, pad_post, pad_w, r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
              r_block, r_table_off, sums, indptr, syn_post, syn_w,
              tmp, touched, touch, ring, bounds, spk, spk_cut, marks, work, flags, flagged,
              store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
@@ -697,6 +736,36 @@ def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, pop_
                                           slot_neuron, slot_of, n_act)
                         inp[np.uint64(x)] += tmp[j]
                         tmp[j] = 0.0
+                continue
+            if r_pad_off[q] >= 0:  # rows padded to 4 (PAD_WIDTH): unrolled, without a branch on their length
+                for u in range(a, b):
+                    i = ring[rs, u] - pre0
+                    o = r_pad_off[q] + 4 * i
+                    work[1] += indptr[io + i + 1] - indptr[io + i]
+                    j0 = pad_post[o]
+                    j1 = pad_post[o + 1]
+                    j2 = pad_post[o + 2]
+                    j3 = pad_post[o + 3]
+                    x0 = slot_of[j0]
+                    if x0 < 0:
+                        x0 = _activate(j0, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron,
+                                       slot_of, n_act)
+                    x1 = slot_of[j1]
+                    if x1 < 0:
+                        x1 = _activate(j1, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron,
+                                       slot_of, n_act)
+                    x2 = slot_of[j2]
+                    if x2 < 0:
+                        x2 = _activate(j2, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron,
+                                       slot_of, n_act)
+                    x3 = slot_of[j3]
+                    if x3 < 0:
+                        x3 = _activate(j3, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron,
+                                       slot_of, n_act)
+                    inp[np.uint64(x0)] += pad_w[o]  # in the row's order: a repeated post adds up as in CSR
+                    inp[np.uint64(x1)] += pad_w[o + 1]
+                    inp[np.uint64(x2)] += pad_w[o + 2]
+                    inp[np.uint64(x3)] += pad_w[o + 3]
                 continue
             n_touch = 0
             for u in range(a, b):
