@@ -423,11 +423,11 @@ def test_two_parts_where_they_split_the_stages_better(times, two):
     assert torch_program._two_parts_pay(*times) is two
 
 
-def test_rows_of_two_to_four_synapses_are_padded_to_four_in_their_order():
+def test_rows_of_up_to_four_synapses_are_padded_in_their_order():
     """The padded rows (Network._pad_rows), by hand: a FromList into 'a' whose rows hold 2, 4, 0 and 3 synapses
     (one post twice) is padded to 4 per row onto the spare slot n with weight 0, each row's synapses in their
-    CSR order; a route whose rows hold one synapse, one into a receptor that another route feeds, and one
-    with a row of 5 are not padded. The padded route's spikes equal the reference's."""
+    CSR order; a one-to-one route to 1 per row; routes into a receptor that two routes feed, and a route
+    with a row of 5, are not padded. The spikes equal the reference's."""
     from snn_graph import FromList
     from backends.torch.engine import Network
 
@@ -443,10 +443,10 @@ def test_rows_of_two_to_four_synapses_are_padded_to_four_in_their_order():
              Projection("a", "b", FromList(tuple((0, j) for j in range(5))), "inhibitory", 1.0, 1.0)]  # 5 a row
     net = Network(Graph(pops, projs), np.float64)
     n, a0 = net.n, net.offsets["a"]
-    assert net.r_pad_off.tolist() == [0, -1, -1, -1, -1]
+    assert net.r_pad_off.tolist() == [0, 16, -1, -1, -1] and net.r_pad_w.tolist() == [4, 1, 0, 0, 0]
     assert net.pad_post.tolist() == [a0 + 1, a0 + 3, n, n, a0, a0 + 1, a0 + 2, a0 + 3, n, n, n, n,
-                                     a0 + 2, a0 + 2, a0, n]
-    assert net.pad_w.tolist() == [1.0, 0.5, 0, 0, 2.0, 4.0, 6.0, 8.0, 0, 0, 0, 0, 3.0, 1.5, 0.25, 0]
+                                     a0 + 2, a0 + 2, a0, n] + [a0, a0 + 1, a0 + 2, a0 + 3]
+    assert net.pad_w.tolist() == [1.0, 0.5, 0, 0, 2.0, 4.0, 6.0, 8.0, 0, 0, 0, 0, 3.0, 1.5, 0.25, 0] + [0.5] * 4
     rng = np.random.default_rng(11)
     steps = np.sort(rng.integers(0, 200, 400))
     ev = events_at([(int(s), int(x)) for s, x in zip(steps, rng.integers(0, 4, 400))], width=4)

@@ -174,12 +174,15 @@ class Network:
 
     def _pad_rows(self):
         """Rows of 2 to 4 synapses (a convolution over the input, stride 2: each pixel reaches 1, 2 or 4 cells)
-        padded to 4, with weight 0 onto a spare slot (index n), for routes that feed their receptor alone. Their
-        delivery is 4 additions per spike, unrolled: a loop over a row's length costs a mispredicted branch
-        per spike, more than the additions (100 Hz/px: 45.5 -> 41.0 ms a run). The real synapses keep their
-        order, so each neuron's input is summed as the reference sums it."""
+        padded to 4, and rows of at most 1 (a pooling, the segment map into the DS populations) padded to 1,
+        with weight 0 onto a spare slot (index n), for routes that feed their receptor alone. Their delivery
+        is 4 (or 1) additions per spike, unrolled, with no row bounds read: a loop over a row's length costs
+        a mispredicted branch per spike, more than the additions (100 Hz/px, the engine alone: 45.5 -> 41.0
+        ms a run with rows of 4, 43.9 -> 38.9 ms with rows of 1 too). The real synapses keep their order, so
+        each neuron's input is summed as the reference sums it."""
         R = len(self.r_delay)
         self.r_pad_off = np.full(R, -1, np.int64)  # where a padded route's rows start, else -1
+        self.r_pad_w = np.zeros(R, np.int64)  # its rows' width: 1 or PAD_WIDTH
         posts, weights = [], []
         n_pad = 0
         for q in range(R):
@@ -189,13 +192,15 @@ class Network:
             ip = self.indptr[self.r_indptr_off[q]:self.r_indptr_off[q] + n_pre + 1]
             lens = np.diff(ip)
             widest = int(lens.max(initial=0))
-            if not 2 <= widest <= PAD_WIDTH or PAD_WIDTH * n_pre > 2 * int(ip[-1] - ip[0]) + 64:
+            width = 1 if widest == 1 else PAD_WIDTH
+            if not 1 <= widest <= PAD_WIDTH or width * n_pre > 2 * int(ip[-1] - ip[0]) + 64:  # too few to pad
                 continue
+            self.r_pad_w[q] = width
             rows = np.repeat(np.arange(n_pre), lens)
-            place = rows * PAD_WIDTH + np.arange(len(rows)) - np.repeat(ip[:-1] - ip[0], lens)
+            place = rows * width + np.arange(len(rows)) - np.repeat(ip[:-1] - ip[0], lens)
             syn = slice(self.r_syn_off[q] + ip[0], self.r_syn_off[q] + ip[-1])
-            post = np.full(n_pre * PAD_WIDTH, self.n, np.int64)
-            w = np.zeros(n_pre * PAD_WIDTH, self.dtype)
+            post = np.full(n_pre * width, self.n, np.int64)
+            w = np.zeros(n_pre * width, self.dtype)
             post[place] = self.r_post_off[q] + self.syn_post[syn]
             w[place] = self.syn_w[syn]
             self.r_pad_off[q] = n_pad
@@ -207,7 +212,7 @@ class Network:
 
 
     ROUTE_ARRAYS = ("r_pre_pop", "r_post_pop", "r_post_off", "r_rec", "r_delay", "r_indptr_off", "r_syn_off",
-                    "r_shared", "r_block", "r_table_off", "r_pad_off")
+                    "r_shared", "r_block", "r_table_off", "r_pad_off", "r_pad_w")
 
     def part(self, owned: np.ndarray) -> Network:
         """This network as one of two threads steps it (``Stream.parts``): the populations ``owned`` (a mask
@@ -453,7 +458,8 @@ class Stream:
 
     def _args(self):
         n = self.net
-        return (n.pop_off, n.pop_of, n.kind, n.const, n.T_refract, n.r_pad_off, n.pad_post, n.pad_w, n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay,
+        return (n.pop_off, n.pop_of, n.kind, n.const, n.T_refract, n.r_pad_off, n.r_pad_w, n.pad_post, n.pad_w,
+                n.r_pre_pop, n.r_post_off, n.r_rec, n.r_delay,
                 n.r_indptr_off, n.r_syn_off, n.r_shared, n.r_block, n.r_table_off, n.sums, n.indptr, n.syn_post,
                 n.syn_w, self.tmp, self.touched, self.touch, self.ring, self.bounds, self.spk, self.spk_cut,
                 self.marks, self.work, self.slot_flags, self.flagged, *self._state())
@@ -666,7 +672,7 @@ def _insertion_sort(a, n):
 
 
 def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, pop_off, pop_of, kind, const, T_refract,
-             r_pad_off, pad_post, pad_w, r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
+             r_pad_off, r_pad_w, pad_post, pad_w, r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
              r_block, r_table_off, sums, indptr, syn_post, syn_w,
              tmp, touched, touch, ring, bounds, spk, spk_cut, marks, work, flags, flagged,
              store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
@@ -736,6 +742,18 @@ def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, pop_
                                           slot_neuron, slot_of, n_act)
                         inp[np.uint64(x)] += tmp[j]
                         tmp[j] = 0.0
+                continue
+            if r_pad_off[q] >= 0 and r_pad_w[q] == 1:  # rows padded to 1 (Network._pad_rows)
+                for u in range(a, b):
+                    i = ring[rs, u] - pre0
+                    o = r_pad_off[q] + i
+                    work[1] += indptr[io + i + 1] - indptr[io + i]
+                    j0 = pad_post[o]
+                    x0 = slot_of[j0]
+                    if x0 < 0:
+                        x0 = _activate(j0, pop_of, pop_off, store, stamp, init, slot, slot_refract, slot_neuron,
+                                       slot_of, n_act)
+                    inp[np.uint64(x0)] += pad_w[o]
                 continue
             if r_pad_off[q] >= 0:  # rows padded to 4 (PAD_WIDTH): unrolled, without a branch on their length
                 for u in range(a, b):
