@@ -290,7 +290,8 @@ class TorchProgram(Program):
             steps, idx = source_spikes(events[cuts[k]:cuts[k + 1]], src, self.dt)
             return steps, idx + off
 
-        stream, ts, ix, start = self.streams[0], [], [], 0
+        net, stream, start = self.net, self.streams[0], 0
+        src_t, src_i, splits = [], [], []  # the source's spikes as converted; the others' split piece by piece
         bar = self._engine_bar(n_steps)
         if self._cut is not None and len(bounds) > 3:
             # piece 0 in the two parts, stage by stage on this thread, timed: the run goes on in two parts
@@ -310,25 +311,43 @@ class TorchProgram(Program):
             if _two_parts_pay(c1 - c0, c2 - c1, c3 - c2):
                 return self._run_in_parts(spikes, bounds, n_steps, first, second, (steps, gidx), o1, o2, bar)
             stream.join((first, second), self._cut)
-            own = engine.select_populations(*o1, self.net.pop_of, self._cut & (self.net.kind > 0),
-                                            engine.buffer(len(o1[1])), engine.buffer(len(o1[1])))
-            ts, ix, start = [own[0], o2[0], steps], [own[1], o2[1], gidx], 1  # (o1 has sources the second reads)
+            src_t, src_i, splits, start = [steps], [gidx], [self._split(*o1), self._split(*o2)], 1
         pool = _pool()
-        nxt = pool.submit(spikes, start)
-        for k in range(start, len(bounds) - 1):
-            steps, gidx = nxt.result()
-            if k + 2 < len(bounds):
-                nxt = pool.submit(spikes, k + 1)
-            ot, oi = stream.advance(int(bounds[k]), int(bounds[k + 1] - bounds[k]), steps, gidx)
-            ts.append(ot)
-            ix.append(oi)
+        stream.returning(net.kind > 0)  # the source's spikes are those converted
+        try:
+            nxt = pool.submit(spikes, start)
+            for k in range(start, len(bounds) - 1):
+                steps, gidx = nxt.result()
+                src_t.append(steps)
+                src_i.append(gidx)
+                if k + 2 < len(bounds):
+                    nxt = pool.submit(spikes, k + 1)
+                ot, oi = stream.advance(int(bounds[k]), int(bounds[k + 1] - bounds[k]), steps, gidx)
+                splits.append(pool.submit(self._split, ot, oi))  # on the converting core, the less busy one
+                if bar is not None:
+                    bar.update(int(bounds[k + 1] - bounds[k]))
+        finally:
+            stream.returning(np.ones(len(net.names), np.bool_))
             if bar is not None:
-                bar.update(int(bounds[k + 1] - bounds[k]))
-        if bar is not None:
-            bar.close()
-        rec = self._engine_recording(_joined(ts), _joined(ix), n_steps)
+                bar.close()
+        splits = [x if isinstance(x, tuple) else x.result() for x in splits]
+        owned = self._cut if self._cut is not None and start else np.zeros(len(net.names), np.bool_)
+        spikes_of = self._gathered([x for x in splits[:2]] if start else [], splits[2:] if start else splits, owned)
+        spikes_of[src.name] = (_joined(src_t), _joined(src_i) - off)  # the only source
+        rec = Recording(self.dt, self.t, n_steps, spikes_of)
         self.t = n_steps
         return rec
+
+    def _gathered(self, head, pieces, owned):
+        """Each population's spikes end to end (step, local index), from the pieces' splits by population
+        (split_by_population): the split of piece 0 in ``head`` (the first part's, the second's) if given,
+        a population ``owned`` by the first part taking the first's, then ``pieces``'."""
+        out = {}
+        for k, name in enumerate(self.net.names):
+            parts = ([head[0] if owned[k] else head[1]] if head else []) + pieces
+            out[name] = (_joined([t[c[k]:c[k + 1]] for t, _, c in parts]),
+                         _joined([i[c[k]:c[k + 1]] for _, i, c in parts]))
+        return out
 
     def _handed(self, times, gidx):
         """Of the first part's spikes, those the second part reads."""
