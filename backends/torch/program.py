@@ -271,10 +271,13 @@ class TorchProgram(Program):
 
     def _run_pipelined(self, events, duration_ms: float):
         """The run, from the fresh state, in pieces of PIPELINE_PIECE steps: piece k + 1's events become spikes
-        (source_spikes, on the pool's thread) while the engine steps piece k; both release the GIL. For events in time
-        order on whole-µs steps only (None otherwise: the caller runs the plain way, which also says what
-        is wrong with an input). The spikes are the plain run's: each piece's events are exactly its
-        steps' (cut where the steps' times begin), and the engine's state carries over between calls."""
+        (source_spikes, on the pool's thread) while the engine steps piece k; both release the GIL, and the pool's
+        thread also splits each stepped piece's spikes by population. Where the network can be cut in two
+        (``engine.pipeline_cut``), piece 0 is stepped in the two parts and timed, and where two parts split the
+        work better (``_two_parts_pay``) the run goes on in them (``_run_in_parts``). For events in time order
+        on whole-µs steps only (None otherwise: the caller runs the plain way, which also says what is wrong
+        with an input). The spikes are the plain run's: each piece's events are exactly its steps' (cut where
+        the steps' times begin), and the engine's state carries over between calls."""
         dt_us = self.dt * 1000.0
         n_steps = int(round(duration_ms / self.dt))
         if dt_us != int(dt_us) or abs(duration_ms / self.dt - n_steps) > 1e-9:
@@ -331,22 +334,24 @@ class TorchProgram(Program):
             if bar is not None:
                 bar.close()
         splits = [x if isinstance(x, tuple) else x.result() for x in splits]
-        owned = self._cut if self._cut is not None and start else np.zeros(len(net.names), np.bool_)
-        spikes_of = self._gathered([x for x in splits[:2]] if start else [], splits[2:] if start else splits, owned)
+        if start:  # piece 0 ran in two parts: each population's spikes of it are its part's
+            spikes_of = self._gathered(splits[2:], splits[:2], self._cut)
+        else:
+            spikes_of = self._gathered(splits)
         spikes_of[src.name] = (_joined(src_t), _joined(src_i) - off)  # the only source
         rec = Recording(self.dt, self.t, n_steps, spikes_of)
         self.t = n_steps
         return rec
 
-    def _gathered(self, head, pieces, owned):
-        """Each population's spikes end to end (step, local index), from the pieces' splits by population
-        (split_by_population): the split of piece 0 in ``head`` (the first part's, the second's) if given,
-        a population ``owned`` by the first part taking the first's, then ``pieces``'."""
+    def _gathered(self, pieces, head=None, owned=None):
+        """Each population's spikes end to end (step, local index) from the pieces' splits by population
+        (``_split``); ``head``: piece 0's split in the two parts (the first's, the second's), each population's
+        taken from the part that ``owned`` it (a mask: the first)."""
         out = {}
         for k, name in enumerate(self.net.names):
-            parts = ([head[0] if owned[k] else head[1]] if head else []) + pieces
-            out[name] = (_joined([t[c[k]:c[k + 1]] for t, _, c in parts]),
-                         _joined([i[c[k]:c[k + 1]] for _, i, c in parts]))
+            first = [head[0] if owned[k] else head[1]] if head else []
+            out[name] = (_joined([t[c[k]:c[k + 1]] for t, _, c in first + pieces]),
+                         _joined([i[c[k]:c[k + 1]] for _, i, c in first + pieces]))
         return out
 
     def _handed(self, times, gidx):
@@ -402,13 +407,10 @@ class TorchProgram(Program):
                 bar.close()
         (t_out, i_out, cuts), (src_t, src_i) = future.result()
         stream.join((first, second), owned)
-        spikes_of = {}
+        spikes_of = self._gathered(pieces)  # the second part's populations (the first's are empty there)
         for k, name in enumerate(net.names):
             if owned[k]:
                 spikes_of[name] = (t_out[cuts[k]:cuts[k + 1]], i_out[cuts[k]:cuts[k + 1]])
-            else:
-                spikes_of[name] = (_joined([t[c[k]:c[k + 1]] for t, _, c in pieces]),
-                                   _joined([i[c[k]:c[k + 1]] for _, i, c in pieces]))
         spikes_of[self._sources[0].name] = (src_t, src_i - net.offsets[self._sources[0].name])  # the only source
         rec = Recording(self.dt, self.t, n_steps, spikes_of)
         self.t = n_steps
