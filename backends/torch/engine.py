@@ -756,6 +756,7 @@ def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, pop_
                     inp[np.uint64(x0)] += pad_w[o]
                 continue
             if r_pad_off[q] >= 0:  # rows padded to 4 (PAD_WIDTH): unrolled, without a branch on their length
+                # (written out four times: the same lookup as an inlined helper made the whole call 4x slower)
                 for u in range(a, b):
                     i = ring[rs, u] - pre0
                     o = r_pad_off[q] + 4 * i
