@@ -4,7 +4,7 @@
 
 serves the events with ``events.live.serve_file`` (dv-processing's
 ``NetworkWriter``, the real protocol peer of ``NetworkReader``) at wall-clock
-pace; with ``--stall-after-s`` it serves only the first S seconds, then holds
+pace, its writer's threads at normal priority; with ``--stall-after-s`` it serves only the first S seconds, then holds
 the connection open without sending for T seconds, then closes. With
 ``--garbage`` it is a plain TCP server that answers a client with junk bytes
 instead of a DV stream. It leaves with ``os._exit``: the writer's destructor
@@ -42,7 +42,10 @@ def main():
     ev = np.load(args.events)
     if args.stall_after_s is not None:
         ev = ev[ev["t"] - ev["t"][0] < args.stall_after_s * 1e6]
-    serve_file(args.events, args.port, events=ev, sensor_size=(128, 128), log=lambda *a: None)
+    # the writer's threads at their normal priority: under SCHED_IDLE (serve_file's default, which keeps a stand-in
+    # camera off the live loop's core) they get almost nothing while every core is busy, and a suite's other
+    # worker can keep both busy: the game test's stream then sent nothing for 5 s and ended "stalled"
+    serve_file(args.events, args.port, events=ev, sensor_size=(128, 128), log=lambda *a: None, idle_writer=False)
     time.sleep(args.stall_s)
     os._exit(0)
 
