@@ -50,7 +50,8 @@ def packages(inputs, ms=14):
     out = []
     for ev, d in inputs:
         cuts = np.searchsorted(ev["t"], np.arange(0, int(d) + ms, ms) * 1000)
-        out.append([(ev[cuts[k]:cuts[k + 1]], float(min(ms, int(d) - t0))) for k, t0 in enumerate(range(0, int(d), ms))])
+        starts = range(0, int(d), ms)
+        out.append([(ev[cuts[k]:cuts[k + 1]], float(min(ms, int(d) - t0))) for k, t0 in enumerate(starts)])
     return out
 
 def stepped(prog, runs):
@@ -109,7 +110,8 @@ def main():
                 print(f"round {r + 1}: {c:>10} {key}: best {min(got['walls']) * 1e3:.1f} ms", flush=True)
     lines = [f"`benchmarks/engine_commits.py {args.base}` ({args.rounds} rounds x {args.repeat} runs per checkout "
              "and case, alternated; x real time = simulated s / wall s)", "",
-             "| input | events/s | base: best x RT | base: median | this: best x RT | this: median | best: this / base |",
+             "| input | events/s | base: best x RT | base: median | this: best x RT | this: median "
+             "| best: this / base |",
              "|---|---:|---:|---:|---:|---:|---:|"]
     for c in cases:
         sim, ev = info[c]["sim_s"], info[c]["events"]

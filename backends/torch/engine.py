@@ -210,7 +210,7 @@ class Network:
         self.pad_post = np.concatenate(posts + [np.zeros(0, np.int64)])
         self.pad_w = np.concatenate(weights + [np.zeros(0, self.dtype)])
 
-
+    #: the per-route arrays, which a part (``part``) keeps for its own routes only
     ROUTE_ARRAYS = ("r_pre_pop", "r_post_pop", "r_post_off", "r_rec", "r_delay", "r_indptr_off", "r_syn_off",
                     "r_shared", "r_block", "r_table_off", "r_pad_off", "r_pad_w")
 
@@ -672,8 +672,8 @@ def _insertion_sort(a, n):
 
 
 def _advance(t0, n_steps, src_steps, src_idx, out_t, out_i, n_out, out_pop, pop_off, pop_of, kind, const, T_refract,
-             r_pad_off, r_pad_w, pad_post, pad_w, r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off, r_shared,
-             r_block, r_table_off, sums, indptr, syn_post, syn_w,
+             r_pad_off, r_pad_w, pad_post, pad_w, r_pre_pop, r_post_off, r_rec, r_delay, r_indptr_off, r_syn_off,
+             r_shared, r_block, r_table_off, sums, indptr, syn_post, syn_w,
              tmp, touched, touch, ring, bounds, spk, spk_cut, marks, work, flags, flagged,
              store, stamp, init, slot, slot_refract, slot_neuron, slot_of, n_act):
     L = ring.shape[0]
