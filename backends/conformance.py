@@ -137,7 +137,9 @@ def _bursts_and_refractory() -> tuple[Graph, np.ndarray, float]:
 
 
 def _flush_and_long_delays() -> tuple[Graph, np.ndarray, float]:
-    """Tiny weights that decay to the 2**-15 flush, slow synapses, delays up to 16 steps, dt 0.5 ms."""
+    """Tiny weights, slow synapses, delays of 0.5 to 16 ms (1 to 32 steps), dt 0.5 ms; input for the first
+    100 ms only, so that in the silence after it every neuron's currents decay to the 2**-15 flush (at 125 to
+    420 ms) while the membrane, 0.01 mV under threshold at rest, still fires on them."""
     rng = np.random.default_rng(11)
     rows = tuple((int(i), int(j), float(w), float(d)) for i, j, w, d in
                  zip(rng.integers(0, 10, 80), rng.integers(0, 5, 80), rng.random(80) * 1e-3,
@@ -147,7 +149,7 @@ def _flush_and_long_delays() -> tuple[Graph, np.ndarray, float]:
                                                  v_thresh=-59.99, tau_syn_E=40.0, tau_syn_I=7.0))}
     projs = [Projection("input", "slow", FromList(rows), "excitatory", 1.0, 0.5),
              Projection("input", "slow", AllToAll(), "inhibitory", 2e-4, 8.0)]
-    return Graph(pops, projs, 0.5, "flush_delays"), noise(200.0, 400.0, 10, 1, 5), 400.0
+    return Graph(pops, projs, 0.5, "flush_delays"), noise(200.0, 100.0, 10, 1, 5), 500.0
 
 
 def delta_channels_sparse() -> tuple[Graph, np.ndarray, float]:
@@ -295,7 +297,7 @@ CASES = (
          lambda: (every_connector(), noise(150.0, 400.0, 8, 8, 2), 400.0)),
     Case("tde_latch", "TDE latch: 19 fac/trig intervals, no recapture, flush then re-arm, inhibition", _tde_latch),
     Case("bursts_refractory", "threshold drive, spikes every step, fractional and long refractory", _bursts_and_refractory),
-    Case("flush_delays", "decay to the 2^-15 flush, delays up to 16 steps, dt 0.5 ms", _flush_and_long_delays),
+    Case("flush_delays", "every current decays to the 2^-15 flush, delays up to 32 steps, dt 0.5 ms", _flush_and_long_delays),
     Case("delta_channels_sparse", "DeltaLIF jumps, polarity channels, Sparse weights", delta_channels_sparse),
     Case("izhikevich_regimes", "Izhikevich RS/IB/CH/FS/LTS, bursts, both receptors, a LIF between",
          izhikevich_regimes),
