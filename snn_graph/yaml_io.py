@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from . import limits
 from .atomic import atomic_path, write_text
 from .connectors import Sparse, make_connector
 from .errors import GraphError, Location, suggest
@@ -122,6 +121,11 @@ def loads(text: str, file: str | None = None) -> Graph:
             doc = loader.get_single_data()
         finally:
             loader.dispose()
+    except yaml.reader.ReaderError as e:  # a character YAML does not take: placed by its line, not PyYAML's offset
+        line = text.count("\n", 0, e.position) + 1 if isinstance(e.position, int) else None
+        char = f"#x{e.character:04x}" if isinstance(e.character, int) else repr(e.character)  # its code point
+        raise GraphError(f"YAML syntax error: unacceptable character {char} ({e.reason})", Location(file, line),
+                         "remove it: a network file is plain text, without control characters") from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         line = mark.line + 1 if mark else None
@@ -224,13 +228,6 @@ def _population(name, spec, file, where) -> Population:
     if not isinstance(shape, list) or not all(isinstance(s, int) and not isinstance(s, bool) for s in shape):
         raise GraphError(f"population {name!r}: shape must be a list of integers, got {shape!r}",
                          at_shape, "write shape: [64, 64]")
-    if not 1 <= len(shape) <= 3 or any(s < 1 for s in shape):
-        raise GraphError(f"population {name!r}: shape must be 1 to 3 positive integers, got {list(shape)}",
-                         at_shape, "write shape: [64, 64], shape: [8] or shape: [channels, height, width]")
-    n = int(np.prod(shape, dtype=object))
-    if limits.over("neurons", n):
-        raise GraphError(f"population {name!r}: shape {list(shape)} is {n:,} neurons, more than the limit of "
-                         f"{limits.limit('neurons'):,}", at_shape, limits.how_to_raise("neurons"))
     params = spec.get("params") or {}
     if not isinstance(params, dict):
         raise GraphError(f"population {name!r}: params must be a mapping", Location(file, _line(spec, "params")),
@@ -242,7 +239,7 @@ def _population(name, spec, file, where) -> Population:
         for key in params:
             if repr(key) in e.what or f"parameter {key} " in e.what:  # "unknown ... 'key'", "parameter key must"
                 key_line = _line(params, key)
-        line = key_line or _line(spec, "model" if "model" in e.what and "parameter" not in e.what else "params")
+        line = key_line or _line(spec, "model" if e.what.startswith("unknown model") else "params")
         raise GraphError(f"population {name!r}: {e.what}", Location(file, line), e.fix) from None
     initial = spec.get("initial") or {}
     at_initial = Location(file, _line(spec, "initial"))
@@ -253,8 +250,8 @@ def _population(name, spec, file, where) -> Population:
                          at_initial, "write initial: {v: [-65.0, -64.2, ...]}")
     try:
         return Population(name, tuple(shape), model, where, initial)
-    except GraphError as e:
-        raise GraphError(e.what, at_initial, e.fix) from None
+    except GraphError as e:  # the population's own checks: of its initial state, else of its shape
+        raise GraphError(e.what, at_initial if "initial" in e.what else at_shape, e.fix) from None
 
 
 def _projection(spec, file, where) -> Projection:

@@ -330,7 +330,9 @@ def test_a_population_of_the_wrong_kind_is_refused_at_its_line_in_its_file(new, 
     with pytest.raises(GraphError) as e:
         loads(text, "net.yaml")
     assert (e.value.where.file, e.value.where.line) == ("net.yaml", line_of(text, line_needle))
-    assert e.value.what.startswith(what) and fix in e.value.fix, (e.value.what, e.value.fix)
+    assert e.value.what.startswith(what), e.value.what
+    # the fix word for word, but where it goes on with the suggestion or the limit's own words
+    assert e.value.fix == fix if fix not in ("known: ", "raise the limit") else fix in e.value.fix, e.value.fix
 
 
 def test_the_file_s_own_errors_point_at_its_first_line_or_the_key():
@@ -457,3 +459,74 @@ def test_dt_of_zero_is_refused_and_a_network_without_a_name_takes_its_file_s():
     assert e.value.what == "dt must be a positive number of ms, got 0"
     assert loads(GOOD.replace("name: small\n", ""), "nets/pinball_v2.yaml").name == "pinball_v2"
     assert loads(GOOD.replace("name: small\n", "")).name == "network"
+
+
+def test_a_character_yaml_does_not_take_is_refused_at_its_line():
+    """PyYAML's reader refuses control characters with an offset into the text and no line; the error names the
+    file's line, the character's code point, and how to repair it."""
+    text = GOOD.replace("name: small", "name: sm\x07all")
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    assert (e.value.where, e.value.what, e.value.fix) == (
+        Location("net.yaml", line_of(text, "name: sm")),
+        "YAML syntax error: unacceptable character #x0007 (special characters are not allowed)",
+        "remove it: a network file is plain text, without control characters")
+
+
+def test_any_other_yaml_error_names_the_file_and_the_fix(monkeypatch):
+    import yaml
+
+    from snn_graph import yaml_io
+
+    def failing(self):
+        raise yaml.YAMLError("the stream broke")
+
+    monkeypatch.setattr(yaml_io._Loader, "get_single_data", failing)
+    with pytest.raises(GraphError) as e:
+        loads(GOOD, "net.yaml")
+    assert (e.value.where, e.value.what, e.value.fix) == (Location("net.yaml", None),
+                                                          "YAML syntax error: the stream broke",
+                                                          "check the file is valid YAML")
+
+
+@pytest.mark.parametrize("old, new, what, fix", [
+    ("name: small", "name: small\nmetadata: [1, 2]", "metadata must be a mapping", "write metadata: {key: value}"),
+    ("    delay: 2.0", "    delay: 2.0\n    recurrent: maybe", "projection 'layer->tde': recurrent must be true or false",
+     "write recurrent: true"),
+    ("    post: tde", "    post: [tde]", "projection post must be a name, got ['tde']", "write post: <population name>"),
+    ("  - pre: layer", "  - name: to_tde\n    pre: layer", None, None),
+    ("    delay: 2.0", "    delay: soon", "projection 'layer->tde': delay must be a finite number, got 'soon'",
+     "write delay: 1.0"),
+    # the shape's own line, below the population's first key
+    ("    shape: [4, 4]\n    model: LIF", "    model: LIF\n    shape: [1, 2, 2, 4]", "population 'layer': shape must be "
+     "1 to 3 positive integers, got [1, 2, 2, 4]", "write shape: [64, 64], shape: [8] or shape: [channels, height, "
+     "width]"),
+    ("    shape: [8, 8]\n    model: SpikeSource", "    model: SpikeSource\n    params: {polarity: channels}\n"
+     "    shape: [8, 8]", "population 'input': a polarity-channels source has shape [2, height, width], got [8, 8]",
+     "write shape: [2, H, W], or use polarity: both for a single-channel grid"),
+])
+def test_each_key_s_refusal_is_at_its_line_word_for_word(old, new, what, fix):
+    text = GOOD.replace(old, new)
+    if what is None:  # a named projection's errors name it by its name, not its populations
+        text = text.replace("delay: 2.0", "delay: soon")
+        what, fix, new = "projection 'to_tde': delay must be a finite number, got 'soon'", "write delay: 1.0", \
+            "delay: soon"
+    with pytest.raises(GraphError) as e:
+        loads(text, "net.yaml")
+    line = line_of(text, new.split("\n")[-1].strip())
+    assert (e.value.where, e.value.what, e.value.fix) == (Location("net.yaml", line), what, fix)
+
+
+def test_a_shape_of_one_number_is_a_one_dimensional_population():
+    """``shape: 12`` is the short form of ``shape: [12]`` (the format in yaml_io's docstring)."""
+    g = loads(GOOD.replace("projections:", "  bias:\n    shape: 12\n    model: LIF\n    params: {i_offset: 1.0}\n"
+                                           "projections:"))
+    assert g.populations["bias"].shape == (12,) and g.populations["bias"].size == 12
+
+
+def test_an_undeclared_cycle_is_refused_at_the_projection_that_closes_it():
+    text = GOOD + "  - pre: layer\n    post: layer\n    receptor: inhibitory\n    connector: {type: LateralInhibition}\n"
+    with pytest.raises(GraphError) as e:
+        loads(text, "c.yaml")
+    assert e.value.where == Location("c.yaml", len(GOOD.splitlines()) + 1)  # its "- pre: layer" line
+    assert e.value.what == "projections form a cycle layer -> layer that is not declared recurrent"
