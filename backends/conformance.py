@@ -138,8 +138,9 @@ def _bursts_and_refractory() -> tuple[Graph, np.ndarray, float]:
 
 def _flush_and_long_delays() -> tuple[Graph, np.ndarray, float]:
     """Tiny weights, slow synapses, delays of 0.5 to 16 ms (1 to 32 steps), dt 0.5 ms; input for the first
-    100 ms only, so that in the silence after it every neuron's currents decay to the 2**-15 flush (at 125 to
-    420 ms) while the membrane, 0.01 mV under threshold at rest, still fires on them."""
+    100 ms only, so that in the silence after it every neuron's currents decay to the 2**-15 flush (inhibitory
+    at 138 ms, excitatory at 385 to 422 ms) while the membrane, 0.01 mV under threshold at rest, still fires on
+    them."""
     rng = np.random.default_rng(11)
     rows = tuple((int(i), int(j), float(w), float(d)) for i, j, w, d in
                  zip(rng.integers(0, 10, 80), rng.integers(0, 5, 80), rng.random(80) * 1e-3,

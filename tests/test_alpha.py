@@ -75,7 +75,7 @@ def test_one_input_gives_the_alpha_shape_at_spynnakers_scale():
     c = AlphaLIF(tau_syn_E=tau).constants(dt)
     from backends.reference.semantics import Neurons
 
-    n = Neurons("a", 1, c, "AlphaLIF", ("excitatory", "inhibitory"))
+    n = Neurons(1, c, "AlphaLIF", ("excitatory", "inhibitory"))
     currents = []
     for step in range(80):
         n.update({"excitatory": np.array([w if step == 0 else 0.0])})

@@ -238,3 +238,58 @@ def test_the_accum_multiply_of_words_held_in_int32_arrays_is_done_in_64_bits():
     got = fp.mul(a, 2**16)
     assert got.tolist() == [-2**31, -2**31, 6]
     assert fp.mul(2**16, a).tolist() == [-2**31, -2**31, 6]
+
+
+def test_a_model_without_a_rule_is_refused_with_where_to_add_one():
+    """A model the step rules do not know: the reference names the population, the model and the table to extend
+    (in RULES' order); the numpy rules' own lookup, which the Lava process uses, says the same."""
+    from dataclasses import dataclass
+    from typing import ClassVar
+
+    from backends.reference import semantics
+    from snn_graph import GraphError
+
+    @dataclass(frozen=True)
+    class Mystery(LIF):
+        kind: ClassVar[str] = "Mystery"
+
+    graph = Graph({"input": Population("input", (2,), SpikeSource()), "m": Population("m", (2,), Mystery())},
+                  [Projection("input", "m", OneToOne(), "excitatory", 1.0, 1.0)], 1.0, "x")
+    with pytest.raises(GraphError) as e:
+        ReferenceProgram(graph)
+    assert (e.value.what, e.value.fix) == (
+        "population 'm': model 'Mystery' has no rule in the reference",
+        "add its step to RULES in backends/reference/semantics.py (known: LIF, DeltaLIF, CondLIF, AlphaLIF, TDE, "
+        "Izhikevich)")
+    with pytest.raises(ValueError) as e:
+        semantics.rule("Mystery")
+    assert str(e.value) == ("model 'Mystery' has no rule in backends/reference/semantics.py (RULES: LIF, DeltaLIF, "
+                            "CondLIF, AlphaLIF, TDE, Izhikevich): add its step there first")
+
+
+@pytest.mark.parametrize("packages", [[2100.0], [700.0, 700.0, 700.0], [1023.0, 2.0, 1075.0]])
+def test_injected_currents_hold_across_the_references_blocks_and_packages(packages):
+    """The reference expands injected currents 1,024 steps at a time; a current that changes around step 1,024,
+    in one run or in packages cut elsewhere, drives the membrane exactly as the closed form by hand: each step
+    alpha = I R + v_rest, v <- alpha - exp(-dt/tau_m) (alpha - v), I the amplitude last switched on (0 before)."""
+    from snn_graph import StepCurrent
+
+    lif = LIF(cm=0.25, tau_m=10.0, v_rest=-60.0, v_reset=-70.0, v_thresh=-50.0)
+    steps, amps = [5, 1020, 1024, 1025, 2047, 2048], [0.05, 0.1, 0.2, -0.05, 0.15, 0.0]
+    graph = Graph({"input": Population("input", (1,), SpikeSource()), "cells": Population("cells", (2,), lif)}, [],
+                  1.0, "blocks", metadata={"allow_unreached": True},
+                  currents=[StepCurrent("cells", steps, amps, neurons=[0])])
+    prog = ReferenceProgram(graph, record_v=("cells",))
+    prog.reset()
+    empty = make_events([], [], [], [])
+    v = np.concatenate([prog.step(empty, d).v["cells"] for d in packages])
+    R, e = 10.0 / 0.25, math.exp(-1.0 / 10.0)
+    expect, x = [], -60.0
+    for t in range(2100):
+        i = amps[max(k for k in range(len(steps)) if steps[k] <= t)] if t >= steps[0] else 0.0
+        alpha = i * R + -60.0
+        x = alpha - e * (alpha - x)
+        expect.append(x)
+    assert v.shape == (2100, 2)
+    np.testing.assert_allclose(v[:, 0], expect, rtol=0, atol=1e-12)
+    assert (v[:, 1] == -60.0).all()  # the current reaches neuron 0 only

@@ -40,11 +40,9 @@ class Neurons:
     """State of one population of a stateful model. ``c`` has the fields of ``snn_graph.models.Constants``
     (``init`` and ``decay`` dicts by receptor); ``kind`` picks the model's row of :data:`RULES`."""
 
-    def __init__(self, name: str, n: int, c, kind: str, receptors: tuple, initial: dict | None = None):
-        self.name = name
+    def __init__(self, n: int, c, kind: str, receptors: tuple, initial: dict | None = None):
         self.n = n
         self.c = c
-        self.kind = kind
         self.rule = rule(kind)
         self.receptors = tuple(receptors)
         self.initial = dict(initial or {})  # per-neuron initial state (v, u) where the population gives one

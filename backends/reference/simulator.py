@@ -70,7 +70,7 @@ class _Neurons(Neurons):
         if pop.model.kind not in RULES:
             raise GraphError(f"population {pop.name!r}: model {pop.model.kind!r} has no rule in the reference",
                              fix=f"add its step to RULES in backends/reference/semantics.py (known: {', '.join(RULES)})")
-        super().__init__(pop.name, pop.size, pop.constants(dt), pop.model.kind, pop.model.receptors, pop.initial)
+        super().__init__(pop.size, pop.constants(dt), pop.model.kind, pop.model.receptors, pop.initial)
 
 
 class ReferenceProgram(Program):

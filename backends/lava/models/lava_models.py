@@ -167,7 +167,7 @@ class _PopulationModelBase(PyLoihiProcessModel, _Packages):
         p = proc_params
         self.n, self.n_in, self.routes = p["n"], len(p["inputs"]), p["routes"]
         self._packages(p)
-        self.neurons = sem.Neurons(p["name"], p["n"], p["constants"], p["kind"], p["receptors"], p.get("initial"))
+        self.neurons = sem.Neurons(p["n"], p["constants"], p["kind"], p["receptors"], p.get("initial"))
         self.L = max([r["delay"] for r in self.routes], default=1) + 1
         empty = np.zeros(0, dtype=np.int64)
         self.history = [[empty] * self.L for _ in range(self.n_in)]
