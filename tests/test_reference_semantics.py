@@ -293,3 +293,41 @@ def test_injected_currents_hold_across_the_references_blocks_and_packages(packag
     assert v.shape == (2100, 2)
     np.testing.assert_allclose(v[:, 0], expect, rtol=0, atol=1e-12)
     assert (v[:, 1] == -60.0).all()  # the current reaches neuron 0 only
+
+
+def test_the_references_refusals_say_what_and_how_word_for_word():
+    """An unknown precision; the fixed-point prediction of a graph with injected currents, or with its synapses
+    recorded: each refused with its own words and fix, before anything runs."""
+    from snn_graph import GraphError, StepCurrent
+
+    cells = Population("cells", (2,), LIF())
+    plain = Graph({"input": Population("input", (2,), SpikeSource()), "cells": cells},
+                  [Projection("input", "cells", OneToOne(), "excitatory", 1.0, 1.0)], 1.0, "x")
+    cases = [
+        (dict(precision="float32"), plain, "unknown precision 'float32' of the reference",
+         "use float64 (the specification) or fixed (sPyNNaker's S16.15 arithmetic)"),
+        (dict(precision="fixed"), Graph(plain.populations, plain.projections, 1.0, "x",
+                                        currents=[StepCurrent("cells", [1], [0.1], name="dc")]),
+         "current 'dc': the fixed-point prediction has no current sources (the board's current_source_*.h are not "
+         "modelled)", "run it with precision float64"),
+        (dict(precision="fixed", record_syn=("cells",)), plain, "recording the synapses is offered at precision "
+         "float64 (the fixed-point state is the board's words)", "record spikes and v, or run with precision float64"),
+    ]
+    for options, graph, what, fix in cases:
+        with pytest.raises(GraphError) as e:
+            ReferenceProgram(graph, **options)
+        assert (e.value.what, e.value.fix) == (what, fix), options
+
+
+def test_the_reference_shows_a_progress_bar_only_on_long_runs_or_when_asked(capsys):
+    """Without ``progress``, runs under 2,000 steps show no bar and longer ones leave it to tqdm (a terminal only:
+    ``disable=None``); ``progress=True`` shows one named after the reference, in steps, cleared when done."""
+    graph = Graph({"input": Population("input", (2,), SpikeSource()), "cells": Population("cells", (2,), LIF())},
+                  [Projection("input", "cells", OneToOne(), "excitatory", 1.0, 1.0)], 1.0, "x")
+    quiet = ReferenceProgram(graph)
+    assert (quiet._no_bar(1999), quiet._no_bar(2000)) == (True, None)
+    assert ReferenceProgram(graph, progress=False)._no_bar(10**6) is True
+    ReferenceProgram(graph, progress=True).run(make_events([0], [0], [10], [1]), 50.0)
+    err = capsys.readouterr().err
+    assert "reference: " in err and "/50 [" in err and "step/s]" in err, err
+    assert err.split("\r")[-1].strip() == ""  # leave=False: the finished bar erases its line
