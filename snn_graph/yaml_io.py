@@ -122,10 +122,10 @@ def loads(text: str, file: str | None = None) -> Graph:
         finally:
             loader.dispose()
     except yaml.reader.ReaderError as e:  # a character YAML does not take: placed by its line, not PyYAML's offset
-        line = text.count("\n", 0, e.position) + 1 if isinstance(e.position, int) else None
-        char = f"#x{e.character:04x}" if isinstance(e.character, int) else repr(e.character)  # its code point
-        raise GraphError(f"YAML syntax error: unacceptable character {char} ({e.reason})", Location(file, line),
-                         "remove it: a network file is plain text, without control characters") from None
+        line = text.count("\n", 0, e.position) + 1  # a str's reader gives the offset and the code point
+        raise GraphError(f"YAML syntax error: unacceptable character #x{e.character:04x} ({e.reason})",
+                         Location(file, line), "remove it: a network file is plain text, without control characters") \
+            from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         line = mark.line + 1 if mark else None
