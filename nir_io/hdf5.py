@@ -107,7 +107,7 @@ def _prescan(path: Path, timeout_s: float, memory_bytes: int) -> list[str]:
     no_reset = []
     with f:
         try:
-            has_node = "node" in f
+            has_node = "node" in f and isinstance(f["node"], h5py.Group)
         except (RuntimeError, OSError) as e:
             raise NIRError(f"not a readable NIR file: its HDF5 structure is damaged ({e})", Location(file),
                            "the file is corrupt; export it again") from None
@@ -128,7 +128,9 @@ def _prescan(path: Path, timeout_s: float, memory_bytes: int) -> list[str]:
                 if t == "NIRGraph":
                     scan(nodes[n], prefix + n + ".")
             edges = g["edges"][()] if "edges" in g else []
-            if len(np.shape(edges)) != 2 or (len(edges) and np.shape(edges)[1] != 2):
+            if np.size(edges) == 0:  # nir.write stores no edges as an empty float array of shape (0,)
+                edges = []
+            elif len(np.shape(edges)) != 2 or np.shape(edges)[1] != 2:
                 raise NIRError(f"the edge list{where} has shape {list(np.shape(edges))}, not a list of (source, "
                                "destination) pairs", Location(file), "fix the edge list of the exporting framework's graph")
             for e in edges:
@@ -155,6 +157,8 @@ def _prescan(path: Path, timeout_s: float, memory_bytes: int) -> list[str]:
                                f"{limits.limit('synapses'):,} (a corrupt header, or a model larger than the limits)",
                                Location(file), limits.how_to_raise("synapses"))
             scan(f["node"], "")
+        except NIRError:  # a ValueError too: what the checks above found, in their own words and with their fix
+            raise
         except (RuntimeError, OSError, KeyError, ValueError, TypeError) as e:  # h5py on a damaged file
             raise NIRError(f"not a readable NIR file: its HDF5 structure is damaged ({type(e).__name__}: "
                            f"{str(e)[:120]})", Location(file), "the file is corrupt; export it again") from None
