@@ -244,3 +244,72 @@ def test_float32_runs_in_float32_on_every_path(target, options, models):
         state = program.state.cells
         assert {t.dtype for s in state.values() for t in torch.utils._pytree.tree_leaves(s)} == \
             {torch.float32, torch.int64}
+
+
+def _two_spikes_each(name="tiny"):
+    """A source pixel spiking at 2, 10 and 30 ms into two DeltaLIF cells 10 mV under threshold, each spike a
+    20 mV jump: by hand, each cell fires once per input spike, 6 spikes in 50 steps of 1 ms, 3 neurons."""
+    from snn_graph import AllToAll, DeltaLIF, Graph, Population, Projection, SpikeSource, make_events
+
+    pops = {"px": Population("px", (1, 1), SpikeSource()),
+            "cells": Population("cells", (2,), DeltaLIF(cm=1.0, tau_m=20.0, tau_refrac=1.0, v_rest=-60.0,
+                                                        v_reset=-60.0, v_thresh=-50.0))}
+    graph = Graph(pops, [Projection("px", "cells", AllToAll(), "excitatory", 20.0, 1.0)], 1.0, name)
+    return graph, make_events([0, 0, 0], [0, 0, 0], [2000, 10000, 30000], [1, 1, 1]), 50.0
+
+
+def test_the_conformance_table_line_for_line_with_each_verdict(monkeypatch):
+    """The command's table for three one-graph cases on a stand-in target: one that is the reference, one that
+    drops one spike of six (counts per neuron [3] and [3, 3] against [3] and [3, 2]: cosine 24 / (27 x 22)^0.5 =
+    0.985 by hand), one that refuses. The spike column counts the cells' spikes, not the source's."""
+    import re
+
+    from backends import conformance
+
+    real = conformance.compile
+
+    class StandIn:
+        def __init__(self, graph):
+            self.graph = graph
+
+        def run(self, events, duration):
+            rec = real(self.graph, "reference").run(events, duration)
+            if self.graph.name == "drops":
+                t, i = rec.spikes["cells"]
+                return type(rec)(**{**rec.__dict__, "spikes": {**rec.spikes, "cells": (t[1:], i[1:])}})
+            return rec
+
+    def target(graph, name, **options):
+        if name != "torch":
+            return real(graph, name, **options)
+        if graph.name == "refuses":
+            raise GraphError("no DeltaLIF on this target", fix="none")
+        return StandIn(graph)
+
+    monkeypatch.setattr(conformance, "compile", target)
+    cases = tuple(conformance.Case(n, f"what {n} is", lambda n=n: _two_spikes_each(n))
+                  for n in ("same", "drops", "refuses"))
+    out = []
+    assert conformance.run_conformance("torch", out.append, cases) == 1
+    assert out[0] == "conformance of torch against the reference (3 canonical graphs)"
+    assert out[1] == "case                     neurons  steps   spikes  result          time  what"
+    assert re.fullmatch(r"same                           3     50        6  pass        +\d+\.\d\ds  what same is",
+                        out[2]), out[2]
+    assert re.fullmatch(r"drops                          3     50        6  FAIL cos 0\.985 +\d+\.\d\ds  what drops is",
+                        out[3]), out[3]
+    assert out[4] == ("refuses" + " " * 17 + "       3     50" + " " * 11 + "refused" + " " * 15
+                      + "no DeltaLIF on this target")
+    assert out[5:] == ["1 of 3 cases pass"]
+    out = []
+    assert conformance.run_conformance("torch", out.append, cases[:1]) == 0
+    assert out[-1] == "1 of 1 cases pass: torch conforms"
+
+
+def test_the_spinnaker_target_is_refused_with_where_its_conformance_is_checked():
+    from backends import conformance
+
+    with pytest.raises(GraphError) as e:
+        conformance.run_conformance("spinnaker", print)
+    assert (e.value.what, e.value.fix) == (
+        "the spinnaker target executes only on a board; here its conformance is structural",
+        "run tests/test_spinnaker.py, or --target spinnaker --map")
