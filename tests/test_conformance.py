@@ -246,20 +246,22 @@ def test_float32_runs_in_float32_on_every_path(target, options, models):
             {torch.float32, torch.int64}
 
 
-def _two_spikes_each(name="tiny"):
+def _two_spikes_each(name="tiny", dt=1.0):
     """A source pixel spiking at 2, 10 and 30 ms into two DeltaLIF cells 10 mV under threshold, each spike a
-    20 mV jump: by hand, each cell fires once per input spike, 6 spikes in 50 steps of 1 ms, 3 neurons."""
+    20 mV jump: by hand, each cell fires once per input spike, 6 spikes in 50 ms (50 steps of 1 ms, 100 of
+    0.5 ms), 3 neurons."""
     from snn_graph import AllToAll, DeltaLIF, Graph, Population, Projection, SpikeSource, make_events
 
     pops = {"px": Population("px", (1, 1), SpikeSource()),
             "cells": Population("cells", (2,), DeltaLIF(cm=1.0, tau_m=20.0, tau_refrac=1.0, v_rest=-60.0,
                                                         v_reset=-60.0, v_thresh=-50.0))}
-    graph = Graph(pops, [Projection("px", "cells", AllToAll(), "excitatory", 20.0, 1.0)], 1.0, name)
+    graph = Graph(pops, [Projection("px", "cells", AllToAll(), "excitatory", 20.0, 1.0)], dt, name)
     return graph, make_events([0, 0, 0], [0, 0, 0], [2000, 10000, 30000], [1, 1, 1]), 50.0
 
 
 def test_the_conformance_table_line_for_line_with_each_verdict(monkeypatch):
-    """The command's table for three one-graph cases on a stand-in target: one that is the reference, one that
+    """The command's table for three one-graph cases on a stand-in target: one that is the reference (at dt 0.5:
+    100 steps), one that
     drops one spike of six (counts per neuron [3] and [3, 3] against [3] and [3, 2]: cosine 24 / (27 x 22)^0.5 =
     0.985 by hand), one that refuses. The spike column counts the cells' spikes, not the source's."""
     import re
@@ -287,13 +289,13 @@ def test_the_conformance_table_line_for_line_with_each_verdict(monkeypatch):
         return StandIn(graph)
 
     monkeypatch.setattr(conformance, "compile", target)
-    cases = tuple(conformance.Case(n, f"what {n} is", lambda n=n: _two_spikes_each(n))
-                  for n in ("same", "drops", "refuses"))
+    cases = tuple(conformance.Case(n, f"what {n} is", lambda n=n, dt=dt: _two_spikes_each(n, dt))
+                  for n, dt in (("same", 0.5), ("drops", 1.0), ("refuses", 1.0)))
     out = []
     assert conformance.run_conformance("torch", out.append, cases) == 1
     assert out[0] == "conformance of torch against the reference (3 canonical graphs)"
     assert out[1] == "case                     neurons  steps   spikes  result          time  what"
-    assert re.fullmatch(r"same                           3     50        6  pass        +\d+\.\d\ds  what same is",
+    assert re.fullmatch(r"same                           3    100        6  pass        +\d+\.\d\ds  what same is",
                         out[2]), out[2]
     assert re.fullmatch(r"drops                          3     50        6  FAIL cos 0\.985 +\d+\.\d\ds  what drops is",
                         out[3]), out[3]

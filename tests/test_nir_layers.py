@@ -261,3 +261,31 @@ def test_a_shape_is_positive_whole_numbers_within_the_neuron_limit(monkeypatch):
             shape_of(np.array(bad), "x", FILE)
         assert e.value.what == f"node 'x': shape must be whole numbers >= 1, got {shown}"
     assert size(()) == 1 and size((2, 3)) == 6
+
+
+def test_float32_nodes_give_float64_matrices_so_that_composed_layers_do_not_round_in_float32():
+    """A framework that saves float32 weights (snnTorch, Sinabs) gives float32 arrays; the importer multiplies
+    the matrices along a path, and two float32 matrices multiply in float32. Each layer's matrix is float64,
+    so the product of two scales is float64(a) x float64(b), as by hand."""
+    a = np.array([0.1, 0.3, 0.7], dtype=np.float32)
+    b = np.array([0.3, 0.9, 1.1], dtype=np.float32)
+    M1, M2 = (layer(nir.Scale(s), "s", (3,), FILE)[1] for s in (a, b))
+    assert np.array_equal((M2 @ M1).diagonal(), a.astype(np.float64) * b.astype(np.float64))
+    for node in (nir.Linear(a.reshape(3, 1)), nir.Affine(a.reshape(3, 1), b),
+                 nir.Conv2d(None, a.reshape(3, 1, 1, 1), 1, 0, 1, 1, b)):
+        shape, M, bias, _ = layer(node, "n", (1, 1, 1) if isinstance(node, nir.Conv2d) else (1,), FILE)
+        assert (M @ M.T).dtype == np.float64 and np.array_equal((M @ M.T).diagonal(), a.astype(np.float64) ** 2)
+
+
+def test_pooling_refuses_sizes_naming_its_node_and_file_on_either_axis():
+    pool = nir.SumPool2d(kernel_size=np.array([2, 4]), stride=np.array([2, 2]), padding=np.array([0, 1]))
+    assert layer(pool, "p", (1, 4, 2), FILE)[0] == (1, 2, 1)  # 2 columns, padded by 1 on each side, fit 4
+    assert _raises(pool, (1, 4, 1), "p") == (
+        "node 'p': a pooling window of 4 does not fit an input of 1 (padding 1+1)",
+        "check kernel size, padding and the input shape")
+    for field, value, what in (("stride", np.array([0, 1]), "stride must be whole numbers >= 1, got [0, 1]"),
+                               ("kernel_size", np.array([2.5]), "kernel_size must be whole numbers >= 1, got [2.5]"),
+                               ("padding", np.array([-1, 0]), "padding must be whole numbers >= 0, got [-1, 0]")):
+        bad = nir.SumPool2d(kernel_size=np.array([2, 2]), stride=np.array([2, 2]), padding=np.array([0, 0]))
+        setattr(bad, field, value)
+        assert _raises(bad, (1, 4, 4), "p")[0] == f"node 'p': {what}"
