@@ -35,6 +35,8 @@ CONVS = [  # (in C, H, W), (out, kh, kw), stride, padding, dilation
     ((2, 9, 9), (2, 2, 3), (1, 2), (2, 0), (2, 1)),  # dilation on one axis
     ((3, 5, 5), (1, 4, 4), (1, 1), "same", (1, 1)),  # an even kernel: torch pads 1 before, 2 after
     ((2, 6, 7), (2, 3, 2), (1, 1), "same", (2, 3)),
+    ((1, 6, 8), (2, 3, 5), (1, 1), "same", (1, 1)),  # 4 columns of padding: 2 before, 2 after
+    ((1, 7, 9), (1, 2, 4), (1, 1), "same", (1, 2)),  # 1 row (0 before) and 6 columns (3 before)
     ((2, 6, 7), (2, 3, 3), (1, 1), "valid", (1, 1)),
 ]
 
