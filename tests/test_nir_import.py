@@ -424,3 +424,27 @@ def test_a_field_no_check_names_still_fails_as_the_projects_error_with_the_first
     assert e.what.startswith("a node has fields of the wrong type or shape (ValueError: operands could not be "
                              "broadcast together"), e.what
     assert e.fix == "check the file with nir.read; re-export it with nir 1.0"
+
+
+def test_float32_biases_of_two_paths_add_in_float64(tmp_path):
+    """Frameworks save float32 (snnTorch, Sinabs). Two Conv2d paths into one layer, with float32 biases 0.1 and
+    0.2 and two Affine paths into another, with 0.6 and 0.7: each layer's constant input is the sum of the two
+    biases in float64, as by hand (in float32 the sums are 7.5e-9 and 6e-8 off)."""
+    tau, r = 0.01, 2.0
+    jump = (1 - math.exp(-1e-3 / tau)) * r
+    f32 = np.float32
+    one = np.ones((1, 1, 1, 1), dtype=f32)
+    nodes = {"input": nir.Input(np.array([1, 1, 1])),
+             "c1": nir.Conv2d((1, 1), one, 1, 0, 1, 1, np.array([0.1], f32)),
+             "c2": nir.Conv2d((1, 1), one, 1, 0, 1, 1, np.array([0.2], f32)),
+             "conv_sum": lif(1, tau=tau, r=r),
+             "a1": nir.Affine(np.ones((1, 1), f32), np.array([0.6], f32)),
+             "a2": nir.Affine(np.ones((1, 1), f32), np.array([0.7], f32)), "dense_sum": lif(1, tau=tau, r=r)}
+    edges = [("input", "c1"), ("input", "c2"), ("c1", "conv_sum"), ("c2", "conv_sum"),
+             ("conv_sum", "a1"), ("conv_sum", "a2"), ("a1", "dense_sum"), ("a2", "dense_sum")]
+    g = read_nir(written(tmp_path, nodes, edges))
+    for post, (b1, b2) in (("conv_sum", (0.1, 0.2)), ("dense_sum", (0.6, 0.7))):
+        bias = {k: v for k, v in table(g, post).items() if k[0] == "bias"}
+        by_hand = (float(f32(b1)) + float(f32(b2))) * jump
+        assert float(f32(b1) + f32(b2)) * jump != pytest.approx(by_hand, rel=1e-12)  # float32 would be seen
+        assert list(bias.values()) == [pytest.approx(by_hand, rel=1e-12)], bias

@@ -291,3 +291,22 @@ def test_pooling_refuses_sizes_naming_its_node_and_file_on_either_axis():
         bad = nir.SumPool2d(kernel_size=np.array([2, 2]), stride=np.array([2, 2]), padding=np.array([0, 0]))
         setattr(bad, field, value)
         assert _raises(bad, (1, 4, 4), "p")[0] == f"node 'p': {what}"
+
+
+def test_a_convolutions_bias_may_be_one_per_channel_one_for_all_or_one_per_output_neuron():
+    """By hand on a 1 x 1 kernel of weight 1 over a 2 x 3 input (the output is the input, per channel): a bias of
+    Cout values adds one per channel, of one value adds it everywhere, of Cout x Ho x Wo values one per neuron."""
+    x = np.arange(6.0).reshape(1, 2, 3)
+    w = np.ones((2, 1, 1, 1))
+    per_neuron = np.arange(12.0) / 10
+    for b, want in ((np.array([1.0, -2.0]), np.concatenate([x.ravel() + 1, x.ravel() - 2])),
+                    (np.array([0.5]), np.concatenate([x.ravel(), x.ravel()]) + 0.5),
+                    (per_neuron, np.concatenate([x.ravel(), x.ravel()]) + per_neuron)):
+        shape, M, bias, _ = layer(nir.Conv2d((2, 3), w, 1, 0, 1, 1, b), "c", (1, 2, 3), FILE)
+        assert shape == (2, 2, 3) and np.array_equal(_apply(M, bias, x), want)
+
+
+def test_a_shape_a_pooling_or_convolution_cannot_take_is_refused_naming_the_node():
+    pool = nir.SumPool2d(kernel_size=np.array([1, 1]), stride=np.array([1, 1]), padding=np.array([0, 0]))
+    assert _raises(pool, (1, 0, 4), "p")[0] == "node 'p': shape must be whole numbers >= 1, got (1, 0, 4)"
+    assert _raises(_conv(), (1, 2.5, 4), "c")[0] == "node 'c': shape must be whole numbers >= 1, got (1, 2.5, 4)"
