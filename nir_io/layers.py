@@ -189,11 +189,13 @@ def _pool(node, name, in_shape, file, average: bool):
     return (C, Ho, Wo), sp.csr_matrix((w, (rows, cols)), shape=(C * Ho * Wo, C * H * Wd)), None, None
 
 
-def _ints(v, what: str, node: str, file, lo: int = 0) -> list[int]:
-    """Whole numbers >= ``lo`` from a NIR field, refused clearly when they are not (NaN, text, 1e30)."""
+def _ints(v, what: str, node: str, file, lo: int) -> list[int]:
+    """Whole numbers >= ``lo`` from a NIR field, refused clearly when they are not (NaN, text, 1e30, a
+    boolean, a complex number)."""
     try:
         a = np.atleast_1d(np.asarray(v)).ravel()
-        ok = a.size < 64 and np.issubdtype(a.dtype, np.number) and np.all(np.isfinite(a)) and np.all(a == np.round(a))
+        real = np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)
+        ok = a.size < 64 and real and np.all(np.isfinite(a)) and np.all(a == np.round(a))
     except (TypeError, ValueError):
         ok = False
     if not ok or np.any(a < lo) or np.any(np.abs(a) > 2 ** 31):

@@ -202,6 +202,8 @@ def test_each_convolution_refusal_names_the_node_and_what_to_do():
 @pytest.mark.parametrize("field, value, shown, lo", [
     ("stride", 0, "0", 1), ("stride", 1.5, "1.5", 1), ("stride", np.array([np.nan, 1.0]), "[nan, 1.0]", 1),
     ("dilation", "two", "'two'", 1), ("padding", -1, "-1", 0), ("stride", 2 ** 31 + 1, "2147483649", 1),
+    ("stride", np.array([True, True]), "[True, True]", 1), ("dilation", np.array([1 + 2j]), "[(1+2j)]", 1),
+    ("padding", np.array([1 + 0j, 0j]), "[(1+0j), 0j]", 0),
 ])
 def test_sizes_that_are_not_whole_numbers_in_range_are_refused_with_the_value(field, value, shown, lo):
     conv = _conv()
@@ -257,7 +259,8 @@ def test_a_shape_is_positive_whole_numbers_within_the_neuron_limit(monkeypatch):
     assert (e.value.what, e.value.fix) == (
         "node 'x': shape [2, 3, 4] is 24 neurons, more than the limit of 23",
         "if this size is meant, raise the limit: --max-neurons N or SNN_COMPILE_MAX_NEURONS=N")
-    for bad, shown in (([2, 0], "[2, 0]"), ([2.5], "[2.5]"), (list(range(1, 66)), "[" + ", ".join(map(str, range(1, 66)))
+    assert shape_of(np.ones(63), "x", FILE) == (1,) * 63
+    for bad, shown in (([2, 0], "[2, 0]"), ([2.5], "[2.5]"), ([1] * 64, "[" + ", ".join(["1"] * 64) + "]"), (list(range(1, 66)), "[" + ", ".join(map(str, range(1, 66)))
                                                                                + "]")):
         with pytest.raises(NIRError) as e:
             shape_of(np.array(bad), "x", FILE)
