@@ -208,7 +208,7 @@ def _ints(v, what: str, node: str, file, lo: int) -> list[int]:
 def shape_of(v, node: str, file) -> tuple[int, ...]:
     """A layer's shape: positive whole numbers, within the neuron limit."""
     shape = tuple(_ints(v, "shape", node, file, lo=1))
-    n = int(np.prod(shape, dtype=object)) if shape else 1
+    n = int(np.prod(shape, dtype=object))  # 1 for a scalar's ()
     if limits.over("neurons", n):
         raise NIRError(f"node {node!r}: shape {list(shape)} is {n:,} neurons, more than the limit of "
                        f"{limits.limit('neurons'):,}", Location(file), limits.how_to_raise("neurons"))

@@ -250,7 +250,7 @@ def test_a_layer_that_would_make_more_connections_than_the_limit_is_refused_and_
 
 def test_a_shape_is_positive_whole_numbers_within_the_neuron_limit(monkeypatch):
     assert shape_of(np.array([2, 3, 4]), "x", FILE) == (2, 3, 4)
-    assert shape_of(np.array(7.0), "x", FILE) == (7,)
+    assert shape_of(np.array(7.0), "x", FILE) == (7,) and shape_of(np.array([], int), "x", FILE) == ()  # a scalar
     monkeypatch.setenv("SNN_COMPILE_MAX_NEURONS", "24")
     assert shape_of([2, 3, 4], "x", FILE) == (2, 3, 4)
     monkeypatch.setenv("SNN_COMPILE_MAX_NEURONS", "23")
