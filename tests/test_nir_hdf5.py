@@ -169,3 +169,15 @@ def test_a_file_nir_cannot_read_at_all_is_refused_in_nirs_words(tmp_path):
         nir.read(path, type_check=False)
     assert _refusal(path) == (f"nir could not read it: {str(theirs.value).splitlines()[0]}",
                               "check the file with nir.read; re-export it with nir 1.0")
+
+
+def test_a_complaint_of_nir_without_words_is_named_by_its_type(tmp_path, monkeypatch):
+    """nir checks files with bare asserts, whose message is empty: the refusal then names the exception's type."""
+    path = _file(tmp_path)
+
+    def bare(*args, **kwargs):
+        raise AssertionError()
+
+    monkeypatch.setattr(nir, "read", bare)
+    assert _refusal(path) == ("nir could not read it: AssertionError",
+                              "check the file with nir.read; re-export it with nir 1.0")
