@@ -233,6 +233,10 @@ class Graph:
         if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0):
             raise GraphError(f"dt must be a positive number of ms, got {self.dt!r}",
                              Location(self.source_file), "write dt: 1.0")
+        for key, pop in self.populations.items():  # backends name a population by either: they must agree
+            if pop.name != key:
+                raise GraphError(f"the population under the key {key!r} is named {pop.name!r}",
+                                 Location(self.source_file), "key each population by its own name")
         if limits.over("neurons", self.n_neurons):
             raise GraphError(f"the network has {self.n_neurons:,} neurons, more than the limit of "
                              f"{limits.limit('neurons'):,}", Location(self.source_file), limits.how_to_raise("neurons"))

@@ -150,6 +150,10 @@ def test_flush_delays_runs_at_half_a_millisecond_with_delays_of_1_to_32_steps_an
         assert (flushed.sum(axis=0) >= 1).all(), receptor  # every neuron's current decays to the flush, cut to 0
     t = rec.spikes["slow"][0]
     assert t.max() * graph.dt > 200  # the membrane still fires on the decaying currents, long after the input
+    cell = graph.populations["slow"].model
+    assert cell.v_thresh - cell.v_rest == pytest.approx(0.01) and cell.i_offset == 0  # at rest, just under
+    silent = np.flatnonzero(rec.syn["slow"].any(axis=(1, 2)))[-1] + 1  # the first step with every current at 0
+    assert t.max() < silent  # once the currents are flushed, nothing drives it over: no spike
 
 
 def test_delta_channels_sparse_has_its_jumps_channels_delays_and_loop():
@@ -258,3 +262,16 @@ def test_noise_is_poisson_at_its_rate_over_the_sensor():
     assert set(ev["x"]) == set(range(4)) and set(ev["y"]) == set(range(5)) and set(ev["p"]) == {0, 1}
     assert (np.diff(ev["t"].astype(np.int64)) >= 0).all() and ev["t"].max() < 500_000
     assert not np.array_equal(noise(200.0, 500.0, 4, 5, 2)["x"], ev["x"])  # the seed draws another stream
+
+
+@pytest.mark.parametrize("case", [c.name for c in CASES])
+def test_each_case_is_the_same_graph_and_input_every_time_it_is_built(case):
+    """A failure on a target must reproduce: every weight, delay and event of a case comes from a fixed seed."""
+    (g1, ev1, d1), (g2, ev2, d2) = build(case), build(case)
+    per_source = (ev1, ev2) if isinstance(ev1, dict) else ({"": ev1}, {"": ev2})  # one stream per source, or one
+    assert d1 == d2 and list(per_source[0]) == list(per_source[1])
+    assert all(np.array_equal(per_source[0][k], per_source[1][k]) for k in per_source[0])
+    assert list(g1.populations) == list(g2.populations)
+    for p1, p2 in zip(g1.projections, g2.projections, strict=True):
+        s1, s2 = g1.expand(p1), g2.expand(p2)
+        assert all(np.array_equal(getattr(s1, f), getattr(s2, f)) for f in ("pre", "post", "weight", "delay"))

@@ -181,3 +181,8 @@ def test_a_complaint_of_nir_without_words_is_named_by_its_type(tmp_path, monkeyp
     monkeypatch.setattr(nir, "read", bare)
     assert _refusal(path) == ("nir could not read it: AssertionError",
                               "check the file with nir.read; re-export it with nir 1.0")
+
+
+def test_a_node_without_a_type_is_refused_as_a_type_nir_does_not_know(tmp_path):
+    path = _file(tmp_path, edit=lambda f: f.__delitem__("node/nodes/fc/type"))
+    assert _refusal(path)[0] == "node 'fc' has type '?', which NIR does not know"

@@ -530,3 +530,20 @@ def test_an_undeclared_cycle_is_refused_at_the_projection_that_closes_it():
         loads(text, "c.yaml")
     assert e.value.where == Location("c.yaml", len(GOOD.splitlines()) + 1)  # its "- pre: layer" line
     assert e.value.what == "projections form a cycle layer -> layer that is not declared recurrent"
+
+
+def test_a_graph_built_in_code_keys_each_population_by_its_own_name():
+    """The YAML file names a population once; code (the PyNN front end, the NIR importer, the conformance cases)
+    gives a key and a name, and backends read one or the other: a key that is not the name is refused."""
+    from snn_graph import LIF, Graph, Population, SpikeSource
+
+    cell = LIF(cm=0.25, tau_m=10.0, tau_refrac=0.0, v_rest=-60.0, v_reset=-60.0, v_thresh=-50.0)
+    with pytest.raises(GraphError) as e:
+        Graph({"input": Population("input", (2,), SpikeSource()), "wta": Population("WTA", (4,), cell)}, [], 1.0)
+    assert (e.value.what, e.value.fix) == ("the population under the key 'wta' is named 'WTA'",
+                                           "key each population by its own name")
+    from snn_graph import AllToAll, Projection
+
+    graph = Graph({"input": Population("input", (2,), SpikeSource()), "wta": Population("wta", (4,), cell)},
+                  [Projection("input", "wta", AllToAll(), "excitatory", 1.0, 1.0)], 1.0)
+    assert list(graph.populations) == ["input", "wta"]
