@@ -186,3 +186,20 @@ def test_a_complaint_of_nir_without_words_is_named_by_its_type(tmp_path, monkeyp
 def test_a_node_without_a_type_is_refused_as_a_type_nir_does_not_know(tmp_path):
     path = _file(tmp_path, edit=lambda f: f.__delitem__("node/nodes/fc/type"))
     assert _refusal(path)[0] == "node 'fc' has type '?', which NIR does not know"
+
+
+def test_the_first_read_refuses_in_its_own_words_when_it_runs_out_of_time_or_cannot_start(tmp_path):
+    """The child process that reads every dataset first is capped in time and memory. Out of time, the file is
+    refused as looping libhdf5. Under a cap too small for Python to load h5py (16 MiB), the child exits before it
+    reads anything: that was taken for a file it had read, and the check was skipped without a word."""
+    path = _file(tmp_path)
+    with pytest.raises(NIRError) as e:
+        hdf5.read(path, 0.001, 4 * 2 ** 30)
+    assert (e.value.what, e.value.fix) == (
+        "reading the file's HDF5 data did not finish in 0.001 s (libhdf5 loops on corrupt data)",
+        "the file is corrupt; export it again")
+    with pytest.raises(NIRError) as e:
+        hdf5.read(path, 30.0, 2 ** 24)
+    assert e.value.what.startswith("the process that reads the file's HDF5 data first could not run within "
+                                   "0.015625 GiB (exit ")  # 1 when h5py cannot load libhdf5, 127 for libpython
+    assert e.value.fix == "check that h5py imports in this environment" and e.value.where.file == str(path)
