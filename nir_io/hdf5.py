@@ -54,8 +54,12 @@ _PROBE_SCRIPT = """
 import sys
 import h5py
 try:
+    def read(name, obj):  # returns None: visititems stops at the first callback that returns a value
+        if isinstance(obj, h5py.Dataset):
+            obj[()]
+
     with h5py.File(sys.argv[1], "r") as f:
-        f.visititems(lambda name, obj: obj[()] if isinstance(obj, h5py.Dataset) else None)
+        f.visititems(read)
 except MemoryError:
     sys.exit(3)
 except Exception:

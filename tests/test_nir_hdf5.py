@@ -203,3 +203,22 @@ def test_the_first_read_refuses_in_its_own_words_when_it_runs_out_of_time_or_can
     assert e.value.what.startswith("the process that reads the file's HDF5 data first could not run within "
                                    "0.015625 GiB (exit ")  # 1 when h5py cannot load libhdf5, 127 for libpython
     assert e.value.fix == "check that h5py imports in this environment" and e.value.where.file == str(path)
+
+
+def test_the_first_read_reads_every_dataset_and_refuses_one_over_its_memory_cap(tmp_path):
+    """A dataset of 90 million float64 fill values (687 MiB read, 24 kB on disk) deep in the file, after the edge
+    list and the other nodes' data, under a cap of 0.25 GiB. The first read stopped after the file's first dataset
+    (h5py's visititems stops at a callback that returns a value, and it returned each array), so no cap reached it."""
+    def pad(f):
+        f["node/nodes/lif"].create_dataset("pad", shape=(90_000_000,), dtype="f8", chunks=(2 ** 20,))
+
+    path = _file(tmp_path, edit=pad)
+    with h5py.File(path) as f:
+        first = []
+        f.visit(lambda name: first.append(name) if isinstance(f[name], h5py.Dataset) else None)
+        assert first[0] == "node/edges" and "node/nodes/lif/pad" in first[1:]
+    with pytest.raises(NIRError) as e:
+        hdf5.read(path, 30.0, 2 ** 28)
+    assert (e.value.what, e.value.fix) == (
+        "reading the file's HDF5 data needs more than 0.25 GiB (a corrupt size in the file)",
+        "the file is corrupt; export it again")
