@@ -315,6 +315,41 @@ def _release_when_alone(writer, poll_s: float = 0.05) -> None:
         time.sleep(poll_s)
 
 
+def _unsent_bytes(port: int) -> int | None:
+    """Bytes this process's TCP sockets from ``port`` still hold for their peers, sent or not but not yet
+    acknowledged (Linux's SIOCOUTQ, on every connected socket whose local port is ``port``); None where it
+    cannot be known (no /proc, another system)."""
+    import fcntl
+    import socket
+    import struct
+    import termios
+
+    total, seen = 0, False
+    try:
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        return None
+    for name in fds:
+        fd = int(name)
+        try:
+            if not os.readlink(f"/proc/self/fd/{fd}").startswith("socket:"):
+                continue
+            s = socket.socket(fileno=os.dup(fd))
+        except OSError:
+            continue
+        try:
+            if s.type != socket.SOCK_STREAM or s.getsockname()[1] != port:
+                continue
+            s.getpeername()  # a listening socket has no peer
+            total += struct.unpack("i", fcntl.ioctl(s.fileno(), termios.TIOCOUTQ, b"\0" * 4))[0]
+            seen = True
+        except (OSError, IndexError, TypeError):
+            continue
+        finally:
+            s.close()
+    return total if seen else None
+
+
 def _own_threads() -> set[int]:
     """This process's thread ids (Linux: /proc/self/task; elsewhere none are known)."""
     try:
@@ -378,7 +413,13 @@ def serve_file(path, port: int, host: str = "127.0.0.1", speed: float = 1.0, chu
         n += len(chunk.events)
     while writer.getQueuedPacketCount() > 0 and writer.getClientCount() > 0:
         time.sleep(0.01)
-    time.sleep(0.2)  # the last packets leave the socket
+    # the connection stays open until the client's system has acknowledged every byte, then 1 s more: the
+    # client's dv NetworkReader drops what it holds when the connection closes, and a busy client (two cores
+    # under a test suite) took 1,206 of 126,696 events only after the 0.2 s this waited before
+    give_up = time.monotonic() + 30.0
+    while writer.getClientCount() > 0 and (_unsent_bytes(int(port)) or 0) > 0 and time.monotonic() < give_up:
+        time.sleep(0.01)
+    time.sleep(1.0)
     # returns while the client stays: the writer lives on that thread until the client leaves (the
     # command-line caller leaves with os._exit once this returns)
     threading.Thread(target=_release_when_alone, args=(writer,), name="dv-writer", daemon=True).start()

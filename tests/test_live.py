@@ -348,12 +348,18 @@ def test_stream_stalls_then_the_loop_ends_with_its_report(game, program, tmp_pat
         assert len(list(csv.DictReader(f))) == report["steps"]
 
 
-def test_a_slow_receiver_loses_nothing_of_a_dv_stream(tmp_path):
+@pytest.mark.parametrize("guard_s", [NetworkSource.guard_s, 0.6], ids=["guard-10ms", "guard-600ms"])
+def test_a_slow_receiver_loses_nothing_of_a_dv_stream(tmp_path, monkeypatch, guard_s):
     """A receiver five times slower than the stream it reads (5 ms per 1 ms chunk): every event of the file
     arrives, in order and unchanged, although the stream has closed long before the receiver is through.
     (dv-processing's NetworkReader drops what it has buffered when the connection closes: read at the loop's
-    pace, 4,425 of 3 s of this stream's 40,336 events came through.)"""
+    pace, 4,425 of 3 s of this stream's 40,336 events came through.) With the guard thread that saves what the
+    reader holds waking only every 0.6 s (a process starved of its cores, as under a busy test suite), too:
+    the server keeps the connection open 1 s after the client's system has every byte (it waited 0.2 s after
+    its last write, and a busy client lost 1,206 of a game's 126,696 events)."""
     from events.synthetic import crossings
+
+    monkeypatch.setattr(NetworkSource, "guard_s", guard_s)
 
     ev, _ = crossings(45)
     ev = ev[ev["t"] < 1_500_000]
