@@ -191,11 +191,13 @@ def test_game_streamed_over_the_dv_network_protocol_drives_a_udp_actuator(game, 
     assert [m["flipper"] for m in cmds] == want
     assert set(want) == {"L", "R"}, "this game brings the ball to both flippers"
 
-    # and each names the flipper on the ball's side: the true ball at the package's end. Packages that close
-    # after the game (the stream stays open until the client has every byte, and 1 s more) decide on the last
-    # state decoded; the game has no ball to judge them by, so they are judged only by the replay above
-    fired = [(int(r["t_end_us"]), s) for r in rows for s, k in (("L", "left"), ("R", "right")) if r[k] == "True"
-             and int(r["t_end_us"]) / 1000.0 <= gt["t_ms"][-1]]
+    # and each names the flipper on the ball's side: the true ball at the camera time of the package's last
+    # event (a package's end is the loop's clock, which a loaded machine puts seconds behind the camera's). A
+    # package without events (after the game: the stream stays open until the client has every byte, and 1 s
+    # more) decides on the last state decoded, and is judged only by the replay above
+    last = np.cumsum([int(r["events"]) for r in rows])
+    fired = [(int(on["t"][last[j] - 1]), s) for j, r in enumerate(rows) for s, k in (("L", "left"), ("R", "right"))
+             if r[k] == "True" and int(r["events"]) > 0]
     assert len(fired) >= 2
     for t_us, side in fired:
         i = min(int(np.searchsorted(gt["t_ms"], t_us / 1000.0)), len(gt) - 1)
