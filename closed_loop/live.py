@@ -20,11 +20,19 @@ documented policy ``behind``: ``merge`` (default) joins the waiting packages
 into one network step over their whole window, so no event is lost and the
 loop catches up at once; ``drop`` steps only the newest and counts the others
 as dropped. Either way the report counts it: the loop never falls behind
-silently.
+silently. Packages still in the source's hands wait too: before it steps, the
+loop takes every chunk the source already holds (``Source.ready``: a paced
+replay's chunks that are due, a DV stream's batches received), so a loop
+slower than its stream merges what it fell behind on instead of stepping one
+old package after another and never catching up.
 
-The camera clock (µs) is advanced between chunks by the wall clock, so
+The camera clock (µs) is the newest event in hand; while the source is quiet
+(a chunk without events: nothing in hand) it runs on by the wall clock, so
 time-closed packages close while the stream is quiet (a replayed file is
-stretched to the wall clock by its source). The policy's horizon is the package duration, the
+stretched to the wall clock by its source). An event that comes after its
+window had closed that way (a stream whose latency outran the quiet spell)
+is stepped in the next package and counted (``events_late``); from then on the
+quiet clock is held back by the most an event came late. The policy's horizon is the package duration, the
 network latency and the time already spent on this package (the loop knows
 how late it is); ``horizon="paper"`` leaves the last out (the paper's
 constant horizon, and decisions that do not depend on this machine's speed).
@@ -149,6 +157,8 @@ class LiveLoop:
         self.records: list[PackageRecord] = []
         self.closes: list[float] = []   # wall time every package closed (merged or not)
         self.dropped_packages = 0
+        self.late_events = 0  # ON events that came after their package had closed (StreamPackager.late)
+        self.late_ms = 0.0    # the most one of them was late by
         n0 = getattr(self.packer, "n_evt", None)
         self.grow = bool(grow) and n0 is not None
         if self.grow and (headroom <= 0 or max_growth_log2 < 0):
@@ -225,43 +235,64 @@ class LiveLoop:
             from tqdm import tqdm
 
             bar = tqdm(unit="pk", desc=f"live {self.program.target}")
+        ready = getattr(self.source, "ready", None)
         try:
             while True:
                 try:
-                    chunk = next(self.source)
+                    batch = [next(self.source)]
                 except StopIteration:
                     break
-                now = chunk.arrival_s
-                self._t_work = time.monotonic()  # the loop's work on this chunk starts (crop, packaging, steps)
-                ev = self.table.to_input(chunk.events)
-                if len(chunk.events):
-                    self._gap = now - last_data  # no package can be decided before the chunk that closes it is in hand
-                    last_data, busy = now, 0.0
-                    newest_t, newest_w = int(chunk.events["t"][-1]), now
-                    if packager is None:
-                        packager = StreamPackager(self.packer, int(chunk.events["t"][0]))
-                    arrivals_t.append(newest_t)
-                    arrivals_w.append(now)
+                over = False  # the stream ended while the loop took what it held
+                if ready is not None and len(batch[0].events):
+                    # behind, the chunks already in hand are packages waiting too: take them all before
+                    # stepping, so ``behind`` sees every package that has closed
+                    while ready():
+                        try:
+                            batch.append(next(self.source))
+                        except StopIteration:
+                            over = True
+                            break
+                self._t_work = time.monotonic()  # the loop's work on these chunks starts (crop, packaging, steps)
                 self.actuator.tick()
-                if self.grow and not counted and len(ev) > 1 and packager is not None:
-                    counted = True  # the first chunk's rate sets the first count
-                    on = int(np.count_nonzero(ev["p"] == 1)) if self.packer.positive_only else len(ev)
-                    span_us = max(int(ev["t"][-1]) - int(ev["t"][0]), 1)
-                    packager.packer = dataclasses.replace(
-                        self.packer, n_evt=self._first_count(on / span_us * 1e6, span_us / 1e6))
-                if packager is not None:
-                    cam_now = newest_t + int((time.monotonic() - newest_w) * 1e6)
-                    self._count = getattr(packager.packer, "n_evt", None)  # what closes in this feed closes at
-                    closed = packager.feed(ev, cam_now) if len(ev) or cam_now > newest_t else []
-                    if closed:
-                        t_busy = time.monotonic()
-                        self._handle(closed, arrivals_t, arrivals_w, packager)
-                        busy += time.monotonic() - t_busy
-                        if bar is not None:
-                            bar.update(len(closed))
-                            if time.monotonic() - shown > 0.25:  # the load, four times a second
-                                shown = time.monotonic()
-                                bar.set_postfix_str(self._load_line(shown - t_start), refresh=False)
+                closed = []
+                for chunk in batch:
+                    now = chunk.arrival_s
+                    ev = self.table.to_input(chunk.events)
+                    if len(chunk.events):
+                        self._gap = now - last_data  # no package can be decided before the chunk that closes it is in hand
+                        last_data, busy = now, 0.0
+                        newest_t, newest_w = int(chunk.events["t"][-1]), now
+                        if packager is None:
+                            packager = StreamPackager(self.packer, int(chunk.events["t"][0]))
+                        arrivals_t.append(newest_t)
+                        arrivals_w.append(now)
+                    if self.grow and not counted and len(ev) > 1 and packager is not None:
+                        counted = True  # the first chunk's rate sets the first count
+                        on = int(np.count_nonzero(ev["p"] == 1)) if self.packer.positive_only else len(ev)
+                        span_us = max(int(ev["t"][-1]) - int(ev["t"][0]), 1)
+                        packager.packer = dataclasses.replace(
+                            self.packer, n_evt=self._first_count(on / span_us * 1e6, span_us / 1e6))
+                    if packager is not None:
+                        # the camera's clock: a chunk with events completes the stream up to its newest one
+                        # (running the clock on by the wall time from a chunk read late closed windows the
+                        # next chunks' events belonged in); only a quiet source, nothing in hand, lets the
+                        # clock run on by the wall time, held back by the most an event has come late
+                        cam_now = newest_t if len(chunk.events) else newest_t + max(
+                            int((time.monotonic() - newest_w) * 1e6) - packager.late_us, 0)
+                        self._count = getattr(packager.packer, "n_evt", None)  # what closes in this feed closes at
+                        if len(ev) or cam_now > newest_t:
+                            closed += packager.feed(ev, cam_now)
+                if closed:
+                    t_busy = time.monotonic()
+                    self._handle(closed, arrivals_t, arrivals_w, packager)
+                    busy += time.monotonic() - t_busy
+                    if bar is not None:
+                        bar.update(len(closed))
+                        if time.monotonic() - shown > 0.25:  # the load, four times a second
+                            shown = time.monotonic()
+                            bar.set_postfix_str(self._load_line(shown - t_start), refresh=False)
+                if over:
+                    break
                 if now - last_data - busy > self.stall_s:
                     ended = f"stream stalled for {self.stall_s:g} s"
                     break
@@ -278,6 +309,8 @@ class LiveLoop:
             if bar is not None:
                 bar.close()
             self.source.close()
+            self.late_events = packager.late if packager is not None else 0
+            self.late_ms = packager.late_us / 1000.0 if packager is not None else 0.0
         wall = time.monotonic() - t_start
         report = self.report(ended, wall)
         self.actuator.close()
@@ -369,6 +402,7 @@ class LiveLoop:
             "packages_dropped": self.dropped_packages,
             "deadline_misses": missed, "deadline_miss_fraction": missed / len(with_deadline) if with_deadline else 0.0,
             "events_in": src["events"], "events_stepped": int(sum(r.events for r in recs)),
+            "events_late": self.late_events, "events_late_max_ms": self.late_ms,
             "ball_seen_fraction": sum(r.seen for r in recs) / len(recs) if recs else 0.0,
             "latency_event_to_decision_ms": percentiles(r.latency_ms for r in recs),
             "latency_event_to_command_ms": percentiles(r.command_latency_ms for r in recs),
@@ -437,6 +471,9 @@ def summary_lines(r: dict) -> list[str]:
            f"(hit rate {100 * g['hit_rate']:.1f} %)"] if (g := r.get("game")) else []),
         f"events: {r['events_in']:,} in, {r['events_stepped']:,} stepped (ON events in packages); source skipped "
         f"{r['source_stats']['dropped_events']} events and {r['source_stats']['corrupt_chunks']} corrupt chunks",
+        *([f"late events: {r['events_late']:,} came after their package had closed, up to "
+           f"{r['events_late_max_ms']:.3f} ms (stepped in the next one)"]
+          if r.get("events_late") else []),
     ]
 
 

@@ -48,6 +48,12 @@ class SimSource(Source):
         return {"episodes": len(g.episodes), "balls_played": len(eps), "hits": hits, "actions": actions,
                 "hit_rate": hits / actions if actions else 0.0}
 
+    def _next_due(self) -> float | None:
+        g = self.game
+        if not self.realtime or self._start is None or len(g.episodes) >= self.n_episodes or g.t >= self.max_s:
+            return None
+        return self._start + (g.frame + 1) / g.fps / self.speed
+
     def _next(self):
         g = self.game
         if len(g.episodes) >= self.n_episodes or g.t >= self.max_s:

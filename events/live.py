@@ -75,6 +75,17 @@ class Source:
     def __iter__(self):
         return self
 
+    def ready(self) -> bool:
+        """True when the next chunk is in hand already, so ``next`` returns it without waiting: a paced
+        source's next chunk is due (``_next_due``). A loop that fell behind takes every such chunk before
+        it steps. False where a source cannot tell (a file read as fast as it goes has no "behind")."""
+        due = self._next_due()
+        return due is not None and due <= time.monotonic()
+
+    def _next_due(self) -> float | None:
+        """The wall (monotonic) time the next chunk is due on a paced source; None: unpaced, or not known."""
+        return None
+
     def __next__(self) -> Chunk:
         ev = self._next()
         now = time.monotonic()
@@ -204,6 +215,13 @@ class NetworkSource(Source):
                 if self._ended:
                     return
 
+    def ready(self) -> bool:
+        """True when a batch is in hand: in our queue, or in the reader's (then moved into ours)."""
+        with self._lock:
+            if not self._kept and not self._ended and (store := self._take()) is not None:
+                self._kept.append((store, time.monotonic()))
+            return bool(self._kept)
+
     def __next__(self) -> Chunk:
         give_up = time.monotonic() + self.poll_s
         while True:
@@ -260,6 +278,11 @@ class FileSource(Source):
         n = int((int(t[-1]) - self.t0) // self.chunk_us) + 1 if len(t) else 0
         self._cuts = np.searchsorted(t, self.t0 + self.chunk_us * np.arange(n + 1), side="left")
         self._k, self._start = 0, None
+
+    def _next_due(self) -> float | None:
+        if not self.realtime or self._start is None or self._k >= len(self._cuts) - 1:
+            return None
+        return self._start + (self._k + 1) * self.chunk_us / 1e6
 
     @property
     def duration_s(self) -> float:

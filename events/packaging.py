@@ -106,6 +106,8 @@ class StreamPackager:
         self._store = np.zeros(0, EVENT_DTYPE)
         self._lo = self._hi = 0
         self.dt_us = None if packer.dt_max_ms is None else int(round(packer.dt_max_ms * 1000))
+        self.late = 0  # events that came after their window had closed, stepped at the open one's start
+        self.late_us = 0  # the most any of them came after the start it was stamped with
 
     @property
     def buf(self) -> np.ndarray:
@@ -132,8 +134,20 @@ class StreamPackager:
             self._hi += m
 
     def feed(self, events: np.ndarray, now_us: int | None = None) -> list[Package]:
+        """The packages closed once ``events`` are in and the stream is complete up to ``now_us`` (None:
+        its newest event). An event older than the open package's start came after ``now_us`` had closed
+        its window (a live stream whose latency outran a quiet spell): it is stamped with the start, so it
+        is stepped in the open package and no package's window runs backwards, and counted in ``late``
+        (``late_us``: the most an event was late by, so a caller can hold its clock back as far)."""
         if len(events):
+            hi = self._hi
             self._append(events)
+            new = self._store["t"][hi:self._hi]
+            if len(new) and new[0] < self.start:  # a stream is in time order: only its first events can be late
+                k = int(np.searchsorted(new, self.start, side="left"))
+                self.late_us = max(self.late_us, self.start - int(new[0]))
+                new[:k] = self.start
+                self.late += k
         store = self._store
         now = int(now_us) if now_us is not None else (int(store["t"][self._hi - 1]) if self._hi > self._lo
                                                        else self.start)

@@ -226,6 +226,38 @@ def test_a_loop_in_time_reads_the_reader_itself_and_the_stream_ends_when_it_clos
     assert [c.events["t"].tolist() for c in chunks] == [[0, 1], [100, 101], [200, 201]]
 
 
+def test_the_network_source_is_ready_while_a_batch_is_in_hand_and_gives_it_next_in_order(reader):
+    """``ready`` asks the reader when our queue is empty and keeps what it took: the batch it saw comes out
+    next, before the one the guard would take after it; with nothing held, it is not ready."""
+    src = NetworkSource("127.0.0.1", 7777)
+    src._stop.set()  # no guard
+    rd = reader.made[0]
+    assert not src.ready()
+    rd.batches += [store_of([5]), store_of([6], x0=2)]
+    assert src.ready() and src.ready() and len(rd.batches) == 1, "one batch taken, and only once"
+    assert next(src).events["t"].tolist() == [5]
+    assert src.ready() and next(src).events["t"].tolist() == [6]
+    assert not src.ready()
+    rd.hang_up()
+    assert not src.ready()
+
+
+def test_a_paced_replay_is_ready_once_its_next_chunk_is_due_and_an_unpaced_one_never():
+    """Chunks of 1 ms: before the first read nothing is due; after it, the next is due 2 ms after the start
+    (its end), not before; a replay read as fast as it goes is never "behind"."""
+    ev = make_events(np.arange(5), np.arange(5), 1000 * np.arange(5), np.ones(5, int))
+    src = FileSource("mem", realtime=True, events=ev)
+    assert not src.ready()
+    next(src)
+    due = src._start + 0.002
+    assert src.ready() == (time.monotonic() >= due)
+    time.sleep(max(due - time.monotonic(), 0) + 0.001)
+    assert src.ready()
+    fast = FileSource("mem", realtime=False, events=ev)
+    next(fast)
+    assert not fast.ready()
+
+
 def test_an_undecodable_packet_is_counted_skipped_and_noted(reader):
     src = NetworkSource("127.0.0.1", 7777)
     rd = reader.made[0]

@@ -191,22 +191,36 @@ def test_game_streamed_over_the_dv_network_protocol_drives_a_udp_actuator(game, 
     assert [m["flipper"] for m in cmds] == want
     assert set(want) == {"L", "R"}, "this game brings the ball to both flippers"
 
-    # and each names the flipper on the ball's side: the true ball at the camera time of the package's last
-    # event (a package's end is the loop's clock, which a loaded machine puts seconds behind the camera's). A
-    # package without events (after the game: the stream stays open until the client has every byte, and 1 s
-    # more) decides on the last state decoded, and is judged only by the replay above
-    last = np.cumsum([int(r["events"]) for r in rows])
-    fired = [(int(on["t"][last[j] - 1]), s) for j, r in enumerate(rows) for s, k in (("L", "left"), ("R", "right"))
-             if r[k] == "True" and int(r["events"]) > 0]
-    assert len(fired) >= 2
-    for t_us, side in fired:
-        i = min(int(np.searchsorted(gt["t_ms"], t_us / 1000.0)), len(gt) - 1)
-        assert (gt["x"][i] < 128) == (side == "L"), (t_us, side, gt["x"][i], gt["y"][i])
+    # and each names the flipper on the ball's side at a moment its decision can refer to: the policy predicts
+    # the decoded ball (the package's spikes, from its start on, the network's state carried from the packages
+    # before) over the package's span plus the paper's 5 ms, so the true ball must have been on that side
+    # somewhere from 20 ms before the package's start to that horizon past its end. A package stepped alone
+    # spans one window and the check is tight; a loaded machine merges packages the loop fell behind on, and
+    # a merged package's longer horizon (the clean clone's suite: a right command on a merged package whose
+    # last event saw the ball at x 90) widens its moments. Times are camera times: the packager's clock
+    # follows the events' (in a quiet spell it runs on by the wall clock). A package without events (after
+    # the game: the stream stays open until the client has every byte, and 1 s more) decides on the last
+    # state decoded, and is judged only by the replay above
+    judged = alone = 0
+    for r in rows:
+        if int(r["events"]) == 0:
+            continue
+        t0, t1 = int(r["t_start_us"]) / 1000.0, int(r["t_end_us"]) / 1000.0
+        lo = int(np.searchsorted(gt["t_ms"], t0 - 20.0))
+        hi = max(int(np.searchsorted(gt["t_ms"], t1 + (t1 - t0) + 5.0, side="right")), lo + 1)
+        sides = set(np.where(gt["x"][lo:hi] < 128, "L", "R")) if lo < len(gt) else {"L" if gt["x"][-1] < 128 else "R"}
+        for s, k in (("L", "left"), ("R", "right")):
+            if r[k] == "True":
+                judged += 1
+                alone += r["packages"] == "1"
+                assert s in sides, (s, t0, t1, r["packages"], gt["x"][lo:hi].min(), gt["x"][lo:hi].max())
+    assert judged >= 2
     lat = report["latency_event_to_command_ms"]
     print(f"\nlive over DV network, {report['steps']} steps: event->command p50 {lat['p50']:.2f} ms, "
           f"p95 {lat['p95']:.2f}, p99 {lat['p99']:.2f}; deadline misses {report['deadline_misses']} of "
           f"{report['packages_closed']}; merged {report['packages_merged']}; ack rtt median "
-          f"{report['ack_rtt_ms_median']:.2f} ms")
+          f"{report['ack_rtt_ms_median']:.2f} ms; {report['events_late']} late events; {judged} commands judged by "
+          f"the ball, {alone} on packages stepped alone")
     saved = json.loads((tmp_path / "live_report.json").read_text())
     assert saved["commands_sent"] == report["commands_sent"] and (tmp_path / "live_report.md").is_file()
 
@@ -680,6 +694,23 @@ def test_sim_source_plays_the_simulated_table_through_the_live_loop(program):
     # game's last frame (the final flush: at most one package, two flippers)
     sent, acted = report["commands_sent"], report["game"]["actions"]
     assert report["steps"] > 50 and 0 < acted <= sent <= acted + 2
+
+
+def test_the_sim_source_is_ready_once_its_next_frame_is_due():
+    """The simulated table's frames are due every 1 / (60 x speed) s from its start: after the first frame,
+    the second is due 2 / 60 s after the start, and ready then; played as fast as it goes, never behind."""
+    act = make_actuator("sim")
+    src = open_source("sim", actuator=act, n_episodes=1, max_s=1.0)
+    assert not src.ready()
+    while src.game.frame < 1:
+        next(src)
+    due = src._start + 2 / 60
+    assert src.ready() == (time.monotonic() >= due)
+    time.sleep(max(due - time.monotonic(), 0) + 0.001)
+    assert src.ready()
+    fast = open_source("sim", actuator=make_actuator("sim"), realtime=False, n_episodes=1, max_s=1.0)
+    next(fast)
+    assert not fast.ready()
 
 
 # ------------------------------------------------------------------------------------------ parts

@@ -252,6 +252,53 @@ def test_empty_packages_dropped_leave_the_last_to_step(clock):
     assert (r["packages_dropped"], r["packages_merged"], r["steps"]) == (4, 0, 2)
 
 
+class HeldSource(ClockedSource):
+    """A ``ClockedSource`` that says when its next chunk has arrived already (``Source.ready``), as a DV
+    stream's reader holding batches or a paced replay's due chunks do."""
+
+    def ready(self):
+        return bool(self.items) and self.items[0][0] <= self.clock.now
+
+
+def test_a_loop_behind_takes_every_chunk_in_hand_and_merges_their_packages(clock):
+    """Packages of 500 events or 1 ms; steps cost 4 ms + 2 us per event. Chunk 0 (500 events, 0 .. 998 us) at
+    1.000 s closes A (0 .. 999) by count; stepped with its command sent by 1.0055. Chunks 1, 2 and 3 (100
+    events each, 1,000 .. 1,990, 2,000 .. 2,990 and 3,000 .. 3,990 us) arrived at 1.001, 1.002 and 1.003:
+    in hand, so all three are taken before the next step. The stream is complete to 3,990 us: B (998 ..
+    1,998) and C (1,998 .. 2,998) closed, merged into one step of 200 events over 2 ms (arrival: the chunk
+    with C's last event, 1.002); D (2,998 .. 3,991) is the flush. Each event lies in its package's window.
+    Reading chunk 1 alone and running the clock on by the wall time from its arrival (1,990 + 4,500 us)
+    had closed every window to 6,498 us, and chunks 2 and 3 came after their windows."""
+    chunks = [(1.000, on_events(2 * np.arange(500)))] + [
+        (1.000 + 0.001 * k, on_events(1000 * k + 10 * np.arange(100))) for k in (1, 2, 3)]
+    loop = loop_on(clock, [], packer=AECP(n_evt=500, dt_max_ms=1.0))
+    loop.source = HeldSource(clock, chunks)
+    r = loop.run()
+    assert loop.program.calls[3:] == [(500, 0, 1.0), (200, 1, 2.0), (100, 3, 1.0)]
+    assert [(x.t_start_us, x.t_end_us, x.events, x.packages) for x in loop.records] == [
+        (0, 999, 500, 1), (998, 2998, 200, 2), (2998, 3991, 100, 1)]
+    assert [x.arrival_s for x in loop.records] == pytest.approx([1.0, 1.002, 1.003])
+    assert (r["packages_merged"], r["events_late"], r["events_stepped"]) == (1, 0, 800)
+
+
+def test_events_that_come_after_a_quiet_spell_closed_their_window_are_counted_and_hold_the_clock_back(clock):
+    """Packages of 500 events or 1 ms; steps cost 4 ms + 2 us per event. A (0 .. 999 us) is stepped by
+    1.0055. An empty chunk at 1.010 finds the camera at 998 + 10,000 us: ten empty windows (998 .. 10,998)
+    close, merged. Chunk 2 at 1.011 brings 100 events of 5,000 .. 5,990 us, each later than the window it
+    belonged to: stamped with the open window's start (10,998), counted, the most late 5,998 us. An empty
+    chunk at 1.030 finds the camera at 5,990 + 19,000 - 5,998 = 18,992 us (held back by that 5,998): seven
+    windows close (10,998 .. 17,998), the first holding the 100 late events, merged; without holding back
+    the clock would have reached 24,990 and closed thirteen."""
+    loop = loop_on(clock, [(1.000, on_events(2 * np.arange(500))), (1.010, on_events([])),
+                           (1.011, on_events(5000 + 10 * np.arange(100))), (1.030, on_events([]))],
+                   packer=AECP(n_evt=500, dt_max_ms=1.0))
+    r = loop.run()
+    assert [(x.t_start_us, x.t_end_us, x.events, x.packages) for x in loop.records] == [
+        (0, 999, 500, 1), (998, 10998, 0, 10), (10998, 17998, 100, 7)]
+    assert (r["events_late"], r["events_late_max_ms"], r["events_stepped"]) == (100, 5.998, 600)
+    assert "late events: 100 came after their package had closed, up to 5.998 ms" in live.render_markdown(r)
+
+
 def test_a_stall_counts_the_silence_not_the_loops_own_stepping(clock):
     """A step costs 0.3 s, the stall limit is 0.1 s. After the chunk at 1.0 s the loop steps and sends its
     command until 1.3015 s; an empty read at 1.35 s is 0.35 s after the data but only 0.0485 s of it silence

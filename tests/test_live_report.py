@@ -117,7 +117,8 @@ def _loop(records, closes, source):
     loop.records, loop.closes, loop.source = records, closes, source
     loop.actuator, loop.packer, loop.behind, loop.dropped_packages = NullActuator(), AECP(), "merge", 0
     loop.program, loop.table = SimpleNamespace(target="reference"), SimpleNamespace(name="hand")
-    loop.grow, loop.cost_a, loop.cost_b, loop.latency_s = False, 0.0, 0.0, 0.004
+    loop.grow, loop.cost_a, loop.cost_b, loop.latency_s, loop.late_events = False, 0.0, 0.0, 0.004, 0
+    loop.late_ms = 0.0
     return loop
 
 
