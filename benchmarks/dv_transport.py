@@ -58,6 +58,8 @@ def one_run(program, table, server_py: Path, out: Path, nice: int = 0, idle: str
 
     port = free_port()
     server = subprocess.Popen([sys.executable, str(server_py), str(DOT), str(port), str(out), str(nice), idle])
+    loop = LiveLoop(program, None, _null(), table, grow=True, stall_s=2.0)
+    loop.warm_up()  # before connecting: the server streams from then on
     src = connect(port)
     reads = []
 
@@ -79,7 +81,7 @@ def one_run(program, table, server_py: Path, out: Path, nice: int = 0, idle: str
         def close(self):
             src.close()
 
-    loop = LiveLoop(program, Logged(), _null(), table, grow=True, stall_s=2.0)
+    loop.source = Logged()
     report = loop.run()
     server.wait(10)
     writes = json.loads(out.read_text())

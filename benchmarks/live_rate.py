@@ -97,9 +97,14 @@ def replayed(program, table, sources, grow, **loop_kw) -> list[dict]:
     with the per-package latencies added."""
     from closed_loop.live import LiveLoop
 
-    out = []
-    for src in sources:
-        loop = LiveLoop(program, src, _null(), table, grow=grow, **loop_kw)
+    out, opened = [], iter(sources)
+    while True:
+        loop = LiveLoop(program, None, _null(), table, grow=grow, **loop_kw)
+        loop.warm_up()  # before the source is opened: a DV server streams from the connection on
+        src = next(opened, None)
+        if src is None:
+            break
+        loop.source = src
         r = loop.run()
         r["_latencies"] = [x.latency_ms for x in loop.records]
         r["_last_events"] = max((x.index for x in loop.records if x.events), default=0)

@@ -128,7 +128,10 @@ class LiveLoop:
     """``run() -> dict``: the report (also written to ``out`` when given).
 
     ``program``: a compiled sP network (any target with ``step``); ``source``:
-    an ``events.live`` source; ``actuator``: a ``closed_loop.actuators``
+    an ``events.live`` source, or None and set (``loop.source = ...``) after
+    ``warm_up()``: a live stream flows from the moment it is opened, and a loop
+    that compiles its code first (seconds, on a fresh install) starts that far
+    behind; ``actuator``: a ``closed_loop.actuators``
     actuator; ``table``: a ``closed_loop.table_file.LiveTable``; ``packer``:
     AECP (default: the paper's 500 events / 16.7 ms, ON only) or CTI;
     ``phi_source``, ``track_n`` (decoder) and ``rearm_px`` (policy): as in
@@ -168,31 +171,49 @@ class LiveLoop:
         self._count = n0
         self._gap = 0.0  # s between the last two chunks with events
         self._shown, self._so_far = 0, [0, 0, 0]  # the progress bar's: records counted; events, merged, missed
+        self._warm = False  # warm_up has run (run() does it when the caller has not)
 
     # ------------------------------------------------------------------
     def warm_up(self) -> None:
-        """Step the network, the decoder and the policy on two made-up packages (n0 and 16 n0 random ON
-        events over one window) before the stream starts, so the first real package does not pay for
-        caches and compiled code; with ``grow``, their costs give the model a + b n. Nothing is sent and
-        the loop starts from a fresh state afterwards."""
+        """Step the network, the decoder and the policy on made-up packages before the stream starts, so
+        the first real package does not pay for caches and compiled code: first a ball (n0 ON events
+        within 4 px of the input's centre over one of the paper's 16.7 ms windows, so the filter map
+        spikes and the decoder's cluster code runs: on a fresh checkout it compiled during the first real
+        package, 0.19 s on an idle machine), then n0 and 16 n0 random ON events over one step, timed: with
+        ``grow``, their costs give the model a + b n. Nothing is sent and the loop starts from a fresh
+        state afterwards. Before them, made-up sensor events through the table's crop and a packager
+        (compiled on first use too: 0.44 s and 0.16 s on a fresh checkout, idle)."""
         n0 = getattr(self.packer, "n_evt", None) or 500
         h, w = self.table.input_size, self.table.input_size
         rng = np.random.default_rng(0)
+        sw, sh = self.table.sensor
+        raw = make_events(rng.integers(0, sw, n0), rng.integers(0, sh, n0), np.sort(rng.integers(0, 1000, n0)),
+                          rng.integers(0, 2, n0))
+        StreamPackager(self.packer, 0).feed(self.table.to_input(raw), 1000)
+        dt = self.program.dt
+        ball_steps = max(1, int(round(16.7 / dt)))
         costs = []
-        for n in (n0, n0, 16 * n0):  # the first call warms the caches; the other two are timed
+        for k, n in enumerate((n0, n0, 16 * n0)):
             self.program.reset()
             self.decoder.reset()
             self.policy.reset()
-            ev = make_events(rng.integers(0, w, n), rng.integers(0, h, n), np.sort(rng.integers(0, 1000, n)),
-                             np.ones(n, np.int64))
+            if k == 0:  # the ball
+                ev = make_events(w // 2 + rng.integers(-4, 5, n), h // 2 + rng.integers(-4, 5, n),
+                                 np.sort(rng.integers(0, 16_700, n)), np.ones(n, np.int64))
+                span_us, d = 16_700, ball_steps
+            else:
+                ev = make_events(rng.integers(0, w, n), rng.integers(0, h, n), np.sort(rng.integers(0, 1000, n)),
+                                 np.ones(n, np.int64))
+                span_us, d = 1000, 1
             t0 = time.monotonic()
-            rec = self.program.step(retime(ev, 0, 1000, self.program.t, 1, self.program.dt), self.program.dt)
-            state = self.decoder.decode(rec, 0.0, 0.001)
-            self.policy.act(state, 0.001)
+            rec = self.program.step(retime(ev, 0, span_us, self.program.t, d, dt), d * dt)
+            state = self.decoder.decode(rec, 0.0, span_us / 1e6)
+            self.policy.act(state, span_us / 1e6)
             costs.append((n, time.monotonic() - t0))
         (n1, c1), (n2, c2) = costs[1:]
         self.cost_b = max((c2 - c1) / (n2 - n1), 0.0)
         self.cost_a = max(c1 - self.cost_b * n1, 0.0)
+        self._warm = True
 
     def _counts(self) -> list[int]:
         """The counts a package may close at: n0 * 2**k, k = 0 .. max_growth_log2."""
@@ -218,7 +239,10 @@ class LiveLoop:
         return current
 
     def run(self) -> dict:
-        self.warm_up()
+        if self.source is None:
+            raise ValueError("LiveLoop.run needs a source: set loop.source after warm_up()")
+        if not self._warm:
+            self.warm_up()
         self.program.reset()
         self.decoder.reset()
         self.policy.reset()

@@ -90,13 +90,14 @@ def _probe(path: Path, timeout_s: float, memory_bytes: int) -> None:
     except subprocess.TimeoutExpired:
         raise NIRError(f"reading the file's HDF5 data did not finish in {timeout_s:g} s (libhdf5 loops on "
                        "corrupt data)", Location(str(path)), "the file is corrupt; export it again") from None
+    cap_gib = f"{memory_bytes / 2 ** 30:g} GiB"
     if done.returncode == 3 or done.returncode < 0 or b"MemoryError" in done.stderr:
-        raise NIRError(f"reading the file's HDF5 data needs more than {memory_bytes / 2 ** 30:g} GiB "
+        raise NIRError(f"reading the file's HDF5 data needs more than {cap_gib} "
                        "(a corrupt size in the file)", Location(str(path)), "the file is corrupt; export it again")
     if done.returncode not in (0, 2):  # the child never read the file: the check would be skipped unsaid
         last = (done.stderr.decode(errors="replace").strip().splitlines() or ["no message"])[-1]
         raise NIRError(f"the process that reads the file's HDF5 data first could not run within "
-                       f"{memory_bytes / 2 ** 30:g} GiB (exit {done.returncode}: {last[:160]})", Location(str(path)),
+                       f"{cap_gib} (exit {done.returncode}: {last[:160]})", Location(str(path)),
                        "check that h5py imports in this environment")
 
 

@@ -20,16 +20,13 @@ from closed_loop.loop import LOOPS
 from events.packaging import packer_from_name
 
 
-def _table(args, source):
-    from closed_loop.table_file import from_sim, load_table
+def _check_table(table, source):
     from snn_graph.errors import InputError
 
-    table = load_table(args.table) if args.table else from_sim()
     if tuple(table.sensor) != tuple(source.sensor):
         raise InputError(f"the table {table.name!r} is for a {table.sensor[0]}x{table.sensor[1]} sensor, the "
                          f"stream's is {source.sensor[0]}x{source.sensor[1]}",
                          fix="give --table TABLE.yaml with this camera's sensor size and ROI (docs/live.md)")
-    return table
 
 
 def cmd_live(args) -> int:
@@ -48,19 +45,23 @@ def cmd_live(args) -> int:
     if not args.events:
         print("snn-pinball live: error: --events SOURCE is required (see --help)", file=sys.stderr)
         return 2
+    from closed_loop.loop import loop_settings
+    from closed_loop.table_file import from_sim, load_table
+
     actuator = make_actuator(args.actuator, hold_ms=args.hold_ms)
     program = compile(load(args.network or PINBALL_YAML), args.backend)
+    table = load_table(args.table) if args.table else from_sim()
+    packer = packer_from_name(args.packaging, args.n_evt, args.dt_max)
+    tracked = {k: v for k, v in loop_settings(args.loop).items() if k in ("phi_source", "track_n", "rearm_px")}
+    loop = LiveLoop(program, None, actuator, table, packer, behind=args.behind, stall_s=args.stall_s,
+                    max_s=args.max_s, horizon=args.horizon, out=args.out, progress=not args.quiet and sys.stderr.isatty(),
+                    grow=args.grow, **tracked)
+    loop.warm_up()  # before the stream is opened: a live stream does not wait for compiled code
     source = open_source(args.events, realtime=args.realtime or args.events == "sim", speed=args.speed,
                          actuator=actuator, **({"n_episodes": args.episodes, "max_s": args.max_s or 60.0}
                                                if args.events == "sim" else {}))
-    table = _table(args, source)
-    packer = packer_from_name(args.packaging, args.n_evt, args.dt_max)
-    from closed_loop.loop import loop_settings
-
-    tracked = {k: v for k, v in loop_settings(args.loop).items() if k in ("phi_source", "track_n", "rearm_px")}
-    loop = LiveLoop(program, source, actuator, table, packer, behind=args.behind, stall_s=args.stall_s,
-                    max_s=args.max_s, horizon=args.horizon, out=args.out, progress=not args.quiet and sys.stderr.isatty(),
-                    grow=args.grow, **tracked)
+    _check_table(table, source)
+    loop.source = source
     report = loop.run()
     for line in summary_lines(report):
         print(line)

@@ -133,6 +133,16 @@ def start_peer(path, port, *extra):
     return proc
 
 
+def warmed(program, actuator, table=None, **kw) -> LiveLoop:
+    """A LiveLoop warmed up before its stream is opened, as ``snn-pinball live`` does: a DV stream flows from
+    the moment the client connects, and the first warm-up of a fresh checkout compiles the engine (the clean
+    clone's suite: the game's first 4.4 s were in hand before the loop's first step, stepped as one merged
+    package, and no command was decided)."""
+    loop = LiveLoop(program, None, actuator, table if table is not None else from_sim(), **kw)
+    loop.warm_up()
+    return loop
+
+
 def offline_steps(on_events, rows, program, table):
     """Replay the packages the live loop stepped (from its live_packages.csv) through a fresh program,
     decoder and policy with the paper's horizon: the (left, right) the loop must have decided."""
@@ -162,9 +172,9 @@ def test_game_streamed_over_the_dv_network_protocol_drives_a_udp_actuator(game, 
     board = Listener("udp", reply=ack)
     table = from_sim()
     try:
-        source = NetworkSource("127.0.0.1", port)
-        actuator = UdpActuator("127.0.0.1", board.port)
-        loop = LiveLoop(program, source, actuator, table, horizon="paper", stall_s=5.0, max_s=60.0, out=tmp_path)
+        loop = warmed(program, UdpActuator("127.0.0.1", board.port), table, horizon="paper", stall_s=5.0,
+                      max_s=60.0, out=tmp_path)
+        loop.source = NetworkSource("127.0.0.1", port)
         report = loop.run()
         time.sleep(0.2)
     finally:
@@ -226,21 +236,29 @@ def test_game_streamed_over_the_dv_network_protocol_drives_a_udp_actuator(game, 
 
 
 @pytest.mark.skipif(not SPINNING_DOT.is_file(), reason=f"{SPINNING_DOT} not found (../shared/data)")
-def test_cli_runs_on_a_real_recording_in_real_time(tmp_path, capsys):
+def test_cli_runs_on_a_real_recording_in_real_time(tmp_path, capsys, monkeypatch):
+    import closed_loop.live_sources as live_sources
     from snn_compile.pinball_cli import main
 
+    order, warm, opener = [], LiveLoop.warm_up, live_sources.open_source
+    monkeypatch.setattr(LiveLoop, "warm_up", lambda self: (order.append("warm up"), warm(self))[1])
+    monkeypatch.setattr(live_sources, "open_source", lambda *a, **k: (order.append("open"), opener(*a, **k))[1])
     t0 = time.monotonic()
     rc = main(["live", "--events", str(SPINNING_DOT), "--realtime", "--speed", "0.077",
                "--table", str(ROOT / "tables" / "prophesee_spinning_dot.yaml"), "--out", str(tmp_path), "--quiet"])
     wall = time.monotonic() - t0
     assert rc == 0
+    assert order == ["warm up", "open"], "warm before the stream is opened, and only then"
     r = json.loads((tmp_path / "live_report.json").read_text())
     out = capsys.readouterr().out
     assert "event -> decision: p50" in out and "deadline misses" in out
     assert r["ended"] == "stream closed" and r["source_stats"]["events"] == 539_481
     # paced: 50 ms of recording at x0.077 take 0.65 s of wall time
     assert r["wall_s"] >= 0.6 and wall >= 0.6
-    assert r["latency_event_to_decision_ms"]["n"] == r["steps"] > 100
+    # every package was decided; none holds more than the count packages grew to (4,000 on this machine: 90
+    # packages of the 361,950 ON events)
+    assert r["latency_event_to_decision_ms"]["n"] == r["steps"] > 0
+    assert r["packages_closed"] >= r["events_stepped"] / r["package_growth"]["n_evt_max"]
     assert r["ball_seen_fraction"] > 0.9
     # packages that queued were merged, and the report says so: every ON event in the ROI was stepped
     assert r["packages_closed"] == r["steps"] + r["packages_merged"]
@@ -355,8 +373,9 @@ def test_stream_stalls_then_the_loop_ends_with_its_report(game, program, tmp_pat
     port = free_port()
     peer = start_peer(path, port, "--stall-after-s", "1.0", "--stall-s", "6")
     try:
-        report = LiveLoop(program, NetworkSource("127.0.0.1", port), NullActuator(), from_sim(), stall_s=1.0,
-                          out=tmp_path).run()
+        loop = warmed(program, NullActuator(), stall_s=1.0, out=tmp_path)
+        loop.source = NetworkSource("127.0.0.1", port)
+        report = loop.run()
     finally:
         peer.kill()
         peer.wait(5)
@@ -591,14 +610,19 @@ class CostlyProgram(SlowProgram):
 
 
 def test_the_warm_up_steps_made_up_packages_and_measures_their_cost(program):
-    """Before the stream the loop steps a package of n0, then n0 and 16 n0 random ON events, each over one
-    step of the network, and fits a + b n to the last two: a stand-in that costs 1 ms + 0.5 µs per event
-    (plus the network's own, the same for each) reads as that."""
+    """Before the stream the loop steps a ball (n0 ON events within 4 px of the 128 px input's centre over 17
+    steps, 16.7 ms), then n0 and 16 n0 random ON events each over one step of the network, and fits a + b n
+    to the last two: a stand-in that costs 1 ms + 0.5 µs per event (plus the network's own, the same for
+    each) reads as that."""
     stand_in = CostlyProgram(program)
     loop = LiveLoop(stand_in, PacedSource(1, 0.01), NullActuator(), from_sim(), packer=BY_COUNT, grow=True)
     loop.warm_up()
     assert [len(ev) for ev, _, _ in stand_in.calls] == [500, 500, 8000]
-    for ev, t, duration in stand_in.calls:
+    ball, *timed = stand_in.calls
+    assert ball[1] == 0 and ball[2] == 17 * program.dt and (ball[0]["p"] == 1).all()
+    assert (abs(ball[0]["x"].astype(int) - 64) <= 4).all() and (abs(ball[0]["y"].astype(int) - 64) <= 4).all()
+    assert (ball[0]["t"] // 1000 <= 16).all() and len(np.unique(ball[0]["t"] // 1000)) == 17
+    for ev, t, duration in timed:
         assert duration == program.dt and (ev["p"] == 1).all() and t == 0  # one step, from a reset program
         assert (ev["t"] // 1000 == 0).all() and len(np.unique(ev["y"])) > 50 and len(np.unique(ev["x"])) > 50
     import numba
@@ -607,6 +631,16 @@ def test_the_warm_up_steps_made_up_packages_and_measures_their_cost(program):
     # mutation runs turn numba's JIT off)
     assert 0.3e-6 < loop.cost_b < (30e-6 if numba.config.DISABLE_JIT else 3e-6), loop.cost_b
     assert 0.5e-3 < loop.cost_a < 1.0, loop.cost_a
+
+
+def test_the_warm_up_ball_is_one_the_decoder_sees(program):
+    """The warm-up's first package, on the sP network itself, is decoded as a ball at the input's centre, so
+    the decoder's cluster code (compiled on first use) has run before the stream starts."""
+    loop = LiveLoop(program, None, NullActuator(), from_sim())
+    seen, decode = [], loop.decoder.decode
+    loop.decoder.decode = lambda rec, t0, t1: seen.append(decode(rec, t0, t1)) or seen[-1]
+    loop.warm_up()
+    assert seen[0] is not None and abs(seen[0].x - 64) < 2 and abs(seen[0].y - 64) < 2, seen[0]
 
 
 def test_packages_grow_until_a_slow_network_keeps_up(program, tmp_path):

@@ -164,7 +164,7 @@ def test_merged_packages_by_hand(clock, tmp_path):
     loop = loop_on(clock, CHUNKS, out=out)
     r = loop.run()
     warm, steps = loop.program.calls[:3], loop.program.calls[3:]
-    assert warm == [(500, 0, 1.0), (500, 0, 1.0), (8000, 0, 1.0)]  # each from a reset network
+    assert warm == [(500, 0, 17.0), (500, 0, 1.0), (8000, 0, 1.0)]  # each from a reset network; a ball over 17
     assert steps == [(500, 0, 1.0), (1000, 1, 2.0), (300, 3, 1.0)]
     assert loop.cost_a == pytest.approx(0.004) and loop.cost_b == pytest.approx(2e-6)
     assert loop.closes == pytest.approx([1.0, 1.001, 1.002, 1.0026])
@@ -297,6 +297,21 @@ def test_events_that_come_after_a_quiet_spell_closed_their_window_are_counted_an
         (0, 999, 500, 1), (998, 10998, 0, 10), (10998, 17998, 100, 7)]
     assert (r["events_late"], r["events_late_max_ms"], r["events_stepped"]) == (100, 5.998, 600)
     assert "late events: 100 came after their package had closed, up to 5.998 ms" in live.render_markdown(r)
+
+
+def test_a_loop_warmed_before_its_source_is_given_warms_once_and_refuses_to_run_without_one(clock):
+    """``snn-pinball live`` warms the loop up before it opens the stream (a live stream flows from then on):
+    the run that follows steps the stream straight away, its warm-up not made again; without a source the
+    run is refused, saying what to do."""
+    loop = loop_on(clock, [])
+    loop.source = None
+    with pytest.raises(ValueError, match="needs a source: set loop.source after warm_up"):
+        loop.run()
+    loop.warm_up()
+    assert loop.program.calls == [(500, 0, 17.0), (500, 0, 1.0), (8000, 0, 1.0)]
+    loop.source = ClockedSource(clock, CHUNKS)
+    loop.run()
+    assert loop.program.calls[3:] == [(500, 0, 1.0), (1000, 1, 2.0), (300, 3, 1.0)]
 
 
 def test_a_stall_counts_the_silence_not_the_loops_own_stepping(clock):

@@ -21,6 +21,7 @@ from snn_graph import (LIF, AllToAll, Conv2d, DeltaLIF, Graph, Population, Proje
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_equivalence_small import small_graph  # noqa: E402
+from test_nir_import import lif  # noqa: E402  (NIR's LIF of n neurons)
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "nir"
@@ -462,8 +463,7 @@ def test_rockpool_file_needs_no_type_check_and_says_so():
 
 def _write_simple(path, **mutations):
     g = nir.NIRGraph(nodes={"input": nir.Input(np.array([4])), "fc": nir.Linear(np.ones((3, 4))),
-                            "lif": nir.LIF(tau=np.full(3, 0.01), r=np.ones(3), v_leak=np.zeros(3),
-                                           v_threshold=np.ones(3), v_reset=np.zeros(3)),
+                            "lif": lif(3),
                             "output": nir.Output(np.array([3]))},
                      edges=[("input", "fc"), ("fc", "lif"), ("lif", "output")])
     nir.write(path, g)

@@ -13,14 +13,11 @@ import pytest
 
 from nir_io import hdf5
 from nir_io.conventions import NIRError
-
-
-def _lif(n=3):
-    return nir.LIF(tau=np.full(n, 0.01), r=np.ones(n), v_leak=np.zeros(n), v_threshold=np.ones(n), v_reset=np.zeros(n))
+from test_nir_import import lif  # NIR's LIF of n neurons
 
 
 def _simple():
-    return nir.NIRGraph(nodes={"input": nir.Input(np.array([3])), "fc": nir.Linear(np.ones((3, 3))), "lif": _lif(),
+    return nir.NIRGraph(nodes={"input": nir.Input(np.array([3])), "fc": nir.Linear(np.ones((3, 3))), "lif": lif(3),
                                "output": nir.Output(np.array([3]))},
                         edges=[("input", "fc"), ("fc", "lif"), ("lif", "output")])
 
@@ -67,7 +64,7 @@ def test_a_file_nir_wrote_reads_as_nir_reads_it_with_nothing_to_report(tmp_path)
 def test_a_graph_nir_wrote_without_edges_is_not_refused(tmp_path):
     """nir.write stores an empty edge list as a float array of shape (0,), and nir.read reads it (adding an input
     and an output); the check read that as a damaged edge list."""
-    path = _file(tmp_path, nir.NIRGraph(nodes={"lif": _lif()}, edges=[], type_check=False))
+    path = _file(tmp_path, nir.NIRGraph(nodes={"lif": lif(3)}, edges=[], type_check=False))
     with h5py.File(path) as f:
         assert f["node/edges"].shape == (0,)
     graph, no_reset, relaxed = _read(path)
