@@ -168,13 +168,15 @@ def offline_steps(on_events, rows, program, table):
 def test_game_streamed_over_the_dv_network_protocol_drives_a_udp_actuator(game, program, tmp_path):
     path, ev, gt = game
     port = free_port()
-    peer = start_peer(path, port)
     board = Listener("udp", reply=ack)
     table = from_sim()
+    # warmed before the peer starts: on a fresh checkout under load the compiling may outlast the peer's wait
+    # for its client; the peer then has up to 30 s to listen
+    loop = warmed(program, UdpActuator("127.0.0.1", board.port), table, horizon="paper", stall_s=5.0, max_s=60.0,
+                  out=tmp_path)
+    peer = start_peer(path, port)
     try:
-        loop = warmed(program, UdpActuator("127.0.0.1", board.port), table, horizon="paper", stall_s=5.0,
-                      max_s=60.0, out=tmp_path)
-        loop.source = NetworkSource("127.0.0.1", port)
+        loop.source = NetworkSource("127.0.0.1", port, connect_timeout_s=30.0)
         report = loop.run()
         time.sleep(0.2)
     finally:
@@ -371,10 +373,10 @@ def test_garbage_replies_are_counted_and_acks_still_count():
 def test_stream_stalls_then_the_loop_ends_with_its_report(game, program, tmp_path):
     path, _ev, _ = game
     port = free_port()
+    loop = warmed(program, NullActuator(), stall_s=1.0, out=tmp_path)
     peer = start_peer(path, port, "--stall-after-s", "1.0", "--stall-s", "6")
     try:
-        loop = warmed(program, NullActuator(), stall_s=1.0, out=tmp_path)
-        loop.source = NetworkSource("127.0.0.1", port)
+        loop.source = NetworkSource("127.0.0.1", port, connect_timeout_s=30.0)
         report = loop.run()
     finally:
         peer.kill()
