@@ -248,10 +248,14 @@ def _population(name, spec, file, where) -> Population:
             for v in initial.values()):
         raise GraphError(f"population {name!r}: initial must map a state variable to one number per neuron",
                          at_initial, "write initial: {v: [-65.0, -64.2, ...]}")
+    try:  # the population's own checks of its shape, then of its initial state, each at its own line
+        Population(name, tuple(shape), model, where)
+    except GraphError as e:
+        raise GraphError(e.what, at_shape, e.fix) from None
     try:
         return Population(name, tuple(shape), model, where, initial)
-    except GraphError as e:  # the population's own checks: of its initial state, else of its shape
-        raise GraphError(e.what, at_initial if "initial" in e.what else at_shape, e.fix) from None
+    except GraphError as e:
+        raise GraphError(e.what, at_initial, e.fix) from None
 
 
 def _projection(spec, file, where) -> Projection:

@@ -324,6 +324,8 @@ LAYER = "  layer:\n    shape: [4, 4]\n    model: LIF\n    params:\n      tau_m: 
      "to one number per neuron", "write initial: {v: [-65.0, -64.2, ...]}"),
     (LAYER + "    initial: {v: [-65.0, -64.0]}\n", "initial:", "population 'layer': initial v needs 16 finite values, "
      "got 2", "give one v per neuron"),
+    (LAYER + "    initial: {u: [0.0]}\n", "initial:", "population 'layer': no initial state 'u' for LIF",
+     "its per-neuron initial state: v"),
 ])
 def test_a_population_of_the_wrong_kind_is_refused_at_its_line_in_its_file(new, line_needle, what, fix):
     text = GOOD.replace(LAYER, new)
