@@ -522,7 +522,7 @@ def write_events(path, events: np.ndarray, **extra) -> Path:
     """Write events to ``.npy`` (structured), ``.npz`` (``events`` + ``extra``
     arrays, compressed) or ``.h5``/``.hdf5`` (DSEC layout: ``events/x, y, t, p``
     with t in µs relative to ``t_offset``, plus ``ms_to_idx``; ``extra`` arrays
-    become top-level datasets). Returns the path."""
+    become top-level datasets; events of the same µs keep their order). Returns the path."""
     path = Path(path)
     events = check_events(events, f"events for {path}")
     fmt = _SUFFIX.get(path.suffix.lower())

@@ -1138,3 +1138,74 @@ def test_an_aedat_2_or_3_file_and_a_missing_file_are_refused_with_their_exact_wo
     assert (e.value.what, e.value.fix) == ("no such event file",
                                            "check the path (relative paths start from the working directory)")
     assert str(missing) in str(e.value)
+
+
+# ----------------------------------------------------------------------------- the third sample's survivors
+
+def test_a_raw_file_declared_evt21_whose_header_says_evt3_is_refused_with_the_header_s_word():
+    """The header (Prophesee's) says '% evt 3.0'; a user who declares EVT 2.1 is told so, not decoded as 3.0."""
+    path = need(EVT3)
+    with pytest.raises(InputError) as e:
+        read_events(path, format="evt21")
+    assert (e.value.what, e.value.fix) == ("declared format evt21 but the file's header says evt3",
+                                           "pass format='evt3' (or leave format= out to follow the header)")
+
+
+def test_describe_gives_the_path_it_was_given_and_the_raw_header_s_own_lines():
+    """The header as Prophesee wrote it: each '% key value' line before the data, read here by hand."""
+    path = need(EVT3)
+    lines = path.read_bytes()[:4096].split(b"\n")
+    fields = {}
+    for line in lines:
+        if not line.startswith(b"% "):
+            break
+        key, value = line[2:].decode("latin-1").split(" ", 1)
+        fields[key] = value
+    assert len(fields) == 7 and fields["evt"] == "3.0"
+    info = describe(path)
+    assert (info.path, info.header) == (str(path), fields)
+
+
+def test_a_cut_npy_body_is_refused_in_numpy_s_own_words(tmp_path):
+    """Five bytes cut from the last event: the header still fits the file, numpy's reader finds 9 of 10 events."""
+    from events.files import write_events
+
+    path = write_events(tmp_path / "cut.npy", sample_events(10))
+    path.write_bytes(path.read_bytes()[:-5])
+    with pytest.raises(InputError) as e:
+        read_events(path)
+    assert (e.value.what, e.value.fix) == (
+        "cannot read the .npy file (ValueError: Failed to read all data for array. Expected (10,) = 10 elements, "
+        "could only read 9 elements. (file seems not fully written?))",
+        "the file is truncated or not a numpy array; write it again with write_events()")
+
+
+def test_an_aedat4_stream_without_a_size_and_without_events_says_its_size_is_unknown(tmp_path, monkeypatch):
+    """Nothing states the size and no event gives one: 'unknown', as for every other format."""
+    import events.files as files
+
+    path = tmp_path / "rec.aedat4"
+    path.write_bytes(b"#!AER-DAT4.0\r\n" + bytes(64))
+    monkeypatch.setattr(files, "_read_aedat4", lambda p: (np.zeros(0, EVENT_DTYPE), None))
+    info = describe(path)
+    assert (info.format, info.sensor_size, info.size_source, info.n_events) == ("aedat4", None, "unknown", 0)
+    empty = files.write_events(tmp_path / "empty.npy", np.zeros(0, EVENT_DTYPE))
+    assert describe(empty).size_source == "unknown"
+
+
+def test_simultaneous_events_keep_their_order_through_an_hdf5_file(tmp_path):
+    """Written out of time order with many events per µs: read back sorted by time, and within each µs in the
+    order they were given (x numbers them here). An unstable sort of 5,000 such events reorders them."""
+    from events.files import write_events
+
+    rng = np.random.default_rng(3)
+    n = 5000
+    t = rng.integers(0, 50, n)
+    ev = np.zeros(n, EVENT_DTYPE)  # not make_events, which would sort them
+    ev["x"], ev["y"], ev["t"], ev["p"] = np.arange(n) % 4096, np.arange(n) // 4096, t, rng.integers(0, 2, n)
+    back = read_events(write_events(tmp_path / "ties.h5", ev))
+    assert np.all(np.diff(back["t"]) >= 0) and len(back) == n
+    order = back["x"].astype(np.int64) + 4096 * back["y"].astype(np.int64)  # each event's place in the input
+    same_t = back["t"][1:] == back["t"][:-1]
+    assert same_t.sum() == n - 50 and np.all(np.diff(order)[same_t] > 0)
+    assert sorted(order.tolist()) == list(range(n))
