@@ -92,30 +92,32 @@ def pooled(reports: list[dict]) -> dict:
             "events_stepped": sum(r["events_stepped"] for r in reports)}
 
 
-def replayed(program, table, sources, grow, **loop_kw) -> list[dict]:
-    """The live loop over each source of ``sources`` (an iterable that opens them one by one), its report
-    with the per-package latencies added."""
+def replayed(program, table, sources, repeats, grow, **loop_kw) -> list[dict]:
+    """The live loop over ``repeats`` sources of ``sources`` (a generator that opens each when asked, so
+    each loop warms up before its source is opened: a DV server streams from the connection on), its
+    report with the per-package latencies added."""
     from closed_loop.live import LiveLoop
 
-    out, opened = [], iter(sources)
-    while True:
-        loop = LiveLoop(program, None, _null(), table, grow=grow, **loop_kw)
-        loop.warm_up()  # before the source is opened: a DV server streams from the connection on
-        src = next(opened, None)
-        if src is None:
-            break
-        loop.source = src
-        r = loop.run()
-        r["_latencies"] = [x.latency_ms for x in loop.records]
-        r["_last_events"] = max((x.index for x in loop.records if x.events), default=0)
-        out.append(r)
+    out = []
+    try:
+        for _ in range(repeats):
+            loop = LiveLoop(program, None, _null(), table, grow=grow, **loop_kw)
+            loop.warm_up()
+            loop.source = next(sources)
+            r = loop.run()
+            r["_latencies"] = [x.latency_ms for x in loop.records]
+            r["_last_events"] = max((x.index for x in loop.records if x.events), default=0)
+            out.append(r)
+    finally:
+        sources.close()  # the last source's server stops
     return out
 
 
 def file_runs(program, table, speed, grow, repeats):
     from events.live import FileSource
 
-    return replayed(program, table, (FileSource(str(DOT), realtime=True, speed=speed) for _ in range(repeats)), grow)
+    return replayed(program, table, (FileSource(str(DOT), realtime=True, speed=speed) for _ in range(repeats)),
+                    repeats, grow)
 
 
 def served(speed, repeats):
@@ -152,7 +154,7 @@ def connect(port: int):
 
 
 def dv_runs(program, table, speed, grow, repeats):
-    return replayed(program, table, served(speed, repeats), grow, stall_s=2.0)
+    return replayed(program, table, served(speed, repeats), repeats, grow, stall_s=2.0)
 
 
 def _speed(speed) -> str:
